@@ -1,0 +1,34 @@
+"""ActionGround core library: imports numpy and Pinocchio only (no ROS, no MuJoCo).
+
+Public API::
+
+    from actionground_ros.core import (ActionGroundCorrector, CorrectorConfig,
+                                       RobotModel, SceneState)
+
+    robot = RobotModel.piper()                       # or .panda(), .from_urdf(...)
+    corrector = ActionGroundCorrector(robot, CorrectorConfig(mode="actionground_el"))
+    corrector.reset()                                 # once per episode
+    result = corrector.step(a_raw, scene)             # once per policy step
+"""
+
+from .config import (ActionConfig, BlendConfig, CorrectionConfig, CorrectorConfig,
+                     ExecutionConfig, MODES, PhaseConfig, parameter_table)
+from .corrector import ActionGroundCorrector, softmax
+from .dynamics import DynamicsOracle, work_energy_residual
+from .errors import (ActionGroundError, ConfigError, ConfigIssue, InputError,
+                     RobotModelError)
+from .limits import LimitEnvelope, LimitSource
+from .metrics import EpisodeMetrics, efficiency, precision, stability, success
+from .robot import BUILTIN_ROBOTS, RobotModel
+from .streaming import JointCommandStreamer
+from .types import (Change, Diagnostics, Phase, SceneState, STATUS_MESSAGES, StepResult,
+                    StepStatus, describe_changes)
+
+__all__ = [
+    "ActionConfig", "ActionGroundCorrector", "ActionGroundError", "BUILTIN_ROBOTS", "BlendConfig",
+    "Change", "ConfigError", "ConfigIssue", "CorrectionConfig", "CorrectorConfig", "Diagnostics",
+    "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer",
+    "LimitEnvelope", "LimitSource", "MODES", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
+    "STATUS_MESSAGES", "SceneState", "StepResult", "StepStatus", "describe_changes", "efficiency",
+    "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",
+]

@@ -1,0 +1,302 @@
+"""Configuration of the corrector: frozen dataclasses that validate themselves.
+
+Every parameter is declared once, here, with its type, unit, bounds and a
+description; the ROS node declares its parameters from the same metadata
+(:func:`parameter_table`). Validation reports every violated rule at once
+(:class:`~actionground_ros.core.errors.ConfigError`), naming the parameter, the
+value and the rule.
+
+Faithful defaults follow SPEC section 3 (the paper). Where the paper is
+ambiguous the choice is documented on the field and is a parameter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterator, Mapping, get_type_hints
+
+from .errors import ConfigError, ConfigIssue
+
+MODES = ("baseline", "temporal", "actionground", "actionground_el")
+WEIGHTINGS = ("inertia", "lambda", "constant")
+LIFT_REFERENCES = ("table", "object_rest")
+VETO_GRIPPER = ("open", "zero")
+
+
+def param(
+    default: Any,
+    description: str,
+    unit: str = "",
+    ge: float | None = None,
+    le: float | None = None,
+    gt: float | None = None,
+    lt: float | None = None,
+    choices: tuple | None = None,
+    length: int | None = None,
+) -> Any:
+    """Declare a config field with its documentation and bounds."""
+    meta = dict(description=description, unit=unit, ge=ge, le=le, gt=gt, lt=lt,
+                choices=choices, length=length)
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda d=tuple(default): d, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+class _Validated:
+    """Mixin: field-level checks from metadata plus cross-field ``_rules``."""
+
+    def _issues(self, prefix: str) -> list[ConfigIssue]:
+        issues: list[ConfigIssue] = []
+        hints = get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            name = f"{prefix}{f.name}"
+            value = getattr(self, f.name)
+            if isinstance(value, _Validated):
+                issues.extend(value._issues(name + "."))
+                continue
+            issues.extend(_check_field(name, value, hints[f.name], f.metadata))
+        issues.extend(self._rules(prefix))
+        return issues
+
+    def _rules(self, prefix: str) -> list[ConfigIssue]:
+        return []
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` listing every problem, or return None."""
+        issues = self._issues("")
+        if issues:
+            raise ConfigError(issues, where=type(self).__name__)
+
+
+def _check_field(name: str, value: Any, hint: Any, meta: Mapping) -> list[ConfigIssue]:
+    hint_s = str(hint)
+    out: list[ConfigIssue] = []
+    if hint is bool or hint_s == "bool":
+        if not isinstance(value, bool):
+            out.append(ConfigIssue(name, value, "must be true or false"))
+        return out
+    if hint is str or hint_s == "str":
+        if not isinstance(value, str):
+            out.append(ConfigIssue(name, value, "must be a string"))
+        elif meta.get("choices") and value not in meta["choices"]:
+            out.append(ConfigIssue(name, value, f"must be one of {list(meta['choices'])}"))
+        return out
+    if "tuple" in hint_s:
+        if not isinstance(value, (tuple, list)) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ):
+            out.append(ConfigIssue(name, value, "must be a list of numbers"))
+            return out
+        if meta.get("length") is not None and len(value) != meta["length"]:
+            out.append(ConfigIssue(name, value, f"must have exactly {meta['length']} numbers"))
+        if not all(math.isfinite(v) for v in value):
+            out.append(ConfigIssue(name, value, "must be finite numbers"))
+        return out
+    # Scalars (float / int).
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        out.append(ConfigIssue(name, value, "must be a number"))
+        return out
+    if (hint is int or hint_s == "int") and not isinstance(value, int):
+        out.append(ConfigIssue(name, value, "must be an integer"))
+    if not math.isfinite(value):
+        out.append(ConfigIssue(name, value, "must be finite"))
+        return out
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    for key, ok, word in (
+        ("ge", lambda v, b: v >= b, ">="),
+        ("gt", lambda v, b: v > b, ">"),
+        ("le", lambda v, b: v <= b, "<="),
+        ("lt", lambda v, b: v < b, "<"),
+    ):
+        bound = meta.get(key)
+        if bound is not None and not ok(value, bound):
+            out.append(ConfigIssue(name, value, f"must be {word} {bound}{unit}"))
+    return out
+
+
+@dataclass(frozen=True)
+class ActionConfig(_Validated):
+    """How the policy's 7-D action ``[dx, dy, dz, droll, dpitch, dyaw, g]`` is read.
+
+    Defaults are the LIBERO / OpenVLA convention the paper used: position and
+    rotation components in [-1, 1] scaled by the operational-space controller
+    to 0.05 m and 0.5 rad per step, gripper -1 open / +1 closed.
+    """
+
+    position_scale: float = param(0.05, "metres of end-effector motion per policy unit of dx, dy, dz", "m/unit", gt=0.0, le=1.0)
+    rotation_scale: float = param(0.5, "radians of end-effector rotation per policy unit of droll, dpitch, dyaw", "rad/unit", gt=0.0, le=math.pi)
+    gripper_open: float = param(-1.0, "policy gripper value meaning fully open", "unit")
+    gripper_closed: float = param(1.0, "policy gripper value meaning fully closed", "unit")
+    policy_period: float = param(0.05, "time between policy actions (dt of the implied acceleration)", "s", gt=1e-4, le=2.0)
+    max_abs_action: float = param(10.0, "actions with any component beyond this magnitude are rejected as corrupt", "unit", gt=0.0)
+
+    def _rules(self, prefix: str) -> list[ConfigIssue]:
+        if self.gripper_open == self.gripper_closed:
+            return [ConfigIssue(prefix + "gripper_closed", self.gripper_closed,
+                                "must differ from gripper_open")]
+        return []
+
+
+@dataclass(frozen=True)
+class PhaseConfig(_Validated):
+    """Branch A phase detector (paper Eq. phase-detect)."""
+
+    grasp_radius: float = param(0.06, "horizontal end-effector-to-object distance below which the phase is grasp (delta_grasp)", "m", gt=0.0, le=1.0)
+    place_radius: float = param(0.06, "horizontal end-effector-to-target distance below which a lifted object is in the place phase", "m", gt=0.0, le=1.0)
+    lift_height: float = param(0.01, "object height above the lift reference at which it counts as lifted (z_lift offset)", "m", gt=0.0, le=0.5)
+    lift_reference: str = param("table", "'table': z_lift = table top + lift_height (paper); 'object_rest': object's resting height at reset + lift_height (variant for elevated objects, paper T4/T9)", choices=LIFT_REFERENCES)
+    phase_memory: bool = param(False, "variant: phases only advance approach->grasp->transport->place; they go back only when the object drops below z_lift")
+    hysteresis: float = param(0.0, "variant: distance margin a phase must be exceeded by before the detector leaves it (0 = paper, memoryless)", "m", ge=0.0, le=0.1)
+
+
+@dataclass(frozen=True)
+class CorrectionConfig(_Validated):
+    """Branch A phase corrections (paper section III-B)."""
+
+    approach_veto: str = param("open", "approach-phase premature-grasp veto: 'open' sets g to action.gripper_open (our reading of the paper's g <- 0, which is 'open' for a [0, 1] gripper), 'zero' sets g = 0 literally", choices=VETO_GRIPPER)
+    grasp_beta: float = param(0.5, "grasp guidance bias beta toward the grasp waypoint p*", ge=0.0, le=1.0)
+    grasp_waypoint_offset: tuple = param((0.0, 0.0, 0.0), "grasp waypoint p* relative to the object position, base frame", "m", length=3)
+    lift_bias: float = param(0.02, "transport vertical lift bias dz+ (converted to policy units by action.position_scale)", "m", ge=0.0, le=0.2)
+    transport_alpha: float = param(0.92, "transport-only EMA factor alpha on the position components", ge=0.0, lt=1.0)
+    place_d_thresh: float = param(0.06, "place deceleration ramp distance d_thresh; the paper gives none, 6 cm matches the phase radius", "m", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class BlendConfig(_Validated):
+    """Branch B and the capped blend (paper Eqs. el-residual to blend)."""
+
+    cap: float = param(0.05, "capped-blend factor c in a = (1 - c) a_raw + c a_phys", ge=0.0, le=1.0)
+    gripper_override: float = param(1.5, "if |g_raw| exceeds this (policy units) the raw gripper passes unchanged; never fires for a gripper in [-1, 1]", "unit", ge=0.0)
+    weighting: str = param("inertia", "Branch B weights: 'inertia' softmax(1/diag M) over the first 7 coordinates (paper), 'lambda' softmax(1/diag Lambda) on the 6 Cartesian channels (variant), 'constant' w = 1/7 (control)", choices=WEIGHTINGS)
+    lambda_gripper_weight: float = param(1.0 / 7.0, "with weighting 'lambda': the fixed weight of the gripper channel; the six Cartesian weights share 1 minus it", ge=0.0, le=1.0)
+    gated: bool = param(False, "variant: apply Branch B only when ||r_EL|| > residual_eps (paper tested it, found no gain)")
+    residual_eps: float = param(0.05, "reference residual scale eps for calling a step inconsistent", "N m", gt=0.0)
+    temporal_alpha: float = param(0.85, "EMA factor of the 'temporal' baseline mode on position components", ge=0.0, lt=1.0)
+
+
+@dataclass(frozen=True)
+class ExecutionConfig(_Validated):
+    """From refined action to a joint position target (SPEC section 4)."""
+
+    ik_damping: float = param(0.02, "damping lambda of the damped least-squares IK, (J J^T + lambda^2 I)", "m", gt=0.0, le=1.0)
+    ik_iterations: int = param(1, "DLS iterations from the measured q per policy step (1 = one Jacobian step)", ge=1, le=20)
+    max_joint_step: float = param(0.5, "continuity guard: a policy step asking any joint to move more than this is rejected and the arm holds", "rad", gt=0.0, le=math.pi)
+    position_margin: float = param(0.05, "margin inside the intersected position limits", "rad", ge=0.0, le=0.5)
+    velocity_fraction: float = param(0.9, "fraction of the intersected velocity limit used", gt=0.0, le=1.0)
+    acceleration_fraction: float = param(0.9, "fraction of the intersected acceleration limit used", gt=0.0, le=1.0)
+    jerk_fraction: float = param(0.9, "fraction of the intersected jerk limit used (robots with a jerk limit)", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class CorrectorConfig(_Validated):
+    """Everything the corrector needs besides the robot.
+
+    Build from a nested or dotted mapping with :meth:`from_dict`, e.g.
+    ``{"mode": "actionground_el", "blend": {"cap": 0.05}}`` or
+    ``{"mode": "actionground_el", "blend.cap": 0.05}``.
+    """
+
+    mode: str = param("actionground_el", "refinement mode", choices=MODES)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    phase: PhaseConfig = field(default_factory=PhaseConfig)
+    correction: CorrectionConfig = field(default_factory=CorrectionConfig)
+    blend: BlendConfig = field(default_factory=BlendConfig)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "CorrectorConfig":
+        """Build and validate from a nested and/or dotted mapping.
+
+        Unknown keys and wrong values are all reported in one ConfigError.
+        """
+        nested: dict[str, Any] = {}
+        issues: list[ConfigIssue] = []
+        for key, value in _flatten(values):
+            head, _, tail = key.partition(".")
+            nested.setdefault(head, {})
+            if tail:
+                if not isinstance(nested[head], dict):
+                    issues.append(ConfigIssue(key, value, f"'{head}' is not a group"))
+                    continue
+                nested[head][tail] = value
+            else:
+                nested[head] = value
+        kwargs: dict[str, Any] = {}
+        groups = {f.name: f for f in dataclasses.fields(cls)}
+        for head, value in nested.items():
+            if head not in groups:
+                issues.append(ConfigIssue(head, value, f"unknown parameter; valid: {sorted(groups)}"))
+                continue
+            sub_type = get_type_hints(cls)[head]
+            if dataclasses.is_dataclass(sub_type):
+                if not isinstance(value, dict):
+                    issues.append(ConfigIssue(head, value, "must be a group of parameters"))
+                    continue
+                names = {f.name for f in dataclasses.fields(sub_type)}
+                unknown = sorted(set(value) - names)
+                for u in unknown:
+                    issues.append(ConfigIssue(f"{head}.{u}", value[u], f"unknown parameter; valid: {sorted(names)}"))
+                good = {k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items() if k in names}
+                kwargs[head] = sub_type(**good)
+            else:
+                kwargs[head] = value
+        if issues:
+            # Unknown keys are reported together with the value errors of the known ones.
+            issues.extend(_unvalidated(cls, kwargs)._issues(""))
+            raise ConfigError(issues, where="CorrectorConfig")
+        return cls(**kwargs)
+
+    def replace(self, **changes: Any) -> "CorrectorConfig":
+        """Return a copy with dotted or top-level changes, validated."""
+        return CorrectorConfig.from_dict({**self.to_dict(), **changes})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Flat ``{"group.name": value}`` mapping of every parameter."""
+        return {name: value for name, value, _ in iter_parameters(self)}
+
+
+def _unvalidated(cls: type, kwargs: Mapping[str, Any]) -> Any:
+    """An instance built without running ``__post_init__`` (to collect issues)."""
+    obj = cls.__new__(cls)
+    for f in dataclasses.fields(cls):
+        if f.name in kwargs:
+            value = kwargs[f.name]
+        elif f.default is not dataclasses.MISSING:
+            value = f.default
+        else:
+            value = f.default_factory()
+        object.__setattr__(obj, f.name, value)
+    return obj
+
+
+def _flatten(values: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    for k, v in values.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            yield from _flatten(v, key + ".")
+        else:
+            yield key, v
+
+
+def iter_parameters(cfg: Any, prefix: str = "") -> Iterator[tuple[str, Any, Mapping]]:
+    """Yield ``(dotted_name, value, metadata)`` for every leaf parameter."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from iter_parameters(value, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", value, f.metadata
+
+
+def parameter_table(cfg: CorrectorConfig | None = None) -> list[dict[str, Any]]:
+    """Every parameter with default, unit, bounds and description (for docs and ROS)."""
+    cfg = cfg or CorrectorConfig()
+    rows = []
+    for name, value, meta in iter_parameters(cfg):
+        rows.append(dict(name=name, default=value, **dict(meta)))
+    return rows

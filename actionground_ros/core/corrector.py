@@ -1,0 +1,403 @@
+"""The ActionGround corrector: one call per policy step.
+
+    robot = RobotModel.piper()
+    corrector = ActionGroundCorrector(robot, CorrectorConfig(mode="actionground_el"))
+    corrector.reset()
+    result = corrector.step(a_raw, SceneState(q=q, qd=qd, effort=tau,
+                            object_position=p_obj, target_position=p_tgt,
+                            table_height=0.0, time=t))
+    result.action        # refined 7-D action (policy units)
+    result.joint_target  # arm joint position target [rad], inside the envelope
+    result.diagnostics   # phase, residual, weights, what changed and why
+
+Per step (SPEC sections 3 and 4): forward kinematics and the end-effector
+Jacobian at the measured q; Branch A phase and correction; in
+``actionground_el`` the mass matrix, the inertia weights, the implied
+acceleration of the raw action by damped least squares and its
+Euler-Lagrange residual; the capped blend and the gripper override; then the
+refined delta pose to a joint target by damped least squares from the
+measured q (the same factorisation serves both solves), the continuity guard
+and the position envelope.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Optional
+
+import eigenpy
+import numpy as np
+import pinocchio as pin
+
+from .config import CorrectorConfig
+from .dynamics import DynamicsOracle, work_energy_residual
+from .errors import ConfigError, ConfigIssue, InputError
+from .ik import solve_ik
+from .limits import LimitEnvelope
+from .phase import PhaseCorrection, PhaseDetector
+from .robot import RobotModel
+from .types import Change, Diagnostics, SceneState, StepResult, StepStatus
+
+_N_ACTION = 7
+_exp = math.exp
+# Plain ints on the hot path (enum.IntFlag arithmetic costs microseconds).
+_VELOCITY_ESTIMATED = int(Change.VELOCITY_ESTIMATED)
+_NO_EFFORT = int(Change.NO_EFFORT)
+_GATED_OFF = int(Change.GATED_OFF)
+_INERTIA_BLEND = int(Change.INERTIA_BLEND)
+_TEMPORAL_EMA = int(Change.TEMPORAL_EMA)
+_GRIPPER_OVERRIDE = int(Change.GRIPPER_OVERRIDE)
+_POSITION_LIMIT = int(Change.POSITION_LIMIT)
+
+
+def _point(field: str, value) -> list:
+    """A 3-D point [m] as three Python floats, or InputError naming the field."""
+    try:
+        xyz = value.tolist() if type(value) is np.ndarray else [float(v) for v in value]
+    except (TypeError, ValueError):
+        xyz = None
+    if xyz is None or len(xyz) != 3 or not all(isinstance(v, float) for v in xyz):
+        raise InputError(field, f"must be 3 numbers [m], got {value!r}")
+    return xyz
+
+
+def softmax(x) -> np.ndarray:
+    """Numerically stable softmax of a short 1-D sequence (sums to 1, all >= 0).
+
+    Pure Python on purpose: for 7 entries it is faster than numpy's reductions.
+    """
+    values = x.tolist() if type(x) is np.ndarray else list(x)
+    top = max(values)
+    e = [_exp(v - top) for v in values]
+    inv = 1.0 / sum(e)
+    return np.array([v * inv for v in e])
+
+
+class ActionGroundCorrector:
+    """Runtime refinement of a frozen policy's delta end-effector actions.
+
+    Args:
+        robot: The robot (:class:`RobotModel`).
+        config: A validated :class:`CorrectorConfig` (default: faithful
+            ``actionground_el``).
+        envelope: Limit envelope; default ``robot.envelope(...)`` with the
+            margins of ``config.execution``.
+
+    Raises:
+        ConfigError: the config cannot be used with this robot (e.g. inertia
+            weights need at least 7 coordinates).
+    """
+
+    def __init__(self, robot: RobotModel, config: Optional[CorrectorConfig] = None,
+                 envelope: Optional[LimitEnvelope] = None):
+        self.robot = robot
+        self.oracle = DynamicsOracle(robot)
+        self.envelope = envelope
+        self.configure(config or CorrectorConfig())
+        self.reset()
+
+    # ------------------------------------------------------------------ setup
+    def configure(self, config: CorrectorConfig) -> None:
+        """Apply a new config (e.g. a live mode switch). Keeps episode state
+        except the filters the new config owns; call :meth:`reset` for a new
+        episode."""
+        robot = self.robot
+        issues = []
+        if config.mode == "actionground_el" and config.blend.weighting == "inertia" and robot.model.nv < _N_ACTION:
+            issues.append(ConfigIssue("blend.weighting", "inertia",
+                                      f"needs >= 7 generalised coordinates, {robot.name} has {robot.model.nv}; "
+                                      "use 'lambda' or 'constant'"))
+        if issues:
+            raise ConfigError(issues, where="CorrectorConfig for robot " + robot.name)
+        ex = config.execution
+        if self.envelope is None or getattr(self, "_own_envelope", True):
+            self.envelope = robot.envelope(ex.position_margin, ex.velocity_fraction,
+                                           ex.acceleration_fraction, ex.jerk_fraction)
+            self._own_envelope = True
+        self.config = config
+        self.detector = PhaseDetector(config.phase)
+        self.correction = PhaseCorrection(config.correction, config.action)
+        act = config.action
+        self._scale = np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
+        self._damping2 = ex.ik_damping ** 2
+        self._eye6 = np.eye(6)
+        self._lo = self.envelope.lower
+        self._hi = self.envelope.upper
+        n = robot.n_arm
+        # When the arm joints are the leading model coordinates (both built-in
+        # robots), slice instead of fancy-index on the hot path.
+        self._arm_slice = slice(0, n) if np.array_equal(robot.arm_q_index, np.arange(n)) else robot.arm_q_index
+        self._el = config.mode == "actionground_el"
+        self._branch_a = config.mode in ("actionground", "actionground_el")
+        self._temporal = config.mode == "temporal"
+        self._const_w = np.full(_N_ACTION, 1.0 / _N_ACTION)
+        self._name_cache: dict[tuple, np.ndarray] = {}
+        self._temporal_ema = None
+
+    def reset(self) -> None:
+        """Start a new episode: clear filters, phase memory and the last target."""
+        self.detector.reset()
+        self.correction.reset()
+        self._temporal_ema: Optional[np.ndarray] = None
+        self._last_target: Optional[np.ndarray] = None
+        self._last_gripper: Optional[float] = None
+        self._prev_q: Optional[np.ndarray] = None
+        self._prev_t: Optional[float] = None
+        self._q_full = self.robot.neutral_q()
+        self._qd_full = np.zeros(self.robot.model.nv)
+        self._qdd_full = np.zeros(self.robot.model.nv)
+
+    # ------------------------------------------------------------------ inputs
+    def _layout_index(self, names) -> np.ndarray:
+        key = tuple(names)
+        idx = self._name_cache.get(key)
+        if idx is None:
+            pos = {n: i for i, n in enumerate(key)}
+            missing = [j for j in self.robot.arm_joint_names if j not in pos]
+            if missing:
+                raise InputError("scene.joint_names", f"missing arm joint(s) {missing}; got {list(key)}")
+            # -1 marks an optional gripper joint the message does not carry.
+            idx = np.array([pos.get(j, -1) for j in self.robot.joint_names], dtype=np.intp)
+            self._name_cache[key] = idx
+        return idx
+
+    def _read_vector(self, field: str, values, layout: Optional[np.ndarray], n_names: int):
+        """Map a q/qd/effort vector to (arm (n_arm,), gripper (k,) or None)."""
+        n = self.robot.n_arm
+        if layout is None and type(values) is np.ndarray and values.shape == (n,) and values.dtype == np.float64:
+            return values, None  # fast path: arm-only vector in model order
+        v = np.asarray(values, dtype=float)
+        if v.ndim != 1:
+            raise InputError(field, f"must be a 1-D array, got shape {v.shape}")
+        if layout is not None:
+            if v.shape[0] != n_names:
+                raise InputError(field, f"has {v.shape[0]} entries but scene.joint_names has {n_names}")
+            g_idx = layout[n:]
+            grip = v[g_idx] if g_idx.size and (g_idx >= 0).all() else None
+            return v[layout[:n]], grip
+        n_all = len(self.robot.joint_names)
+        if v.shape[0] == n:
+            return v, None
+        if v.shape[0] == n_all:
+            return v[:n], v[n:]
+        raise InputError(field, f"must have {n} (arm) or {n_all} (arm + gripper) entries "
+                                f"in the order {list(self.robot.joint_names)}, got {v.shape[0]}; "
+                                "or pass scene.joint_names")
+
+    # ------------------------------------------------------------------ step
+    def step(self, action, scene: SceneState) -> StepResult:
+        """Refine one policy action.
+
+        Args:
+            action: Raw policy action, shape (7,): [dx, dy, dz, droll, dpitch,
+                dyaw] in policy units (``config.action`` gives the scales; the
+                rotation is a base-frame rotation vector) and the gripper
+                command g.
+            scene: The state at this step.
+
+        Returns:
+            StepResult. Non-finite values give a hold result with a status
+            (never a NaN out); structural errors raise.
+
+        Raises:
+            InputError: wrong shape, type or joint names (names the field).
+        """
+        t0 = time.perf_counter()
+        robot = self.robot
+        cfg = self.config
+        a_raw = np.array(action, dtype=float)
+        if a_raw.shape != (_N_ACTION,):
+            raise InputError("action", f"must have shape (7,), got {a_raw.shape}")
+        names = scene.joint_names
+        layout, n_names = None, 0
+        if names is not None:
+            layout, n_names = self._layout_index(names), len(names)
+        q_arm, q_grip = self._read_vector("scene.q", scene.q, layout, n_names)
+        qd_arm = qd_grip = tau = None
+        if scene.qd is not None:
+            qd_arm, qd_grip = self._read_vector("scene.qd", scene.qd, layout, n_names)
+        if scene.effort is not None:
+            tau, _ = self._read_vector("scene.effort", scene.effort, layout, n_names)
+        ox, oy, oz = _point("scene.object_position", scene.object_position)
+        tx, ty, _ = _point("scene.target_position", scene.target_position)
+        table = float(scene.table_height)
+
+        # -- non-finite values: hold, never propagate -------------------------
+        vals = q_arm.tolist()
+        if q_grip is not None:
+            vals += q_grip.tolist()
+        if qd_arm is not None:
+            vals += qd_arm.tolist()
+        if tau is not None:
+            vals += tau.tolist()
+        if not all(map(math.isfinite, vals)):
+            return self._hold(StepStatus.REJECTED_STATE, None)
+        q_meas = q_arm.copy()
+        a_list = a_raw.tolist()
+        lim = cfg.action.max_abs_action
+        if not (max(a_list) <= lim and min(a_list) >= -lim):  # NaN fails both
+            return self._hold(StepStatus.REJECTED_ACTION, q_meas)
+        if not math.isfinite(ox + oy + oz + tx + ty + table):
+            return self._hold(StepStatus.REJECTED_SCENE, q_meas)
+
+        changes = 0
+        arm = self._arm_slice
+        q_full = self._q_full
+        q_full[arm] = q_arm
+        if q_grip is not None:
+            q_full[robot.gripper_q_index] = q_grip
+        if qd_arm is None:
+            if self._prev_q is not None and scene.time > self._prev_t:
+                qd_arm = (q_arm - self._prev_q) / (scene.time - self._prev_t)
+            else:
+                qd_arm = np.zeros(robot.n_arm)
+            changes |= _VELOCITY_ESTIMATED
+        self._prev_q, self._prev_t = q_meas, scene.time
+
+        # -- kinematics ---------------------------------------------------------
+        p_ref, rot_ref, jac_full = self.oracle.kinematics(q_full)
+        ex, ey, ez = p_ref.tolist()
+        p_eef = np.array((ex, ey, ez))
+        jac = jac_full[:, arm]
+        d_obj = math.hypot(ox - ex, oy - ey)
+        d_tgt = math.hypot(tx - ex, ty - ey)
+
+        # -- Branch A ------------------------------------------------------------
+        phase = self.detector.detect(d_obj, d_tgt, oz, table)
+        if self._branch_a:
+            a_A, ch = self.correction.apply(phase, a_raw, p_eef, np.array((ox, oy, oz)), d_obj, d_tgt)
+            changes |= ch
+        else:
+            a_A = a_raw
+
+        # One factorisation of J J^T + lambda^2 I serves the implied motion of
+        # the raw action (Branch B) and the refined action's IK step.
+        jjt = jac @ jac.T
+        jjt.flat[::7] += self._damping2
+        llt = eigenpy.LLT(jjt)
+
+        # -- Branch B ------------------------------------------------------------
+        weights = residual = residual_norm = we_residual = None
+        if self._el:
+            model, data = self.oracle.model, self.oracle.data
+            mass = pin.crba(model, data, q_full)
+            weights = self._weights(mass, jac)
+            if tau is not None:
+                dt = cfg.action.policy_period
+                dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
+                qdd_arm = (dq_vla - qd_arm * dt) * (2.0 / (dt * dt))
+                qdd_full = self._qdd_full
+                qdd_full[arm] = qdd_arm
+                qd_full = self._qd_full
+                qd_full[arm] = qd_arm
+                if qd_grip is not None:
+                    qd_full[robot.gripper_q_index] = qd_grip
+                residual = pin.rnea(model, data, q_full, qd_full, qdd_full)[arm] - tau
+                residual_norm = math.sqrt(residual @ residual)
+                m_arm = mass[arm, arm] if type(arm) is slice else mass[np.ix_(arm, arm)]
+                gravity = pin.computeGeneralizedGravity(model, data, q_full)[arm]
+                we_residual = work_energy_residual(m_arm, qdd_arm, gravity, dq_vla, tau)
+            else:
+                changes |= _NO_EFFORT
+            if cfg.blend.gated and (residual_norm is None or residual_norm <= cfg.blend.residual_eps):
+                changes |= _GATED_OFF
+                a_phys = a_A
+            else:
+                # a_phys = w a_A + (1 - w) a_raw, written as a_raw + w (a_A - a_raw).
+                a_phys = a_raw + weights * (a_A - a_raw)
+                changes |= _INERTIA_BLEND
+        else:
+            a_phys = a_A
+
+        # -- capped blend / temporal / baseline ------------------------------------
+        if self._branch_a:
+            # a = (1 - c) a_raw + c a_phys: every component moves at most c of
+            # the way from the raw action toward the physics candidate.
+            a = a_raw + cfg.blend.cap * (a_phys - a_raw)
+        elif self._temporal:
+            a = a_raw.copy()
+            if self._temporal_ema is None:
+                self._temporal_ema = a_raw[:3].copy()
+            else:
+                alpha = cfg.blend.temporal_alpha
+                self._temporal_ema = alpha * self._temporal_ema + (1.0 - alpha) * a_raw[:3]
+            a[:3] = self._temporal_ema
+            changes |= _TEMPORAL_EMA
+        else:
+            a = a_raw.copy()
+        g_raw = a_list[6]
+        if abs(g_raw) > cfg.blend.gripper_override and a[6] != g_raw:
+            a[6] = g_raw
+            changes |= _GRIPPER_OVERRIDE
+
+        # -- execution: refined delta pose -> joint target -------------------------
+        dx = a[:6] * self._scale
+        dq = jac.T @ llt.solve(dx)
+        if cfg.execution.ik_iterations > 1:
+            q_start = q_full.copy()
+            q_start[arm] += dq
+            q_goal = solve_ik(self.oracle, q_start, p_eef + dx[:3], pin.exp3(dx[3:]) @ rot_ref,
+                              cfg.execution.ik_damping, cfg.execution.ik_iterations - 1)
+            dq = q_goal[arm] - q_meas
+        status = StepStatus.OK
+        dq_list = dq.tolist()
+        if max(max(dq_list), -min(dq_list)) > cfg.execution.max_joint_step:
+            status = StepStatus.HOLD_JOINT_JUMP
+            target = self._hold_target(q_meas)
+        else:
+            raw_target = q_meas + dq
+            target = np.minimum(np.maximum(raw_target, self._lo), self._hi)
+            if target.tolist() != raw_target.tolist():
+                changes |= _POSITION_LIMIT
+            self._last_target = target
+        g = float(a[6])
+        self._last_gripper = g
+        diag = Diagnostics(phase, changes, a_raw, a_A, a_phys, weights, residual, residual_norm,
+                           we_residual, d_obj, d_tgt, p_eef, (time.perf_counter() - t0) * 1e6)
+        return StepResult(a, target, self._gripper_target(g), status, diag)
+
+    # ------------------------------------------------------------------ helpers
+    def _weights(self, mass: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        """Branch B weights w (7,) on the probability simplex."""
+        blend = self.config.blend
+        if blend.weighting == "constant":
+            return self._const_w
+        if blend.weighting == "inertia":
+            # Paper Eq. inertia-weight: softmax over the first 7 generalised
+            # coordinates, index-matched to the 7 action components (a heuristic).
+            return softmax([1.0 / m for m in mass.diagonal()[:_N_ACTION].tolist()])
+        arm = self._arm_slice
+        m_arm = mass[arm, arm] if isinstance(arm, slice) else mass[np.ix_(arm, arm)]
+        inv_lambda = jac @ eigenpy.LLT(m_arm).solve(jac.T.copy())
+        # diag(Lambda) = diag(inv_lambda^-1); damped so it stays finite at singularities.
+        lam_diag = np.linalg.inv(inv_lambda + 1e-9 * self._eye6).diagonal()
+        g_w = blend.lambda_gripper_weight
+        w = np.empty(_N_ACTION)
+        w[:6] = (1.0 - g_w) * softmax([1.0 / v for v in lam_diag.tolist()])
+        w[6] = g_w
+        return w
+
+    def _hold_target(self, q_meas: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        if self._last_target is not None:
+            return self._last_target
+        if q_meas is None:
+            return None
+        return np.minimum(np.maximum(q_meas, self._lo), self._hi)
+
+    def _gripper_target(self, g: float) -> Optional[float]:
+        rng = self.robot.gripper_range
+        if rng is None:
+            return None
+        act = self.config.action
+        frac = (g - act.gripper_open) / (act.gripper_closed - act.gripper_open)
+        frac = min(1.0, max(0.0, frac))
+        closed, opened = rng
+        return opened + frac * (closed - opened)
+
+    def _hold(self, status: StepStatus, q_meas: Optional[np.ndarray]) -> StepResult:
+        g = self._last_gripper if self._last_gripper is not None else self.config.action.gripper_open
+        action = np.zeros(_N_ACTION)
+        action[6] = g
+        return StepResult(action=action, joint_target=self._hold_target(q_meas),
+                          gripper_target=self._gripper_target(g), status=status, diagnostics=None)

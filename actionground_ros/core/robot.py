@@ -1,0 +1,229 @@
+"""Robot model: a Pinocchio model plus the naming the corrector needs.
+
+A :class:`RobotModel` knows the arm joints (the ones IK moves), the gripper
+joints (fingers; the first is "the" gripper coordinate, the others mirror it),
+the end-effector frame, and the limit sources its envelope intersects. Build
+one from the built-in descriptions (:meth:`RobotModel.piper`,
+:meth:`RobotModel.panda`, :meth:`RobotModel.builtin`) or from any URDF path or
+string (:meth:`RobotModel.from_urdf`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import RobotModelError
+from .limits import LimitEnvelope, LimitSource
+
+BUILTIN_ROBOTS = ("piper", "panda")
+
+
+class RobotModel:
+    """A serial arm with an optional parallel gripper, backed by Pinocchio.
+
+    Attributes:
+        name: Short name ("piper", "panda" or the URDF's robot name).
+        model: The Pinocchio model (all movable joints, one coordinate each).
+        arm_joint_names: Joints moved by IK, in model order; n_arm of them.
+        gripper_joint_names: Finger joints, in model order (may be empty).
+        joint_names: arm + gripper names: the layout of an unnamed SceneState.q.
+        ee_frame: Name of the end-effector (tool centre point) frame.
+        ee_frame_id: Its Pinocchio frame index.
+        arm_q_index: Model q indices of the arm joints, shape (n_arm,).
+        gripper_q_index: Model q indices of the gripper joints.
+        gripper_signs: +1/-1 per gripper joint: finger i = sign_i * finger 0.
+        gripper_range: (closed, open) position of the first finger [m].
+        control_rate_hz: Rate at which the robot takes joint commands [Hz].
+        limit_sources: Sources the limit envelope intersects.
+    """
+
+    def __init__(
+        self,
+        urdf_xml: str,
+        ee_frame: str,
+        arm_joints: Optional[Sequence[str]] = None,
+        gripper_joints: Sequence[str] = (),
+        name: Optional[str] = None,
+        extra_limit_sources: Sequence[LimitSource] = (),
+        control_rate_hz: float = 200.0,
+        gripper_closed: Optional[float] = None,
+    ):
+        """Build from a URDF string.
+
+        Args:
+            urdf_xml: URDF document text.
+            ee_frame: End-effector frame (a link or fixed-joint frame name).
+            arm_joints: Joints IK moves; default: every movable joint not in
+                ``gripper_joints``.
+            gripper_joints: Finger joints (first one is the gripper coordinate).
+            name: Short name; default the URDF robot name.
+            extra_limit_sources: Vendor/firmware limit tables beyond the URDF.
+            control_rate_hz: Joint command rate of the robot [Hz].
+            gripper_closed: Finger-0 position meaning closed [m]; default the
+                end of its range nearer zero.
+
+        Raises:
+            RobotModelError: the URDF does not parse, a named joint or frame is
+                missing, or a joint has more than one coordinate.
+        """
+        try:
+            model = pin.buildModelFromXML(urdf_xml)
+        except Exception as exc:  # Pinocchio raises plain ValueError/RuntimeError
+            raise RobotModelError(f"cannot parse the URDF: {exc}") from exc
+        self.model = model
+        self.name = name or model.name
+        movable = [model.names[i] for i in range(1, model.njoints)]
+        for i in range(1, model.njoints):
+            if model.joints[i].nq != 1 or model.joints[i].nv != 1:
+                raise RobotModelError(
+                    f"joint {model.names[i]!r} has nq={model.joints[i].nq}, nv={model.joints[i].nv}; "
+                    "only revolute and prismatic joints are supported (make continuous joints revolute with limits)")
+        gripper = tuple(gripper_joints)
+        arm = tuple(arm_joints) if arm_joints is not None else tuple(j for j in movable if j not in gripper)
+        for group, names in (("arm_joints", arm), ("gripper_joints", gripper)):
+            missing = [j for j in names if j not in movable]
+            if missing:
+                raise RobotModelError(f"{group}: {missing} not in the URDF; movable joints are {movable}")
+        if set(arm) & set(gripper):
+            raise RobotModelError(f"joints {sorted(set(arm) & set(gripper))} are both arm and gripper joints")
+        if not arm:
+            raise RobotModelError("arm_joints: the robot has no arm joint")
+        order = {j: k for k, j in enumerate(movable)}
+        self.arm_joint_names = tuple(sorted(arm, key=order.__getitem__))
+        self.gripper_joint_names = tuple(sorted(gripper, key=order.__getitem__)) if gripper else ()
+        if self.gripper_joint_names and self.gripper_joint_names[0] != gripper[0]:
+            # Keep the caller's choice of the leading finger.
+            self.gripper_joint_names = gripper
+        self.joint_names = self.arm_joint_names + self.gripper_joint_names
+        if not model.existFrame(ee_frame):
+            frames = [f.name for f in model.frames]
+            raise RobotModelError(f"ee_frame {ee_frame!r} not in the URDF; frames are {frames}")
+        self.ee_frame = ee_frame
+        self.ee_frame_id = model.getFrameId(ee_frame)
+        qidx = {model.names[i]: model.idx_qs[i] for i in range(1, model.njoints)}
+        self.arm_q_index = np.array([qidx[j] for j in self.arm_joint_names], dtype=np.intp)
+        self.gripper_q_index = np.array([qidx[j] for j in self.gripper_joint_names], dtype=np.intp)
+        self.layout_q_index = np.concatenate([self.arm_q_index, self.gripper_q_index])
+        self.n_arm = len(self.arm_joint_names)
+        self.control_rate_hz = float(control_rate_hz)
+        self._extra_sources = tuple(extra_limit_sources)
+        if self.gripper_joint_names:
+            lo = model.lowerPositionLimit[self.gripper_q_index]
+            hi = model.upperPositionLimit[self.gripper_q_index]
+            # The open end of a finger is the end of its range farther from zero.
+            open_ends = np.where(np.abs(hi) >= np.abs(lo), hi, lo)
+            self.gripper_signs = np.sign(open_ends) * np.sign(open_ends[0])
+            f0_open = float(open_ends[0])
+            f0_closed = float(gripper_closed) if gripper_closed is not None else float(lo[0] if f0_open == hi[0] else hi[0])
+            self.gripper_range = (f0_closed, f0_open)
+        else:
+            self.gripper_signs = np.zeros(0)
+            self.gripper_range = None
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def from_urdf(cls, urdf: str | Path, ee_frame: str, **kwargs) -> "RobotModel":
+        """Build from a URDF file path or a URDF string (``robot_description``).
+
+        Args:
+            urdf: Path to a ``.urdf`` file, or the URDF text itself.
+            ee_frame: End-effector frame name.
+            **kwargs: As :class:`RobotModel`.
+        """
+        text = str(urdf)
+        if not text.lstrip().startswith("<"):
+            path = Path(text)
+            if not path.is_file():
+                raise RobotModelError(f"URDF file {path} does not exist (pass a path or the URDF text)")
+            text = path.read_text()
+        return cls(text, ee_frame=ee_frame, **kwargs)
+
+    @classmethod
+    def piper(cls, dh_is_offset: int = 1) -> "RobotModel":
+        """The Agilex Piper from our own parameter table (see descriptions/piper.py).
+
+        Args:
+            dh_is_offset: Joint-zero convention of the firmware, as piper_sdk's
+                ``dh_is_offset``: 1 (current firmware, default) or 0.
+        """
+        from .descriptions import piper as d
+
+        firmware = LimitSource(
+            "Piper firmware (0x474 max speed 3.0 rad/s, 0x475 max acceleration 5.0 rad/s^2)",
+            velocity={j: 3.0 for j in d.JOINT_NAMES_ARM},
+            acceleration={j: 5.0 for j in d.JOINT_NAMES_ARM},
+        )
+        table = LimitSource(
+            "actionground Piper table (descriptions/piper.py LIMITS)",
+            position={j: (v[0], v[1]) for j, v in d.LIMITS.items()},
+            velocity={j: v[2] for j, v in d.LIMITS.items()},
+        )
+        return cls(d.piper_urdf(dh_is_offset=dh_is_offset), ee_frame=d.EE_FRAME,
+                   arm_joints=d.JOINT_NAMES_ARM, gripper_joints=d.JOINT_NAMES_GRIPPER,
+                   name="piper", extra_limit_sources=(table, firmware), control_rate_hz=200.0)
+
+    @classmethod
+    def panda(cls) -> "RobotModel":
+        """The Franka Panda from example-robot-data, with Franka's FCI limits."""
+        from .descriptions import panda as d
+
+        fci = LimitSource(
+            "Franka FCI limits (docs 'Limits for Panda')",
+            position={j: (v[0], v[1]) for j, v in d.FCI_LIMITS.items()},
+            velocity={j: v[2] for j, v in d.FCI_LIMITS.items()},
+            acceleration={j: v[3] for j, v in d.FCI_LIMITS.items()},
+            jerk={j: v[4] for j, v in d.FCI_LIMITS.items()},
+        )
+        return cls(d.panda_urdf(), ee_frame=d.EE_FRAME, arm_joints=d.JOINT_NAMES_ARM,
+                   gripper_joints=d.JOINT_NAMES_GRIPPER, name="panda",
+                   extra_limit_sources=(fci,), control_rate_hz=d.CONTROL_RATE_HZ)
+
+    @classmethod
+    def builtin(cls, name: str, **kwargs) -> "RobotModel":
+        """A built-in robot by name: one of :data:`BUILTIN_ROBOTS`."""
+        if name == "piper":
+            return cls.piper(**kwargs)
+        if name == "panda":
+            return cls.panda(**kwargs)
+        raise RobotModelError(f"robot {name!r} is not built in; choose one of {list(BUILTIN_ROBOTS)} "
+                              "or give a URDF (robot_description)")
+
+    # ------------------------------------------------------------------ limits
+    def urdf_limit_source(self) -> LimitSource:
+        """The URDF's own limits as a source (zero velocities are kept: the
+        envelope ignores them with a note)."""
+        m = self.model
+        pos, vel = {}, {}
+        for j in self.arm_joint_names:
+            k = m.idx_qs[m.getJointId(j)]
+            pos[j] = (float(m.lowerPositionLimit[k]), float(m.upperPositionLimit[k]))
+            vel[j] = float(m.velocityLimit[m.idx_vs[m.getJointId(j)]])
+        return LimitSource(f"URDF of {self.name}", position=pos, velocity=vel)
+
+    @property
+    def limit_sources(self) -> tuple[LimitSource, ...]:
+        return (self.urdf_limit_source(),) + self._extra_sources
+
+    def envelope(self, position_margin: float = 0.05, velocity_fraction: float = 0.9,
+                 acceleration_fraction: float = 0.9, jerk_fraction: float = 0.9,
+                 default_acceleration: Optional[float] = None) -> LimitEnvelope:
+        """The arm's limit envelope (see :class:`LimitEnvelope.intersect`)."""
+        return LimitEnvelope.intersect(
+            self.arm_joint_names, self.limit_sources, position_margin=position_margin,
+            velocity_fraction=velocity_fraction, acceleration_fraction=acceleration_fraction,
+            jerk_fraction=jerk_fraction, default_acceleration=default_acceleration)
+
+    # ------------------------------------------------------------------ layout
+    def neutral_q(self) -> np.ndarray:
+        """A full model configuration inside the limits (range midpoints) [rad]."""
+        m = self.model
+        return 0.5 * (m.lowerPositionLimit + m.upperPositionLimit)
+
+    def gripper_opening_to_q(self, finger0: float, q_full: np.ndarray) -> None:
+        """Write finger positions mirroring finger 0 into a full model q (in place)."""
+        if self.gripper_q_index.size:
+            q_full[self.gripper_q_index] = self.gripper_signs * finger0

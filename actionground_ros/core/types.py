@@ -1,0 +1,176 @@
+"""Plain data types at the core's boundary (no ROS messages inside).
+
+Conventions: positions in metres, angles in radians, joint efforts in N m,
+time in seconds; every vector is a float64 numpy array; positions and
+orientations are in the robot base frame.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+
+class Phase(enum.IntEnum):
+    """Manipulation phase of the Branch A finite-state machine."""
+
+    APPROACH = 0
+    GRASP = 1
+    TRANSPORT = 2
+    PLACE = 3
+
+
+class StepStatus(enum.IntEnum):
+    """Outcome of one policy step. Non-OK statuses come with a safe fallback."""
+
+    OK = 0
+    #: The action had a non-finite or absurd component; nothing derived from it is used.
+    REJECTED_ACTION = 1
+    #: The joint state had a non-finite value; the arm holds its last target.
+    REJECTED_STATE = 2
+    #: The scene (object, target, table) had a non-finite value; corrections are skipped.
+    REJECTED_SCENE = 3
+    #: The IK asked a joint to move more than ``execution.max_joint_step``: hold.
+    HOLD_JOINT_JUMP = 4
+
+
+STATUS_MESSAGES = {
+    StepStatus.OK: "ok",
+    StepStatus.REJECTED_ACTION: "action rejected (non-finite or beyond action.max_abs_action); holding",
+    StepStatus.REJECTED_STATE: "joint state rejected (non-finite); holding the last target",
+    StepStatus.REJECTED_SCENE: "scene rejected (non-finite object/target/table); action passed through uncorrected",
+    StepStatus.HOLD_JOINT_JUMP: "IK step exceeds execution.max_joint_step (singularity or branch change); holding",
+}
+
+
+class Change(enum.IntFlag):
+    """What the corrector changed in a step, and why (a bit mask).
+
+    Kept as plain ints on the hot path; decode with ``Change(mask)`` or
+    :func:`describe_changes`.
+    """
+
+    NONE = 0
+    GRIPPER_VETO = 1 << 0  #: approach: premature-grasp veto on g
+    GRASP_GUIDANCE = 1 << 1  #: grasp: position pulled toward the grasp waypoint p*
+    LIFT_BIAS = 1 << 2  #: transport: +dz lift bias
+    TRANSPORT_EMA = 1 << 3  #: transport: EMA on position
+    PLACE_DECEL = 1 << 4  #: place: deceleration ramp scaled the position
+    INERTIA_BLEND = 1 << 5  #: Branch B weights blended a_A with a_raw
+    GATED_OFF = 1 << 6  #: gated variant: residual below eps, Branch B skipped
+    GRIPPER_OVERRIDE = 1 << 7  #: |g_raw| above threshold, raw gripper passed
+    TEMPORAL_EMA = 1 << 8  #: temporal mode EMA on position
+    POSITION_LIMIT = 1 << 9  #: joint target clamped into the position envelope
+    NO_EFFORT = 1 << 10  #: no measured effort: EL residual not computed
+    VELOCITY_ESTIMATED = 1 << 11  #: joint velocity was not given; estimated by finite difference
+
+
+def describe_changes(mask: int) -> list[str]:
+    """Names of the set bits of a :class:`Change` mask, in bit order."""
+    return [c.name.lower() for c in Change if c and (mask & c)]
+
+
+@dataclass(slots=True)
+class SceneState:
+    """Everything the corrector reads at one policy step.
+
+    Attributes:
+        q: Joint positions [rad or m], shape (n,). In model order
+            (``RobotModel.joint_names``: arm joints then gripper joints, the
+            gripper ones optional) unless ``joint_names`` is given.
+        qd: Joint velocities [rad/s], same layout as ``q``, or None (then
+            estimated from the previous step and flagged).
+        effort: Measured joint efforts [N m], same layout, or None (then the
+            Euler-Lagrange residual is not computed and flagged).
+        object_position: Object ("bowl") position [m], shape (3,), base frame.
+        target_position: Placement target ("plate") position [m], shape (3,).
+        table_height: Table top height [m] in the base frame.
+        time: Time stamp of the state [s] (any monotonic clock).
+        joint_names: Names of the entries of q/qd/effort, mapped by name to
+            the model (unknown names ignored, missing arm joints an error).
+    """
+
+    q: np.ndarray
+    object_position: np.ndarray
+    target_position: np.ndarray
+    table_height: float = 0.0
+    qd: Optional[np.ndarray] = None
+    effort: Optional[np.ndarray] = None
+    time: float = 0.0
+    joint_names: Optional[Sequence[str]] = None
+
+
+@dataclass(slots=True)
+class Diagnostics:
+    """Per-step diagnostics ("what changed and why").
+
+    Attributes:
+        phase: Branch A phase detected from the scene.
+        changes: :class:`Change` bit mask.
+        raw_action: Policy action as received, shape (7,).
+        branch_a: Branch A proposal a_A, shape (7,) (equals raw outside the
+            actionground modes).
+        physics_action: a_phys, shape (7,).
+        weights: Branch B weights w, shape (7,), or None outside actionground_el.
+        residual: Euler-Lagrange residual r_EL [N m], shape (n_arm,), or None.
+        residual_norm: ||r_EL|| [N m], or None.
+        work_energy_residual: first-order work-energy residual over the step
+            [J], or None.
+        d_object_xy: Horizontal end-effector-to-object distance [m].
+        d_target_xy: Horizontal end-effector-to-target distance [m].
+        ee_position: End-effector position [m], shape (3,).
+        compute_time_us: Wall time of the step [us].
+    """
+
+    phase: Phase
+    changes: int
+    raw_action: np.ndarray
+    branch_a: np.ndarray
+    physics_action: np.ndarray
+    weights: Optional[np.ndarray]
+    residual: Optional[np.ndarray]
+    residual_norm: Optional[float]
+    work_energy_residual: Optional[float]
+    d_object_xy: float
+    d_target_xy: float
+    ee_position: np.ndarray
+    compute_time_us: float = 0.0
+
+    def explain(self) -> list[str]:
+        """Human-readable list of what changed."""
+        return describe_changes(self.changes)
+
+
+@dataclass(slots=True)
+class StepResult:
+    """Result of one policy step.
+
+    Attributes:
+        action: Refined action, shape (7,), same units and layout as the input.
+            On a rejected action: zero motion and the last accepted gripper.
+        joint_target: Arm joint position target [rad], shape (n_arm,), inside
+            the position envelope; the measured (or last) position on hold.
+            None only when no valid joint state was ever seen.
+        gripper_target: Gripper finger position target [m] (first gripper
+            joint), mapped from the refined g; None for a robot without gripper.
+        status: :class:`StepStatus`.
+        diagnostics: :class:`Diagnostics` (None when the step was rejected
+            before any computation).
+    """
+
+    action: np.ndarray
+    joint_target: Optional[np.ndarray]
+    gripper_target: Optional[float]
+    status: StepStatus
+    diagnostics: Optional[Diagnostics]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == StepStatus.OK
+
+    @property
+    def message(self) -> str:
+        return STATUS_MESSAGES[self.status]

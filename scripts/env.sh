@@ -1,0 +1,38 @@
+# Sourced by scripts/demo and scripts/test: creates (or reuses) the project's
+# virtual environment in .venv and exports the environment every process that
+# may start ROS 2 needs. Self-contained: a fresh clone needs only Python and pip.
+#
+#   AG_PYTHON   interpreter to build the venv with (default: Python 3.12, ROS 2
+#               Jazzy's own, through pyenv when present; else python3)
+#   AG_VENV     venv folder (default: <repo>/.venv)
+
+AG_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+AG_VENV="${AG_VENV:-$AG_ROOT/.venv}"
+
+_ag_pick_python() {
+    if [ -n "${AG_PYTHON:-}" ]; then echo "$AG_PYTHON"; return; fi
+    if PYENV_VERSION=3.12.1 python3.12 -c 'import sys' >/dev/null 2>&1; then
+        echo "env PYENV_VERSION=3.12.1 python3.12"; return
+    fi
+    if command -v python3.12 >/dev/null 2>&1 && python3.12 -c 'import sys' >/dev/null 2>&1; then
+        echo "python3.12"; return
+    fi
+    echo "python3"
+}
+
+# Reinstall when the dependency declaration changes.
+_ag_stamp="$(cat "$AG_ROOT/setup.py" "$AG_ROOT/package.xml" | sha256sum | cut -c1-16)"
+if [ ! -x "$AG_VENV/bin/python" ] || [ "$(cat "$AG_VENV/.ag_stamp" 2>/dev/null)" != "$_ag_stamp" ]; then
+    py="$(_ag_pick_python)"
+    echo "[actionground] creating $AG_VENV with $($py --version 2>&1)" >&2
+    $py -m venv "$AG_VENV"
+    "$AG_VENV/bin/python" -m pip install --quiet --upgrade pip >&2
+    "$AG_VENV/bin/python" -m pip install --quiet -e "$AG_ROOT[all,test]" >&2
+    echo "$_ag_stamp" > "$AG_VENV/.ag_stamp"
+fi
+export PATH="$AG_VENV/bin:$PATH"
+AG_PY="$AG_VENV/bin/python"
+
+# DDS stays on this machine unless the user opens it up (README, "Networking").
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"

@@ -1,0 +1,44 @@
+"""ament_python package actionground_ros (also pip-installable for development)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "actionground_ros"
+
+# Core library: numpy + Pinocchio (+ python-can for the Piper bridge).
+install_requires = ["numpy>=1.24", "pin>=3.0", "python-can>=4.3"]
+extras_require = {
+    # ROS 2 Jazzy from PyPI wheels; on a ROS install these come from apt instead.
+    "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+    "sim": ["mujoco>=3.2"],
+    "panda": ["example-robot-data"],
+    "test": ["pytest>=7", "hypothesis>=6", "piper-sdk>=0.6", "mujoco>=3.2", "example-robot-data"],
+}
+extras_require["all"] = sorted({d for k in ("ros", "sim", "panda") for d in extras_require[k]})
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml", "README.md"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+    ],
+    python_requires=">=3.10",
+    install_requires=install_requires,
+    extras_require=extras_require,
+    zip_safe=True,
+    maintainer="ActionGround team",
+    maintainer_email="team@actionground.dev",
+    description="Runtime refinement of frozen robot policies (ActionGround) for ROS 2",
+    license="MIT",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "core_demo = actionground_ros.demo:main",
+        ],
+    },
+)
