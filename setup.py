@@ -7,7 +7,7 @@ from setuptools import find_packages, setup
 package_name = "actionground_ros"
 
 # Core library: numpy + Pinocchio (+ python-can for the Piper bridge).
-install_requires = ["numpy>=1.24", "pin>=3.0", "python-can>=4.3"]
+install_requires = ["numpy>=1.24", "pin>=3.0", "python-can>=4.3", "pyyaml>=5.4"]
 extras_require = {
     # ROS 2 Jazzy from PyPI wheels; on a ROS install these come from apt instead.
     "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],

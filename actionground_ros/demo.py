@@ -30,6 +30,8 @@ import pinocchio as pin
 from .core import (MODES, ActionGroundCorrector, CorrectorConfig, DynamicsOracle, EpisodeMetrics,
                    JointCommandStreamer, RobotModel, SceneState, describe_changes)
 from .core.ik import solve_ik
+from .core.params import build_from_params, load_params
+from .paths import config_path
 
 #: Start pose, object and target (base frame, table top at z = 0) per robot.
 LAYOUTS = {
@@ -162,10 +164,11 @@ def start_pose(robot: RobotModel, layout: dict) -> np.ndarray:
     return q[robot.arm_q_index]
 
 
-def run_episode(robot: RobotModel, mode: str, noise: float, seed: int, max_steps: int,
-                every: int, out=sys.stdout) -> EpisodeResult:
+def run_episode(robot: RobotModel, base: CorrectorConfig, mode: str, noise: float, seed: int,
+                max_steps: int, every: int, out=None) -> EpisodeResult:
+    out = out or sys.stdout
     layout = LAYOUTS[robot.name]
-    config = CorrectorConfig.from_dict({"mode": mode, "correction.grasp_waypoint_offset": (0.0, 0.0, GRASP_HEIGHT)})
+    config = base.replace(mode=mode)
     corrector = ActionGroundCorrector(robot, config)
     period = 1.0 / robot.control_rate_hz
     policy_dt = config.action.policy_period
@@ -205,6 +208,7 @@ def run_episode(robot: RobotModel, mode: str, noise: float, seed: int, max_steps
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robot", default="piper", choices=sorted(LAYOUTS))
+    ap.add_argument("--config", help="params file (default: config/<robot>.yaml of this package)")
     ap.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of " + ",".join(MODES))
     ap.add_argument("--noise", type=float, default=0.2, help="Gaussian XY action noise, fraction of the action scale")
     ap.add_argument("--seed", type=int, default=7)
@@ -215,10 +219,13 @@ def main(argv=None) -> int:
     bad = [m for m in modes if m not in MODES]
     if bad:
         ap.error(f"--modes: unknown {bad}; choose from {list(MODES)}")
-    robot = RobotModel.builtin(args.robot)
-    print(f"ActionGround core demo: {robot.name}, {len(modes)} mode(s), stand-in scripted expert "
-          f"(not a VLA) with XY noise {args.noise}, seed {args.seed}")
-    results = [run_episode(robot, m, args.noise, args.seed, args.max_steps, args.every) for m in modes]
+    path = args.config or config_path(f"{args.robot}.yaml")
+    robot, base, _ = build_from_params(load_params(path))
+    if robot.name not in LAYOUTS:
+        ap.error(f"the demo has layouts for {sorted(LAYOUTS)}, not {robot.name!r}")
+    print(f"ActionGround core demo: {robot.name} ({path}), {len(modes)} mode(s), stand-in scripted "
+          f"expert (not a VLA) with XY noise {args.noise}, seed {args.seed}")
+    results = [run_episode(robot, base, m, args.noise, args.seed, args.max_steps, args.every) for m in modes]
     print(f"\n{'mode':<16}{'success':>8}{'stability':>10}{'precision':>10}{'efficiency':>11}"
           f"{'steps':>6}{'d_xy [mm]':>10}{'p50 [us]':>10}{'p99 [us]':>10}")
     for r in results:

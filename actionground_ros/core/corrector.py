@@ -51,6 +51,15 @@ _GRIPPER_OVERRIDE = int(Change.GRIPPER_OVERRIDE)
 _POSITION_LIMIT = int(Change.POSITION_LIMIT)
 
 
+_MAX_Q, _MAX_QD, _MAX_EFFORT, _MAX_SCENE = 4.0 * math.pi, 100.0, 1e4, 100.0
+
+
+def _plausible(v: np.ndarray, bound: float) -> bool:
+    """Every entry finite and within +-bound (NaN and inf fail)."""
+    values = v.tolist()
+    return math.isfinite(sum(values)) and max(values) <= bound and min(values) >= -bound
+
+
 def _point(field: str, value) -> list:
     """A 3-D point [m] as three Python floats, or InputError naming the field."""
     try:
@@ -113,7 +122,8 @@ class ActionGroundCorrector:
         ex = config.execution
         if self.envelope is None or getattr(self, "_own_envelope", True):
             self.envelope = robot.envelope(ex.position_margin, ex.velocity_fraction,
-                                           ex.acceleration_fraction, ex.jerk_fraction)
+                                           ex.acceleration_fraction, ex.jerk_fraction,
+                                           ex.default_acceleration or None)
             self._own_envelope = True
         self.config = config
         self.detector = PhaseDetector(config.phase)
@@ -224,21 +234,21 @@ class ActionGroundCorrector:
         table = float(scene.table_height)
 
         # -- non-finite values: hold, never propagate -------------------------
-        vals = q_arm.tolist()
-        if q_grip is not None:
-            vals += q_grip.tolist()
-        if qd_arm is not None:
-            vals += qd_arm.tolist()
-        if tau is not None:
-            vals += tau.tolist()
-        if not all(map(math.isfinite, vals)):
+        # Beyond these magnitudes a reading is corrupt, not a state: |q| 4 pi
+        # [rad], |qd| 100 [rad/s], |effort| 1e4 [N m], scene coordinates 100 m.
+        # NaN and inf fail every test.
+        if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
+            return self._hold(StepStatus.REJECTED_STATE, None)
+        if (qd_arm is not None and not _plausible(qd_arm, _MAX_QD)) or (tau is not None and not _plausible(tau, _MAX_EFFORT)):
             return self._hold(StepStatus.REJECTED_STATE, None)
         q_meas = q_arm.copy()
         a_list = a_raw.tolist()
         lim = cfg.action.max_abs_action
-        if not (max(a_list) <= lim and min(a_list) >= -lim):  # NaN fails both
+        # A NaN or inf makes the sum non-finite; max/min alone would skip a NaN.
+        if not math.isfinite(sum(a_list)) or max(a_list) > lim or min(a_list) < -lim:
             return self._hold(StepStatus.REJECTED_ACTION, q_meas)
-        if not math.isfinite(ox + oy + oz + tx + ty + table):
+        if not (math.isfinite(ox + oy + oz + tx + ty + table)
+                and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= _MAX_SCENE):
             return self._hold(StepStatus.REJECTED_SCENE, q_meas)
 
         changes = 0

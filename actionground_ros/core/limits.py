@@ -125,7 +125,8 @@ class LimitEnvelope:
                 problems.append(f"{j}: no source gives a valid velocity limit")
             if not math.isfinite(acc[i]):
                 if default_acceleration is None:
-                    problems.append(f"{j}: no source gives an acceleration limit")
+                    problems.append(f"{j}: no source gives an acceleration limit "
+                                    "(set execution.default_acceleration [rad/s^2])")
                 else:
                     acc[i] = default_acceleration
                     notes.append(f"{j}: no acceleration limit in any source; using default {default_acceleration}")

@@ -1,35 +1,71 @@
 """Joint command streaming at the robot rate, inside the limit envelope.
 
 A policy gives a joint target every policy period (e.g. 50 ms); the robot
-takes a command every control period (5 ms on the Piper, 1 ms on the Panda).
-:class:`JointCommandStreamer` moves the command toward the latest target,
-spreading the motion over the remaining policy period (interpolation) and
-never exceeding the envelope's position, velocity and acceleration limits
+takes a command every control period ``dt`` (5 ms on the Piper, 1 ms on the
+Panda). :class:`JointCommandStreamer` moves the command toward the latest
+target, spreading the motion over the remaining policy period (interpolation)
+and never exceeding the envelope's position, velocity and acceleration limits
 (and jerk where the envelope has one), all measured as the robot measures
-them: backward differences of consecutive commands at the control period.
+them: backward differences of consecutive commands at ``dt``, starting from
+rest at the reset position.
 
-Per joint and cycle, with ``e`` the remaining distance:
+Algorithm (per joint, vectorised over joints, O(1) per cycle):
 
-* desired speed ``min(|e| / T_remaining, v_max, sqrt(2 a_brake |e|))`` toward
-  the target; ``a_brake = a_max / 2`` leaves headroom so braking is always
-  feasible;
-* the acceleration that reaches it, clipped to ``a_max``; with a jerk limit
-  the acceleration follows the demand with time constant ``a_max / j_max``
-  and its change is clipped to ``j_max dt``;
-* the position is finally clipped into the envelope (a guard that the braking
-  rule keeps from engaging); a command never moves farther outside the
-  envelope than the measured start, when the arm starts inside the margin.
+1. **Acceleration-limited planner, exact in discrete time.** The planner's
+   state is a position ``p`` and the velocity ``v`` of its last step. Its
+   velocity can change by at most ``d = a_max dt`` per cycle. Braking at the
+   full rate from ``v`` covers ``S(v) = dt * sum_{i>=1} max(v - i d, 0)``; the
+   largest velocity that still stops within a distance ``x`` (this cycle's
+   step included) is ``V(x)``, the inverse of ``v dt + S(v)``, in closed form
+   (``n = ceil((sqrt(1 + 8x/(dt d)) - 1)/2)``, ``V = x/(n dt) + d (n-1)/2``).
+   The next velocity is the desired one,
+   ``sign(e) * min(|e| / T_remaining, V(|e|), v_max)`` toward the target
+   (``e`` the remaining distance, ``T_remaining >= dt`` the rest of the
+   horizon), clipped into ``[v - d, v + d]``, ``[-v_max, v_max]`` and
+   ``[-V(p - lower), V(upper - p)]``. Invariant: the planner can always stop
+   inside the position bounds (``v - d`` is always admissible), so the clip
+   intervals never conflict and the position bound is never hit at speed.
+   With a fixed target reached from a feasible state the approach is
+   monotone and lands exactly (``V(x) = x/dt`` for the last step).
+2. **Jerk: a moving average of the planner's last ``N`` positions** (only
+   when the envelope has a jerk limit; ``N = 1`` otherwise). Backward
+   differences commute with averaging, so the command's velocity and
+   acceleration are averages of the planner's (inside the same bounds) and
+   its jerk is ``(a_k - a_{k-N}) / (N dt)``, bounded by ``2 a / (N dt)``.
+   ``N = ceil(2 a_max / (j_max dt))`` (4 on the Panda, 4 ms, i.e. ~1.5 ms of
+   delay), and the planner's acceleration is capped at ``j_max N dt / 2``.
+   Averages of positions inside the envelope stay inside it.
+3. All limits used internally are shrunk by ``1e-8`` (relative) so that float
+   round-off of the emitted positions cannot push a measured derivative past
+   its limit.
 
-The first command after :meth:`reset` is the measured position.
+What failed before (a_brake = a_max/2, first-order acceleration filter, final
+position clip): on the Panda the measured jerk reached ~1.4 j_max, and the
+position clip, when it engaged, produced up to ~2.2 a_max; halts took twice
+as long as needed.
+
+**Start in the margin zone.** :meth:`reset` returns the measured position
+unchanged even when it lies outside the envelope (inside the margin between
+envelope and hard limits). The target becomes that position clipped into the
+envelope, so the following commands move back inside at limited velocity,
+acceleration and jerk; on such a joint the planner may not move outward
+(its outward velocity bound is 0), so each command is no farther outside
+than the previous one. Targets are always clipped into the envelope.
+
+:meth:`halt` brakes the planner at the full rate to rest (command at rest
+``N - 1`` cycles later) and holds there until the next :meth:`set_target`.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 import numpy as np
 
 from .limits import LimitEnvelope
+
+_SHRINK = 1.0 - 1e-8  # headroom for float round-off in measured derivatives
 
 
 class JointCommandStreamer:
@@ -41,80 +77,153 @@ class JointCommandStreamer:
     """
 
     def __init__(self, envelope: LimitEnvelope, period: float):
-        if not period > 0.0:
-            raise ValueError(f"period must be > 0 s, got {period}")
+        if not (math.isfinite(period) and period > 0.0):
+            raise ValueError(f"period must be a finite number > 0 s, got {period}")
         self.envelope = envelope
-        self.period = float(period)
-        self._lo, self._hi = envelope.lower, envelope.upper
-        self._vmax = envelope.velocity
-        self._amax = envelope.acceleration
-        self._abrake = 0.5 * envelope.acceleration
-        self._jmax = envelope.jerk
-        self._tau = (np.maximum(envelope.acceleration / envelope.jerk, period)
-                     if envelope.jerk is not None else None)
+        self.period = dt = float(period)
+        self._n = len(envelope.joint_names)
+        self._lo = np.asarray(envelope.lower, dtype=float)
+        self._hi = np.asarray(envelope.upper, dtype=float)
+        self._vmax = np.asarray(envelope.velocity, dtype=float) * _SHRINK
+        amax = np.asarray(envelope.acceleration, dtype=float)
+        if envelope.jerk is None:
+            self._window = 1
+        else:
+            jmax = np.asarray(envelope.jerk, dtype=float)
+            # ceil with a tolerance so that an exact ratio (Panda: 4.0) is not rounded up
+            self._window = max(1, int(math.ceil(float(np.max(2.0 * amax / (jmax * dt))) - 1e-9)))
+            amax = np.minimum(amax, 0.5 * jmax * self._window * dt)
+        self._dv = amax * _SHRINK * dt  # max velocity change per cycle
         self.command: Optional[np.ndarray] = None
-        self.velocity = np.zeros(len(envelope.joint_names))
-        self.acceleration = np.zeros(len(envelope.joint_names))
+        self.velocity = np.zeros(self._n)
+        self.acceleration = np.zeros(self._n)
         self.target: Optional[np.ndarray] = None
         self._remaining = 0.0
+        self._halting = False
+        self._p = np.zeros(self._n)  # planner position
+        self._v = np.zeros(self._n)  # planner velocity
+        self._buf = np.zeros((self._window, self._n))  # planner positions, ring buffer
+        self._slot = 0
 
     @property
     def started(self) -> bool:
         return self.command is not None
 
+    # ------------------------------------------------------------------ helpers
+    def _vector(self, x, name: str) -> np.ndarray:
+        try:
+            q = np.array(x, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} must be {self._n} finite numbers [rad]: {exc}") from None
+        if q.shape != (self._n,):
+            raise ValueError(f"{name} must have {self._n} entries (joints {self.envelope.joint_names}), "
+                             f"got {q.size}")
+        if not np.all(np.isfinite(q)):
+            bad = [self.envelope.joint_names[i] for i in np.flatnonzero(~np.isfinite(q))]
+            raise ValueError(f"{name} is not finite for joint(s) {bad}: {q.tolist()}")
+        return q
+
+    def _clip(self, q: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(q, self._lo), self._hi)
+
+    def _stop_speed(self, x: np.ndarray) -> np.ndarray:
+        """Largest speed from which braking at the full rate stops within
+        distance ``x >= 0``, this cycle's step included: inverse of
+        ``v dt + S(v)`` (see the module docstring)."""
+        dt, dv = self.period, self._dv
+        u = x / (dt * dv)
+        n = np.maximum(np.ceil(0.5 * (np.sqrt(1.0 + 8.0 * u) - 1.0)), 1.0)
+        return x / (n * dt) + 0.5 * dv * (n - 1.0)
+
+    def _braking_distance(self, v: np.ndarray) -> np.ndarray:
+        """Distance S(|v|) the planner covers while braking at the full rate
+        from v (the current step excluded)."""
+        s = np.abs(v)
+        m = np.floor(s / self._dv)  # further steps with positive speed
+        return self.period * (m * s - self._dv * m * (m + 1.0) / 2.0)
+
+    # ------------------------------------------------------------------ API
     def reset(self, q_measured: np.ndarray) -> np.ndarray:
         """Start from the measured position at rest; returns it as the first
-        command. A measured position inside the margin of the envelope is
+        command. A measured position outside the envelope (in its margin) is
         kept as the first command; the following ones move back inside at
         limited rate and never farther out."""
-        q = np.minimum(np.maximum(np.asarray(q_measured, dtype=float), self._lo), self._hi)
-        self.command = np.asarray(q_measured, dtype=float).copy()
-        self.velocity = np.zeros_like(q)
-        self.acceleration = np.zeros_like(q)
-        self.target = q
+        q = self._vector(q_measured, "q_measured")
+        self.command = q.copy()
+        self.velocity = np.zeros(self._n)
+        self.acceleration = np.zeros(self._n)
+        self.target = self._clip(q)
         self._remaining = 0.0
+        self._halting = False
+        self._p = q.copy()
+        self._v = np.zeros(self._n)
+        self._buf = np.tile(q, (self._window, 1))
+        self._slot = 0
         return self.command.copy()
 
     def set_target(self, q_target: np.ndarray, horizon: float) -> None:
         """New joint target [rad], to be reached over ``horizon`` [s] (the
-        policy period) if the limits allow. Clipped into the envelope."""
-        self.target = np.minimum(np.maximum(np.asarray(q_target, dtype=float), self._lo), self._hi)
-        self._remaining = max(0.0, float(horizon))
+        policy period) if the limits allow. Clipped into the envelope; ends a
+        halt.
+
+        Raises:
+            ValueError: ``q_target`` has the wrong size or a non-finite entry,
+                or ``horizon`` is not finite. The previous target is kept.
+        """
+        q = self._vector(q_target, "q_target")
+        try:
+            h = float(horizon)
+        except (TypeError, ValueError):
+            raise ValueError(f"horizon must be a finite number [s], got {horizon!r}") from None
+        if not math.isfinite(h):
+            raise ValueError(f"horizon must be a finite number [s], got {horizon!r}")
+        self.target = self._clip(q)
+        self._remaining = max(0.0, h)
+        self._halting = False
 
     def halt(self) -> None:
-        """Decelerate to rest as fast as the limits allow, then hold there."""
+        """Decelerate to rest as fast as the limits allow, then hold there
+        (until the next :meth:`set_target`). ``target`` becomes the position
+        at rest. No-op before :meth:`reset`."""
         if self.command is None:
             return
-        stop = self.command + self.velocity * np.abs(self.velocity) / (2.0 * self._abrake)
-        self.target = np.minimum(np.maximum(stop, self._lo), self._hi)
+        self._halting = True
         self._remaining = 0.0
+        self.target = self._p + np.sign(self._v) * self._braking_distance(self._v)
 
     def step(self) -> np.ndarray:
         """Advance one control period; returns the next command [rad] (copy)."""
         if self.command is None:
             raise RuntimeError("JointCommandStreamer.step() before reset(q_measured)")
-        dt = self.period
-        cmd, vel, acc = self.command, self.velocity, self.acceleration
-        err = self.target - cmd
-        dist = np.abs(err)
-        horizon = max(self._remaining, dt)
-        self._remaining = max(0.0, self._remaining - dt)
-        speed = np.minimum(np.minimum(dist / horizon, self._vmax), np.sqrt(2.0 * self._abrake * dist))
-        v_des = np.copysign(speed, err)
-        if self._jmax is None:
-            a = (v_des - vel) / dt
-            a = np.minimum(np.maximum(a, -self._amax), self._amax)
+        dt, p, v = self.period, self._p, self._v
+        if self._halting:
+            v_des = np.zeros(self._n)
         else:
-            a = (v_des - vel) / self._tau
-            a = np.minimum(np.maximum(a, -self._amax), self._amax)
-            step = self._jmax * dt
-            a = np.minimum(np.maximum(a, acc - step), acc + step)
-        v = np.minimum(np.maximum(vel + a * dt, -self._vmax), self._vmax)
-        # Never farther out than now: inside the envelope, or moving back into it
-        # when the arm was measured in the margin at reset.
-        new = np.minimum(np.maximum(cmd + v * dt, np.minimum(self._lo, cmd)), np.maximum(self._hi, cmd))
-        v_new = (new - cmd) / dt
-        self.acceleration = (v_new - vel) / dt
-        self.velocity = v_new
+            err = self.target - p
+            dist = np.abs(err)
+            horizon = max(self._remaining, dt)
+            self._remaining = max(0.0, self._remaining - dt)
+            speed = np.minimum(np.minimum(dist / horizon, self._stop_speed(dist)), self._vmax)
+            v_des = np.copysign(speed, err)
+        # admissible next velocities: rate, speed and stopping-inside-bounds limits;
+        # outside the envelope (margin start) the outward bound is 0
+        upper = np.minimum(np.minimum(v + self._dv, self._vmax),
+                           self._stop_speed(np.maximum(self._hi - p, 0.0)))
+        lower = np.maximum(np.maximum(v - self._dv, -self._vmax),
+                           -self._stop_speed(np.maximum(p - self._lo, 0.0)))
+        v_new = np.minimum(np.maximum(v_des, lower), upper)
+        p_new = p + v_new * dt
+        # round-off guard only (the bounds above keep p_new inside)
+        p_new = np.minimum(np.maximum(p_new, np.minimum(self._lo, p)), np.maximum(self._hi, p))
+        self._p, self._v = p_new, v_new
+        if self._window == 1:
+            new = p_new.copy()
+        else:
+            self._buf[self._slot] = p_new
+            self._slot = (self._slot + 1) % self._window
+            new = self._buf.sum(axis=0) / self._window
+        cmd_velocity = (new - self.command) / dt
+        self.acceleration = (cmd_velocity - self.velocity) / dt
+        self.velocity = cmd_velocity
         self.command = new
         return new.copy()

@@ -29,9 +29,9 @@ class StepStatus(enum.IntEnum):
     OK = 0
     #: The action had a non-finite or absurd component; nothing derived from it is used.
     REJECTED_ACTION = 1
-    #: The joint state had a non-finite value; the arm holds its last target.
+    #: The joint state had a non-finite or implausible value; the arm holds its last target.
     REJECTED_STATE = 2
-    #: The scene (object, target, table) had a non-finite value; corrections are skipped.
+    #: The scene (object, target, table) had a non-finite or implausible value; the arm holds.
     REJECTED_SCENE = 3
     #: The IK asked a joint to move more than ``execution.max_joint_step``: hold.
     HOLD_JOINT_JUMP = 4
@@ -40,8 +40,8 @@ class StepStatus(enum.IntEnum):
 STATUS_MESSAGES = {
     StepStatus.OK: "ok",
     StepStatus.REJECTED_ACTION: "action rejected (non-finite or beyond action.max_abs_action); holding",
-    StepStatus.REJECTED_STATE: "joint state rejected (non-finite); holding the last target",
-    StepStatus.REJECTED_SCENE: "scene rejected (non-finite object/target/table); action passed through uncorrected",
+    StepStatus.REJECTED_STATE: "joint state rejected (non-finite or implausible); holding the last target",
+    StepStatus.REJECTED_SCENE: "scene rejected (non-finite or implausible object/target/table); holding the last target",
     StepStatus.HOLD_JOINT_JUMP: "IK step exceeds execution.max_joint_step (singularity or branch change); holding",
 }
 

@@ -1,0 +1,101 @@
+"""Read a ROS 2 parameters file (YAML) into a robot and a corrector config.
+
+The same files the node loads with ``--ros-args --params-file`` are usable
+without ROS (the demo, the fast harness, tests). Layout::
+
+    actionground_node:
+      ros__parameters:
+        robot: piper            # or panda, or robot_description: <URDF path or text>
+        mode: actionground_el
+        action: {position_scale: 0.05, ...}
+        ...
+
+Nested groups and dotted names are equivalent (ROS flattens both to dots).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .config import CorrectorConfig
+from .errors import ConfigError, ConfigIssue
+from .robot import BUILTIN_ROBOTS, RobotModel
+
+#: Keys that select and build the robot rather than configure the corrector.
+ROBOT_KEYS = ("robot", "dh_is_offset", "robot_description", "ee_frame", "arm_joints", "gripper_joints")
+_CORRECTOR_KEYS = tuple(CorrectorConfig().to_dict())
+
+
+def load_params(path: str | Path, node: str = "actionground_node") -> dict[str, Any]:
+    """The flat ``{dotted_name: value}`` parameters of ``node`` in a params file.
+
+    Matches the node name, ``/node`` and the ``/**`` wildcard like ROS does
+    (a node-specific entry wins over the wildcard).
+
+    Raises:
+        ConfigError: the file is missing, is not YAML, or has no section for the node.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError([ConfigIssue("params_file", str(p), "file does not exist")])
+    try:
+        doc = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError([ConfigIssue("params_file", str(p), f"is not valid YAML: {exc}")]) from exc
+    flat: dict[str, Any] = {}
+    found = False
+    for key in ("/**", node, "/" + node):
+        section = doc.get(key) if isinstance(doc, Mapping) else None
+        if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"), Mapping):
+            flat.update(_flatten(section["ros__parameters"]))
+            found = True
+    if not found:
+        raise ConfigError([ConfigIssue("params_file", str(p),
+                                       f"has no '{node}: ros__parameters:' section (or '/**')")])
+    return flat
+
+
+def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def split_params(params: Mapping[str, Any]) -> tuple[dict, dict, dict]:
+    """Split flat parameters into (robot keys, corrector keys, the rest)."""
+    robot = {k: v for k, v in params.items() if k in ROBOT_KEYS}
+    corr = {k: v for k, v in params.items() if k in _CORRECTOR_KEYS}
+    rest = {k: v for k, v in params.items() if k not in robot and k not in corr}
+    return robot, corr, rest
+
+
+def robot_from_params(params: Mapping[str, Any]) -> RobotModel:
+    """Build the robot named by ``robot`` (built-in) or ``robot_description`` (URDF)."""
+    desc = params.get("robot_description") or ""
+    if desc:
+        if not params.get("ee_frame"):
+            raise ConfigError([ConfigIssue("ee_frame", params.get("ee_frame"),
+                                           "required with robot_description: the end-effector frame name")])
+        return RobotModel.from_urdf(desc, ee_frame=params["ee_frame"],
+                                    arm_joints=params.get("arm_joints") or None,
+                                    gripper_joints=tuple(params.get("gripper_joints") or ()))
+    name = params.get("robot", "piper")
+    if name not in BUILTIN_ROBOTS:
+        raise ConfigError([ConfigIssue("robot", name, f"must be one of {list(BUILTIN_ROBOTS)} "
+                                                      "or set robot_description to a URDF")])
+    if name == "piper":
+        return RobotModel.piper(dh_is_offset=int(params.get("dh_is_offset", 1)))
+    return RobotModel.builtin(name)
+
+
+def build_from_params(params: Mapping[str, Any]) -> tuple[RobotModel, CorrectorConfig, dict]:
+    """(robot, corrector config, node-only parameters) from flat parameters."""
+    robot_p, corr_p, rest = split_params(params)
+    return robot_from_params(robot_p), CorrectorConfig.from_dict(corr_p), rest

@@ -1,0 +1,457 @@
+"""The corrector against the spec: modes, blend, weights, residual, IK, bad input."""
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from actionground_ros.core import (ActionGroundCorrector, Change, ConfigError, CorrectorConfig,
+                                   DynamicsOracle, InputError, Phase, RobotModel, SceneState,
+                                   StepStatus, softmax)
+from actionground_ros.core.descriptions.piper import piper_urdf
+from actionground_ros.core.phase import PhaseCorrection
+
+ROBOTS = {}
+
+
+def robot(name):
+    if name not in ROBOTS:
+        ROBOTS[name] = RobotModel.builtin(name)
+    return ROBOTS[name]
+
+
+def corrector(name="piper", **cfg):
+    return ActionGroundCorrector(robot(name), CorrectorConfig.from_dict(cfg))
+
+
+def random_scene(r, rng, effort=True, near=None, env=None):
+    """A valid scene: q inside the envelope, object and target near the arm."""
+    env = env or r.envelope()
+    q = rng.uniform(env.lower, env.upper)
+    obj = rng.uniform([0.15, -0.25, 0.0], [0.45, 0.25, 0.08])
+    if near is not None:
+        obj = near + rng.uniform(-0.04, 0.04, 3) * (1, 1, 0)
+    return SceneState(q=q, qd=rng.uniform(-0.5, 0.5, r.n_arm),
+                      effort=rng.uniform(-3, 3, r.n_arm) if effort else None,
+                      object_position=obj, target_position=rng.uniform([0.15, -0.25, 0.0], [0.45, 0.25, 0.0]),
+                      table_height=0.0, time=0.0)
+
+
+def random_action(rng, g=None):
+    a = np.concatenate([rng.uniform(-1, 1, 6), [rng.choice([-1.0, 1.0]) if g is None else g]])
+    return a
+
+
+def dls_target(c, scene, a):
+    """Independent recomputation of the IK target of a refined action."""
+    r = c.robot
+    q = r.neutral_q()
+    q[r.arm_q_index] = scene.q
+    jac = DynamicsOracle(r).jacobian(q)[:, r.arm_q_index]
+    act = c.config.action
+    dx = a[:6] * np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
+    lam = c.config.execution.ik_damping
+    dq = jac.T @ np.linalg.solve(jac @ jac.T + lam ** 2 * np.eye(6), dx)
+    return np.clip(scene.q + dq, c.envelope.lower, c.envelope.upper), dq
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_modes_differ_only_where_the_spec_says(name):
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        scene = random_scene(robot(name), rng)
+        a_raw = random_action(rng)
+        results = {}
+        for mode in ("baseline", "temporal", "actionground", "actionground_el"):
+            c = corrector(name, mode=mode)
+            results[mode] = (c, c.step(a_raw, scene))
+        c, base = results["baseline"]
+        np.testing.assert_array_equal(base.action, a_raw)
+        assert base.diagnostics.weights is None and base.diagnostics.residual is None
+
+        _, temp = results["temporal"]  # first step after reset: EMA starts at the input
+        np.testing.assert_array_equal(temp.action, a_raw)
+
+        c_ag, ag = results["actionground"]
+        d = ag.diagnostics
+        ref_a, _ = PhaseCorrection(c_ag.config.correction, c_ag.config.action).apply(
+            d.phase, a_raw, d.ee_position, np.asarray(scene.object_position), d.d_object_xy, d.d_target_xy)
+        np.testing.assert_allclose(d.branch_a, ref_a, atol=1e-15)
+        np.testing.assert_allclose(ag.action, 0.95 * a_raw + 0.05 * ref_a, atol=1e-12)
+
+        c_el, el = results["actionground_el"]
+        q = robot(name).neutral_q()
+        q[robot(name).arm_q_index] = scene.q
+        w = softmax(1.0 / np.diag(DynamicsOracle(robot(name)).mass_matrix(q))[:7])
+        np.testing.assert_allclose(el.diagnostics.weights, w, atol=1e-12)
+        a_phys = w * ref_a + (1 - w) * a_raw
+        np.testing.assert_allclose(el.diagnostics.physics_action, a_phys, atol=1e-12)
+        np.testing.assert_allclose(el.action, 0.95 * a_raw + 0.05 * a_phys, atol=1e-12)
+        assert el.diagnostics.phase == ag.diagnostics.phase == base.diagnostics.phase
+
+        # Every mode executes its own refined action through the same IK.
+        for mode, (cm, res) in results.items():
+            if res.status == StepStatus.OK:
+                target, _ = dls_target(cm, scene, res.action)
+                np.testing.assert_allclose(res.joint_target, target, atol=1e-9, err_msg=mode)
+
+
+def test_temporal_ema_on_position_only_and_reset():
+    c = corrector(mode="temporal")
+    rng = np.random.default_rng(2)
+    scene = random_scene(c.robot, rng)
+    a1, a2 = random_action(rng), random_action(rng)
+    c.step(a1, scene)
+    out = c.step(a2, scene).action
+    np.testing.assert_allclose(out[:3], 0.85 * a1[:3] + 0.15 * a2[:3])
+    np.testing.assert_array_equal(out[3:], a2[3:])
+    c.reset()
+    np.testing.assert_array_equal(c.step(a2, scene).action, a2)
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), mode=st.sampled_from(["actionground", "actionground_el"]),
+       cap=st.floats(0.0, 1.0), g=st.floats(-3.0, 3.0), weighting=st.sampled_from(["inertia", "lambda", "constant"]))
+def test_blend_cap_invariant(seed, mode, cap, g, weighting):
+    rng = np.random.default_rng(seed)
+    c = corrector("piper", mode=mode, **{"blend.cap": cap, "blend.weighting": weighting})
+    scene = random_scene(c.robot, rng, near=np.array([0.3, 0.0, 0.0]) if seed % 2 else None)
+    a_raw = random_action(rng, g=g)
+    res = c.step(a_raw, scene)
+    d = res.diagnostics
+    delta = np.abs(res.action - a_raw)
+    bound = cap * np.abs(d.physics_action - a_raw) + 1e-12
+    if abs(g) > 1.5:
+        assert res.action[6] == g  # gripper override
+        delta[6] = 0.0
+    assert np.all(delta <= bound)
+    assert np.all(np.isfinite(res.action)) and np.all(np.isfinite(res.joint_target))
+
+
+@pytest.mark.parametrize("weighting", ["inertia", "lambda", "constant"])
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_weights_on_the_simplex(name, weighting):
+    rng = np.random.default_rng(3)
+    c = corrector(name, **{"blend.weighting": weighting})
+    for _ in range(50):
+        w = c.step(random_action(rng), random_scene(c.robot, rng)).diagnostics.weights
+        assert w.shape == (7,) and np.all(w >= 0) and math.isclose(w.sum(), 1.0, rel_tol=1e-12)
+        if weighting == "constant":
+            np.testing.assert_allclose(w, 1 / 7)
+        if weighting == "lambda":
+            assert w[6] == pytest.approx(1 / 7)
+
+
+def test_lambda_weights_use_the_operational_space_inertia():
+    c = corrector("panda", **{"blend.weighting": "lambda"})
+    rng = np.random.default_rng(4)
+    scene = random_scene(c.robot, rng)
+    w = c.step(random_action(rng), scene).diagnostics.weights
+    q = c.robot.neutral_q()
+    q[c.robot.arm_q_index] = scene.q
+    lam = DynamicsOracle(c.robot).operational_space_inertia(q)
+    np.testing.assert_allclose(w[:6], (6 / 7) * softmax(1.0 / np.diag(lam)), rtol=1e-6)
+
+
+def test_gripper_override_passes_a_deliberate_raw_gripper():
+    # Branch A alone: on the Piper the inertia weights put ~0 on the gripper channel.
+    c = corrector(mode="actionground")
+    rng = np.random.default_rng(5)
+    far = random_scene(c.robot, rng)
+    far.object_position = np.array([-0.4, 0.4, 0.0])  # approach: the veto acts on g
+    res = c.step(random_action(rng, g=2.0), far)
+    assert res.diagnostics.phase == Phase.APPROACH
+    assert res.action[6] == 2.0 and res.diagnostics.changes & Change.GRIPPER_OVERRIDE
+    res = c.step(random_action(rng, g=1.0), far)  # within the override threshold: capped veto
+    assert res.action[6] == pytest.approx(0.95 * 1.0 + 0.05 * -1.0)
+    assert not res.diagnostics.changes & Change.GRIPPER_OVERRIDE
+
+
+def test_residual_is_the_euler_lagrange_residual_of_the_implied_acceleration():
+    c = corrector("panda")
+    rng = np.random.default_rng(6)
+    scene = random_scene(c.robot, rng)
+    a_raw = random_action(rng)
+    d = c.step(a_raw, scene).diagnostics
+    r = c.robot
+    q = r.neutral_q()
+    q[r.arm_q_index] = scene.q
+    v = np.zeros(r.model.nv)
+    v[r.arm_q_index] = scene.qd
+    _, dq_vla = dls_target(c, scene, a_raw)
+    dt = c.config.action.policy_period
+    qdd = np.zeros(r.model.nv)
+    qdd[r.arm_q_index] = 2 * (dq_vla - scene.qd * dt) / dt ** 2
+    oracle = DynamicsOracle(r)
+    m = oracle.mass_matrix(q)
+    expected = (m @ qdd + oracle.nonlinear_effects(q, v))[r.arm_q_index] - scene.effort
+    np.testing.assert_allclose(d.residual, expected, rtol=1e-9, atol=1e-9)
+    assert d.residual_norm == pytest.approx(np.linalg.norm(expected))
+    idx = r.arm_q_index
+    we = dq_vla @ (m[np.ix_(idx, idx)] @ qdd[idx] + oracle.gravity(q)[idx] - scene.effort)
+    assert d.work_energy_residual == pytest.approx(we, rel=1e-9)
+
+
+def test_no_effort_no_residual_and_flagged():
+    c = corrector()
+    rng = np.random.default_rng(7)
+    d = c.step(random_action(rng), random_scene(c.robot, rng, effort=False)).diagnostics
+    assert d.residual is None and d.residual_norm is None and d.changes & Change.NO_EFFORT
+    assert d.weights is not None  # the blend itself does not need the effort
+
+
+def test_gated_variant():
+    rng = np.random.default_rng(8)
+    scene = random_scene(robot("piper"), rng, near=np.array([0.3, 0.0, 0.0]))
+    a_raw = random_action(rng)
+    ag = corrector(mode="actionground").step(a_raw, scene)
+    off = corrector(**{"blend.gated": True, "blend.residual_eps": 1e9}).step(a_raw, scene)
+    assert off.diagnostics.changes & Change.GATED_OFF
+    np.testing.assert_allclose(off.action, ag.action, atol=1e-15)
+    on = corrector(**{"blend.gated": True, "blend.residual_eps": 1e-9}).step(a_raw, scene)
+    always = corrector().step(a_raw, scene)
+    np.testing.assert_array_equal(on.action, always.action)
+
+
+def test_joint_names_are_mapped_by_name():
+    c = corrector()
+    r = c.robot
+    rng = np.random.default_rng(9)
+    scene = random_scene(r, rng)
+    a = random_action(rng)
+    ref = corrector().step(a, scene)
+    names = list(reversed(r.arm_joint_names)) + ["camera_pan"]
+    perm = [r.arm_joint_names.index(n) for n in names[:-1]]
+    named = SceneState(q=np.append(scene.q[perm], 9.0), qd=np.append(scene.qd[perm], 9.0),
+                       effort=np.append(scene.effort[perm], 9.0), object_position=scene.object_position,
+                       target_position=scene.target_position, joint_names=names)
+    res = c.step(a, named)
+    np.testing.assert_array_equal(res.joint_target, ref.joint_target)
+    np.testing.assert_array_equal(res.action, ref.action)
+    with pytest.raises(InputError) as err:
+        corrector().step(a, SceneState(q=np.zeros(5), object_position=scene.object_position,
+                                       target_position=scene.target_position, joint_names=names[:5]))
+    assert err.value.field == "scene.joint_names" and "joint6" in str(err.value) or "joint1" in str(err.value)
+    with pytest.raises(InputError) as err:
+        corrector().step(a, SceneState(q=np.zeros(6), object_position=scene.object_position,
+                                       target_position=scene.target_position, joint_names=names))
+    assert err.value.field == "scene.q"
+
+
+def test_gripper_joints_from_the_state_reach_the_dynamics():
+    c = corrector()
+    rng = np.random.default_rng(10)
+    scene = random_scene(c.robot, rng)
+    a = random_action(rng)
+    closed = c.step(a, scene).diagnostics.residual
+    wide = SceneState(q=np.append(scene.q, [0.035, -0.035]), qd=scene.qd, effort=scene.effort,
+                      object_position=scene.object_position, target_position=scene.target_position)
+    opened = corrector().step(a, wide).diagnostics.residual
+    assert not np.allclose(closed, opened)  # finger positions change G(q) through the hand
+
+
+@pytest.mark.parametrize("field, value", [
+    ("action", [0.1] * 6), ("scene.q", np.zeros((2, 6))), ("scene.object_position", [0.1, 0.2]),
+    ("scene.target_position", "abc"), ("scene.qd", np.zeros(4)), ("scene.effort", np.zeros(9)),
+])
+def test_wrong_shape_raises_a_typed_error_naming_the_field(field, value):
+    c = corrector()
+    rng = np.random.default_rng(11)
+    scene = random_scene(c.robot, rng)
+    a = random_action(rng)
+    if field == "action":
+        a = value
+    else:
+        setattr(scene, field.split(".")[1], value)
+    with pytest.raises(InputError) as err:
+        c.step(a, scene)
+    assert err.value.field == field
+
+
+def test_non_finite_inputs_hold_and_never_emit_nan():
+    c = corrector()
+    rng = np.random.default_rng(12)
+    scene = random_scene(c.robot, rng)
+    good = c.step(np.array([0.1, 0, 0, 0, 0, 0, 1.0]), scene)
+    assert good.ok
+    cases = []
+    a = random_action(rng)
+    a[2] = np.nan
+    cases.append((a, scene, StepStatus.REJECTED_ACTION))
+    a = random_action(rng)
+    a[0] = 1e6  # absurd: beyond action.max_abs_action
+    cases.append((a, scene, StepStatus.REJECTED_ACTION))
+    for field in ("q", "qd", "effort"):
+        s = random_scene(c.robot, rng)
+        getattr(s, field)[3] = np.inf if field == "effort" else np.nan
+        cases.append((random_action(rng), s, StepStatus.REJECTED_STATE))
+    s = random_scene(c.robot, rng)
+    s.object_position = np.array([0.3, np.nan, 0.0])
+    cases.append((random_action(rng), s, StepStatus.REJECTED_SCENE))
+    s = random_scene(c.robot, rng)
+    s.table_height = np.nan
+    cases.append((random_action(rng), s, StepStatus.REJECTED_SCENE))
+    for a, s, status in cases:
+        res = c.step(a, s)
+        assert res.status == status, res.message
+        assert np.all(np.isfinite(res.action)) and np.all(res.action[:6] == 0.0)
+        assert res.action[6] == good.action[6]  # keep the last accepted gripper command
+        np.testing.assert_array_equal(res.joint_target, good.joint_target)  # hold the last target
+        assert res.message and res.diagnostics is None
+
+
+def test_hold_before_any_valid_target():
+    c = corrector()
+    rng = np.random.default_rng(13)
+    s = random_scene(c.robot, rng)
+    a = random_action(rng)
+    a[0] = np.nan
+    res = c.step(a, s)
+    np.testing.assert_array_equal(res.joint_target, s.q)  # the measured position (inside the envelope)
+    s.q[0] = np.nan
+    assert c.step(random_action(rng), s).joint_target is None  # nothing valid to hold
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_ik_target_never_leaves_the_envelope(name):
+    """Property over 10^4 random states and actions, including absurd ones."""
+    c = corrector(name)
+    env = c.envelope
+    rng = np.random.default_rng(14)
+    hard_lo = env.lower - c.config.execution.position_margin
+    hard_hi = env.upper + c.config.execution.position_margin
+    statuses = set()
+    for i in range(10_000):
+        scene = random_scene(c.robot, rng)
+        if i % 3 == 0:  # measured anywhere within the hard limits, including the margin
+            scene.q = rng.uniform(hard_lo, hard_hi)
+        a = random_action(rng) * rng.choice([1.0, 5.0, 10.0])
+        res = c.step(a, scene)
+        statuses.add(res.status)
+        t = res.joint_target
+        assert t is not None and np.all(np.isfinite(t))
+        assert np.all(t >= env.lower) and np.all(t <= env.upper), (i, t)
+    assert StepStatus.OK in statuses
+
+
+def test_continuity_guard_holds_on_a_joint_jump():
+    c = corrector("piper")
+    rng = np.random.default_rng(15)
+    scene = random_scene(c.robot, rng)
+    first = c.step(np.zeros(7), scene)
+    assert first.ok
+    res = c.step(np.array([0, 0, 0, 6.0, 6.0, 6.0, 1.0]), scene)  # 3 rad of wrist rotation in one step
+    assert res.status == StepStatus.HOLD_JOINT_JUMP
+    np.testing.assert_array_equal(res.joint_target, first.joint_target)
+
+
+def test_more_ik_iterations_reach_the_commanded_pose_better():
+    rng = np.random.default_rng(16)
+    r = robot("panda")
+    oracle = DynamicsOracle(r)
+    errs = {1: [], 5: []}
+    for _ in range(20):
+        scene = random_scene(r, rng)
+        a = np.array([0.8, -0.6, 0.5, 0.3, -0.2, 0.4, -1.0])
+        for it in errs:
+            c = corrector("panda", mode="baseline", **{"execution.ik_iterations": it,
+                                                       "execution.max_joint_step": 3.0})
+            res = c.step(a, scene)
+            q0, q1 = r.neutral_q(), r.neutral_q()
+            q0[r.arm_q_index], q1[r.arm_q_index] = scene.q, res.joint_target
+            goal = oracle.fk(q0).translation + a[:3] * 0.05
+            errs[it].append(np.linalg.norm(oracle.fk(q1).translation - goal))
+    assert np.median(errs[5]) < 0.2 * np.median(errs[1])
+
+
+def test_reset_clears_episode_state():
+    c = corrector(**{"phase.phase_memory": True})
+    rng = np.random.default_rng(17)
+    scene = random_scene(c.robot, rng)
+    assert c.step(np.zeros(7), scene).ok
+    assert c.detector.phase is not None and c._last_target is not None
+    c.reset()
+    assert c.detector.phase is None and c._last_target is None and c.correction._ema is None
+
+
+def test_velocity_is_estimated_when_missing():
+    c = corrector()
+    rng = np.random.default_rng(18)
+    s = random_scene(c.robot, rng)
+    s.qd, s.time = None, 1.0
+    d1 = c.step(random_action(rng), s).diagnostics
+    assert d1.changes & Change.VELOCITY_ESTIMATED
+    s2 = SceneState(q=s.q + 0.01, object_position=s.object_position, target_position=s.target_position,
+                    effort=s.effort, time=1.1)
+    assert c.step(random_action(rng), s2).diagnostics.changes & Change.VELOCITY_ESTIMATED
+
+
+def test_gripper_target_maps_the_convention_to_finger_position():
+    c = corrector(mode="baseline")
+    rng = np.random.default_rng(19)
+    s = random_scene(c.robot, rng)
+    assert c.step(random_action(rng, g=-1.0), s).gripper_target == pytest.approx(0.035)  # open
+    assert c.step(random_action(rng, g=1.0), s).gripper_target == pytest.approx(0.0)  # closed
+    assert c.step(random_action(rng, g=0.0), s).gripper_target == pytest.approx(0.0175)
+    assert c.step(random_action(rng, g=3.0), s).gripper_target == pytest.approx(0.0)  # clipped
+
+
+def test_inertia_weights_need_seven_coordinates():
+    arm_only = RobotModel(piper_urdf(with_gripper=False), ee_frame="tcp", name="piper_arm")
+    with pytest.raises(ConfigError, match="blend.weighting"):
+        ActionGroundCorrector(arm_only, CorrectorConfig())
+    # A user URDF has no acceleration limits: the envelope refuses it until one is given.
+    with pytest.raises(Exception, match="execution.default_acceleration"):
+        ActionGroundCorrector(arm_only, CorrectorConfig.from_dict({"blend.weighting": "constant"}))
+    c = ActionGroundCorrector(arm_only, CorrectorConfig.from_dict(
+        {"blend.weighting": "constant", "execution.default_acceleration": 2.0}))
+    assert np.all(c.envelope.acceleration == 2.0 * 0.9)
+    rng = np.random.default_rng(20)
+    assert c.step(np.zeros(7), random_scene(arm_only, rng, env=c.envelope)).ok
+
+
+def test_live_reconfigure_switches_mode():
+    c = corrector(mode="baseline")
+    rng = np.random.default_rng(21)
+    s = random_scene(c.robot, rng)
+    a = random_action(rng)
+    assert c.step(a, s).diagnostics.weights is None
+    c.configure(c.config.replace(mode="actionground_el"))
+    assert c.step(a, s).diagnostics.weights is not None
+
+
+def test_rotation_is_a_base_frame_rotation_vector():
+    c = corrector("panda", mode="baseline", **{"execution.ik_iterations": 20})
+    rng = np.random.default_rng(22)
+    s = random_scene(c.robot, rng)
+    a = np.array([0, 0, 0, 0.0, 0.0, 0.2, -1.0])  # 0.1 rad about base z
+    res = c.step(a, s)
+    r = c.robot
+    oracle = DynamicsOracle(r)
+    q0, q1 = r.neutral_q(), r.neutral_q()
+    q0[r.arm_q_index], q1[r.arm_q_index] = s.q, res.joint_target
+    rel = oracle.fk(q1).rotation @ oracle.fk(q0).rotation.T
+    np.testing.assert_allclose(pin.log3(rel), [0, 0, 0.1], atol=2e-3)
+
+
+_any_float = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-2.0, 2.0))
+
+
+@settings(max_examples=400, deadline=None)
+@given(action=st.lists(_any_float, min_size=7, max_size=7), q=st.lists(_any_float, min_size=6, max_size=6),
+       obj=st.lists(_any_float, min_size=3, max_size=3), tau=st.lists(_any_float, min_size=6, max_size=6),
+       mode=st.sampled_from(["baseline", "temporal", "actionground", "actionground_el"]))
+def test_arbitrary_values_never_give_nan_or_an_untyped_exception(action, q, obj, tau, mode):
+    c = corrector(mode=mode)
+    res = c.step(np.array(action), SceneState(q=np.array(q), qd=np.zeros(6), effort=np.array(tau),
+                                              object_position=np.array(obj),
+                                              target_position=np.array([0.3, 0.0, 0.0])))
+    assert np.all(np.isfinite(res.action))
+    if res.joint_target is not None:
+        assert np.all(np.isfinite(res.joint_target)) and c.envelope.contains(res.joint_target)
+    if res.diagnostics is not None:
+        for name in ("branch_a", "physics_action", "ee_position"):
+            assert np.all(np.isfinite(getattr(res.diagnostics, name)))

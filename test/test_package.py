@@ -1,0 +1,64 @@
+"""Package layout that colcon and `ros2 run` rely on, and the params files."""
+
+import configparser
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from actionground_ros.core import ConfigError, CorrectorConfig
+from actionground_ros.core.params import build_from_params, load_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_package_xml_format3_and_dependencies():
+    root = ET.parse(ROOT / "package.xml").getroot()
+    assert root.get("format") == "3"
+    assert root.findtext("name") == "actionground_ros"
+    deps = {e.text for e in root.iter("exec_depend")}
+    for d in ("rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "trajectory_msgs", "diagnostic_msgs",
+              "std_srvs", "lifecycle_msgs", "python3-numpy", "pinocchio", "python3-can"):
+        assert d in deps, d
+    assert root.find("export/build_type").text == "ament_python"
+
+
+def test_setup_cfg_installs_executables_where_ros2_run_looks():
+    cfg = configparser.ConfigParser()
+    cfg.read(ROOT / "setup.cfg")
+    assert cfg["develop"]["script_dir"] == "$base/lib/actionground_ros"
+    assert cfg["install"]["install_scripts"] == "$base/lib/actionground_ros"
+    assert (ROOT / "resource" / "actionground_ros").is_file()
+
+
+def test_console_scripts_point_at_real_functions():
+    text = (ROOT / "setup.py").read_text()
+    entries = re.findall(r'"(\w+) = ([\w.]+):(\w+)"', text)
+    assert entries
+    import importlib
+    for _, module, func in entries:
+        assert callable(getattr(importlib.import_module(module), func))
+
+
+@pytest.mark.parametrize("name, robot", [("piper.yaml", "piper"), ("panda.yaml", "panda")])
+def test_params_files_load_into_a_robot_and_a_valid_config(name, robot):
+    params = load_params(ROOT / "config" / name)
+    r, cfg, rest = build_from_params(params)
+    assert r.name == robot and isinstance(cfg, CorrectorConfig)
+    assert cfg.correction.grasp_waypoint_offset == (0.0, 0.0, 0.02)
+
+
+def test_params_errors_name_the_parameter(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("actionground_node:\n  ros__parameters:\n    mode: turbo\n    blend:\n      cap: 2.0\n")
+    with pytest.raises(ConfigError) as err:
+        build_from_params(load_params(bad))
+    assert {i.parameter for i in err.value.issues} == {"mode", "blend.cap"}
+    with pytest.raises(ConfigError, match="no 'other_node"):
+        load_params(bad, node="other_node")
+    with pytest.raises(ConfigError, match="robot"):
+        build_from_params({"robot": "ur5"})
+    wildcard = tmp_path / "w.yaml"
+    wildcard.write_text("/**:\n  ros__parameters:\n    mode: baseline\n")
+    assert load_params(wildcard)["mode"] == "baseline"
