@@ -8,6 +8,12 @@ Both built-in robots, 100 seeded random configurations within the joint limits.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -324,3 +330,30 @@ def test_work_energy_residual_is_el_work_less_coriolis_work(robot, oracle, sampl
         # With the true inverse-dynamics effort only the Coriolis work remains.
         tau_id = oracle.inverse_dynamics(q, v, qdd)[idx]
         assert work_energy_residual(M, qdd[idx], G, dq, tau_id) == pytest.approx(-dq @ coriolis, rel=1e-9, abs=1e-10)
+
+
+# ----------------------------------------------------------------------------- unknown frame
+# Regression (found by these tests): for an unknown name Pinocchio's getFrameId
+# returns model.nframes; fk()/jacobian() then read out of bounds, returned an
+# identity pose / zero Jacobian and the process aborted (SIGABRT).
+@pytest.mark.parametrize("method", ["fk", "jacobian"])
+def test_unknown_frame_raises_instead_of_corrupting_memory(method):
+    # In a child process: a regression would kill the interpreter.
+    script = textwrap.dedent(f"""
+        from actionground_ros.core.robot import RobotModel
+        from actionground_ros.core.dynamics import DynamicsOracle
+        r = RobotModel.piper()
+        o = DynamicsOracle(r)
+        try:
+            o.{method}(r.neutral_q(), "no_such_frame")
+        except Exception as exc:
+            print("RAISED", type(exc).__name__, exc)
+        else:
+            print("RETURNED")
+    """)
+    repo = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")])))
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                         cwd=repo, env=env)
+    assert out.returncode == 0, (out.returncode, out.stderr[-300:])
+    assert "RAISED" in out.stdout and "no_such_frame" in out.stdout, out.stdout

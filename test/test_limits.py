@@ -138,8 +138,9 @@ def test_all_problems_reported_at_once():
         LimitEnvelope.intersect(("x", "y"), [LimitSource("empty")])
     msg = str(info.value)
     for j in ("x", "y"):
-        for what in ("position", "velocity", "acceleration"):
-            assert f"{j}: no source gives a" in msg and what in msg
+        assert f"{j}: no source gives a position limit" in msg
+        assert f"{j}: no source gives a valid velocity limit" in msg
+        assert f"{j}: no source gives an acceleration limit" in msg
 
 
 @pytest.mark.parametrize("margin, ok", [(0.049, True), (0.05, False), (0.2, False)])
@@ -178,6 +179,8 @@ def test_contains():
     assert not env.contains(np.array([0.0, 1.95]))
     assert env.contains(np.array([-0.95, 1.0]), tol=0.06)
     assert not env.contains(np.array([-0.95, 1.0]), tol=0.04)
+    assert env.contains(np.array([0.0, 1.95]), tol=0.06)  # tol widens the upper bound too
+    assert not env.contains(np.array([0.0, 1.95]), tol=0.04)
     assert not env.contains(np.array([0.0, np.nan]))
     assert isinstance(env.contains(np.array([0.0, 1.0])), bool)
 
@@ -204,6 +207,12 @@ def test_piper_envelope_from_tables():
     lower = [max(piper_desc.LIMITS[j][0], urdf[j][0]) + 0.05 for j in joints]
     upper = [min(piper_desc.LIMITS[j][1], urdf[j][1]) - 0.05 for j in joints]
     vel = [min(piper_desc.LIMITS[j][2], urdf[j][2], fw_vel) * 0.9 for j in joints]
+    # The firmware source itself carries the CAN 0x474/0x475 numbers.
+    firmware = [s for s in robot.limit_sources if s.acceleration]
+    assert len(firmware) == 1 and "firmware" in firmware[0].name.lower()
+    assert dict(firmware[0].velocity) == {j: fw_vel for j in joints}
+    assert dict(firmware[0].acceleration) == {j: fw_acc for j in joints}
+    assert not any(s.jerk for s in robot.limit_sources)
     env = robot.envelope()
     assert env.joint_names == joints
     np.testing.assert_allclose(env.lower, lower, rtol=0, atol=1e-12)

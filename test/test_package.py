@@ -62,3 +62,16 @@ def test_params_errors_name_the_parameter(tmp_path):
     wildcard = tmp_path / "w.yaml"
     wildcard.write_text("/**:\n  ros__parameters:\n    mode: baseline\n")
     assert load_params(wildcard)["mode"] == "baseline"
+
+
+def test_readme_parameter_table_is_generated_from_the_config():
+    from actionground_ros.core.config import parameter_markdown
+    text = (ROOT / "README.md").read_text()
+    block = text.split("<!-- parameters:start -->\n")[1].split("\n<!-- parameters:end -->")[0]
+    assert block == parameter_markdown(), "regenerate README's table from parameter_markdown()"
+
+
+def test_readme_gives_the_two_commands_and_ci_runs_the_test_one():
+    text = (ROOT / "README.md").read_text()
+    assert "scripts/demo" in text and "scripts/test" in text
+    assert "scripts/test" in (ROOT / ".ci" / "run").read_text()

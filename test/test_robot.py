@@ -175,6 +175,22 @@ def test_missing_file_path(tmp_path):
     _raises(["does_not_exist.urdf"], RobotModel.from_urdf, "does_not_exist.urdf", ee_frame="tcp")
 
 
+# Regression (found by these tests): a text longer than NAME_MAX that does not
+# start with '<' (unparsable text, or a URDF with a UTF-8 BOM) made Path.is_file()
+# raise OSError 'File name too long' instead of RobotModelError.
+def test_long_unparsable_text_raises_robot_model_error():
+    _raises(["URDF"], RobotModel.from_urdf, "robot_description: " + "x" * 300, ee_frame="tcp")
+
+
+def test_urdf_text_with_byte_order_mark():
+    text = "\ufeff" + piper_desc.piper_urdf()
+    try:
+        r = RobotModel.from_urdf(text, ee_frame="tcp", gripper_joints=piper_desc.JOINT_NAMES_GRIPPER)
+    except RobotModelError:
+        return  # refusing it with a clear message is acceptable too
+    assert r.arm_joint_names == piper_desc.JOINT_NAMES_ARM
+
+
 def test_unknown_builtin_name():
     _raises(["'ur5'", "'piper'", "'panda'"], RobotModel.builtin, "ur5")
 

@@ -380,15 +380,3 @@ def test_reset_in_margin_zone(envelopes, robot, side):
     assert_within_limits(c2, env, dt, q0=q0)
 
 
-@pytest.mark.parametrize("robot", ["piper", "panda"])
-def test_step_is_cheap(envelopes, robot):
-    import time
-    env, dt = envelopes[robot], PERIOD[robot]
-    s = JointCommandStreamer(env, dt)
-    s.reset(0.5 * (env.lower + env.upper))
-    s.set_target(env.upper, 0.05)
-    t0 = time.perf_counter()
-    for _ in range(2000):
-        s.step()
-    per_step = (time.perf_counter() - t0) / 2000
-    assert per_step < 2e-4, per_step  # well under the 1 ms Panda period

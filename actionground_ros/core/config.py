@@ -301,3 +301,20 @@ def parameter_table(cfg: CorrectorConfig | None = None) -> list[dict[str, Any]]:
     for name, value, meta in iter_parameters(cfg):
         rows.append(dict(name=name, default=value, **dict(meta)))
     return rows
+
+
+def parameter_markdown(cfg: CorrectorConfig | None = None) -> str:
+    """The parameter table as Markdown (README "Parameters" is this text; a test keeps it so)."""
+
+    def bounds(row: Mapping[str, Any]) -> str:
+        parts = [f"{sym} {row[key]:g}" for key, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"))
+                 if row.get(key) is not None]
+        if row.get("choices"):
+            parts.append(" / ".join(row["choices"]))
+        return ", ".join(parts)
+
+    lines = ["| parameter | default | unit | bounds | description |", "|---|---|---|---|---|"]
+    for row in parameter_table(cfg):
+        default = list(row["default"]) if isinstance(row["default"], tuple) else row["default"]
+        lines.append(f"| `{row['name']}` | `{default}` | {row['unit']} | {bounds(row)} | {row['description']} |")
+    return "\n".join(lines)

@@ -14,6 +14,7 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
+from .errors import RobotModelError
 from .robot import RobotModel
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -63,15 +64,24 @@ class DynamicsOracle:
         return float(pin.computeKineticEnergy(self.model, self.data, q, qd))
 
     # -- kinematics ----------------------------------------------------------
+    def _frame_id(self, frame: Optional[str]) -> int:
+        if frame is None:
+            return self._fid
+        # Pinocchio returns nframes for an unknown name and then reads out of bounds.
+        if not self.model.existFrame(frame):
+            raise RobotModelError(f"frame {frame!r} not in the model; frames are "
+                                  f"{[f.name for f in self.model.frames]}")
+        return self.model.getFrameId(frame)
+
     def fk(self, q: np.ndarray, frame: Optional[str] = None) -> pin.SE3:
         """Pose of a frame (default the end effector) in the base frame (copy)."""
-        fid = self._fid if frame is None else self.model.getFrameId(frame)
+        fid = self._frame_id(frame)
         pin.forwardKinematics(self.model, self.data, q)
         return pin.updateFramePlacement(self.model, self.data, fid).copy()
 
     def jacobian(self, q: np.ndarray, frame: Optional[str] = None) -> np.ndarray:
         """Frame Jacobian, shape (6, nv), LOCAL_WORLD_ALIGNED (copy)."""
-        fid = self._fid if frame is None else self.model.getFrameId(frame)
+        fid = self._frame_id(frame)
         return pin.computeFrameJacobian(self.model, self.data, q, fid, _LWA).copy()
 
     def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -134,12 +134,18 @@ class RobotModel:
             ee_frame: End-effector frame name.
             **kwargs: As :class:`RobotModel`.
         """
-        text = str(urdf)
-        if not text.lstrip().startswith("<"):
+        text = str(urdf).lstrip("\ufeff")
+        # Text if it looks like XML or has more than one line; else a path.
+        if not (text.lstrip().startswith("<") or "\n" in text or "<robot" in text):
             path = Path(text)
-            if not path.is_file():
-                raise RobotModelError(f"URDF file {path} does not exist (pass a path or the URDF text)")
-            text = path.read_text()
+            try:
+                found = path.is_file()
+            except OSError:  # e.g. a name too long to be a path
+                found = False
+            if not found:
+                raise RobotModelError(f"URDF file {text[:200]!r} does not exist "
+                                      "(pass a path or the URDF text)")
+            text = path.read_text().lstrip("\ufeff")
         return cls(text, ee_frame=ee_frame, **kwargs)
 
     @classmethod

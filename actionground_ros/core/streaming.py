@@ -39,11 +39,6 @@ Algorithm (per joint, vectorised over joints, O(1) per cycle):
    round-off of the emitted positions cannot push a measured derivative past
    its limit.
 
-What failed before (a_brake = a_max/2, first-order acceleration filter, final
-position clip): on the Panda the measured jerk reached ~1.4 j_max, and the
-position clip, when it engaged, produced up to ~2.2 a_max; halts took twice
-as long as needed.
-
 **Start in the margin zone.** :meth:`reset` returns the measured position
 unchanged even when it lies outside the envelope (inside the margin between
 envelope and hard limits). The target becomes that position clipped into the
