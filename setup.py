@@ -35,7 +35,6 @@ setup(
     maintainer_email="team@actionground.dev",
     description="Runtime refinement of frozen robot policies (ActionGround) for ROS 2",
     license="MIT",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "core_demo = actionground_ros.demo:main",

@@ -24,11 +24,16 @@ _ag_pick_python() {
 _ag_stamp="$(cat "$AG_ROOT/setup.py" "$AG_ROOT/package.xml" | sha256sum | cut -c1-16)"
 if [ ! -x "$AG_VENV/bin/python" ] || [ "$(cat "$AG_VENV/.ag_stamp" 2>/dev/null)" != "$_ag_stamp" ]; then
     py="$(_ag_pick_python)"
-    echo "[actionground] creating $AG_VENV with $($py --version 2>&1)" >&2
+    echo "[actionground] creating $AG_VENV with $($py --version 2>&1) (log: $AG_VENV.install.log)" >&2
     $py -m venv "$AG_VENV"
-    "$AG_VENV/bin/python" -m pip install --quiet --upgrade pip >&2
-    "$AG_VENV/bin/python" -m pip install --quiet -e "$AG_ROOT[all,test]" >&2
+    if ! { "$AG_VENV/bin/python" -m pip install --upgrade pip \
+           && "$AG_VENV/bin/python" -m pip install -e "$AG_ROOT[all,test]"; } > "$AG_VENV.install.log" 2>&1; then
+        tail -n 40 "$AG_VENV.install.log" >&2
+        echo "[actionground] installing the environment failed; full log: $AG_VENV.install.log" >&2
+        exit 1
+    fi
     echo "$_ag_stamp" > "$AG_VENV/.ag_stamp"
+    echo "[actionground] environment ready" >&2
 fi
 export PATH="$AG_VENV/bin:$PATH"
 AG_PY="$AG_VENV/bin/python"

@@ -187,7 +187,7 @@ class ExecutionConfig(_Validated):
     velocity_fraction: float = param(0.9, "fraction of the intersected velocity limit used", gt=0.0, le=1.0)
     acceleration_fraction: float = param(0.9, "fraction of the intersected acceleration limit used", gt=0.0, le=1.0)
     jerk_fraction: float = param(0.9, "fraction of the intersected jerk limit used (robots with a jerk limit)", gt=0.0, le=1.0)
-    default_acceleration: float = param(0.0, "acceleration limit for joints no limit source gives one for (a user URDF has none); 0 = none, such a robot is refused", "rad/s^2", ge=0.0, le=100.0)
+    default_acceleration: float = param(0.0, "acceleration limit for joints no limit source gives one for (a user URDF has none; scaled by acceleration_fraction like any source); 0 = none, such a robot is refused", "rad/s^2", ge=0.0, le=100.0)
 
 
 @dataclass(frozen=True)

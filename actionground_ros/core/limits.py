@@ -133,6 +133,10 @@ class LimitEnvelope:
         if problems:
             raise RobotModelError("limit envelope cannot be built:\n  - " + "\n  - ".join(problems))
         has_jerk = bool(np.all(np.isfinite(jerk)))
+        if not has_jerk and np.any(np.isfinite(jerk)):
+            partial = [j for j, v in zip(joint_names, jerk) if math.isfinite(v)]
+            notes.append(f"jerk limits given only for {partial}: no jerk limit is enforced "
+                         "(give one for every joint to enforce it)")
         return cls(
             joint_names=tuple(joint_names),
             lower=lower + position_margin,
