@@ -45,7 +45,7 @@ def random_action(rng, g=None):
     return a
 
 
-def dls_target(c, scene, a):
+def dls_target(c, scene, a, clamp=True):
     """Independent recomputation of the IK target of a refined action."""
     r = c.robot
     q = r.neutral_q()
@@ -53,6 +53,12 @@ def dls_target(c, scene, a):
     jac = DynamicsOracle(r).jacobian(q)[:, r.arm_q_index]
     act = c.config.action
     dx = a[:6] * np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
+    ex = c.config.execution
+    if clamp:  # the execution speed clamp, direction kept
+        for part, vmax in ((slice(0, 3), ex.max_linear_speed), (slice(3, 6), ex.max_angular_speed)):
+            n = np.linalg.norm(dx[part])
+            if n > vmax * act.policy_period:
+                dx[part] *= vmax * act.policy_period / n
     lam = c.config.execution.ik_damping
     dq = jac.T @ np.linalg.solve(jac @ jac.T + lam ** 2 * np.eye(6), dx)
     return np.clip(scene.q + dq, c.envelope.lower, c.envelope.upper), dq
@@ -181,7 +187,7 @@ def test_residual_is_the_euler_lagrange_residual_of_the_implied_acceleration():
     q[r.arm_q_index] = scene.q
     v = np.zeros(r.model.nv)
     v[r.arm_q_index] = scene.qd
-    _, dq_vla = dls_target(c, scene, a_raw)
+    _, dq_vla = dls_target(c, scene, a_raw, clamp=False)  # Branch B reads the raw action
     dt = c.config.action.policy_period
     qdd = np.zeros(r.model.nv)
     qdd[r.arm_q_index] = 2 * (dq_vla - scene.qd * dt) / dt ** 2
@@ -334,16 +340,19 @@ def test_ik_target_never_leaves_the_envelope(name):
         t = res.joint_target
         assert t is not None and np.all(np.isfinite(t))
         assert np.all(t >= env.lower) and np.all(t <= env.upper), (i, t)
+        if res.status == StepStatus.OK:  # the continuity guard: no joint moves more than max_joint_step
+            start = np.clip(scene.q, env.lower, env.upper)
+            assert np.abs(t - start).max() <= c.config.execution.max_joint_step + 1e-12
     assert StepStatus.OK in statuses
 
 
 def test_continuity_guard_holds_on_a_joint_jump():
-    c = corrector("piper")
+    c = corrector("piper", **{"execution.max_joint_step": 0.05})
     rng = np.random.default_rng(15)
     scene = random_scene(c.robot, rng)
     first = c.step(np.zeros(7), scene)
     assert first.ok
-    res = c.step(np.array([0, 0, 0, 6.0, 6.0, 6.0, 1.0]), scene)  # 3 rad of wrist rotation in one step
+    res = c.step(np.array([0, 0, 0, 0.0, 0.0, 2.0, 1.0]), scene)  # 0.125 rad of yaw: > 0.05 rad on a joint
     assert res.status == StepStatus.HOLD_JOINT_JUMP
     np.testing.assert_array_equal(res.joint_target, first.joint_target)
 
@@ -355,7 +364,7 @@ def test_more_ik_iterations_reach_the_commanded_pose_better():
     errs = {1: [], 5: []}
     for _ in range(20):
         scene = random_scene(r, rng)
-        a = np.array([0.8, -0.6, 0.5, 0.3, -0.2, 0.4, -1.0])
+        a = np.array([0.6, -0.4, 0.4, 0.3, -0.2, 0.4, -1.0])  # inside the execution speed clamp
         for it in errs:
             c = corrector("panda", mode="baseline", **{"execution.ik_iterations": it,
                                                        "execution.max_joint_step": 3.0})
@@ -455,3 +464,23 @@ def test_arbitrary_values_never_give_nan_or_an_untyped_exception(action, q, obj,
     if res.diagnostics is not None:
         for name in ("branch_a", "physics_action", "ee_position"):
             assert np.all(np.isfinite(getattr(res.diagnostics, name)))
+
+
+def test_over_large_steps_are_scaled_with_direction_kept():
+    """Fault case 5: a 0.5 m / 5 rad step is executed as at most v_max * dt, same direction."""
+    rng = np.random.default_rng(23)
+    c = corrector("panda", mode="baseline", **{"execution.ik_iterations": 10, "execution.max_joint_step": 3.0})
+    r = c.robot
+    oracle = DynamicsOracle(r)
+    s = random_scene(r, rng)
+    s.q = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.8])  # well-conditioned
+    a = np.array([8.0, -6.0, 0.0, 0.0, 0.0, 0.0, -1.0])  # 0.5 m
+    res = c.step(a, s)
+    assert res.diagnostics.changes & Change.SPEED_CLAMPED
+    q0, q1 = r.neutral_q(), r.neutral_q()
+    q0[r.arm_q_index], q1[r.arm_q_index] = s.q, res.joint_target
+    moved = oracle.fk(q1).translation - oracle.fk(q0).translation
+    limit = c.config.execution.max_linear_speed * c.config.action.policy_period
+    assert np.linalg.norm(moved) <= limit * 1.01
+    assert moved @ a[:3] / (np.linalg.norm(moved) * np.linalg.norm(a[:3])) > 0.99
+    np.testing.assert_array_equal(res.action, a)  # the refined action itself is not rewritten

@@ -182,6 +182,8 @@ class ExecutionConfig(_Validated):
 
     ik_damping: float = param(0.02, "damping lambda of the damped least-squares IK, (J J^T + lambda^2 I)", "m", gt=0.0, le=1.0)
     ik_iterations: int = param(1, "DLS iterations from the measured q per policy step (1 = one Jacobian step)", ge=1, le=20)
+    max_linear_speed: float = param(1.0, "execution clamp on the end-effector speed a step asks for (|dx| <= speed * policy_period, direction kept); Franka's Cartesian limit is 1.7", "m/s", gt=0.0, le=5.0)
+    max_angular_speed: float = param(2.5, "execution clamp on the end-effector rotation speed a step asks for (direction kept)", "rad/s", gt=0.0, le=20.0)
     max_joint_step: float = param(0.5, "continuity guard: a policy step asking any joint to move more than this is rejected and the arm holds", "rad", gt=0.0, le=math.pi)
     position_margin: float = param(0.05, "margin inside the intersected position limits", "rad", ge=0.0, le=0.5)
     velocity_fraction: float = param(0.9, "fraction of the intersected velocity limit used", gt=0.0, le=1.0)

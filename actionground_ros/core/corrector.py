@@ -49,6 +49,7 @@ _INERTIA_BLEND = int(Change.INERTIA_BLEND)
 _TEMPORAL_EMA = int(Change.TEMPORAL_EMA)
 _GRIPPER_OVERRIDE = int(Change.GRIPPER_OVERRIDE)
 _POSITION_LIMIT = int(Change.POSITION_LIMIT)
+_SPEED_CLAMPED = int(Change.SPEED_CLAMPED)
 
 
 _MAX_Q, _MAX_QD, _MAX_EFFORT, _MAX_SCENE = 4.0 * math.pi, 100.0, 1e4, 100.0
@@ -131,6 +132,8 @@ class ActionGroundCorrector:
         act = config.action
         self._scale = np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
         self._damping2 = ex.ik_damping ** 2
+        self._max_lin = ex.max_linear_speed * act.policy_period
+        self._max_ang = ex.max_angular_speed * act.policy_period
         self._eye6 = np.eye(6)
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
@@ -343,6 +346,15 @@ class ActionGroundCorrector:
 
         # -- execution: refined delta pose -> joint target -------------------------
         dx = a[:6] * self._scale
+        # Over-large steps are scaled, direction kept (translation and rotation apart).
+        lin = math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])
+        ang = math.sqrt(dx[3] * dx[3] + dx[4] * dx[4] + dx[5] * dx[5])
+        if lin > self._max_lin:
+            dx[:3] *= self._max_lin / lin
+            changes |= _SPEED_CLAMPED
+        if ang > self._max_ang:
+            dx[3:] *= self._max_ang / ang
+            changes |= _SPEED_CLAMPED
         dq = jac.T @ llt.solve(dx)
         if cfg.execution.ik_iterations > 1:
             q_start = q_full.copy()

@@ -66,6 +66,7 @@ class Change(enum.IntFlag):
     POSITION_LIMIT = 1 << 9  #: joint target clamped into the position envelope
     NO_EFFORT = 1 << 10  #: no measured effort: EL residual not computed
     VELOCITY_ESTIMATED = 1 << 11  #: joint velocity was not given; estimated by finite difference
+    SPEED_CLAMPED = 1 << 12  #: the executed end-effector step was scaled to the speed limits
 
 
 def describe_changes(mask: int) -> list[str]:
