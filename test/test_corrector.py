@@ -196,9 +196,7 @@ def test_residual_is_the_euler_lagrange_residual_of_the_implied_acceleration():
     expected = (m @ qdd + oracle.nonlinear_effects(q, v))[r.arm_q_index] - scene.effort
     np.testing.assert_allclose(d.residual, expected, rtol=1e-9, atol=1e-9)
     assert d.residual_norm == pytest.approx(np.linalg.norm(expected))
-    idx = r.arm_q_index
-    we = dq_vla @ (m[np.ix_(idx, idx)] @ qdd[idx] + oracle.gravity(q)[idx] - scene.effort)
-    assert d.work_energy_residual == pytest.approx(we, rel=1e-9)
+    assert d.work_energy_residual == pytest.approx(dq_vla @ expected, rel=1e-9)
 
 
 def test_no_effort_no_residual_and_flagged():

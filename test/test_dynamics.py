@@ -284,52 +284,40 @@ def _random_spd(rng, n):
     return A @ A.T + n * np.eye(n)
 
 
-@pytest.mark.parametrize("seed", range(20))
-def test_work_energy_residual_is_the_stated_energy_balance(seed):
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(1, 8))
-    M = _random_spd(rng, n)
-    qd, qdd = rng.uniform(-1, 1, n), rng.uniform(-5, 5, n)
-    G, tau = rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)
-    dt = float(rng.uniform(1e-3, 0.1))
-    qd1 = qd + qdd * dt
-    dq = (qd + qd1) * dt / 2
-    energy = 0.5 * qd1 @ M @ qd1 - 0.5 * qd @ M @ qd + G @ dq
-    expected = energy - tau @ dq
-    got = work_energy_residual(M, qdd, G, dq, tau)
-    assert isinstance(got, float)
-    assert got == pytest.approx(expected, rel=1e-10, abs=1e-12)
-    # Zero when the effort is exactly M qdd + G (frozen-M dynamics, no Coriolis).
-    assert work_energy_residual(M, qdd, G, dq, M @ qdd + G) == pytest.approx(0.0, abs=1e-12)
-    # Zero for no motion, whatever the effort.
-    assert work_energy_residual(M, qdd, G, np.zeros(n), tau) == 0.0
-    # Linear in tau: extra effort delta does work delta . dq.
-    delta = rng.uniform(-1, 1, n)
-    assert (work_energy_residual(M, qdd, G, dq, tau) - work_energy_residual(M, qdd, G, dq, tau + delta)
-            == pytest.approx(delta @ dq, rel=1e-10, abs=1e-12))
 
 
-def test_work_energy_residual_is_el_work_less_coriolis_work(robot, oracle, samples):
-    """Docstring: e_WE is the work of r_EL along the step less the Coriolis work,
-    e_WE = dq . (r_EL - (C qd)_arm), with the robot's own M, G over the arm."""
+def test_work_energy_residual_is_first_order_exact_energy_balance(robot, oracle, samples):
+    """dq^T r_EL agrees with E(end) - E(start) - tau^T dq from Pinocchio's energies
+    to first order: the relative gap shrinks ~10x when dt shrinks 10x."""
     rng = np.random.default_rng(13)
     idx = robot.arm_q_index
-    dt = 0.05
-    for q, v in samples:
+    for q, v_all in samples[:10]:
+        v = np.zeros_like(v_all)
+        v[idx] = v_all[idx]  # the step moves the arm only; the fingers are at rest
         qdd = np.zeros(oracle.model.nv)
         qdd[idx] = rng.uniform(-2.0, 2.0, idx.size)
         tau = rng.uniform(-10.0, 10.0, idx.size)
-        M = oracle.mass_matrix(q)[np.ix_(idx, idx)]
-        G = oracle.gravity(q)[idx]
-        qd = v[idx]
-        dq = (qd + (qd + qdd[idx] * dt)) * dt / 2
         r_el = oracle.el_residual(q, v, qdd, tau)
-        coriolis = (oracle.coriolis_matrix(q, v) @ v)[idx]
-        e = work_energy_residual(M, qdd[idx], G, dq, tau)
-        assert e == pytest.approx(dq @ (r_el - coriolis), rel=1e-9, abs=1e-10)
-        # With the true inverse-dynamics effort only the Coriolis work remains.
-        tau_id = oracle.inverse_dynamics(q, v, qdd)[idx]
-        assert work_energy_residual(M, qdd[idx], G, dq, tau_id) == pytest.approx(-dq @ coriolis, rel=1e-9, abs=1e-10)
+        gaps = []
+        for dt in (1e-2, 1e-3):
+            dq = v[idx] * dt + 0.5 * qdd[idx] * dt * dt
+            exact = oracle.energy_residual(q, v, dq, dt, tau)
+            approx = work_energy_residual(dq, r_el)
+            gaps.append(abs(exact - approx) / abs(exact))
+        assert gaps[1] < 0.2 * gaps[0] + 1e-9, gaps
+        assert gaps[1] < 0.02, gaps
+
+
+def test_energy_residual_vanishes_for_no_motion_and_is_linear_in_tau(robot, oracle, samples):
+    q, v = samples[0]
+    v = np.zeros_like(v)
+    n = robot.arm_q_index.size
+    assert oracle.energy_residual(q, v, np.zeros(n), 0.05, np.ones(n)) == pytest.approx(0.0, abs=1e-12)
+    dq = np.full(n, 1e-3)
+    tau = np.linspace(-1, 1, n)
+    e0 = oracle.energy_residual(q, v, dq, 0.05, tau)
+    e1 = oracle.energy_residual(q, v, dq, 0.05, tau + 1.0)
+    assert e0 - e1 == pytest.approx(dq.sum(), rel=1e-9)
 
 
 # ----------------------------------------------------------------------------- unknown frame

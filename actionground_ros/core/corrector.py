@@ -63,11 +63,13 @@ def _plausible(v: np.ndarray, bound: float) -> bool:
 
 def _point(field: str, value) -> list:
     """A 3-D point [m] as three Python floats, or InputError naming the field."""
+    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+        return value.tolist()  # fast path
     try:
-        xyz = value.tolist() if type(value) is np.ndarray else [float(v) for v in value]
+        xyz = [float(v) for v in value]
     except (TypeError, ValueError):
         xyz = None
-    if xyz is None or len(xyz) != 3 or not all(isinstance(v, float) for v in xyz):
+    if xyz is None or len(xyz) != 3:
         raise InputError(field, f"must be 3 numbers [m], got {value!r}")
     return xyz
 
@@ -279,7 +281,7 @@ class ActionGroundCorrector:
         # -- Branch A ------------------------------------------------------------
         phase = self.detector.detect(d_obj, d_tgt, oz, table)
         if self._branch_a:
-            a_A, ch = self.correction.apply(phase, a_raw, p_eef, np.array((ox, oy, oz)), d_obj, d_tgt)
+            a_A, ch = self.correction.apply(phase, a_raw, p_eef, (ox, oy, oz), d_obj, d_tgt)
             changes |= ch
         else:
             a_A = a_raw
@@ -308,9 +310,7 @@ class ActionGroundCorrector:
                     qd_full[robot.gripper_q_index] = qd_grip
                 residual = pin.rnea(model, data, q_full, qd_full, qdd_full)[arm] - tau
                 residual_norm = math.sqrt(residual @ residual)
-                m_arm = mass[arm, arm] if type(arm) is slice else mass[np.ix_(arm, arm)]
-                gravity = pin.computeGeneralizedGravity(model, data, q_full)[arm]
-                we_residual = work_energy_residual(m_arm, qdd_arm, gravity, dq_vla, tau)
+                we_residual = work_energy_residual(dq_vla, residual)
             else:
                 changes |= _NO_EFFORT
             if cfg.blend.gated and (residual_norm is None or residual_norm <= cfg.blend.residual_eps):
@@ -347,8 +347,9 @@ class ActionGroundCorrector:
         # -- execution: refined delta pose -> joint target -------------------------
         dx = a[:6] * self._scale
         # Over-large steps are scaled, direction kept (translation and rotation apart).
-        lin = math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])
-        ang = math.sqrt(dx[3] * dx[3] + dx[4] * dx[4] + dx[5] * dx[5])
+        x0, x1, x2, x3, x4, x5 = dx.tolist()
+        lin = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        ang = math.sqrt(x3 * x3 + x4 * x4 + x5 * x5)
         if lin > self._max_lin:
             dx[:3] *= self._max_lin / lin
             changes |= _SPEED_CLAMPED

@@ -114,6 +114,31 @@ class DynamicsOracle:
         return np.linalg.pinv(inv_lambda, rcond=1e-10, hermitian=True)
 
     # -- residuals -----------------------------------------------------------
+    def energy_residual(self, q: np.ndarray, qd: np.ndarray, dq: np.ndarray, dt: float,
+                        tau: np.ndarray) -> float:
+        """Work-energy residual of a step from the energies themselves [J].
+
+        The arm moves by ``dq`` over ``dt`` at constant acceleration (end
+        velocity ``2 dq / dt - qd``; gripper joints at rest): ``E(end) - E(start)
+        - tau^T dq`` with ``E = T + V`` from Pinocchio's kinetic and potential energy. Exact for
+        that motion (tau held constant); :func:`work_energy_residual` is its
+        first-order form used every step.
+
+        Args:
+            q: Full start configuration (nq,).
+            qd: Full start velocity (nv,).
+            dq: Arm displacement [rad] (n_arm,).
+            dt: Step length [s].
+            tau: Measured arm effort [N m] (n_arm,).
+        """
+        idx = self.robot.arm_q_index
+        q1, qd1 = q.copy(), qd.copy()
+        q1[idx] += dq
+        qd1[idx] = 2.0 * dq / dt - qd[idx]
+        e0 = self.kinetic_energy(q, qd) + self.potential_energy(q)
+        e1 = self.kinetic_energy(q1, qd1) + self.potential_energy(q1)
+        return float(e1 - e0 - tau @ dq)
+
     def el_residual(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                     tau: np.ndarray) -> np.ndarray:
         """Euler-Lagrange residual r_EL = M qdd + C qd + G - tau over the arm
@@ -121,30 +146,21 @@ class DynamicsOracle:
         return pin.rnea(self.model, self.data, q, qd, qdd)[self.robot.arm_q_index] - tau
 
 
-def work_energy_residual(mass: np.ndarray, qdd: np.ndarray, gravity: np.ndarray,
-                         dq: np.ndarray, tau: np.ndarray) -> float:
-    """First-order work-energy residual of a proposed step [J].
+def work_energy_residual(dq: np.ndarray, el_residual: np.ndarray) -> float:
+    """First-order work-energy residual of a proposed step [J]: ``dq^T r_EL``.
 
-    Over one step of length dt that moves the joints by dq with the implied
-    constant acceleration qdd (so the end velocity is ``qd1 = qd + qdd dt``
-    and ``dq = (qd + qd1) dt / 2``), the change of mechanical energy predicted
-    with M and G frozen at the current q,
-
-        dT + dV = 0.5 qd1^T M qd1 - 0.5 qd^T M qd + G^T dq = dq^T M qdd + G^T dq,
-
-    is compared with the work of the measured effort, ``tau^T dq``:
-
-        e_WE = dq^T (M qdd + G - tau).
-
-    It is the work of the Euler-Lagrange residual along the step, less the
-    Coriolis work that a frozen M cannot see, so it is a scalar cross-check of
-    r_EL insensitive to how the residual is spread over the joints.
+    Along a step ``dq`` the mechanical energy changes by
+    ``dE = integral qd^T (M qdd + C qd + G) dt`` (using ``qd^T (dM/dt - 2C) qd = 0``)
+    and the measured effort does work ``tau^T dq``; their difference is the
+    work of the Euler-Lagrange residual, ``dq^T r_EL`` to first order in dt. It
+    condenses the residual into one number with a physical meaning (energy the
+    proposed motion would need that the effort does not supply), independent
+    of how r_EL is spread over the joints.
+    :meth:`DynamicsOracle.energy_residual` computes the same quantity exactly
+    from kinetic and potential energies (a test checks they agree to O(dt)).
 
     Args:
-        mass: M(q) over the arm joints [kg m^2], shape (n, n).
-        qdd: Implied joint acceleration [rad/s^2], shape (n,).
-        gravity: G(q) over the arm joints [N m], shape (n,).
         dq: Proposed joint displacement over the step [rad], shape (n,).
-        tau: Measured joint effort [N m], shape (n,).
+        el_residual: r_EL at the start of the step [N m], shape (n,).
     """
-    return float(dq @ (mass @ qdd + gravity - tau))
+    return float(dq @ el_residual)

@@ -118,7 +118,7 @@ class PhaseCorrection:
             phase: Detected phase.
             a_raw: Policy action (7,), policy units.
             ee_position: End-effector position [m] (3,).
-            object_position: Object position [m] (3,).
+            object_position: Object position [m], 3 numbers.
             d_obj: Horizontal end-effector-to-object distance [m].
             d_tgt: Horizontal end-effector-to-target distance [m].
 
@@ -145,7 +145,7 @@ class PhaseCorrection:
                 changes = _VETO
         elif phase == _GRASP:
             beta = cfg.grasp_beta
-            waypoint_error = (object_position + self._offset - ee_position) * self._inv_scale
+            waypoint_error = (np.asarray(object_position) + self._offset - ee_position) * self._inv_scale
             a[:3] = beta * waypoint_error + (1.0 - beta) * a_raw[:3]
             changes = _GUIDANCE
         elif phase == _TRANSPORT:

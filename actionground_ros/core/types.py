@@ -118,8 +118,8 @@ class Diagnostics:
         weights: Branch B weights w, shape (7,), or None outside actionground_el.
         residual: Euler-Lagrange residual r_EL [N m], shape (n_arm,), or None.
         residual_norm: ||r_EL|| [N m], or None.
-        work_energy_residual: first-order work-energy residual over the step
-            [J], or None.
+        work_energy_residual: first-order work-energy residual of the raw
+            action's step, ``dq^T r_EL`` [J], or None.
         d_object_xy: Horizontal end-effector-to-object distance [m].
         d_target_xy: Horizontal end-effector-to-target distance [m].
         ee_position: End-effector position [m], shape (3,).
