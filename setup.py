@@ -13,7 +13,9 @@ extras_require = {
     "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
     "sim": ["mujoco>=3.2"],
     "panda": ["example-robot-data"],
-    "test": ["pytest>=7", "hypothesis>=6", "piper-sdk>=0.6", "mujoco>=3.2", "example-robot-data"],
+    "test": ["pytest>=7", "hypothesis>=6", "piper-sdk>=0.6", "mujoco>=3.2", "example-robot-data",
+             # colcon build and the ament index lookup `ros2 run` performs, tested without a ROS install
+             "colcon-core", "colcon-ros", "colcon-python-setup-py", "ros-jazzy-ament-package"],
 }
 extras_require["all"] = sorted({d for k in ("ros", "sim", "panda") for d in extras_require[k]})
 
@@ -38,6 +40,7 @@ setup(
     entry_points={
         "console_scripts": [
             "core_demo = actionground_ros.demo:main",
+            "actionground_node = actionground_ros.nodes.actionground_node:main",
         ],
     },
 )

@@ -3,6 +3,12 @@
 actionground_node:
   ros__parameters:
     robot: panda
+    base_frame: panda_link0
+    joint_states_topic: joint_states
+    joint_state_period: 0.001          # [s] franka_ros2 state at 1 kHz
+    joint_state_hold_periods: 3
+    joint_state_fault_timeout: 0.02    # [s] Franka's own limit is 20 lost packets
+    action_timeout: 0.1
     mode: actionground_el
     action:
       position_scale: 0.05     # [m/unit]

@@ -5,6 +5,14 @@ actionground_node:
   ros__parameters:
     robot: piper
     dh_is_offset: 1            # piper_sdk joint-zero convention of the firmware (1: current)
+    base_frame: base_link
+    # The official Piper driver publishes feedback on joint_states_single and takes
+    # COMMANDS on /joint_states: never read /joint_states as feedback on a Piper.
+    joint_states_topic: joint_states_single
+    joint_state_period: 0.005          # [s] Piper feedback at 200 Hz
+    joint_state_hold_periods: 3        # stale after 15 ms: hold
+    joint_state_fault_timeout: 0.05    # [s] stale after 50 ms: fault
+    action_timeout: 0.1                # [s] no action for 0.1 s: smooth halt, hold
     mode: actionground_el
     action:
       position_scale: 0.05     # [m/unit]  LIBERO / OpenVLA convention

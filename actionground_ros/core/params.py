@@ -84,8 +84,8 @@ def robot_from_params(params: Mapping[str, Any]) -> RobotModel:
             raise ConfigError([ConfigIssue("ee_frame", params.get("ee_frame"),
                                            "required with robot_description: the end-effector frame name")])
         return RobotModel.from_urdf(desc, ee_frame=params["ee_frame"],
-                                    arm_joints=params.get("arm_joints") or None,
-                                    gripper_joints=tuple(params.get("gripper_joints") or ()))
+                                    arm_joints=_names(params.get("arm_joints")) or None,
+                                    gripper_joints=_names(params.get("gripper_joints")))
     name = params.get("robot", "piper")
     if name not in BUILTIN_ROBOTS:
         raise ConfigError([ConfigIssue("robot", name, f"must be one of {list(BUILTIN_ROBOTS)} "
@@ -93,6 +93,14 @@ def robot_from_params(params: Mapping[str, Any]) -> RobotModel:
     if name == "piper":
         return RobotModel.piper(dh_is_offset=int(params.get("dh_is_offset", 1)))
     return RobotModel.builtin(name)
+
+
+def _names(value) -> tuple[str, ...]:
+    """Joint names from a list or a comma-separated string (ROS parameters)."""
+    if not value:
+        return ()
+    items = value.split(",") if isinstance(value, str) else value
+    return tuple(str(v).strip() for v in items if str(v).strip())
 
 
 def build_from_params(params: Mapping[str, Any]) -> tuple[RobotModel, CorrectorConfig, dict]:

@@ -1,0 +1,128 @@
+"""ROS parameter declarations of actionground_node, each declared once.
+
+The corrector's parameters come from the core's config metadata
+(:func:`actionground_ros.core.parameter_table`); the node's own (robot,
+topics, rates, watchdogs) are listed here. Declaration never raises: a value
+from a params file with the wrong type or out of range is recorded as an
+issue and the default is kept, so that ``configure`` can report every problem
+at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+from actionground_ros.core import ConfigIssue, parameter_table
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    """One node parameter: default, unit, bounds, description, read-only."""
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = False
+
+
+#: Node-level parameters (not corrector ones). Topic names are relative: remap or set them.
+NODE_PARAMS = (
+    NodeParam("autostart", True, "configure at startup, then activate as soon as fresh joint_states arrive (no lifecycle manager needed)", read_only=True),
+    NodeParam("robot", "piper", "built-in robot: piper or panda (ignored when robot_description is set)", read_only=True),
+    NodeParam("dh_is_offset", 1, "Piper joint-zero convention of the firmware (piper_sdk dh_is_offset)", low=0, high=1, read_only=True),
+    NodeParam("robot_description", "", "URDF path or text of a custom robot (then ee_frame is required)", read_only=True),
+    NodeParam("ee_frame", "", "end-effector frame of robot_description", read_only=True),
+    NodeParam("arm_joints", "", "comma-separated arm joints of robot_description (empty: all non-gripper joints)", read_only=True),
+    NodeParam("gripper_joints", "", "comma-separated gripper joints of robot_description (first: the gripper coordinate)", read_only=True),
+    NodeParam("base_frame", "base_link", "frame_id that object/target poses and stamped actions must carry", read_only=True),
+    NodeParam("action_topic", "policy/action", "policy action in: std_msgs/Float64MultiArray, 7 values or an [H, 7] chunk", read_only=True),
+    NodeParam("action_stamped_topic", "policy/action_stamped", "stamped policy action(s) in: trajectory_msgs/JointTrajectory", read_only=True),
+    NodeParam("joint_states_topic", "joint_states", "robot feedback in: sensor_msgs/JointState (the Piper driver's is joint_states_single)", read_only=True),
+    NodeParam("object_pose_topic", "scene/object_pose", "object pose in: geometry_msgs/PoseStamped, base frame", read_only=True),
+    NodeParam("target_pose_topic", "scene/target_pose", "placement target pose in: geometry_msgs/PoseStamped, base frame", read_only=True),
+    NodeParam("refined_action_topic", "actionground/refined_action", "refined action out: std_msgs/Float64MultiArray", read_only=True),
+    NodeParam("joint_command_topic", "actionground/joint_command", "joint position command out: sensor_msgs/JointState", read_only=True),
+    NodeParam("joint_command_array_topic", "actionground/joint_position_command", "joint position command out for a forward position controller: std_msgs/Float64MultiArray", read_only=True),
+    NodeParam("debug_topic", "actionground/debug", "per-step debug out: diagnostic_msgs/DiagnosticStatus", read_only=True),
+    NodeParam("table_height", 0.0, "table top height in the base frame", "m", -5.0, 5.0),
+    NodeParam("command_rate", 0.0, "joint command rate; 0 = the robot's (Piper 200, Panda 1000)", "Hz", 0.0, 2000.0, read_only=True),
+    NodeParam("action_timeout", 0.1, "no new action for this long: smooth halt, then hold", "s", 0.001, 10.0),
+    NodeParam("max_future_stamp", 0.05, "stamped actions dated further ahead than this are rejected (clock skew)", "s", 0.0, 10.0),
+    NodeParam("joint_state_period", 0.005, "expected joint_states period", "s", 0.0001, 1.0),
+    NodeParam("joint_state_hold_periods", 3, "joint_states older than this many periods: hold (no new targets)", "", 1, 1000),
+    NodeParam("joint_state_fault_timeout", 0.05, "joint_states older than this: fault (stop commanding until reset)", "s", 0.001, 10.0),
+    NodeParam("clock_tolerance", 1.0, "at activation, joint_states stamps this far from the node clock mean a use_sim_time mismatch", "s", 0.001, 1e6),
+    NodeParam("activation_timeout", 2.0, "activate waits this long for fresh joint_states, else fails", "s", 0.0, 60.0),
+    NodeParam("max_joint_jump", 0.2, "a joint_states sample moving a joint more than this beyond what its velocity limit allows is rejected", "rad", 0.001, 10.0),
+    NodeParam("max_measured_overshoot", 0.0087, "measured joints beyond the hard limits by more than this: fault (ros2_control's tolerance)", "rad", 0.0, 1.0),
+    NodeParam("diagnostics_period", 1.0, "period of /diagnostics", "s", 0.05, 60.0),
+    NodeParam("shadow", False, "dry run: compute and publish everything except joint commands"),
+    NodeParam("hold", False, "hold the current position; new actions are rejected with reason 'hold'"),
+)
+
+
+def _descriptor(description: str, unit: str, low, high, value, read_only: bool) -> ParameterDescriptor:
+    text = f"{description} [{unit}]" if unit else description
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if isinstance(value, bool):
+        d.type = ParameterType.PARAMETER_BOOL
+    elif isinstance(value, int):
+        d.type = ParameterType.PARAMETER_INTEGER
+        if low is not None and high is not None:
+            d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+    elif isinstance(value, float):
+        d.type = ParameterType.PARAMETER_DOUBLE
+        if low is not None and high is not None:
+            d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    elif isinstance(value, str):
+        d.type = ParameterType.PARAMETER_STRING
+    elif isinstance(value, (list, tuple)):
+        d.type = (ParameterType.PARAMETER_STRING_ARRAY if value and isinstance(value[0], str)
+                  else ParameterType.PARAMETER_DOUBLE_ARRAY)
+    return d
+
+
+def declare_all(node) -> tuple[list[ConfigIssue], list[str]]:
+    """Declare every node and corrector parameter on ``node``.
+
+    Returns:
+        (issues with values from the params file, corrector parameter names).
+    """
+    issues: list[ConfigIssue] = []
+    overrides = dict(getattr(node, "_parameter_overrides", {}))
+    specs = [(p.name, p.default, _descriptor(p.description, p.unit, p.low, p.high, p.default, p.read_only))
+             for p in NODE_PARAMS]
+    corrector_names = []
+    for row in parameter_table():
+        default = list(row["default"]) if isinstance(row["default"], tuple) else row["default"]
+        low = row.get("ge") if row.get("ge") is not None else row.get("gt")
+        high = row.get("le") if row.get("le") is not None else row.get("lt")
+        desc = row["description"]
+        if row.get("choices"):
+            desc += f" (one of {', '.join(row['choices'])})"
+        # Ranges only where both ends exist; open bounds are checked by the config.
+        specs.append((row["name"], default, _descriptor(desc, row["unit"], low, high, default, False)))
+        corrector_names.append(row["name"])
+    for name, default, desc in specs:
+        try:
+            node.declare_parameter(name, default, desc)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            raw = overrides.get(name)
+            value = raw.value if raw is not None else None
+            kind = "type" if isinstance(exc, InvalidParameterTypeException) else "range"
+            rule = (f"must be of type {type(default).__name__} (e.g. {default!r})" if kind == "type"
+                    else f"out of range: {desc.description}")
+            issues.append(ConfigIssue(name, value, rule))
+            node.declare_parameter(name, default, desc, ignore_override=True)
+    known = {name for name, _, _ in specs} | {"use_sim_time", "qos_overrides"}
+    for name in overrides:
+        if name not in known and not name.startswith("qos_overrides."):
+            issues.append(ConfigIssue(name, overrides[name].value, "unknown parameter (typo?); see README 'Parameters'"))
+    return issues, corrector_names

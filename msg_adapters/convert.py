@@ -1,0 +1,265 @@
+"""Message <-> core conversions with validation (see package docstring)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Mapping, Optional, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory
+
+from actionground_ros.core import InputError
+
+#: Names of the 7 action components, in order (the stamped form's joint_names).
+ACTION_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper")
+_N = len(ACTION_NAMES)
+
+
+class AdapterError(InputError):
+    """A message cannot be converted.
+
+    Attributes:
+        reason: Short snake_case cause, used as a rejection counter key
+            (``wrong_size``, ``bad_layout``, ``non_finite``, ``length_mismatch``,
+            ``missing_joint``, ``duplicate_names``, ``wrong_frame``, ``bad_names``,
+            ``bad_timing``, ``wrong_type``).
+    """
+
+    def __init__(self, field: str, reason: str, message: str):
+        self.reason = reason
+        super().__init__(field, message)
+
+
+def stamp_to_sec(stamp: Time) -> float:
+    """ROS time stamp to seconds [s]."""
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def _finite(values: np.ndarray, field: str) -> None:
+    if not np.all(np.isfinite(values)):
+        bad = [int(i) for i in np.flatnonzero(~np.isfinite(values.ravel()))[:8]]
+        raise AdapterError(field, "non_finite", f"non-finite value(s) at index {bad}")
+
+
+def _as_float_array(values, field: str) -> np.ndarray:
+    try:
+        return np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise AdapterError(field, "wrong_type", f"not numbers: {exc}") from None
+
+
+# ------------------------------------------------------------------ actions in
+def action_chunk_from_array(msg: Float64MultiArray) -> np.ndarray:
+    """Policy action(s) from a ``std_msgs/Float64MultiArray``.
+
+    One action: 7 values and an empty layout. A chunk of H actions: a layout
+    with two dimensions ``[H, 7]`` (``dim[1].size == 7``, row-major strides
+    ``dim[0].stride == H * 7``, ``dim[1].stride == 7``), ``data_offset`` honoured.
+
+    Returns:
+        Actions, shape (H, 7), policy units.
+
+    Raises:
+        AdapterError: ``wrong_size``, ``bad_layout``, ``wrong_type`` or ``non_finite``.
+    """
+    data = _as_float_array(msg.data, "action.data")
+    dims = list(msg.layout.dim)
+    off = int(msg.layout.data_offset)
+    if not dims:
+        if data.size != _N or off != 0:
+            raise AdapterError("action.data", "wrong_size",
+                               f"an action has {_N} values (or give a [H, 7] layout for a chunk); got {data.size}")
+        out = data.reshape(1, _N)
+    else:
+        if len(dims) != 2 or dims[1].size != _N or dims[0].size < 1:
+            sizes = [d.size for d in dims]
+            raise AdapterError("action.layout", "bad_layout", f"a chunk layout is [H, 7]; got sizes {sizes}")
+        h = int(dims[0].size)
+        if dims[1].stride != _N or dims[0].stride != h * _N:
+            raise AdapterError("action.layout", "bad_layout",
+                               f"strides must be [{h * _N}, {_N}] (row-major); got [{dims[0].stride}, {dims[1].stride}]")
+        if data.size < off + h * _N:
+            raise AdapterError("action.data", "wrong_size",
+                               f"layout [H={h}, 7] at offset {off} needs {off + h * _N} values; got {data.size}")
+        out = data[off: off + h * _N].reshape(h, _N)
+    _finite(out, "action.data")
+    return out.copy()
+
+
+def action_chunk_from_trajectory(msg: JointTrajectory) -> tuple[float, str, np.ndarray, np.ndarray]:
+    """Stamped policy action(s) from a ``trajectory_msgs/JointTrajectory``.
+
+    ``joint_names`` are :data:`ACTION_NAMES` (or empty), each point's
+    ``positions`` one 7-D action, ``time_from_start`` its offset from
+    ``header.stamp`` (the observation time the policy acted on), strictly
+    increasing. ``header.frame_id`` is the frame of the deltas (empty: base).
+
+    Returns:
+        (stamp [s], frame_id, actions (H, 7), offsets (H,) [s]).
+
+    Raises:
+        AdapterError: ``bad_names``, ``wrong_size``, ``bad_timing``, ``wrong_type``, ``non_finite``.
+    """
+    names = tuple(msg.joint_names)
+    if names and names != ACTION_NAMES:
+        raise AdapterError("action.joint_names", "bad_names",
+                           f"must be {list(ACTION_NAMES)} or empty; got {list(names)}")
+    if not msg.points:
+        raise AdapterError("action.points", "wrong_size", "no points")
+    rows, offsets = [], []
+    for k, p in enumerate(msg.points):
+        pos = _as_float_array(p.positions, f"action.points[{k}].positions")
+        if pos.size != _N:
+            raise AdapterError(f"action.points[{k}].positions", "wrong_size",
+                               f"an action has {_N} values; got {pos.size}")
+        rows.append(pos)
+        offsets.append(float(p.time_from_start.sec) + 1e-9 * float(p.time_from_start.nanosec))
+    offsets_a = np.array(offsets)
+    if offsets_a[0] < 0 or np.any(np.diff(offsets_a) <= 0):
+        raise AdapterError("action.points.time_from_start", "bad_timing",
+                           f"must be >= 0 and strictly increasing; got {offsets}")
+    actions = np.vstack(rows)
+    _finite(actions, "action.points.positions")
+    return stamp_to_sec(msg.header.stamp), msg.header.frame_id, actions, offsets_a
+
+
+# ------------------------------------------------------------------ state in
+@dataclass(frozen=True)
+class JointStateSample:
+    """A joint state mapped by name to a robot's layout.
+
+    Attributes:
+        stamp: header stamp [s].
+        position: values for the required then the optional joints found [rad or m].
+        velocity: same layout, or None when the message has no velocities.
+        effort: same layout, or None when the message has no efforts.
+        has_optional: whether every optional joint was present.
+    """
+
+    stamp: float
+    position: np.ndarray
+    velocity: Optional[np.ndarray]
+    effort: Optional[np.ndarray]
+    has_optional: bool
+
+
+def joint_state_sample(msg: JointState, required: Sequence[str], optional: Sequence[str] = ()) -> JointStateSample:
+    """Map a ``sensor_msgs/JointState`` by name.
+
+    Unknown names are ignored; a missing required name is an error; optional
+    names (gripper joints) are used only when all are present. ``velocity``
+    and ``effort`` may be empty (not measured) or must match ``name``.
+
+    Raises:
+        AdapterError: ``length_mismatch``, ``duplicate_names``, ``missing_joint``,
+            ``wrong_type`` or ``non_finite`` (only the joints used are checked).
+    """
+    names = list(msg.name)
+    n = len(names)
+    if len(set(names)) != n:
+        raise AdapterError("joint_states.name", "duplicate_names", f"duplicate joint names in {names}")
+    for field in ("position", "velocity", "effort"):
+        size = len(getattr(msg, field))
+        if (field == "position" and size != n) or (field != "position" and size not in (0, n)):
+            raise AdapterError(f"joint_states.{field}", "length_mismatch",
+                               f"{size} values for {n} names")
+    index = {name: i for i, name in enumerate(names)}
+    missing = [j for j in required if j not in index]
+    if missing:
+        raise AdapterError("joint_states.name", "missing_joint", f"missing joint(s) {missing}; got {names}")
+    has_optional = bool(optional) and all(j in index for j in optional)
+    wanted = list(required) + (list(optional) if has_optional else [])
+    idx = np.array([index[j] for j in wanted], dtype=np.intp)
+    pos = _as_float_array(msg.position, "joint_states.position")[idx]
+    vel = _as_float_array(msg.velocity, "joint_states.velocity")[idx] if len(msg.velocity) else None
+    eff = _as_float_array(msg.effort, "joint_states.effort")[idx] if len(msg.effort) else None
+    for field, values in (("position", pos), ("velocity", vel), ("effort", eff)):
+        if values is not None:
+            _finite(values, f"joint_states.{field}")
+    return JointStateSample(stamp_to_sec(msg.header.stamp), pos, vel, eff, has_optional)
+
+
+def point_from_pose(msg: PoseStamped, frame: str) -> tuple[float, np.ndarray]:
+    """Position [m] (3,) and stamp [s] of a ``geometry_msgs/PoseStamped`` in ``frame``.
+
+    Raises:
+        AdapterError: ``wrong_frame`` (frame_id differs, empty included) or ``non_finite``.
+    """
+    if msg.header.frame_id != frame:
+        raise AdapterError("pose.header.frame_id", "wrong_frame",
+                           f"expected {frame!r} (the robot base frame), got {msg.header.frame_id!r}")
+    p = msg.pose.position
+    xyz = np.array([p.x, p.y, p.z], dtype=np.float64)
+    _finite(xyz, "pose.position")
+    return stamp_to_sec(msg.header.stamp), xyz
+
+
+# ------------------------------------------------------------------ out
+def array_from_action(action: np.ndarray) -> Float64MultiArray:
+    """A 7-D action as a ``std_msgs/Float64MultiArray`` (empty layout, as the input)."""
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in action]
+    return msg
+
+
+def joint_command_state(names: Sequence[str], positions: Iterable[float], stamp: Time) -> JointState:
+    """Joint position command as ``sensor_msgs/JointState`` (positions only)."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in positions]
+    return msg
+
+
+def joint_command_array(positions: Iterable[float]) -> Float64MultiArray:
+    """Joint position command for a ros2_control forward position controller
+    (``std_msgs/Float64MultiArray``, one value per joint in controller order)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="joints", size=0, stride=0)]
+    msg.data = [float(v) for v in positions]
+    msg.layout.dim[0].size = msg.layout.dim[0].stride = len(msg.data)
+    return msg
+
+
+_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
+           "stale": DiagnosticStatus.STALE}
+
+
+def diagnostic_status(name: str, hardware_id: str, level: str, message: str,
+                      values: Mapping[str, object]) -> DiagnosticStatus:
+    """A ``diagnostic_msgs/DiagnosticStatus``; level is ok, warn, error or stale."""
+    st = DiagnosticStatus()
+    st.level = _LEVELS[level]
+    st.name, st.hardware_id, st.message = name, hardware_id, message
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    return st
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}" if math.isfinite(v) else str(v)
+    if isinstance(v, np.ndarray):
+        return "[" + ", ".join(f"{x:.6g}" for x in v.tolist()) + "]"
+    return str(v)
+
+
+def debug_status(result, raw: np.ndarray, names: Sequence[str] = ()) -> DiagnosticStatus:
+    """Per-step debug record of a :class:`~actionground_ros.core.StepResult`."""
+    d = result.diagnostics
+    values: dict[str, object] = {"status": result.status.name.lower(), "raw_action": raw,
+                                 "refined_action": result.action}
+    if d is not None:
+        values.update(phase=d.phase.name.lower(), residual_norm=d.residual_norm if d.residual_norm is not None else "",
+                      work_energy_residual=d.work_energy_residual if d.work_energy_residual is not None else "",
+                      weights=d.weights if d.weights is not None else "", changes=",".join(d.explain()),
+                      compute_time_us=d.compute_time_us, d_object_xy=d.d_object_xy, d_target_xy=d.d_target_xy)
+    if result.joint_target is not None:
+        values["joint_target"] = result.joint_target
+    level = "ok" if result.ok else "warn"
+    return diagnostic_status("actionground/step", "", level, result.message, values)

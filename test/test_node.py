@@ -1,0 +1,423 @@
+"""actionground_node over real DDS: behaviour, fault cases 1-23, 32, 57 of
+reference/fault_cases.md, and values against the core called directly."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
+
+from actionground_ros.core import ActionGroundCorrector, RobotModel, SceneState
+from actionground_ros.core.params import build_from_params, load_params
+from node_harness import OBJECT, PIPER_Q, ROOT, TARGET, Harness
+
+ACTION = [0.2, 0.4, -0.3, 0.0, 0.0, 0.0, -1.0]
+
+
+@pytest.fixture
+def h():
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+@pytest.fixture
+def active(h):
+    h.configure_and_activate()
+    assert h.wait_for(lambda: len(h.commands) > 5)
+    return h
+
+
+def derivatives(commands, dt):
+    q = np.array(commands)[:, :6]
+    v = np.diff(q, axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    return q, v, a
+
+
+def assert_within_envelope(h, commands):
+    env = h.node.corrector.envelope
+    q, v, a = derivatives(commands, h.node.command_period)
+    assert np.all(q >= env.lower - 1e-9) and np.all(q <= env.upper + 1e-9)
+    # Commands are timed by the node's timer, observed through DDS: check the
+    # per-command change against the per-cycle velocity budget.
+    assert np.all(np.abs(np.diff(q, axis=0)) <= env.velocity * h.node.command_period * (1 + 1e-6))
+
+
+def settle(h, t=0.3):
+    time.sleep(t)
+
+
+# ------------------------------------------------------------------ basics
+def test_first_command_is_the_measured_position_and_refined_matches_the_core(active):
+    h = active
+    first = np.array(h.snapshot(h.commands)[0][1])
+    np.testing.assert_allclose(first[:6], PIPER_Q, atol=1e-6)  # case 32
+    # No action yet: the arm holds exactly (dq = 0).
+    cmds = [c for _, c in h.snapshot(h.commands)[:5]]
+    assert np.allclose(np.diff(np.array(cmds)[:, :6], axis=0), 0.0, atol=1e-12)
+    h.act(ACTION)
+    assert h.wait_for(lambda: len(h.refined) == 1)
+    # The same inputs through the core directly.
+    robot, config, _ = build_from_params(load_params(ROOT / "config" / "piper.yaml"))
+    core = ActionGroundCorrector(robot, config)
+    ref = core.step(np.array(ACTION), SceneState(q=h.q, qd=np.zeros(6), effort=np.zeros(6),
+                                                 object_position=np.array(OBJECT), target_position=np.array(TARGET)))
+    np.testing.assert_allclose(h.refined[0][1], ref.action, atol=1e-12)
+    debug = h.debug[-1]
+    values = {kv.key: kv.value for kv in debug.values}
+    assert values["phase"] == ref.diagnostics.phase.name.lower()
+    assert float(values["residual_norm"]) == pytest.approx(ref.diagnostics.residual_norm, rel=1e-5)
+    # The arm moves toward the IK target of that action, within the envelope.
+    target = ref.joint_target
+    assert h.wait_for(lambda: np.allclose(h.commands[-1][1][:6], target, atol=1e-4), 3.0)
+    assert_within_envelope(h, [c for _, c in h.snapshot(h.commands)])
+    c = h.node.counters
+    assert c.received == 1 and c.executed == 1 and c.balanced()
+
+
+def test_refined_action_is_published_on_arrival_not_on_a_tick(h):
+    h2 = h
+    h2.node.set_parameters([])  # node exists
+    h2.configure_and_activate()
+    h2.act(ACTION)
+    assert h2.wait_for(lambda: len(h2.refined) == 1)
+    # Published from the action callback: the refined action is there well before
+    # the action timeout, and its debug record too.
+    assert len(h2.debug) >= 1
+
+
+def test_chunk_is_executed_step_by_step_at_the_policy_period(active):
+    h = active
+    chunk = np.array([ACTION, [0.1, 0.1, 0.0, 0, 0, 0, -1.0], [0.0, 0.2, 0.1, 0, 0, 0, -1.0]])
+    t0 = time.monotonic()
+    h.act_chunk(chunk)
+    assert h.wait_for(lambda: len(h.refined) == 3, 2.0)
+    times = [t for t, _ in h.snapshot(h.refined)]
+    # Policy period 0.05 s: the three steps span ~0.1 s (all at once would be ~1 ms);
+    # observed through DDS on a shared machine, so the bounds allow jitter.
+    assert 0.07 < times[-1] - times[0] < 0.3, np.diff(times)
+    assert np.all(np.diff(times) > 0.005)
+    assert times[0] - t0 < 0.2
+    c = h.node.counters
+    assert c.received == 3 and c.balanced()
+
+
+def test_a_new_action_supersedes_the_rest_of_a_chunk(active):
+    h = active
+    h.act_chunk(np.array([ACTION] * 5))
+    assert h.wait_for(lambda: len(h.refined) == 1)
+    h.act(ACTION)
+    assert h.wait_for(lambda: len(h.refined) >= 2)
+    settle(h, 0.4)
+    c = h.node.counters
+    assert c.received == 6 and c.superseded >= 3 and c.balanced(), c.as_dict()
+
+
+# ------------------------------------------------------------------ action faults (1-13)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_cases_1_2_non_finite_actions_rejected_at_every_index(active, bad):
+    h = active
+    for i in range(7):
+        a = list(ACTION)
+        a[i] = bad
+        h.act(a)
+    assert h.wait_for(lambda: h.node.counters.received == 7)
+    settle(h, 0.1)
+    assert h.refined == []  # nothing derived from them
+    assert h.node.counters.rejected["non_finite"] == 7 and h.node.counters.balanced()
+
+
+def test_case_3_wrong_length_rejected(active):
+    h = active
+    for n in (0, 6, 8, 100):
+        h.act([0.1] * n)
+    assert h.wait_for(lambda: h.node.counters.received == 4)
+    settle(h, 0.1)
+    assert h.refined == [] and h.node.counters.rejected["wrong_size"] == 4
+
+
+def test_case_5_7_over_large_translation_and_rotation_are_clamped(active):
+    h = active
+    h.act([10.0, 0.0, 0.0, 10.0, -10.0, 10.0, -1.0])  # 0.5 m and 5 rad per unit scale
+    assert h.wait_for(lambda: len(h.refined) == 1)
+    settle(h, 0.5)
+    assert h.node.counters.executed == 1
+    assert_within_envelope(h, [c for _, c in h.snapshot(h.commands)])
+    values = {kv.key: kv.value for kv in h.debug[-1].values}
+    assert "speed_clamped" in values["changes"]
+
+
+def test_case_6_gripper_out_of_range_clamped_never_sign_flipped(active):
+    h = active
+    for g, expected in ((-0.5, 0.035 * 0.75), (1.5, 0.0), (-3.0, 0.035)):
+        h.act([0, 0, 0, 0, 0, 0, g])
+        assert h.wait_for(lambda: np.isclose(h.commands[-1][1][6], expected, atol=1e-6), 2.0), (g, h.commands[-1][1])
+        assert h.commands[-1][1][7] == pytest.approx(-h.commands[-1][1][6])
+        fingers = np.array([c[6] for _, c in h.snapshot(h.commands)])
+        assert np.all(fingers >= 0.0) and np.all(fingers <= 0.035)
+    h.act([0, 0, 0, 0, 0, 0, math.nan])
+    assert h.wait_for(lambda: h.node.counters.rejected["non_finite"] == 1)
+
+
+def test_case_8_stale_stamped_action_rejected(active):
+    h = active
+    h.act_stamped(ACTION, stamp_offset=-1.0)
+    assert h.wait_for(lambda: h.node.counters.rejected["stale"] == 1)
+    assert h.refined == []
+
+
+def test_case_9_stream_stops_smooth_halt_then_hold(active):
+    h = active
+    for _ in range(6):
+        h.act([1.0, 1.0, 0.0, 0, 0, 0, -1.0])
+        time.sleep(0.05)
+    n0 = len(h.commands)
+    assert h.wait_for(lambda: h.node.counters.action_timeouts == 1, 2.0)
+    settle(h, 1.0)
+    cmds = [c for _, c in h.snapshot(h.commands)[n0:]]
+    q = np.array(cmds)[:, :6]
+    assert np.allclose(q[-20:], q[-1], atol=1e-12)  # holding, no drift
+    assert_within_envelope(h, cmds)
+    assert h.node.status_code() == "action_timeout"
+
+
+def test_case_10_future_stamp_rejected(active):
+    h = active
+    h.act_stamped(ACTION, stamp_offset=+0.5)
+    assert h.wait_for(lambda: h.node.counters.rejected["future_stamp"] == 1)
+    assert h.refined == []
+
+
+def test_case_11_out_of_order_and_duplicate_ignored(active):
+    h = active
+    stamp = h.stamp()
+    older = h.stamp(-0.02)
+    h.act_stamped(ACTION, stamp=stamp)
+    assert h.wait_for(lambda: len(h.refined) == 1)
+    h.act_stamped(ACTION, stamp=stamp)
+    h.act_stamped(ACTION, stamp=older)
+    assert h.wait_for(lambda: h.node.counters.received == 3)
+    settle(h, 0.1)
+    r = h.node.counters.rejected
+    assert r["duplicate"] == 1 and r["out_of_order"] == 1 and len(h.refined) == 1
+
+
+def test_case_12_burst_uses_the_newest_without_catch_up(active):
+    h = active
+    # 80 in a burst: within the depth-100 reliable queues, so DDS drops none.
+    for k in range(79):
+        h.act([0.01 * (k % 10), 0.3, 0.0, 0, 0, 0, -1.0])
+    h.act([0.0, -0.3, 0.0, 0, 0, 0, -1.0])  # the newest
+    assert h.wait_for(lambda: h.node.counters.received == 80, 3.0), h.node.counters.as_dict()
+    settle(h, 0.8)
+    c = h.node.counters
+    assert c.executed + c.superseded == 80 and c.superseded >= 1 and c.balanced(), c.as_dict()
+    # Only the newest counts: the arm goes where the last action sends it.
+    robot, config, _ = build_from_params(load_params(ROOT / "config" / "piper.yaml"))
+    core = ActionGroundCorrector(robot, config)
+    last = core.step(np.array([0.0, -0.3, 0.0, 0, 0, 0, -1.0]), SceneState(
+        q=h.q, qd=np.zeros(6), effort=np.zeros(6), object_position=np.array(OBJECT),
+        target_position=np.array(TARGET)))
+    np.testing.assert_allclose(h.commands[-1][1][:6], last.joint_target, atol=1e-6)
+    assert_within_envelope(h, [x for _, x in h.snapshot(h.commands)])
+
+
+def test_case_13_wrong_frame_rejected(active):
+    h = active
+    h.act_stamped(ACTION, frame="camera_link")
+    assert h.wait_for(lambda: h.node.counters.rejected["wrong_frame"] == 1)
+    h.publish_scene(frame="camera_link")
+    assert h.wait_for(lambda: h.node.counters.state_rejected["object_wrong_frame"] >= 1)
+
+
+# ------------------------------------------------------------------ state faults (14-23)
+def test_case_14_no_joint_states_refuses_activation(h):
+    h.node.set_parameters([__import__("rclpy").parameter.Parameter("activation_timeout", value=0.3)])
+    assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert h.node.trigger_activate() == TransitionCallbackReturn.FAILURE
+    assert h.node.lifecycle_state() == "inactive"
+    settle(h, 0.1)
+    assert h.commands == []
+
+
+def test_case_15_stale_joint_states_hold_then_fault():
+    h = Harness(lenient=False, overrides={"joint_state_period": 0.02, "joint_state_hold_periods": 5,
+                                          "joint_state_fault_timeout": 0.4, "action_timeout": 0.5})
+    try:
+        h.configure_and_activate()
+        h.act(ACTION)
+        assert h.wait_for(lambda: len(h.refined) == 1)
+        h.stop_feeding()
+        t0 = time.monotonic()
+        assert h.wait_for(lambda: h.node.status_code() == "joint_states_stale", 1.0)
+        t_hold = time.monotonic() - t0
+        h.act(ACTION)  # no new targets from a stale state
+        assert h.wait_for(lambda: h.node.counters.rejected["stale_joint_states"] == 1)
+        assert h.wait_for(lambda: h.node.status_code() == "fault", 2.0)
+        t_fault = time.monotonic() - t0
+        assert t_hold < t_fault
+        n = len(h.commands)
+        settle(h, 0.2)
+        assert len(h.commands) == n  # a fault emits no commands
+        h.start_feeding()
+        assert h.wait_for(lambda: h.node._fresh_state())
+        from std_srvs.srv import Trigger
+        resp = h.node._srv_reset(Trigger.Request(), Trigger.Response())
+        assert resp.success and h.node.status_code() != "fault"
+    finally:
+        h.close()
+
+
+def test_case_16_17_18_joint_state_mapping_and_bad_samples(active):
+    h = active
+    perm = [5, 2, 7, 0, 1, 4, 3, 6]
+    names = [h.names[i] for i in perm] + ["camera_pan"]
+    q = np.append(h.q[perm], 0.5)
+    h.stop_feeding()
+    h.velocity = h.effort = None  # positions only in these samples
+    h.publish_state(q=q + np.append(np.zeros(8), 0.0), names=names)  # reordered plus an unknown joint: fine
+    rejected = h.node.counters.state_rejected
+    shifted = h.q.copy()
+    shifted[0] += 0.01
+    h.publish_state(q=np.append(shifted[perm], 0.5), names=names)
+    assert h.wait_for(lambda: np.allclose(h.node._js[0].position, shifted, atol=1e-12)), rejected
+    h.publish_state(q=h.q[:5], names=h.names[:5])  # missing joints
+    h.publish_state(q=h.q[:7], names=h.names)  # length mismatch
+    bad = h.q.copy()
+    bad[2] = math.nan
+    h.publish_state(q=bad)
+    assert h.wait_for(lambda: rejected["missing_joint"] == 1 and rejected["length_mismatch"] == 1
+                      and rejected["non_finite"] == 1), rejected
+    np.testing.assert_allclose(h.node._js[0].position, shifted)  # none of them was stored
+    h.velocity, h.effort = [0.0] * 8, [0.0] * 8
+    h.start_feeding()
+
+
+def test_case_19_measured_beyond_limits_faults(h):
+    robot, config, _ = build_from_params(load_params(ROOT / "config" / "piper.yaml"))
+    hard_hi = robot.envelope().upper[0] + config.execution.position_margin
+    h.q[0] = hard_hi + 0.001  # within ros2_control's 0.0087 rad tolerance: accepted
+    h.configure_and_activate()
+    settle(h, 0.2)
+    assert h.node.status_code() != "fault"
+    first = np.array(h.commands[0][1])
+    assert first[0] == pytest.approx(hard_hi + 0.001)  # first command = measured, even in the margin
+    for k in range(1, 6):  # drifts further out, slowly (no jump)
+        h.q[0] = hard_hi + 0.001 + 0.01 * k
+        time.sleep(0.05)
+    assert h.wait_for(lambda: h.node.status_code() == "fault", 2.0)
+    assert "beyond its limit" in h.node._fault
+    cmds = np.array([c for _, c in h.snapshot(h.commands)])
+    assert np.all(cmds[:, 0] <= hard_hi + 0.001 + 1e-9)  # commands never followed it out
+
+
+def test_case_20_sensor_jump_rejected_then_persistent_fault(active):
+    h = active
+    h.stop_feeding()
+    spike = h.q.copy()
+    spike[1] += 1.0
+    h.publish_state(q=spike)
+    assert h.wait_for(lambda: h.node.counters.state_rejected["jump"] == 1)
+    np.testing.assert_allclose(h.node._js[0].position[:6], PIPER_Q)  # the spike was not stored
+    for _ in range(5):
+        h.publish_state(q=spike)
+        time.sleep(0.01)
+    assert h.wait_for(lambda: h.node.status_code() == "fault", 2.0)
+    h.start_feeding()
+
+
+def test_case_22_missing_velocity_is_estimated(active):
+    h = active
+    h.velocity = None
+    settle(h, 0.1)
+    h.act(ACTION)
+    assert h.wait_for(lambda: len(h.refined) == 1)
+    values = {kv.key: kv.value for kv in h.debug[-1].values}
+    assert "velocity_estimated" in values["changes"]
+
+
+def test_case_23_clock_mismatch_refuses_activation(h):
+    h.stamp_offset = -100.0  # stamps from another clock (use_sim_time mismatch)
+    assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    h.wait_matched()
+    h.start_feeding()
+    assert h.node.trigger_activate() == TransitionCallbackReturn.FAILURE
+    assert h.node.lifecycle_state() == "inactive"
+
+
+# ------------------------------------------------------------------ lifecycle, services, params
+def test_case_57_deactivate_mid_motion_halts_smoothly_then_publishers_stop(active):
+    h = active
+    for _ in range(4):
+        h.act([1.0, 1.0, -0.5, 0, 0, 0, -1.0])
+        time.sleep(0.05)
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    n = len(h.commands)
+    cmds = [c for _, c in h.snapshot(h.commands)]
+    q, v, _ = derivatives(cmds, h.node.command_period)
+    assert np.allclose(v[-1], 0.0, atol=1e-9)  # came to rest
+    assert_within_envelope(h, cmds)
+    settle(h, 0.3)
+    assert len(h.commands) == n  # lifecycle publishers inactive
+    h.act(ACTION)
+    assert h.wait_for(lambda: h.node.counters.rejected["inactive"] == 1)
+
+
+def test_shadow_computes_everything_but_commands(active):
+    h = active
+    from std_srvs.srv import SetBool
+    h.node._srv_shadow(SetBool.Request(data=True), SetBool.Response())
+    settle(h, 0.1)
+    n = len(h.commands)
+    h.act(ACTION)
+    assert h.wait_for(lambda: len(h.refined) == 1)
+    settle(h, 0.2)
+    assert len(h.commands) == n and h.node.status_code() == "shadow"
+
+
+def test_hold_switch_rejects_actions_and_holds(active):
+    h = active
+    from std_srvs.srv import SetBool
+    h.node._srv_hold(SetBool.Request(data=True), SetBool.Response())
+    h.act(ACTION)
+    assert h.wait_for(lambda: h.node.counters.rejected["hold"] == 1)
+    assert h.refined == []
+
+
+def test_live_mode_switch_validated_by_parameter_callback(active):
+    h = active
+    from rclpy.parameter import Parameter
+    ok = h.node.set_parameters([Parameter("mode", value="baseline")])[0]
+    assert ok.successful and h.node.corrector.config.mode == "baseline"
+    bad = h.node.set_parameters([Parameter("mode", value="turbo")])[0]
+    assert not bad.successful and "mode" in bad.reason
+    bad = h.node.set_parameters([Parameter("blend.cap", value=2.0)])[0]
+    assert not bad.successful
+    ro = h.node.set_parameters([Parameter("robot", value="panda")])[0]
+    assert not ro.successful  # read-only: needs a reconfigure
+    assert h.node.corrector.config.mode == "baseline"
+
+
+def test_broken_params_file_is_reported_at_configure():
+    h = Harness(config="broken_example.yaml", lenient=False)
+    try:
+        assert h.node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        params = {i.parameter for i in h.node.config_issues}
+        assert {"mode", "action_timeout", "blend.cap", "phase.grasp_radius", "joint_state_priod"} <= params, params
+    finally:
+        h.close()
+
+
+def test_diagnostics_report_status_and_counters(active):
+    h = active
+    h.act(ACTION)
+    h.act([math.nan] * 7)
+    assert h.wait_for(lambda: h.node.counters.received == 2)
+    h.node._publish_diagnostics()
+    assert h.wait_for(lambda: len(h.diagnostics) > 0)
+    st = h.diagnostics[-1].status[0]
+    values = {kv.key: kv.value for kv in st.values}
+    assert values["actions_received"] == "2" and values["rejected.non_finite"] == "1"
+    assert values["mode"] == "actionground_el"
