@@ -204,3 +204,16 @@ def test_command_messages():
     assert list(js.name) == list(ARM) and js.position[5] == pytest.approx(0.5) and stamp_to_sec(js.header.stamp) == 3
     arr = joint_command_array(np.arange(8) * 0.1)
     assert arr.layout.dim[0].size == 8 and len(arr.data) == 8
+
+
+def test_case_4_wrong_types_give_a_clear_error():
+    from types import SimpleNamespace
+    fake = SimpleNamespace(data=["a"] * 7, layout=SimpleNamespace(dim=[], data_offset=0))
+    with pytest.raises(AdapterError) as err:
+        action_chunk_from_array(fake)
+    assert err.value.reason == "wrong_type"
+    fake = SimpleNamespace(data=[None] * 7, layout=SimpleNamespace(dim=[], data_offset=0))
+    with pytest.raises(AdapterError):
+        action_chunk_from_array(fake)
+    with pytest.raises(TypeError):  # the typed ROS message itself refuses strings
+        Float64MultiArray().data = ["a"]

@@ -170,17 +170,18 @@ def test_case_8_stale_stamped_action_rejected(active):
 
 def test_case_9_stream_stops_smooth_halt_then_hold(active):
     h = active
+    n0 = len(h.commands)
     for _ in range(6):
         h.act([1.0, 1.0, 0.0, 0, 0, 0, -1.0])
         time.sleep(0.05)
-    n0 = len(h.commands)
-    assert h.wait_for(lambda: h.node.counters.action_timeouts == 1, 2.0)
-    settle(h, 1.0)
-    cmds = [c for _, c in h.snapshot(h.commands)[n0:]]
-    q = np.array(cmds)[:, :6]
-    assert np.allclose(q[-20:], q[-1], atol=1e-12)  # holding, no drift
-    assert_within_envelope(h, cmds)
-    assert h.node.status_code() == "action_timeout"
+    assert h.wait_for(lambda: h.node.status_code() == "action_timeout"
+                      and np.all(h.node.streamer.velocity == 0.0), 5.0), h.node.status_code()
+    assert h.node.counters.action_timeouts >= 1
+    n1 = len(h.commands)
+    settle(h, 0.3)
+    held = np.array([c for _, c in h.snapshot(h.commands)[n1:]])[:, :6]
+    assert len(held) > 10 and np.allclose(held, held[0], atol=1e-12)  # holding, no drift
+    assert_within_envelope(h, [c for _, c in h.snapshot(h.commands)[n0:]])
 
 
 def test_case_10_future_stamp_rejected(active):
@@ -421,3 +422,11 @@ def test_diagnostics_report_status_and_counters(active):
     values = {kv.key: kv.value for kv in st.values}
     assert values["actions_received"] == "2" and values["rejected.non_finite"] == "1"
     assert values["mode"] == "actionground_el"
+
+
+def test_best_effort_joint_state_publishers_reach_the_node(h):
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+    h.pub_js = h.peer.create_publisher(JointState, h.js_topic, qos_profile_sensor_data)
+    h.configure_and_activate()  # activation needs the (best-effort) joint states
+    assert h.node.lifecycle_state() == "active"

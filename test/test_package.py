@@ -75,3 +75,10 @@ def test_readme_gives_the_two_commands_and_ci_runs_the_test_one():
     text = (ROOT / "README.md").read_text()
     assert "scripts/demo" in text and "scripts/test" in text
     assert "scripts/test" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_readme_node_parameter_table_is_generated_from_the_declarations():
+    from actionground_ros.nodes.parameters import node_parameter_markdown
+    text = (ROOT / "README.md").read_text()
+    block = text.split("<!-- node-parameters:start -->\n")[1].split("\n<!-- node-parameters:end -->")[0]
+    assert block == node_parameter_markdown(), "regenerate README's table from node_parameter_markdown()"

@@ -126,3 +126,13 @@ def declare_all(node) -> tuple[list[ConfigIssue], list[str]]:
         if name not in known and not name.startswith("qos_overrides."):
             issues.append(ConfigIssue(name, overrides[name].value, "unknown parameter (typo?); see README 'Parameters'"))
     return issues, corrector_names
+
+
+def node_parameter_markdown() -> str:
+    """The node's own parameters as Markdown (README "Node parameters"; a test keeps it so)."""
+    lines = ["| parameter | default | unit | range | description |", "|---|---|---|---|---|"]
+    for p in NODE_PARAMS:
+        rng = f"{p.low:g} .. {p.high:g}" if p.low is not None and p.high is not None else ""
+        ro = " (read-only)" if p.read_only else ""
+        lines.append(f"| `{p.name}` | `{p.default!r}` | {p.unit} | {rng} | {p.description}{ro} |")
+    return "\n".join(lines)
