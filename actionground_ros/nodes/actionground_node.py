@@ -100,6 +100,7 @@ class ActionGroundNode(LifecycleNode):
         super().__init__(node_name, **kwargs)
         self._param_issues, self._corrector_param_names = declare_all(self)
         self.counters = ActionCounters()
+        self.executor_stalls = 0
         self._lock = threading.RLock()
         self._state_group = ReentrantCallbackGroup()
         self._control_group = MutuallyExclusiveCallbackGroup()
@@ -135,6 +136,7 @@ class ActionGroundNode(LifecycleNode):
         self._compute_us: collections.deque = collections.deque(maxlen=1000)
         self._last_phase = ""
         self._last_residual = float("nan")
+        self._last_tick: Optional[float] = None
 
     # ------------------------------------------------------------------ lifecycle
     def lifecycle_state(self) -> str:
@@ -487,7 +489,14 @@ class ActionGroundNode(LifecycleNode):
                 return
             now = self._now()
             self._run_due(now)
-            if self._js is not None:
+            # After a stall of this process the executor runs due timers before the
+            # messages that queued meanwhile: a late tick cannot judge input age. The
+            # watchdogs act on punctual ticks only (a stall is counted instead).
+            punctual = self._last_tick is None or now - self._last_tick <= 2.5 * self.command_period
+            self._last_tick = now
+            if not punctual:
+                self.executor_stalls += 1
+            if self._js is not None and punctual:
                 age = now - self._js[1]
                 if age > self._p("joint_state_fault_timeout"):
                     self._set_fault(f"joint_states stale for {age:.3f} s (> joint_state_fault_timeout)")
@@ -498,7 +507,7 @@ class ActionGroundNode(LifecycleNode):
                 self._state_stale = stale
             if self._fault is not None:
                 return
-            if (not self._halted and self._last_action_time is not None
+            if (punctual and not self._halted and self._last_action_time is not None
                     and now - self._last_action_time > self._p("action_timeout") and not self._chunk):
                 self.streamer.halt()
                 self._halted = True
@@ -571,7 +580,8 @@ class ActionGroundNode(LifecycleNode):
         if code == "fault":
             message = f"{message}: {self._fault}"
         values: dict[str, object] = {"status": code, "mode": self.corrector.config.mode, "phase": self._last_phase,
-                                     "residual_norm": self._last_residual, **self.counters.as_dict()}
+                                     "residual_norm": self._last_residual, "executor_stalls": self.executor_stalls,
+                                     **self.counters.as_dict()}
         if self._compute_us:
             c = np.array(self._compute_us)
             values["compute_us_p50"], values["compute_us_p99"] = float(np.percentile(c, 50)), float(np.percentile(c, 99))
