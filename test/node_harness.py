@@ -18,7 +18,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -70,11 +70,16 @@ class Harness:
         sub(Float64MultiArray, "actionground/joint_position_command", lambda m: self.command_arrays.append(list(m.data)), rel)
         sub(DiagnosticStatus, "actionground/debug", lambda m: self.debug.append(m), rel)
         sub(DiagnosticArray, "/diagnostics", lambda m: self.diagnostics.append(m), rel)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.ctx)
+        # One single-threaded executor per node (as in production: the node runs in a
+        # process of its own with a SingleThreadedExecutor), each in its own thread.
+        self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        self.executor.add_node(self.peer)
+        self.peer_executor = SingleThreadedExecutor(context=self.ctx)
+        self.peer_executor.add_node(self.peer)
         self._spin = threading.Thread(target=self.executor.spin, daemon=True)
         self._spin.start()
+        self._spin_peer = threading.Thread(target=self.peer_executor.spin, daemon=True)
+        self._spin_peer.start()
         self.q = np.concatenate([PIPER_Q, [0.02, -0.02]])
         self.names = list(NAMES)
         self.velocity: Optional[list] = [0.0] * 8
@@ -189,7 +194,9 @@ class Harness:
     def close(self) -> None:
         self.stop_feeding()
         self.executor.shutdown(timeout_sec=2.0)
+        self.peer_executor.shutdown(timeout_sec=2.0)
         self._spin.join(timeout=2.0)
+        self._spin_peer.join(timeout=2.0)
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.shutdown(context=self.ctx)

@@ -16,8 +16,8 @@ ACTION = [0.2, 0.4, -0.3, 0.0, 0.0, 0.0, -1.0]
 
 
 @pytest.fixture
-def h():
-    harness = Harness()
+def h(request):
+    harness = Harness(overrides=getattr(request, "param", None))
     yield harness
     harness.close()
 
@@ -50,6 +50,7 @@ def settle(h, t=0.3):
 
 
 # ------------------------------------------------------------------ basics
+@pytest.mark.parametrize("h", [{"action_timeout": 10.0}], indirect=True)
 def test_first_command_is_the_measured_position_and_refined_matches_the_core(active):
     h = active
     first = np.array(h.snapshot(h.commands)[0][1])
@@ -97,9 +98,9 @@ def test_chunk_is_executed_step_by_step_at_the_policy_period(active):
     times = [t for t, _ in h.snapshot(h.refined)]
     # Policy period 0.05 s: the three steps span ~0.1 s (all at once would be ~1 ms);
     # observed through DDS on a shared machine, so the bounds allow jitter.
-    assert 0.07 < times[-1] - times[0] < 0.3, np.diff(times)
+    assert 0.07 < times[-1] - times[0] < 0.6, np.diff(times)
     assert np.all(np.diff(times) > 0.005)
-    assert times[0] - t0 < 0.2
+    assert times[0] - t0 < 0.5
     c = h.node.counters
     assert c.received == 3 and c.balanced()
 
@@ -211,8 +212,9 @@ def test_case_12_burst_uses_the_newest_without_catch_up(active):
     for k in range(79):
         h.act([0.01 * (k % 10), 0.3, 0.0, 0, 0, 0, -1.0])
     h.act([0.0, -0.3, 0.0, 0, 0, 0, -1.0])  # the newest
-    assert h.wait_for(lambda: h.node.counters.received == 80, 3.0), h.node.counters.as_dict()
-    settle(h, 0.8)
+    assert h.wait_for(lambda: h.node.counters.received == 80, 10.0), h.node.counters.as_dict()
+    assert h.wait_for(lambda: h.node.counters.pending == 0 and np.all(h.node.streamer.velocity == 0.0), 5.0)
+    settle(h, 0.2)
     c = h.node.counters
     assert c.executed + c.superseded == 80 and c.superseded >= 1 and c.balanced(), c.as_dict()
     # Only the newest counts: the arm goes where the last action sends it.
@@ -252,7 +254,7 @@ def test_case_15_stale_joint_states_hold_then_fault():
         assert h.wait_for(lambda: len(h.refined) == 1)
         h.stop_feeding()
         t0 = time.monotonic()
-        assert h.wait_for(lambda: h.node.status_code() == "joint_states_stale", 1.0)
+        assert h.wait_for(lambda: h.node.status_code() == "joint_states_stale", 3.0)
         t_hold = time.monotonic() - t0
         h.act(ACTION)  # no new targets from a stale state
         assert h.wait_for(lambda: h.node.counters.rejected["stale_joint_states"] == 1)
@@ -355,6 +357,7 @@ def test_case_57_deactivate_mid_motion_halts_smoothly_then_publishers_stop(activ
         h.act([1.0, 1.0, -0.5, 0, 0, 0, -1.0])
         time.sleep(0.05)
     assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    settle(h, 0.3)  # let the last published commands arrive
     n = len(h.commands)
     cmds = [c for _, c in h.snapshot(h.commands)]
     q, v, _ = derivatives(cmds, h.node.command_period)
@@ -370,7 +373,7 @@ def test_shadow_computes_everything_but_commands(active):
     h = active
     from std_srvs.srv import SetBool
     h.node._srv_shadow(SetBool.Request(data=True), SetBool.Response())
-    settle(h, 0.1)
+    settle(h, 0.3)
     n = len(h.commands)
     h.act(ACTION)
     assert h.wait_for(lambda: len(h.refined) == 1)

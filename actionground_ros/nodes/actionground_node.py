@@ -28,9 +28,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.wait_for_message import wait_for_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -137,6 +138,8 @@ class ActionGroundNode(LifecycleNode):
         self._last_phase = ""
         self._last_residual = float("nan")
         self._last_tick: Optional[float] = None
+        self._stale_seen = (False, False)  # (hold, fault) condition on the previous tick
+        self._action_late_seen = False
 
     # ------------------------------------------------------------------ lifecycle
     def lifecycle_state(self) -> str:
@@ -248,9 +251,15 @@ class ActionGroundNode(LifecycleNode):
         self._subscriptions_own, self._services_own, self._timers_own = [], [], []
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # The executor is single-threaded (rclpy's multi-threaded one streams at a
+        # quarter of the rate), so wait for joint states here without it.
         deadline = time.monotonic() + self._p("activation_timeout")
         while not self._fresh_state() and time.monotonic() < deadline:
-            time.sleep(0.005)
+            ok, msg = wait_for_message(JointState, self, self._p("joint_states_topic"),
+                                       qos_profile=qos_profile_sensor_data,
+                                       time_to_wait=max(0.0, deadline - time.monotonic()))
+            if ok:
+                self._on_joint_state(msg)
         if not self._fresh_state():
             self.get_logger().error(f"activate refused: no fresh joint_states on "
                                     f"{self._p('joint_states_topic')} within activation_timeout "
@@ -489,29 +498,34 @@ class ActionGroundNode(LifecycleNode):
                 return
             now = self._now()
             self._run_due(now)
-            # After a stall of this process the executor runs due timers before the
-            # messages that queued meanwhile: a late tick cannot judge input age. The
-            # watchdogs act on punctual ticks only (a stall is counted instead).
-            punctual = self._last_tick is None or now - self._last_tick <= 2.5 * self.command_period
-            self._last_tick = now
-            if not punctual:
+            # After a stall of this process the executor runs the due timer before the
+            # messages that queued meanwhile, so one tick alone cannot tell a lost input
+            # from a late self: an input counts as stale when two consecutive ticks see it
+            # stale (detection one control period later, no false alarm after a stall).
+            if self._last_tick is not None and now - self._last_tick > 2.5 * self.command_period:
                 self.executor_stalls += 1
-            if self._js is not None and punctual:
+            self._last_tick = now
+            if self._js is not None:
                 age = now - self._js[1]
-                if age > self._p("joint_state_fault_timeout"):
+                fault_now = age > self._p("joint_state_fault_timeout")
+                stale_now = age > self._p("joint_state_period") * self._p("joint_state_hold_periods")
+                if fault_now and self._stale_seen[1]:
                     self._set_fault(f"joint_states stale for {age:.3f} s (> joint_state_fault_timeout)")
-                stale = age > self._p("joint_state_period") * self._p("joint_state_hold_periods")
+                stale = stale_now and self._stale_seen[0]
                 if stale and not self._state_stale:
                     self.streamer.halt()
                     self._drop_chunk()
                 self._state_stale = stale
+                self._stale_seen = (stale_now, fault_now)
             if self._fault is not None:
                 return
-            if (punctual and not self._halted and self._last_action_time is not None
-                    and now - self._last_action_time > self._p("action_timeout") and not self._chunk):
+            action_late = (not self._halted and self._last_action_time is not None and not self._chunk
+                           and now - self._last_action_time > self._p("action_timeout"))
+            if action_late and self._action_late_seen:
                 self.streamer.halt()
                 self._halted = True
                 self.counters.action_timeouts += 1
+            self._action_late_seen = action_late
             command = self.streamer.step()
             if self.counters.pending:
                 self.counters.pending = 0
@@ -594,7 +608,7 @@ class ActionGroundNode(LifecycleNode):
 def main(args=None) -> None:
     rclpy.init(args=args)
     node = ActionGroundNode()
-    executor = MultiThreadedExecutor(num_threads=3)
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         executor.spin()
