@@ -28,6 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -148,6 +149,9 @@ class ActionGroundNode(LifecycleNode):
 
     def _autostart(self) -> None:
         """Configure, then try to activate once a second until joint states arrive."""
+        if not self.context.ok():  # shutting down (Ctrl-C)
+            self._autostart_timer.cancel()
+            return
         state = self.lifecycle_state()
         if state == "unconfigured":
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
@@ -260,6 +264,8 @@ class ActionGroundNode(LifecycleNode):
                                        time_to_wait=max(0.0, deadline - time.monotonic()))
             if ok:
                 self._on_joint_state(msg)
+            elif not self.context.ok():
+                return TransitionCallbackReturn.FAILURE  # shutting down
         if not self._fresh_state():
             self.get_logger().error(f"activate refused: no fresh joint_states on "
                                     f"{self._p('joint_states_topic')} within activation_timeout "
@@ -614,6 +620,11 @@ def main(args=None) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # Ctrl-C shuts the context down between two waits of the executor; any other
+        # RCL error is real.
+        if node.context.ok():
+            raise
     finally:
         executor.shutdown()
         node.destroy_node()
