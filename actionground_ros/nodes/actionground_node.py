@@ -101,6 +101,7 @@ class ActionGroundNode(LifecycleNode):
     def __init__(self, node_name: str = "actionground_node", **kwargs):
         super().__init__(node_name, **kwargs)
         self._param_issues, self._corrector_param_names = declare_all(self)
+        self._params = {p.name: self.get_parameter(p.name).value for p in NODE_PARAMS}
         self.counters = ActionCounters()
         self.executor_stalls = 0
         self._lock = threading.RLock()
@@ -121,7 +122,9 @@ class ActionGroundNode(LifecycleNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _p(self, name: str):
-        return self.get_parameter(name).value
+        # Node parameters are read on every callback: from a cache that the
+        # parameter callback keeps current (rclpy's get_parameter costs ~10 us).
+        return self._params[name]
 
     def _reset_inputs(self) -> None:
         self._js = None  # (JointStateSample, receive time [s])
@@ -165,7 +168,9 @@ class ActionGroundNode(LifecycleNode):
             self._autostart_timer.cancel()
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        params = {name: self._p(name) for name in _NODE_PARAM_NAMES | set(self._corrector_param_names)}
+        params = {name: self.get_parameter(name).value
+                  for name in _NODE_PARAM_NAMES | set(self._corrector_param_names)}
+        self._params = {name: params[name] for name in _NODE_PARAM_NAMES}
         issues: list[ConfigIssue] = list(self._param_issues)
         robot = config = None
         core_params = {k: v for k, v in params.items() if k in self._corrector_param_names
@@ -230,7 +235,7 @@ class ActionGroundNode(LifecycleNode):
             self.create_service(SetBool, "~/set_shadow", self._srv_shadow, callback_group=cg),
             self.create_service(SetBool, "~/set_hold", self._srv_hold, callback_group=cg),
         ]
-        self.pub_refined = self.create_lifecycle_publisher(Float64MultiArray, p["refined_action_topic"], _OUT)
+        self.pub_refined = self.create_lifecycle_publisher(Float64MultiArray, p["refined_action_topic"], _RELIABLE)
         self.pub_command = self.create_lifecycle_publisher(JointState, p["joint_command_topic"], _OUT)
         self.pub_command_array = self.create_lifecycle_publisher(Float64MultiArray, p["joint_command_array_topic"], _OUT)
         self.pub_debug = self.create_lifecycle_publisher(DiagnosticStatus, p["debug_topic"], _OUT)
@@ -337,6 +342,8 @@ class ActionGroundNode(LifecycleNode):
             with self._lock:
                 self.streamer.halt()
                 self._drop_chunk()
+        # Read-only ones never get here (rclpy refuses them); ranges were checked by rclpy.
+        self._params.update(node_changes)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ state in
@@ -480,7 +487,7 @@ class ActionGroundNode(LifecycleNode):
         result = self.corrector.step(a_raw, scene)
         if result.status != StepStatus.OK:
             self._reject(result.status.name.lower())
-            self.pub_debug.publish(debug_status(result, a_raw))
+            self._publish_debug(result, a_raw)
             return
         self.pub_refined.publish(array_from_action(result.action))
         self.streamer.set_target(result.joint_target, self.corrector.config.action.policy_period)
@@ -495,7 +502,12 @@ class ActionGroundNode(LifecycleNode):
         self._compute_us.append(d.compute_time_us)
         self._last_phase = d.phase.name.lower()
         self._last_residual = d.residual_norm if d.residual_norm is not None else float("nan")
-        self.pub_debug.publish(debug_status(result, a_raw))
+        self._publish_debug(result, a_raw)
+
+    def _publish_debug(self, result, a_raw: np.ndarray) -> None:
+        # Formatting the record costs more than the refinement: only for a listener.
+        if self.pub_debug.get_subscription_count() > 0:
+            self.pub_debug.publish(debug_status(result, a_raw))
 
     # ------------------------------------------------------------------ streaming
     def _on_tick(self) -> None:
@@ -546,7 +558,8 @@ class ActionGroundNode(LifecycleNode):
             positions += [float(s) * g for s in self.robot.gripper_signs]
         stamp = self.get_clock().now().to_msg()
         self.pub_command.publish(joint_command_state(self.command_names, positions, stamp))
-        self.pub_command_array.publish(joint_command_array(positions))
+        if self.pub_command_array.get_subscription_count() > 0:
+            self.pub_command_array.publish(joint_command_array(positions))
 
     # ------------------------------------------------------------------ services
     def _srv_reset(self, request, response):
