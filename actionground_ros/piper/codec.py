@@ -112,7 +112,10 @@ def _real(value: Any, name: str) -> float:
 
 def _scaled_int(value: Any, scale: float, lo: int, hi: int, name: str) -> int:
     """round(value * scale) checked against [lo, hi]; never wraps."""
-    n = round(_real(value, name) * scale)
+    y = _real(value, name) * scale
+    if not lo - 1 <= y <= hi + 1:  # also catches overflow to inf (1e308 * 57295.8)
+        raise CodecError("range", f"{name} = {value!r} does not fit [{lo}, {hi}] after scaling")
+    n = round(y)
     if not lo <= n <= hi:
         raise CodecError("range", f"{name} = {value!r} -> {n} does not fit [{lo}, {hi}]")
     return n
