@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import math
+import sys
 import threading
 import time
 from typing import Optional
@@ -218,10 +219,21 @@ class ActionGroundNode(LifecycleNode):
 
     def _make_entities(self, p: dict) -> None:
         sg, cg = self._state_group, self._control_group
+        # Policy actions are taken by an input node of their own, spun by its own executor
+        # thread: rclpy rebuilds the wait set of every entity on each wake-up, and the
+        # lifecycle, parameter and service entities of this node would put that cost on
+        # every action (at 1 kHz the node could not keep up). Both threads share self._lock.
+        self._action_input = rclpy.create_node(f"{self.get_name()}_action_input", namespace=self.get_namespace(),
+                                               context=self.context, start_parameter_services=False,
+                                               enable_rosout=False)
+        self._action_input.create_subscription(Float64MultiArray, p["action_topic"], self._on_action, _RELIABLE)
+        self._action_input.create_subscription(JointTrajectory, p["action_stamped_topic"], self._on_action_stamped,
+                                               _RELIABLE)
+        self._action_executor = SingleThreadedExecutor(context=self.context)
+        self._action_executor.add_node(self._action_input)
+        self._action_thread = threading.Thread(target=self._spin_actions, name="action-input", daemon=True)
+        self._action_thread.start()
         self._subscriptions_own = [
-            self.create_subscription(Float64MultiArray, p["action_topic"], self._on_action, _RELIABLE, callback_group=cg),
-            self.create_subscription(JointTrajectory, p["action_stamped_topic"], self._on_action_stamped, _RELIABLE,
-                                     callback_group=cg),
             # Best effort matches both reliable and best-effort publishers.
             self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, qos_profile_sensor_data,
                                      callback_group=sg),
@@ -245,7 +257,28 @@ class ActionGroundNode(LifecycleNode):
             self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics, callback_group=cg),
         ]
 
+    def _spin_actions(self) -> None:
+        try:
+            self._action_executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except RCLError:
+            if self.context.ok():
+                raise
+
+    def _stop_action_input(self) -> None:
+        if getattr(self, "_action_input", None) is not None:
+            self._action_executor.shutdown(timeout_sec=1.0)
+            self._action_thread.join(timeout=1.0)
+            self._action_input.destroy_node()
+            self._action_input = None
+
+    def destroy_node(self) -> None:
+        self._stop_action_input()
+        super().destroy_node()
+
     def _destroy_entities(self) -> None:
+        self._stop_action_input()
         for sub in getattr(self, "_subscriptions_own", []):
             self.destroy_subscription(sub)
         for srv in getattr(self, "_services_own", []):
@@ -625,6 +658,9 @@ class ActionGroundNode(LifecycleNode):
 
 
 def main(args=None) -> None:
+    # Two executor threads (state + timer, action input) share the GIL; the default 5 ms
+    # switch interval would make one wait a whole control period for the other.
+    sys.setswitchinterval(2e-4)
     rclpy.init(args=args)
     node = ActionGroundNode()
     executor = SingleThreadedExecutor()

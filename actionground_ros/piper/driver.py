@@ -1,0 +1,343 @@
+"""Agilex Piper driver over python-can (no ROS).
+
+What it adds to the vendor SDK (``reference/piper_can_protocol.md``, "SDK
+pitfalls"): frames are decoded strictly (wrong DLC, RTR and error frames are
+counted, never read as zeros); joint feedback is assembled per cycle, a state
+is only published when the three joint frames lie within ``feedback_window``
+of each other (no torn states); joint commands go out as a complete set
+(0x151 mode, 0x155-0x157, 0x159) or not at all; bus-off (error frames),
+lost feedback and transmit failures are detected within ``fault_timeout``
+(100 ms by default; the SDK takes ~250 ms or never); the e-stop is the damped
+0x150 B0 = 0x01, never the reset 0x02 that drops the arm.
+
+    with PiperDriver(interface="socketcan", channel="can0") as arm:
+        arm.enable()                     # targets = measured first, then enable, confirmed
+        arm.send_command(q, gripper=0.03)
+        state = arm.latest()             # PiperState or None
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import json
+import math
+import os
+import shutil
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+from . import codec
+from . import protocol as P
+from .codec import (ArmStatus, CodecError, GripperFeedback, HighSpeedFeedback, JointFeedback,
+                    LowSpeedFeedback)
+
+#: python-can error-frame class bit for bus-off (linux/can/error.h CAN_ERR_BUSOFF).
+CAN_ERR_BUSOFF = 0x00000040
+#: Controller problems (error passive / warning levels in data[1]).
+CAN_ERR_CRTL = 0x00000004
+
+
+class PiperConnectionError(RuntimeError):
+    """The CAN interface cannot be used (missing, down, wrong bitrate); the message says the fix."""
+
+
+class PiperFault(RuntimeError):
+    """The arm or the bus is not in a state to be commanded (reason in the message)."""
+
+
+@dataclass(frozen=True)
+class PiperState:
+    """One consistent feedback cycle.
+
+    Attributes:
+        stamp: monotonic time of the newest joint frame of the set [s].
+        q: joint angles J1..J6 [rad].
+        qd: joint speeds from the high-speed frames [rad/s] (None until all six seen).
+        effort: joint efforts from motor current [N m] (None until all six seen).
+        gripper: gripper stroke [m] (None until seen).
+        skew: spread of the three joint frames' arrival times [s].
+        arm_status: the last 0x2A1, or None.
+        enabled: per joint, whether its driver reports enabled (0x261-0x266 bit 6).
+    """
+
+    stamp: float
+    q: tuple
+    qd: Optional[tuple]
+    effort: Optional[tuple]
+    gripper: Optional[float]
+    skew: float
+    arm_status: Optional[ArmStatus]
+    enabled: tuple
+
+
+def check_socketcan(channel: str, bitrate: int) -> None:
+    """Check a SocketCAN interface exists, is up and runs at ``bitrate``.
+
+    Raises:
+        PiperConnectionError: naming the problem and the command that fixes it. A missing
+            ``ip`` tool only skips the bitrate check (containers often lack it).
+    """
+    sys_path = f"/sys/class/net/{channel}"
+    if not os.path.isdir(sys_path):
+        raise PiperConnectionError(
+            f"CAN interface {channel!r} does not exist: plug in the USB-CAN adapter, or set the "
+            f"channel parameter (ls /sys/class/net)")
+    try:
+        with open(os.path.join(sys_path, "operstate")) as fh:
+            state = fh.read().strip()
+    except OSError:
+        state = "unknown"
+    if state not in ("up", "unknown"):
+        raise PiperConnectionError(
+            f"CAN interface {channel!r} is {state}: sudo ip link set {channel} up type can bitrate {bitrate}")
+    ip = shutil.which("ip")
+    if ip is None:
+        return
+    try:
+        out = subprocess.run([ip, "-details", "-json", "link", "show", channel], capture_output=True,
+                             text=True, timeout=2.0, check=True).stdout
+        info = json.loads(out)[0]
+        actual = info.get("linkinfo", {}).get("info_data", {}).get("bittiming", {}).get("bitrate")
+    except (subprocess.SubprocessError, ValueError, IndexError, KeyError, OSError):
+        return
+    if actual is not None and int(actual) != bitrate:
+        raise PiperConnectionError(
+            f"CAN interface {channel!r} runs at {actual} bit/s, the Piper needs {bitrate}: "
+            f"sudo ip link set {channel} down && sudo ip link set {channel} up type can bitrate {bitrate}")
+
+
+class PiperDriver:
+    """The Piper on one CAN bus.
+
+    Args:
+        interface: python-can interface ("socketcan" on a robot, "virtual" in tests).
+        channel: CAN channel ("can0").
+        bitrate: bus bitrate [bit/s]; the Piper needs 1 000 000.
+        feedback_window: the three joint frames of a state must arrive within this [s].
+        fault_timeout: no complete feedback, or failing transmission, for this long is a fault [s].
+        bus: an already open python-can bus (then interface/channel are not used).
+    """
+
+    def __init__(self, interface: str = "socketcan", channel: str = "can0", bitrate: int = P.BITRATE,
+                 feedback_window: float = 0.005, fault_timeout: float = 0.1, bus=None):
+        self.interface, self.channel, self.bitrate = interface, channel, int(bitrate)
+        self.feedback_window = float(feedback_window)
+        self.fault_timeout = float(fault_timeout)
+        self._bus = bus
+        self._own_bus = bus is None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+        self._joint = [None, None, None]  # (angles, t) per 0x2A5/6/7
+        self._speed = [None] * 6
+        self._effort = [None] * 6
+        self._enabled = [False] * 6
+        self._gripper: Optional[GripperFeedback] = None
+        self._status: Optional[ArmStatus] = None
+        self._state: Optional[PiperState] = None
+        self._bus_off_at: Optional[float] = None
+        self._tx_fail_since: Optional[float] = None
+        self.rejected: collections.Counter[str] = collections.Counter()
+        self.torn = 0
+        self.frames = 0
+        self.tx_failures = 0
+
+    # ------------------------------------------------------------------ connection
+    def connect(self) -> "PiperDriver":
+        """Open the bus (with a clear error when it cannot be used) and start receiving."""
+        if self._bus is None:
+            if self.interface == "socketcan":
+                check_socketcan(self.channel, self.bitrate)
+            import can
+            try:
+                kwargs = {"bitrate": self.bitrate} if self.interface != "socketcan" else {}
+                self._bus = can.Bus(interface=self.interface, channel=self.channel, **kwargs)
+            except can.CanInterfaceNotImplementedError as exc:
+                raise PiperConnectionError(f"python-can interface {self.interface!r} is not available here: {exc}") from exc
+            except (can.CanError, OSError) as exc:
+                raise PiperConnectionError(f"cannot open CAN {self.interface}:{self.channel}: {exc}") from exc
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._receive, name="piper-rx", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop receiving and close the bus (if this driver opened it). Sends nothing."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        if self._own_bus and self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
+
+    def __enter__(self) -> "PiperDriver":
+        return self.connect()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ feedback
+    def _receive(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self._bus.recv(timeout=0.01)
+            except Exception:  # a closed or broken bus: the health check reports the silence
+                time.sleep(0.01)
+                continue
+            if msg is None:
+                continue
+            now = time.monotonic()
+            if msg.is_error_frame:
+                self.rejected["error_frame"] += 1
+                if msg.arbitration_id & CAN_ERR_BUSOFF:
+                    self._bus_off_at = now
+                continue
+            try:
+                fb = codec.decode_message(msg)
+            except CodecError as exc:
+                self.rejected[exc.reason] += 1
+                continue
+            self.frames += 1
+            with self._lock:
+                self._on_feedback(fb, now)
+
+    def _on_feedback(self, fb, now: float) -> None:
+        if isinstance(fb, JointFeedback):
+            self._joint[fb.index] = (fb.angles, now)
+            if all(self._joint):
+                times = [t for _, t in self._joint]
+                skew = max(times) - min(times)
+                if skew <= self.feedback_window:
+                    q = tuple(a for angles, _ in self._joint for a in angles)
+                    self._state = PiperState(
+                        stamp=max(times), q=q,
+                        qd=tuple(self._speed) if all(v is not None for v in self._speed) else None,
+                        effort=tuple(self._effort) if all(v is not None for v in self._effort) else None,
+                        gripper=self._gripper.stroke if self._gripper else None, skew=skew,
+                        arm_status=self._status, enabled=tuple(self._enabled))
+                elif fb.index == 2:
+                    self.torn += 1  # a cycle whose frames do not belong together: no state from it
+        elif isinstance(fb, HighSpeedFeedback):
+            self._speed[fb.motor - 1] = fb.speed
+            self._effort[fb.motor - 1] = fb.effort
+        elif isinstance(fb, LowSpeedFeedback):
+            self._enabled[fb.motor - 1] = fb.enabled
+        elif isinstance(fb, GripperFeedback):
+            self._gripper = fb
+        elif isinstance(fb, ArmStatus):
+            self._status = fb
+
+    def latest(self) -> Optional[PiperState]:
+        """The newest consistent state, or None if none is fresh (older than fault_timeout)."""
+        with self._lock:
+            s = self._state
+        if s is None or time.monotonic() - s.stamp > self.fault_timeout:
+            return None
+        return s
+
+    def enabled(self) -> tuple:
+        with self._lock:
+            return tuple(self._enabled)
+
+    def health(self) -> Optional[str]:
+        """None when the arm can be commanded, else the reason (a fault)."""
+        now = time.monotonic()
+        if self._bus_off_at is not None:
+            return "CAN bus-off (error frame): check wiring and power, then re-enable"
+        with self._lock:
+            s, status = self._state, self._status
+        if s is None:
+            return "no joint feedback from the arm"
+        if now - s.stamp > self.fault_timeout:
+            return f"joint feedback lost for {now - s.stamp:.3f} s"
+        if self._tx_fail_since is not None and now - self._tx_fail_since > self.fault_timeout:
+            return f"commands fail to transmit for {now - self._tx_fail_since:.3f} s"
+        if status is not None and status.ok and (status.ctrl_mode != P.CtrlMode.CAN
+                                                 or status.mode_feed != P.MoveMode.MOVE_J):
+            return (f"arm not in CAN control / MOVE J (ctrl_mode 0x{status.ctrl_mode:02x}, "
+                    f"mode 0x{status.mode_feed:02x}: teach or standby?); re-enable to re-assert the mode")
+        if status is not None and not status.ok:
+            name = P.ArmStatusCode(status.arm_status).name if status.arm_status in P.ArmStatusCode._value2member_map_ else hex(status.arm_status)
+            return (f"arm status {name}, err_code 0x{status.err_code:04x} "
+                    f"(angle limit {list(status.angle_limit_joints)}, comm error {list(status.comm_error_joints)})")
+        return None
+
+    def clear_bus_off(self) -> None:
+        """Forget a bus-off after the operator fixed the cause (re-enable afterwards)."""
+        self._bus_off_at = None
+
+    # ------------------------------------------------------------------ commands
+    def _send(self, frames) -> bool:
+        import can
+        try:
+            for f in frames:
+                self._bus.send(codec.to_message(f), timeout=0.005)
+        except (can.CanError, OSError):
+            self.tx_failures += 1
+            if self._tx_fail_since is None:
+                self._tx_fail_since = time.monotonic()
+            return False
+        self._tx_fail_since = None
+        return True
+
+    def set_mode(self, speed_percent: int = 100) -> bool:
+        """CAN control, MOVE J, speed percent (0x151)."""
+        return self._send([codec.encode_motion_ctrl_2(P.CtrlMode.CAN, P.MoveMode.MOVE_J, int(speed_percent))])
+
+    def send_command(self, q: Sequence[float], gripper: Optional[float] = None,
+                     gripper_effort: float = 1.0) -> bool:
+        """One complete command cycle: 0x155-0x157 and (optionally) 0x159.
+
+        All frames are encoded before any is sent (a bad value raises CodecError and sends
+        nothing); a transmit failure returns False and the next cycle sends a fresh set. The
+        mode (0x151) is set once by :meth:`set_mode` / :meth:`enable`, not re-asserted every
+        cycle: if the arm leaves CAN / MOVE J (teach, standby), :meth:`health` reports it and
+        the caller stops commanding.
+        """
+        frames = [*codec.encode_joint_command(q)]
+        if gripper is not None:
+            frames.append(codec.encode_gripper(gripper, gripper_effort))
+        return self._send(frames)
+
+    def enable(self, timeout: float = 5.0, speed_percent: int = 100) -> PiperState:
+        """Enable the six joint drivers, holding the measured position.
+
+        The targets are set to the measured position first (so nothing moves on enable),
+        then 0x471 {7, enable} is repeated every 10 ms until all six drivers report enabled.
+
+        Raises:
+            PiperFault: no fresh feedback, or not all drivers enabled within ``timeout``.
+        """
+        deadline = time.monotonic() + timeout
+        state = self.latest()
+        while state is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+            state = self.latest()
+        if state is None:
+            raise PiperFault("enable refused: no joint feedback (is the arm powered and in slave mode?)")
+        while time.monotonic() < deadline:
+            state = self.latest() or state
+            self.set_mode(speed_percent)
+            self.send_command(state.q)
+            self._send([codec.encode_motor_enable(True)])
+            time.sleep(0.01)
+            if all(self.enabled()):
+                return self.latest() or state
+        raise PiperFault(f"enable failed: drivers enabled {list(self.enabled())} after {timeout} s")
+
+    def emergency_stop(self) -> bool:
+        """Damped e-stop (0x150 B0 = 0x01): the arm descends slowly and takes no motion."""
+        return self._send([codec.encode_emergency_stop()])
+
+    def disable(self) -> bool:
+        """Cut motor power (0x471 {7, disable}): the arm FALLS. Only on explicit request."""
+        return self._send([codec.encode_motor_enable(False)])
+
+    def resume(self) -> bool:
+        """Clear an e-stop with 0x150 B0 = 0x02. The firmware then drops power (the arm
+        falls): support the arm first, then :meth:`enable`."""
+        return self._send([codec.encode_resume()])
