@@ -41,6 +41,7 @@ setup(
         "console_scripts": [
             "core_demo = actionground_ros.demo:main",
             "actionground_node = actionground_ros.nodes.actionground_node:main",
+            "piper_can_bridge = actionground_ros.nodes.piper_can_bridge:main",
         ],
     },
 )

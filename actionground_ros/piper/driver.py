@@ -319,6 +319,10 @@ class PiperDriver:
             state = self.latest()
         if state is None:
             raise PiperFault("enable refused: no joint feedback (is the arm powered and in slave mode?)")
+        with self._lock:
+            # Only drivers that report enabled after this request count (a reset or a
+            # disable may have happened since the last low-speed frames).
+            self._enabled = [False] * 6
         while time.monotonic() < deadline:
             state = self.latest() or state
             self.set_mode(speed_percent)
@@ -335,9 +339,13 @@ class PiperDriver:
 
     def disable(self) -> bool:
         """Cut motor power (0x471 {7, disable}): the arm FALLS. Only on explicit request."""
+        with self._lock:
+            self._enabled = [False] * 6
         return self._send([codec.encode_motor_enable(False)])
 
     def resume(self) -> bool:
         """Clear an e-stop with 0x150 B0 = 0x02. The firmware then drops power (the arm
         falls): support the arm first, then :meth:`enable`."""
+        with self._lock:
+            self._enabled = [False] * 6
         return self._send([codec.encode_resume()])
