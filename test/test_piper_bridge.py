@@ -250,3 +250,15 @@ def test_case_38_configure_fails_without_the_interface():
         b.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_case_49_corrupt_firmware_limits_refuse_activation():
+    r = Rig()
+    try:
+        assert r.bridge.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        r.bridge.sim.max_acc = 50.0  # 0x47C now reports 50 rad/s^2 (> the 5 rad/s^2 firmware maximum)
+        assert r.bridge.trigger_activate() == TransitionCallbackReturn.FAILURE
+        assert r.bridge.lifecycle_state() == "inactive"
+        assert not any(r.bridge.sim.state().enabled)  # never enabled
+    finally:
+        r.close()

@@ -156,6 +156,11 @@ class PiperCanBridge(LifecycleNode):
         return None
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.driver.check_firmware_limits()
+        except PiperFault as exc:
+            self.get_logger().error(f"activate refused: {exc}")
+            return TransitionCallbackReturn.FAILURE
         why = self._enable()
         if why is not None:
             self.get_logger().error(f"activate refused: {why}")

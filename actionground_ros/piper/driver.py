@@ -32,8 +32,8 @@ from typing import Optional, Sequence
 
 from . import codec
 from . import protocol as P
-from .codec import (ArmStatus, CodecError, GripperFeedback, HighSpeedFeedback, JointFeedback,
-                    LowSpeedFeedback)
+from .codec import (AccLimitFeedback, AngleSpeedLimitFeedback, ArmStatus, CodecError, GripperFeedback,
+                    HighSpeedFeedback, JointFeedback, LowSpeedFeedback)
 
 #: python-can error-frame class bit for bus-off (linux/can/error.h CAN_ERR_BUSOFF).
 CAN_ERR_BUSOFF = 0x00000040
@@ -141,6 +141,7 @@ class PiperDriver:
         self._state: Optional[PiperState] = None
         self._bus_off_at: Optional[float] = None
         self._tx_fail_since: Optional[float] = None
+        self._limits: dict = {}
         self.rejected: collections.Counter[str] = collections.Counter()
         self.torn = 0
         self.frames = 0
@@ -230,6 +231,8 @@ class PiperDriver:
             self._gripper = fb
         elif isinstance(fb, ArmStatus):
             self._status = fb
+        elif isinstance(fb, (AngleSpeedLimitFeedback, AccLimitFeedback)):
+            self._limits[(type(fb).__name__, fb.motor)] = fb
 
     def latest(self) -> Optional[PiperState]:
         """The newest consistent state, or None if none is fresh (older than fault_timeout)."""
@@ -332,6 +335,40 @@ class PiperDriver:
             if all(self.enabled()):
                 return self.latest() or state
         raise PiperFault(f"enable failed: drivers enabled {list(self.enabled())} after {timeout} s")
+
+    def check_firmware_limits(self, timeout: float = 0.5, max_speed: float = 3.0, max_acc: float = 5.0) -> dict:
+        """Query the firmware's joint limits (0x472 -> 0x473 / 0x47C) and refuse corrupt ones.
+
+        Raises:
+            PiperFault: a motor did not answer, or reports min >= max angle, a speed limit
+                outside (0, max_speed] or an acceleration limit outside (0, max_acc].
+        """
+        with self._lock:
+            self._limits = {}
+        for motor in range(1, 7):
+            self._send([codec.encode_query_limits(motor, P.QueryContent.ANGLE_AND_MAX_SPEED),
+                        codec.encode_query_limits(motor, P.QueryContent.MAX_ACC)])
+        deadline = time.monotonic() + timeout
+        while len(self._limits) < 12 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        with self._lock:
+            limits = dict(self._limits)
+        problems = []
+        for motor in range(1, 7):
+            ang = limits.get(("AngleSpeedLimitFeedback", motor))
+            acc = limits.get(("AccLimitFeedback", motor))
+            if ang is None or acc is None:
+                problems.append(f"J{motor}: no answer to the limit query")
+                continue
+            if not ang.min_angle < ang.max_angle:
+                problems.append(f"J{motor}: angle limits min {ang.min_angle:.3f} >= max {ang.max_angle:.3f} rad")
+            if not 0.0 < ang.max_speed <= max_speed + 1e-9:
+                problems.append(f"J{motor}: max speed {ang.max_speed:.3f} rad/s outside (0, {max_speed}]")
+            if not 0.0 < acc.max_acc <= max_acc + 1e-9:
+                problems.append(f"J{motor}: max acceleration {acc.max_acc:.3f} rad/s^2 outside (0, {max_acc}]")
+        if problems:
+            raise PiperFault("firmware limits look corrupt (reset them with the vendor tool): " + "; ".join(problems))
+        return limits
 
     def emergency_stop(self) -> bool:
         """Damped e-stop (0x150 B0 = 0x01): the arm descends slowly and takes no motion."""
