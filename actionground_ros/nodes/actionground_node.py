@@ -28,7 +28,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -106,8 +105,6 @@ class ActionGroundNode(LifecycleNode):
         self.counters = ActionCounters()
         self.executor_stalls = 0
         self._lock = threading.RLock()
-        self._state_group = ReentrantCallbackGroup()
-        self._control_group = MutuallyExclusiveCallbackGroup()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub_diag = None
         self.corrector: Optional[ActionGroundCorrector] = None
@@ -116,7 +113,7 @@ class ActionGroundNode(LifecycleNode):
         self._fault: Optional[str] = None
         self._reset_inputs()
         if self.get_parameter("autostart").value:
-            self._autostart_timer = self.create_timer(0.01, self._autostart, callback_group=self._control_group)
+            self._autostart_timer = self.create_timer(0.01, self._autostart)
 
     # ------------------------------------------------------------------ helpers
     def _now(self) -> float:
@@ -218,7 +215,6 @@ class ActionGroundNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _make_entities(self, p: dict) -> None:
-        sg, cg = self._state_group, self._control_group
         # Policy actions are taken by an input node of their own, spun by its own executor
         # thread: rclpy rebuilds the wait set of every entity on each wake-up, and the
         # lifecycle, parameter and service entities of this node would put that cost on
@@ -235,17 +231,14 @@ class ActionGroundNode(LifecycleNode):
         self._action_thread.start()
         self._subscriptions_own = [
             # Best effort matches both reliable and best-effort publishers.
-            self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, qos_profile_sensor_data,
-                                     callback_group=sg),
-            self.create_subscription(PoseStamped, p["object_pose_topic"], self._on_object, qos_profile_sensor_data,
-                                     callback_group=sg),
-            self.create_subscription(PoseStamped, p["target_pose_topic"], self._on_target, qos_profile_sensor_data,
-                                     callback_group=sg),
+            self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, qos_profile_sensor_data),
+            self.create_subscription(PoseStamped, p["object_pose_topic"], self._on_object, qos_profile_sensor_data),
+            self.create_subscription(PoseStamped, p["target_pose_topic"], self._on_target, qos_profile_sensor_data),
         ]
         self._services_own = [
-            self.create_service(Trigger, "~/reset", self._srv_reset, callback_group=cg),
-            self.create_service(SetBool, "~/set_shadow", self._srv_shadow, callback_group=cg),
-            self.create_service(SetBool, "~/set_hold", self._srv_hold, callback_group=cg),
+            self.create_service(Trigger, "~/reset", self._srv_reset),
+            self.create_service(SetBool, "~/set_shadow", self._srv_shadow),
+            self.create_service(SetBool, "~/set_hold", self._srv_hold),
         ]
         self.pub_refined = self.create_lifecycle_publisher(Float64MultiArray, p["refined_action_topic"], _RELIABLE)
         self.pub_command = self.create_lifecycle_publisher(JointState, p["joint_command_topic"], _OUT)
@@ -253,8 +246,8 @@ class ActionGroundNode(LifecycleNode):
         self.pub_debug = self.create_lifecycle_publisher(DiagnosticStatus, p["debug_topic"], _OUT)
         self.pub_diag = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", _OUT)
         self._timers_own = [
-            self.create_timer(self.command_period, self._on_tick, callback_group=cg),
-            self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics, callback_group=cg),
+            self.create_timer(self.command_period, self._on_tick),
+            self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics),
         ]
 
     def _spin_actions(self) -> None:
