@@ -23,8 +23,10 @@ Firmware model (after ``shared/reference/piper_can_protocol.md``; simplified):
   ``q0`` is taken as a supported resting pose: nothing moves until the first enable completes.
   0x471 {m, 0x02} enables motor m (1..6; 7 = all six joints; 0xFF = all six + gripper) after
   ``enable_delay`` (the low-speed B5 bit 6 then reads 1); on enable the joint target is set to
-  the measured angle (no jump). 0x471 {m, 0x01} disables at once: the arm falls (J2/J3 sag in the
-  direction of the gravity torque at up to ``sag_speed``, 0.5 rad/s, stopping at the limits).
+  the measured angle (no jump). 0x471 {m, 0x01} disables at once: the arm falls (J2/J3 move in
+  the direction of the gravity torque at up to ``sag_speed``, 0.5 rad/s, until a joint limit
+  or the hanging equilibrium; from the default q0 the arm falls forward, J2 to 3.14 rad, and
+  the forearm ends hanging, J3 ~ -1.57 rad).
 * 0x151 sets ctrl_mode / move_mode / speed % (unknown codes are ignored and counted).
 * Joint targets 0x155-0x157 are accepted only if all six motors are enabled, ctrl_mode == CAN,
   move_mode == MOVE J and arm_status == NORMAL; otherwise they are ignored and counted (see
@@ -127,6 +129,7 @@ class SimState:
         reject_reasons: counts per reason ('not_enabled', 'ctrl_mode', 'move_mode',
         'arm_status', 'bus_off', 'bad_code', 'not_a_command' / CodecError reasons).
         clamped: joint/gripper target values clamped to the limits. sent: frames sent per ID.
+        tx_errors: frames that could not be sent (a receiver queue full, ENOBUFS); dropped.
         overruns: schedule resets of the thread (it fell > 10 periods behind).
     """
 
@@ -156,6 +159,7 @@ class SimState:
     reject_reasons: Mapping[str, int]
     clamped: int
     sent: Mapping[int, int]
+    tx_errors: int
     overruns: int
 
     @property
@@ -364,6 +368,8 @@ class SimulatedPiper:
         self._sent: collections.Counter = collections.Counter()
         self._clamped = 0
         self._overruns = 0
+        self._tx_errors = 0
+        self._send_timeout = 0.0 if interface == "virtual" else 0.002
 
     # -----------------------------------------------------------------------------------------
     # Lifecycle
@@ -494,7 +500,7 @@ class SimulatedPiper:
                 received=_frozen(self._received), ignored=_frozen(self._ignored),
                 rejected=_frozen(self._rejected), ignore_reasons=_frozen(self._ignore_reasons),
                 reject_reasons=_frozen(self._reject_reasons), clamped=self._clamped,
-                sent=_frozen(self._sent), overruns=self._overruns)
+                sent=_frozen(self._sent), tx_errors=self._tx_errors, overruns=self._overruns)
 
     def drop_feedback(self, ids: Optional[Iterable[int]] = None, duration: Optional[float] = None) -> None:
         """Stop sending the feedback IDs ``ids`` (all feedback when None).
@@ -659,7 +665,15 @@ class SimulatedPiper:
         self._cycle_cv.notify_all()
 
     def _send(self, msg: Any) -> None:
-        self._bus.send(msg)
+        import can
+
+        try:
+            # Never block the cycle: a full receiver queue (virtual rx_queue_size, a full
+            # socketcan tx buffer) drops the frame, as a saturated bus would.
+            self._bus.send(msg, timeout=self._send_timeout)
+        except can.CanError:
+            self._tx_errors += 1
+            return
         self._sent[msg.arbitration_id] += 1
 
     def _delayed(self, can_id: int, cycles: int) -> Frame:
@@ -838,14 +852,14 @@ class SimulatedPiper:
             elif self._enabled[i]:
                 # e-stop / fault: powered deceleration to rest; after an e-stop, a damped sag.
                 if estop and self._estop_settled:
-                    v = self.estop_sag_speed * max(-1.0, min(1.0, tau_g[i])) if i in (1, 2) else 0.0
+                    v = self._sag(self.estop_sag_speed, i, tau_g[i])
                 else:
                     v = v - math.copysign(min(abs(v), dv), v)
             elif self._resting:
                 v = 0.0
             else:
                 # Power cut: J2/J3 fall with gravity (speed ~ torque, saturating at sag_speed).
-                v = self.sag_speed * max(-1.0, min(1.0, tau_g[i])) if i in (1, 2) else 0.0
+                v = self._sag(self.sag_speed, i, tau_g[i])
             qn = q[i] + v * dt
             if qn <= self._lower[i] or qn >= self._upper[i]:
                 qn = min(max(qn, self._lower[i]), self._upper[i])
@@ -861,6 +875,14 @@ class SimulatedPiper:
             self._gripper += e if abs(e) <= step else math.copysign(step, e)
         else:
             self._gripper_moving = False
+
+    @staticmethod
+    def _sag(speed: float, joint: int, tau: float) -> float:
+        """Unpowered (or damped) J2/J3 motion: speed ~ gravity torque, saturating at ``speed``
+        above 0.25 N m, zero below 0.01 N m (settles at a hanging equilibrium or a limit)."""
+        if joint not in (1, 2) or abs(tau) < 0.01:
+            return 0.0
+        return speed * max(-1.0, min(1.0, tau / 0.25))
 
     def _reached(self) -> bool:
         return bool(np.all(np.abs(self._target - self._q) < 1e-4) and np.all(np.abs(self._qd) < 1e-3))
