@@ -32,6 +32,7 @@ random ``ROS_DOMAIN_ID`` of its own (1..100), passed to the child processes.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -434,9 +435,14 @@ def main() -> int:
     params_file = os.path.join(ROOT, args.params_file) if not os.path.isabs(args.params_file) else args.params_file
     t_start = time.perf_counter()
     load_start = os.getloadavg()
+    try:
+        with open(os.path.join(ROOT, "actionground_ros", "nodes", "actionground_node.py"), "rb") as f:
+            node_sha = hashlib.sha256(f.read()).hexdigest()[:12]
+    except OSError:
+        node_sha = "?"
     print(f"bench_node_latency: ROS_DOMAIN_ID={domain}, discovery LOCALHOST, {os.cpu_count()} CPUs, "
           f"modes {','.join(modes)}, rates {','.join(f'{r:g}' for r in rates)} Hz, counts {','.join(map(str, counts))}, "
-          f"load average {load_start[0]:.2f}", flush=True)
+          f"load average {load_start[0]:.2f}, actionground_node.py sha256 {node_sha}", flush=True)
     if load_start[0] > 0.5 * (os.cpu_count() or 1):
         print("warning: the machine is already busy; latencies and drops reflect that load too", flush=True)
 
@@ -551,7 +557,7 @@ def main() -> int:
     print(f"total {elapsed:.0f} s, load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"domain_id": domain, "cpus": os.cpu_count(), "loadavg_start": load_start, "loadavg_end": load_end, "modes": modes, "rates_hz": rates,
+            json.dump({"node_sha256_12": node_sha, "domain_id": domain, "cpus": os.cpu_count(), "loadavg_start": load_start, "loadavg_end": load_end, "modes": modes, "rates_hz": rates,
                        "counts": counts, "elapsed_s": elapsed, "results": results}, f, indent=2)
         print(f"saved {args.json}")
     return 130 if interrupted else 0
