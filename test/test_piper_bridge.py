@@ -80,6 +80,8 @@ class Rig:
         self._rec = threading.Thread(target=record, daemon=True)
         self._rec.start()
         assert self.bridge.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        # DDS discovery: commands published before the match would be lost.
+        assert wait(lambda: self.pub_cmd.get_subscription_count() > 0, 5.0)
         return self
 
     def command(self, q, finger=0.02):
@@ -160,6 +162,7 @@ def test_end_to_end_the_arm_follows_actionground_node():
         assert r.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert wait(lambda: r.node._object is not None and r.node._target is not None)
         assert r.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert wait(lambda: act.get_subscription_count() > 0, 5.0)
         for _ in range(10):
             m = Float64MultiArray()
             m.data = [0.3, 0.3, -0.2, 0.0, 0.0, 0.0, -1.0]
@@ -194,6 +197,7 @@ def test_command_watchdog_holds_then_damped_estop():
         for _ in range(20):
             r.command((0.05, 1.3, -0.9, 0.0, 1.0, 0.0))
             time.sleep(0.005)
+        assert wait(lambda: r.bridge.counters["commands"] > 0)
         assert wait(lambda: r.bridge.counters["holds"] >= 1, 1.0)
         assert wait(lambda: r.bridge.estopped, 1.0)
         estops = lambda: [m for _, m in list(r.frames) if m.arbitration_id == P.MOTION_CTRL_1]  # noqa: E731
