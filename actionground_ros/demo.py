@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-import pinocchio as pin
 
 from .core import (MODES, ActionGroundCorrector, CorrectorConfig, DynamicsOracle, EpisodeMetrics,
                    JointCommandStreamer, RobotModel, SceneState, describe_changes)

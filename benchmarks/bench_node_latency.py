@@ -67,9 +67,9 @@ def _force_local_env(domain_id: int | None = None) -> dict:
 
 def _qos():
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    # The node: policy/action reliable depth 100 in, refined_action reliable depth 10 out.
+    # As the node: policy/action in and refined_action out, both reliable, depth 100.
     qin = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
-    qout = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+    qout = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
     return qin, qout
 
 

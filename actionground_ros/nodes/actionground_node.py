@@ -17,8 +17,6 @@ node configures and activates itself, so ``ros2 run`` alone is enough.
 from __future__ import annotations
 
 import collections
-import math
-import sys
 import threading
 import time
 from typing import Optional
@@ -46,6 +44,7 @@ from msg_adapters import (AdapterError, action_chunk_from_array, action_chunk_fr
                           joint_state_sample, point_from_pose)
 
 from .parameters import NODE_PARAMS, declare_all
+from .runtime import AutostartMixin, run
 
 _RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
 _OUT = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
@@ -95,7 +94,7 @@ class ActionCounters:
         return out
 
 
-class ActionGroundNode(LifecycleNode):
+class ActionGroundNode(AutostartMixin, LifecycleNode):
     """Managed node wrapping :class:`~actionground_ros.core.ActionGroundCorrector`."""
 
     def __init__(self, node_name: str = "actionground_node", **kwargs):
@@ -113,7 +112,7 @@ class ActionGroundNode(LifecycleNode):
         self._fault: Optional[str] = None
         self._reset_inputs()
         if self.get_parameter("autostart").value:
-            self._autostart_timer = self.create_timer(0.01, self._autostart)
+            self._start_autostart()
 
     # ------------------------------------------------------------------ helpers
     def _now(self) -> float:
@@ -144,27 +143,6 @@ class ActionGroundNode(LifecycleNode):
         self._action_late_seen = False
 
     # ------------------------------------------------------------------ lifecycle
-    def lifecycle_state(self) -> str:
-        """Current lifecycle state label (unconfigured, inactive, active, finalized)."""
-        return self._state_machine.current_state[1]
-
-    def _autostart(self) -> None:
-        """Configure, then try to activate once a second until joint states arrive."""
-        if not self.context.ok():  # shutting down (Ctrl-C)
-            self._autostart_timer.cancel()
-            return
-        state = self.lifecycle_state()
-        if state == "unconfigured":
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                self._autostart_timer.cancel()  # the configuration errors were logged: fix the file
-                return
-            self._autostart_timer.timer_period_ns = int(1e9)
-        elif state == "inactive":
-            if self.trigger_activate() == TransitionCallbackReturn.SUCCESS:
-                self._autostart_timer.cancel()
-        else:
-            self._autostart_timer.cancel()
-
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         params = {name: self.get_parameter(name).value
                   for name in _NODE_PARAM_NAMES | set(self._corrector_param_names)}
@@ -497,7 +475,9 @@ class ActionGroundNode(LifecycleNode):
             return self._reject("fault")
         if self._p("hold"):
             return self._reject("hold")
-        if not self._fresh_state():
+        # The control tick's watchdog judges staleness (two consecutive stale ticks); a
+        # single late joint_states sample seen from this thread is not a stale state.
+        if self._js is None or self._state_stale:
             return self._reject("stale_joint_states")
         if self._object is None or self._target is None:
             return self._reject("no_scene")
@@ -651,26 +631,7 @@ class ActionGroundNode(LifecycleNode):
 
 
 def main(args=None) -> None:
-    # Two executor threads (state + timer, action input) share the GIL; the default 5 ms
-    # switch interval would make one wait a whole control period for the other.
-    sys.setswitchinterval(2e-4)
-    rclpy.init(args=args)
-    node = ActionGroundNode()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # Ctrl-C shuts the context down between two waits of the executor; any other
-        # RCL error is real.
-        if node.context.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run(ActionGroundNode, args)
 
 
 if __name__ == "__main__":

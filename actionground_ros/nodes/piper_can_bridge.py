@@ -18,27 +18,25 @@ than normal -> stop commanding, fault, re-enable required.
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from typing import Optional
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from actionground_ros.core import JointCommandStreamer, RobotModel
-from actionground_ros.piper.codec import CodecError
 from actionground_ros.core.descriptions.piper import JOINT_NAMES_ARM as ARM, JOINT_NAMES_GRIPPER as GRIPPER
+from actionground_ros.piper.codec import CodecError
 from actionground_ros.piper.driver import PiperConnectionError, PiperDriver, PiperFault
 from msg_adapters import AdapterError, diagnostic_status, joint_state_sample
+
+from .runtime import AutostartMixin, run
 
 PARAMS = (
     ("interface", "socketcan", "python-can interface (socketcan on a robot; virtual for the simulated arm)"),
@@ -59,7 +57,7 @@ PARAMS = (
 )
 
 
-class PiperCanBridge(LifecycleNode):
+class PiperCanBridge(AutostartMixin, LifecycleNode):
     """Lifecycle node between joint commands and the Piper's CAN bus."""
 
     def __init__(self, node_name: str = "piper_can_bridge", **kwargs):
@@ -78,28 +76,9 @@ class PiperCanBridge(LifecycleNode):
         self.counters = {"commands": 0, "rejected": 0, "sent_sets": 0, "tx_failures": 0, "holds": 0, "estops": 0}
         self._pub_js = self._pub_diag = None
         if self.p["autostart"]:
-            self._autostart_timer = self.create_timer(0.01, self._autostart)
+            self._start_autostart()
 
     # ------------------------------------------------------------------ lifecycle
-    def lifecycle_state(self) -> str:
-        return self._state_machine.current_state[1]
-
-    def _autostart(self) -> None:
-        if not self.context.ok():
-            self._autostart_timer.cancel()
-            return
-        state = self.lifecycle_state()
-        if state == "unconfigured":
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                self._autostart_timer.cancel()
-                return
-            self._autostart_timer.timer_period_ns = int(1e9)
-        elif state == "inactive":
-            if self.trigger_activate() == TransitionCallbackReturn.SUCCESS:
-                self._autostart_timer.cancel()
-        else:
-            self._autostart_timer.cancel()
-
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         p = self.p
         robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
@@ -310,23 +289,7 @@ class PiperCanBridge(LifecycleNode):
 
 
 def main(args=None) -> None:
-    sys.setswitchinterval(2e-4)
-    rclpy.init(args=args)
-    node = PiperCanBridge()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if node.context.ok():
-            raise
-    finally:
-        node._close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run(PiperCanBridge, args, on_exit=lambda n: n._close())
 
 
 if __name__ == "__main__":

@@ -19,9 +19,7 @@ lost feedback and transmit failures are detected within ``fault_timeout``
 from __future__ import annotations
 
 import collections
-import errno
 import json
-import math
 import os
 import shutil
 import subprocess
