@@ -72,6 +72,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._lock = threading.RLock()
         self._command = None  # (arm q, gripper stroke, receive time)
         self._hold_q = None
+        self._fresh_since_hold = False
         self._active = False
         self.counters = {"commands": 0, "rejected": 0, "sent_sets": 0, "tx_failures": 0, "holds": 0, "estops": 0}
         self._pub_js = self._pub_diag = None
@@ -129,6 +130,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.streamer = JointCommandStreamer(self.envelope, self.period)
             self.streamer.reset(np.array(state.q))
             self._hold_q = np.array(state.q)
+            self._fresh_since_hold = False
             self._command = None
             self.fault = None
             self.estopped = False
@@ -182,6 +184,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.counters["rejected"] += 1
             return
         self.counters["commands"] += 1
+        self._fresh_since_hold = True
         grip = 2.0 * float(sample.position[6]) if sample.has_optional else None  # finger -> stroke
         self._command = (sample.position[:6].copy(), grip, time.monotonic())
 
@@ -209,12 +212,14 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 self.get_logger().error(f"no joint command for {age:.2f} s: damped e-stop (0x150 0x01)")
                 return
             if age is None or age > float(self.p["command_hold_timeout"]):
-                if self._hold_q is None and latest is not None:
+                # Commands went stale: hold where the arm is now (latched once per stale
+                # spell; re-reading the measured position every cycle would let it sag).
+                if (self._hold_q is None or self._fresh_since_hold) and latest is not None:
                     self._hold_q = np.array(latest.q)
+                    self._fresh_since_hold = False
                     self.counters["holds"] += 1
                 target, grip = self._hold_q, None
             else:
-                self._hold_q = None
                 target, grip = self._command[0], self._command[1]
             if target is None:
                 return
