@@ -27,8 +27,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.wait_for_message import wait_for_message
 from sensor_msgs.msg import JointState
@@ -193,18 +194,22 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _make_entities(self, p: dict) -> None:
-        # Policy actions are taken by an input node of their own, spun by its own executor
-        # thread: rclpy rebuilds the wait set of every entity on each wake-up, and the
-        # lifecycle, parameter and service entities of this node would put that cost on
-        # every action (at 1 kHz the node could not keep up). Both threads share self._lock.
+        # Policy actions are taken by an input node of their own, in a thread that waits on
+        # just its two subscriptions and drains every queued message per wake-up: rclpy's
+        # executors rebuild the wait set of all entities (lifecycle, parameter, service) on
+        # each wake-up and dispatch one callback, which at 1 kHz could not keep up. Both
+        # threads share self._lock.
         self._action_input = rclpy.create_node(f"{self.get_name()}_action_input", namespace=self.get_namespace(),
                                                context=self.context, start_parameter_services=False,
                                                enable_rosout=False)
-        self._action_input.create_subscription(Float64MultiArray, p["action_topic"], self._on_action, _RELIABLE)
-        self._action_input.create_subscription(JointTrajectory, p["action_stamped_topic"], self._on_action_stamped,
-                                               _RELIABLE)
-        self._action_executor = SingleThreadedExecutor(context=self.context)
-        self._action_executor.add_node(self._action_input)
+        self._action_subs = [
+            (self._action_input.create_subscription(Float64MultiArray, p["action_topic"], self._on_action,
+                                                    _RELIABLE), self._on_action),
+            (self._action_input.create_subscription(JointTrajectory, p["action_stamped_topic"],
+                                                    self._on_action_stamped, _RELIABLE), self._on_action_stamped),
+        ]
+        self._action_stop = threading.Event()
+        self._action_wake = self._action_input.create_guard_condition(lambda: None)
         self._action_thread = threading.Thread(target=self._spin_actions, name="action-input", daemon=True)
         self._action_thread.start()
         self._subscriptions_own = [
@@ -229,17 +234,35 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         ]
 
     def _spin_actions(self) -> None:
+        sigint = SignalHandlerGuardCondition(context=self.context)
         try:
-            self._action_executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+            while not self._action_stop.is_set() and self.context.ok():
+                wait_set = _rclpy.WaitSet(len(self._action_subs), 2, 0, 0, 0, 0, self.context.handle)
+                wait_set.clear_entities()
+                for sub, _ in self._action_subs:
+                    wait_set.add_subscription(sub.handle)
+                wait_set.add_guard_condition(self._action_wake.handle)
+                wait_set.add_guard_condition(sigint.handle)
+                wait_set.wait(int(0.1e9))
+                ready = wait_set.get_ready_entities("subscription")
+                for sub, callback in self._action_subs:
+                    if sub.handle.pointer not in ready:
+                        continue
+                    while True:  # drain: everything queued since the last wake-up
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is None:
+                            break
+                        callback(taken[0])
         except RCLError:
-            if self.context.ok():
+            if self.context.ok() and not self._action_stop.is_set():
                 raise
+        finally:
+            sigint.destroy()
 
     def _stop_action_input(self) -> None:
         if getattr(self, "_action_input", None) is not None:
-            self._action_executor.shutdown(timeout_sec=1.0)
+            self._action_stop.set()
+            self._action_wake.trigger()
             self._action_thread.join(timeout=1.0)
             self._action_input.destroy_node()
             self._action_input = None
