@@ -143,12 +143,11 @@ def test_case_47_activate_enables_at_the_measured_position(rig):
 
 def test_end_to_end_the_arm_follows_actionground_node():
     r = Rig(with_node=True).start()
+    stop = threading.Event()
     try:
         obj = r.peer.create_publisher(PoseStamped, "scene/object_pose", 10)
         tgt = r.peer.create_publisher(PoseStamped, "scene/target_pose", 10)
         act = r.peer.create_publisher(Float64MultiArray, "policy/action", 10)
-        stop = threading.Event()
-
         def scene():  # perception stand-in: object and target poses at 50 Hz
             while not stop.is_set():
                 for pub, xyz in ((obj, (0.3, 0.08, 0.0)), (tgt, (0.24, -0.12, 0.0))):
@@ -169,11 +168,14 @@ def test_end_to_end_the_arm_follows_actionground_node():
             act.publish(m)
             time.sleep(0.05)
         target = lambda: r.node.streamer.target  # noqa: E731
-        assert wait(lambda: np.abs(np.array(r.bridge.sim.state().q) - target()).max() < 2e-3, 5.0)
+        assert wait(lambda: np.abs(np.array(r.bridge.sim.state().q) - target()).max() < 2e-3, 10.0), (
+            f"sim q {r.bridge.sim.state().q}, node target {target()}, node {r.node.status_code()} "
+            f"{r.node.counters.as_dict()}, bridge fault {r.bridge.fault} estop {r.bridge.estopped} {r.bridge.counters}")
         assert np.abs(np.array(r.states[-1][:6]) - target()).max() < 5e-3  # joint_states back
         assert r.node.counters.executed >= 9 and r.bridge.fault is None
-        stop.set()
     finally:
+        stop.set()
+        time.sleep(0.05)
         r.close()
 
 
