@@ -159,7 +159,7 @@ def test_lambda_weights_use_the_operational_space_inertia():
     q = c.robot.neutral_q()
     q[c.robot.arm_q_index] = scene.q
     lam = DynamicsOracle(c.robot).operational_space_inertia(q)
-    np.testing.assert_allclose(w[:6], (6 / 7) * softmax(1.0 / np.diag(lam)), rtol=1e-6)
+    np.testing.assert_allclose(w[:6], (6 / 7) * softmax(1.0 / np.diag(lam)), rtol=1e-9, atol=1e-15)
 
 
 def test_gripper_override_passes_a_deliberate_raw_gripper():
@@ -482,3 +482,14 @@ def test_over_large_steps_are_scaled_with_direction_kept():
     assert np.linalg.norm(moved) <= limit * 1.01
     assert moved @ a[:3] / (np.linalg.norm(moved) * np.linalg.norm(a[:3])) > 0.99
     np.testing.assert_array_equal(res.action, a)  # the refined action itself is not rewritten
+
+
+def test_a_callers_envelope_survives_reconfiguration():
+    r = robot("piper")
+    env = r.envelope(position_margin=0.3)
+    c = ActionGroundCorrector(r, CorrectorConfig(), envelope=env)
+    c.configure(c.config.replace(mode="baseline"))
+    assert c.envelope is env
+    rng = np.random.default_rng(24)
+    res = c.step(random_action(rng) * 10, random_scene(r, rng, env=env))
+    assert env.contains(res.joint_target)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
 
-from actionground_ros.core import ActionGroundCorrector, RobotModel, SceneState
+from actionground_ros.core import ActionGroundCorrector, SceneState
 from actionground_ros.core.params import build_from_params, load_params
 from node_harness import OBJECT, PIPER_Q, ROOT, TARGET, Harness
 

@@ -106,6 +106,8 @@ class ActionGroundCorrector:
         self.robot = robot
         self.oracle = DynamicsOracle(robot)
         self.envelope = envelope
+        # A caller's envelope is kept across configure(); otherwise it follows the config.
+        self._own_envelope = envelope is None
         self.configure(config or CorrectorConfig())
         self.reset()
 
@@ -123,11 +125,10 @@ class ActionGroundCorrector:
         if issues:
             raise ConfigError(issues, where="CorrectorConfig for robot " + robot.name)
         ex = config.execution
-        if self.envelope is None or getattr(self, "_own_envelope", True):
+        if self._own_envelope:
             self.envelope = robot.envelope(ex.position_margin, ex.velocity_fraction,
                                            ex.acceleration_fraction, ex.jerk_fraction,
                                            ex.default_acceleration or None)
-            self._own_envelope = True
         self.config = config
         self.detector = PhaseDetector(config.phase)
         self.correction = PhaseCorrection(config.correction, config.action)
@@ -392,9 +393,7 @@ class ActionGroundCorrector:
             return softmax([1.0 / m for m in mass.diagonal()[:_N_ACTION].tolist()])
         arm = self._arm_slice
         m_arm = mass[arm, arm] if isinstance(arm, slice) else mass[np.ix_(arm, arm)]
-        inv_lambda = jac @ eigenpy.LLT(m_arm).solve(jac.T.copy())
-        # diag(Lambda) = diag(inv_lambda^-1); damped so it stays finite at singularities.
-        lam_diag = np.linalg.inv(inv_lambda + 1e-9 * self._eye6).diagonal()
+        lam_diag = self.oracle.operational_space_inertia(self._q_full, jac, m_arm).diagonal()
         g_w = blend.lambda_gripper_weight
         w = np.empty(_N_ACTION)
         w[:6] = (1.0 - g_w) * softmax([1.0 / v for v in lam_diag.tolist()])
