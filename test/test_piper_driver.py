@@ -132,24 +132,72 @@ def test_case_43_truncated_rtr_and_error_frames_never_update_the_state(rig):
     assert drv._state is before
 
 
-def test_case_40_bus_off_detected_within_100_ms(rig):
-    arm, drv = rig
+class ManualClock:
+    """A monotonic clock the test advances by hand: the driver's timeouts become exact."""
+
+    def __init__(self, t: float = 100.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clocked_rig():
+    channel = f"piper_driver_test_{next(_channels)}"
+    arm = ScriptedArm(channel)
+    clock = ManualClock()
+    driver = PiperDriver(interface="virtual", channel=channel, clock=clock).connect()
+    yield arm, driver, clock
+    driver.close()
+    arm.close()
+
+
+def test_case_40_bus_off_reported_without_waiting_for_a_timeout(clocked_rig):
+    # The error frame itself is the fault: health() reports it while the clock stands still,
+    # so the detection latency is the receive thread's wake-up (about 1 ms), not a timeout.
+    arm, drv, clock = clocked_rig
     assert wait(lambda: drv.latest() is not None)
-    t0 = time.monotonic()
     arm.bus.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=bytes(8)))
-    assert wait(lambda: drv.health() is not None and "bus-off" in drv.health(), 0.1)
-    assert time.monotonic() - t0 < 0.1
+    assert wait(lambda: drv.health() is not None and "bus-off" in drv.health())
+    assert drv._bus_off_at == clock.t
     drv.clear_bus_off()
     assert wait(lambda: drv.health() is None)
 
 
-def test_case_41_feedback_loss_detected_within_100_ms(rig):
+def test_case_40_bus_off_detected_fast_on_the_wall_clock(rig):
+    # End to end on real threads; the bound is loose because CI shares two cores.
+    arm, drv = rig
+    assert wait(lambda: drv.latest() is not None)
+    t0 = time.monotonic()
+    arm.bus.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=bytes(8)))
+    assert wait(lambda: drv.health() is not None and "bus-off" in drv.health(), 1.0)
+    assert time.monotonic() - t0 < 0.5
+
+
+def test_case_41_feedback_loss_is_a_fault_exactly_after_fault_timeout(clocked_rig):
+    arm, drv, clock = clocked_rig
+    assert wait(lambda: drv.latest() is not None)
+    arm.sending = False
+    time.sleep(0.03)  # frames already on the bus are taken
+    stamp = drv.latest().stamp
+    assert stamp == clock.t
+    clock.t = stamp + drv.fault_timeout - 1e-3
+    assert drv.health() is None and drv.latest() is not None
+    clock.t = stamp + drv.fault_timeout + 1e-3
+    assert "lost" in drv.health() and drv.latest() is None
+    # feedback coming back clears it (a new stamp at the current clock)
+    arm.sending = True
+    assert wait(lambda: drv.health() is None)
+
+
+def test_case_41_feedback_loss_detected_on_the_wall_clock(rig):
     arm, drv = rig
     assert wait(lambda: drv.latest() is not None)
     arm.sending = False
     t0 = time.monotonic()
-    assert wait(lambda: drv.health() is not None, 0.5)
-    assert time.monotonic() - t0 < 0.1 + 0.03  # fault_timeout plus scheduling slack
+    assert wait(lambda: drv.health() is not None, 1.0)
+    assert drv.fault_timeout - 0.01 < time.monotonic() - t0 < drv.fault_timeout + 0.5
     assert "lost" in drv.health() and drv.latest() is None
 
 

@@ -26,7 +26,7 @@ import subprocess
 import threading
 import time
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from . import codec
 from . import protocol as P
@@ -118,10 +118,15 @@ class PiperDriver:
         feedback_window: the three joint frames of a state must arrive within this [s].
         fault_timeout: no complete feedback, or failing transmission, for this long is a fault [s].
         bus: an already open python-can bus (then interface/channel are not used).
+        clock: monotonic time source [s] for feedback stamps and the fault checks; the
+            default is ``time.monotonic``. Tests pass a manual clock so that the
+            ``fault_timeout`` bound is checked exactly rather than through thread timing.
     """
 
     def __init__(self, interface: str = "socketcan", channel: str = "can0", bitrate: int = P.BITRATE,
-                 feedback_window: float = 0.005, fault_timeout: float = 0.1, bus=None):
+                 feedback_window: float = 0.005, fault_timeout: float = 0.1, bus=None,
+                 clock: Callable[[], float] = time.monotonic):
+        self._clock = clock
         self.interface, self.channel, self.bitrate = interface, channel, int(bitrate)
         self.feedback_window = float(feedback_window)
         self.fault_timeout = float(fault_timeout)
@@ -189,7 +194,7 @@ class PiperDriver:
                 continue
             if msg is None:
                 continue
-            now = time.monotonic()
+            now = self._clock()
             if msg.is_error_frame:
                 self.rejected["error_frame"] += 1
                 if msg.arbitration_id & CAN_ERR_BUSOFF:
@@ -236,7 +241,7 @@ class PiperDriver:
         """The newest consistent state, or None if none is fresh (older than fault_timeout)."""
         with self._lock:
             s = self._state
-        if s is None or time.monotonic() - s.stamp > self.fault_timeout:
+        if s is None or self._clock() - s.stamp > self.fault_timeout:
             return None
         return s
 
@@ -246,7 +251,7 @@ class PiperDriver:
 
     def health(self) -> Optional[str]:
         """None when the arm can be commanded, else the reason (a fault)."""
-        now = time.monotonic()
+        now = self._clock()
         if self._bus_off_at is not None:
             return "CAN bus-off (error frame): check wiring and power, then re-enable"
         with self._lock:
@@ -280,7 +285,7 @@ class PiperDriver:
         except (can.CanError, OSError):
             self.tx_failures += 1
             if self._tx_fail_since is None:
-                self._tx_fail_since = time.monotonic()
+                self._tx_fail_since = self._clock()
             return False
         self._tx_fail_since = None
         return True
