@@ -42,6 +42,9 @@ setup(
             "core_demo = actionground_ros.demo:main",
             "actionground_node = actionground_ros.nodes.actionground_node:main",
             "piper_can_bridge = actionground_ros.nodes.piper_can_bridge:main",
+            "mujoco_bridge = actionground_ros.nodes.mujoco_bridge:main",
+            "stand_in_policy = actionground_ros.nodes.stand_in_policy:main",
+            "sim_demo = actionground_ros.sim_demo:main",
         ],
     },
 )

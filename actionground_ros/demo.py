@@ -31,6 +31,7 @@ from .core import (MODES, ActionGroundCorrector, CorrectorConfig, DynamicsOracle
 from .core.ik import solve_ik
 from .core.params import build_from_params, load_params
 from .paths import config_path
+from .sim.policies import FailureModes, ScriptedExpert
 
 #: Start pose, object and target (base frame, table top at z = 0) per robot.
 LAYOUTS = {
@@ -39,55 +40,6 @@ LAYOUTS = {
 }
 GRASP_HEIGHT = 0.02  # [m] TCP height above the object's base when grasping
 GRASP_TOLERANCE = 0.025  # [m] TCP-to-grasp-point distance within which closing grasps
-
-
-class ScriptedExpert:
-    """Stand-in frozen policy (NOT a VLA): waypoint-following expert.
-
-    Emits ``[dx, dy, dz, 0, 0, 0, g]`` in policy units (LIBERO convention:
-    position scaled by ``position_scale``, gripper -1 open / +1 closed), with
-    optional Gaussian noise on dx, dy of standard deviation ``noise`` (in
-    action units, i.e. a fraction of the action scale).
-    """
-
-    def __init__(self, position_scale: float, noise: float = 0.0, seed: int = 0, gain: float = 0.6):
-        self.scale = position_scale
-        self.noise = noise
-        self.gain = gain
-        self.rng = np.random.default_rng(seed)
-        self.stage = 0
-        self.wait = 0
-        self._grasp_point: Optional[np.ndarray] = None
-
-    def act(self, tcp: np.ndarray, obj: np.ndarray, tgt: np.ndarray) -> np.ndarray:
-        # Once closing, the plan is anchored where the object was grasped (the
-        # object then moves with the hand).
-        if self._grasp_point is None or self.stage < 2:
-            self._grasp_point = obj + (0.0, 0.0, GRASP_HEIGHT)
-        grasp_point = self._grasp_point
-        plan = [  # (waypoint, gripper, wait steps once reached)
-            (grasp_point + (0.0, 0.0, 0.08), -1.0, 0),
-            (grasp_point, -1.0, 0),
-            (grasp_point, 1.0, 3),
-            (grasp_point + (0.0, 0.0, 0.10), 1.0, 0),
-            (tgt + (0.0, 0.0, GRASP_HEIGHT + 0.10), 1.0, 0),
-            (tgt + (0.0, 0.0, GRASP_HEIGHT + 0.015), 1.0, 0),
-            (tgt + (0.0, 0.0, GRASP_HEIGHT + 0.015), -1.0, 3),
-            (tgt + (0.0, 0.0, GRASP_HEIGHT + 0.12), -1.0, 0),
-        ]
-        stage = min(self.stage, len(plan) - 1)
-        waypoint, g, hold = plan[stage]
-        err = waypoint - tcp
-        if np.linalg.norm(err) < 0.01 and stage < len(plan) - 1:
-            if self.wait >= hold:
-                self.stage, self.wait = self.stage + 1, 0
-            else:
-                self.wait += 1
-        a = np.zeros(7)
-        a[:3] = np.clip(self.gain * err / self.scale, -1.0, 1.0)
-        a[:2] += self.noise * self.rng.standard_normal(2)
-        a[6] = g
-        return a
 
 
 class KinematicWorld:
@@ -174,7 +126,8 @@ def run_episode(robot: RobotModel, base: CorrectorConfig, mode: str, noise: floa
     ticks = max(1, round(policy_dt / period))
     streamer = JointCommandStreamer(corrector.envelope, period)
     world = KinematicWorld(robot, start_pose(robot, layout), layout["obj"], layout["tgt"])
-    expert = ScriptedExpert(config.action.position_scale, noise=noise, seed=seed)
+    expert = ScriptedExpert(config.action.position_scale, FailureModes(noise=noise), seed=seed,
+                            grasp_offset=(0.0, 0.0, GRASP_HEIGHT))
     corrector.reset()
     world.apply(streamer.reset(world.q), period, None)  # first command = measured position
     ee_track, overhead = [], []

@@ -11,11 +11,12 @@ message; no other exception escapes.
 from .convert import (ACTION_NAMES, AdapterError, JointStateSample, action_chunk_from_array,
                       action_chunk_from_trajectory, array_from_action, diagnostic_status,
                       joint_command_array, joint_command_state, joint_state_sample,
-                      point_from_pose, stamp_to_sec, debug_status)
+                      measured_joint_state, point_from_pose, pose_stamped, stamp_to_sec, status_values,
+                      time_from_sec, debug_status)
 
 __all__ = [
     "ACTION_NAMES", "AdapterError", "JointStateSample", "action_chunk_from_array",
     "action_chunk_from_trajectory", "array_from_action", "debug_status", "diagnostic_status",
-    "joint_command_array", "joint_command_state", "joint_state_sample", "point_from_pose",
-    "stamp_to_sec",
+    "joint_command_array", "joint_command_state", "joint_state_sample", "measured_joint_state",
+    "point_from_pose", "pose_stamped", "stamp_to_sec", "status_values", "time_from_sec",
 ]

@@ -201,6 +201,36 @@ def point_from_pose(msg: PoseStamped, frame: str) -> tuple[float, np.ndarray]:
 
 
 # ------------------------------------------------------------------ out
+def time_from_sec(t: float) -> Time:
+    """``builtin_interfaces/Time`` of a time in seconds (t >= 0)."""
+    if not (math.isfinite(t) and t >= 0.0):
+        raise AdapterError("stamp", "bad_timing", f"time {t} s is not a finite non-negative number")
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def measured_joint_state(names: Sequence[str], position: Iterable[float], velocity: Iterable[float],
+                         effort: Iterable[float], stamp: Time) -> JointState:
+    """Measured joint state (position [rad or m], velocity, effort [N m or N]) as ``sensor_msgs/JointState``."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def pose_stamped(frame: str, position: Sequence[float], quaternion_wxyz: Sequence[float], stamp: Time) -> PoseStamped:
+    """A ``geometry_msgs/PoseStamped`` from a position [m] (3,) and a unit quaternion (w, x, y, z)."""
+    msg = PoseStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position)
+    w, x, y, z = (float(v) for v in quaternion_wxyz)
+    msg.pose.orientation.w, msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z = w, x, y, z
+    return msg
+
+
 def array_from_action(action: np.ndarray) -> Float64MultiArray:
     """A 7-D action as a ``std_msgs/Float64MultiArray`` (empty layout, as the input)."""
     msg = Float64MultiArray()
@@ -263,3 +293,26 @@ def debug_status(result, raw: np.ndarray, names: Sequence[str] = ()) -> Diagnost
         values["joint_target"] = result.joint_target
     level = "ok" if result.ok else "warn"
     return diagnostic_status("actionground/step", "", level, result.message, values)
+
+
+def status_values(msg: DiagnosticStatus) -> dict[str, object]:
+    """The key/values of a ``DiagnosticStatus`` as Python values: numbers as float,
+    ``[a, b]`` lists as numpy arrays, empty strings as None, the rest as str
+    (the inverse of :func:`diagnostic_status`'s formatting)."""
+    out: dict[str, object] = {}
+    for kv in msg.values:
+        v = kv.value
+        if v == "":
+            out[kv.key] = None
+            continue
+        if v.startswith("[") and v.endswith("]"):
+            try:
+                out[kv.key] = np.array([float(x) for x in v[1:-1].split(",") if x.strip()], dtype=float)
+                continue
+            except ValueError:
+                pass
+        try:
+            out[kv.key] = float(v)
+        except ValueError:
+            out[kv.key] = v
+    return out

@@ -290,6 +290,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         # The executor is single-threaded (rclpy's multi-threaded one streams at a
         # quarter of the rate), so wait for joint states here without it.
         deadline = time.monotonic() + self._p("activation_timeout")
+        self._js = None  # start from a sample taken now, never from one before the arm was inactive
         while not self._fresh_state() and time.monotonic() < deadline:
             ok, msg = wait_for_message(JointState, self, self._p("joint_states_topic"),
                                        qos_profile=qos_profile_sensor_data,
@@ -389,7 +390,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             return
         now = self._now()
         q = sample.position[: self.robot.n_arm]
-        if self._js is not None:
+        # Jumps matter only while commanding; an inactive node takes the arm where it is
+        # (moved by hand, or an episode reset of a simulator) and starts from there.
+        if self._js is not None and self._active:
             dt = max(now - self._js[1], self._p("joint_state_period"))
             allowed = self._hard_v * dt + self._p("max_joint_jump")
             if np.any(np.abs(q - self._js[0].position[: self.robot.n_arm]) > allowed):

@@ -128,10 +128,19 @@ def declare_all(node) -> tuple[list[ConfigIssue], list[str]]:
     return issues, corrector_names
 
 
-def node_parameter_markdown() -> str:
-    """The node's own parameters as Markdown (README "Node parameters"; a test keeps it so)."""
+def descriptor(p: NodeParam) -> ParameterDescriptor:
+    """The ROS descriptor (type, range, description with unit) of one :class:`NodeParam`."""
+    return _descriptor(p.description, p.unit, p.low, p.high, p.default, p.read_only)
+
+
+def node_parameter_markdown(params=None) -> str:
+    """Node parameters as Markdown (README "Node parameters"; a test keeps it so).
+
+    Args:
+        params: the :class:`NodeParam` list (default: actionground_node's own).
+    """
     lines = ["| parameter | default | unit | range | description |", "|---|---|---|---|---|"]
-    for p in NODE_PARAMS:
+    for p in NODE_PARAMS if params is None else params:
         rng = f"{p.low:g} .. {p.high:g}" if p.low is not None and p.high is not None else ""
         ro = " (read-only)" if p.read_only else ""
         lines.append(f"| `{p.name}` | `{p.default!r}` | {p.unit} | {rng} | {p.description}{ro} |")

@@ -1,0 +1,13 @@
+"""Sim-in-the-loop pieces, ROS-free.
+
+* :mod:`.scene`     MuJoCo pick-and-place scene built from the corrector's own robot
+                    description (imports mujoco).
+* :mod:`.policies`  stand-in frozen policies (scripted expert with the paper's failure
+                    modes, replay) - clearly NOT a VLA (numpy only).
+* :mod:`.episode`   the per-episode log every runner fills (numpy only).
+* :mod:`.harness`   the fast in-process lockstep loop (no DDS).
+* :mod:`.report`    tables, PNG plots; :mod:`.recording` rosbag2 (MCAP) files.
+
+Nothing is imported here so that ``import actionground_ros.sim.policies`` does not
+pull in MuJoCo.
+"""

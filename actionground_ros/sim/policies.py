@@ -1,0 +1,270 @@
+"""Stand-in frozen policies. These are NOT VLAs.
+
+They emit what a VLA wrapper publishes - a 7-D action ``[dx, dy, dz, droll,
+dpitch, dyaw, g]`` in policy units (LIBERO convention: position deltas divided
+by ``position_scale`` and clipped to [-1, 1], gripper -1 open / +1 closed) at
+the policy rate - so that the corrector can be exercised and evaluated without
+a GPU. Each failure mode reproduces one the paper attributes to frozen VLAs:
+
+=================  ==========================================================
+``noise``          Gaussian XY noise on every step, sigma in action units
+                   (a fraction of the action scale; the paper sweeps 0-0.4).
+``placement_bias`` a constant XY offset [m] of the placement point: the policy
+                   puts the object beside the plate.
+``grasp_drift``    lateral drift [m per step] while descending to and closing
+                   on the object (the hand slides off the grasp point).
+``premature_close`` closes the gripper this far [m] above the grasp point.
+``overshoot``      descends onto the plate at full speed (action -1 in z)
+                   instead of slowing down: overshoot and a hard landing.
+=================  ==========================================================
+
+Observations are plain arrays in the robot base frame (metres): the TCP
+position, the object position and the placement target position, the same
+quantities the corrector's :class:`~actionground_ros.core.SceneState` carries.
+Every policy is seeded and reproducible: the same seed and observations give
+the same actions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+#: Expert plan stages (index into the waypoint list of :meth:`ScriptedExpert.act`).
+STAGES = ("above_object", "descend", "close", "lift", "above_target", "lower", "release", "retreat")
+
+
+@dataclass(frozen=True)
+class FailureModes:
+    """Injected failure modes of the scripted expert (all off by default).
+
+    Attributes:
+        noise: Gaussian XY action noise, standard deviation in action units [-] (0-0.4).
+        placement_bias: XY offset of the placement point [m], e.g. (0.03, 0.0).
+        grasp_drift: Lateral drift during descend/close [m per policy step] (x, y).
+        premature_close: Close the gripper this far above the grasp point [m] (0 = off).
+        overshoot: Full-speed descent onto the target (no slow-down near the plate).
+    """
+
+    noise: float = 0.0
+    placement_bias: tuple[float, float] = (0.0, 0.0)
+    grasp_drift: tuple[float, float] = (0.0, 0.0)
+    premature_close: float = 0.0
+    overshoot: bool = False
+
+    def __post_init__(self):
+        errors = []
+        if not (np.isfinite(self.noise) and 0.0 <= self.noise <= 1.0):
+            errors.append(f"noise={self.noise}: must be in [0, 1] (action units; the paper sweeps 0-0.4)")
+        for name in ("placement_bias", "grasp_drift"):
+            v = getattr(self, name)
+            if len(v) != 2 or not np.all(np.isfinite(v)) or np.abs(v).max() > 0.2:
+                errors.append(f"{name}={v}: must be two finite values in [-0.2, 0.2] m")
+        if not (np.isfinite(self.premature_close) and 0.0 <= self.premature_close <= 0.2):
+            errors.append(f"premature_close={self.premature_close}: must be in [0, 0.2] m")
+        if errors:
+            raise ValueError("FailureModes: " + "; ".join(errors))
+
+    @classmethod
+    def parse(cls, spec: str) -> "FailureModes":
+        """From a command-line spec: ``"none"``, ``"noise=0.2"``,
+        ``"noise=0.1,placement_bias=0.03:0,overshoot"``."""
+        kw: dict = {}
+        names = {f.name for f in fields(cls)}
+        for item in filter(None, (s.strip() for s in spec.split(","))):
+            if item in ("none", "expert", "clean"):
+                continue
+            key, _, value = item.partition("=")
+            key = key.strip()
+            if key not in names:
+                raise ValueError(f"failure mode {key!r} unknown; choose from {sorted(names)}")
+            if key == "overshoot":
+                kw[key] = value.strip().lower() not in ("0", "false", "no") if value else True
+            elif key in ("placement_bias", "grasp_drift"):
+                parts = [float(p) for p in value.split(":")]
+                kw[key] = (parts[0], parts[1] if len(parts) > 1 else 0.0)
+            else:
+                kw[key] = float(value)
+        return cls(**kw)
+
+    @property
+    def label(self) -> str:
+        parts = []
+        if self.noise:
+            parts.append(f"noise{self.noise:g}")
+        if any(self.placement_bias):
+            parts.append("bias{:g}:{:g}".format(*self.placement_bias))
+        if any(self.grasp_drift):
+            parts.append("drift{:g}:{:g}".format(*self.grasp_drift))
+        if self.premature_close:
+            parts.append(f"early_close{self.premature_close:g}")
+        if self.overshoot:
+            parts.append("overshoot")
+        return "+".join(parts) or "expert"
+
+
+class ScriptedExpert:
+    """Stand-in frozen policy (NOT a VLA): a waypoint-following pick-and-place expert.
+
+    Args:
+        position_scale: Metres per action unit of dx, dy, dz (the corrector's
+            ``action.position_scale``).
+        failures: Injected failure modes (default: none).
+        seed: Seed of the noise generator.
+        gain: Fraction of the remaining distance commanded per step (P gain per step).
+        grasp_offset: TCP position relative to ``object_position`` at the grasp [m]
+            (0 when the object position is its centre, as in the MuJoCo scene; the
+            core demo's point object uses its base, 0.02 m below the grasp).
+        close_steps: Steps to wait with the gripper closing before lifting (and
+            opening before retreating): a real gripper needs ~0.3-0.5 s.
+        reach_tolerance: Distance to a waypoint counting as reached [m].
+        approach_height: Height of the pre-grasp and pre-place waypoints [m].
+        place_height: TCP height above ``target_position + grasp_offset`` at the
+            release [m] (about half the object height plus a few mm when the object
+            position is its centre).
+    """
+
+    def __init__(self, position_scale: float, failures: FailureModes = FailureModes(), seed: int = 0,
+                 gain: float = 0.6, grasp_offset: Sequence[float] = (0.0, 0.0, 0.0), close_steps: int = 3,
+                 reach_tolerance: float = 0.01, approach_height: float = 0.08, place_height: float = 0.015):
+        if not (np.isfinite(position_scale) and position_scale > 0):
+            raise ValueError(f"position_scale={position_scale}: must be > 0 m per action unit")
+        self.scale = float(position_scale)
+        self.failures = failures
+        self.seed = seed
+        self.gain = gain
+        self.grasp_offset = np.asarray(grasp_offset, dtype=float)
+        self.close_steps = int(close_steps)
+        self.reach_tolerance = reach_tolerance
+        self.approach_height = approach_height
+        self.place_height = place_height
+        self.reset(seed)
+
+    @property
+    def label(self) -> str:
+        return self.failures.label
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        """Start a new episode (re-seeds the noise when a seed is given)."""
+        if seed is not None:
+            self.seed = seed
+        self.rng = np.random.default_rng(self.seed)
+        self.stage = 0
+        self.wait = 0
+        self._grasp_point: Optional[np.ndarray] = None
+        self._drift = np.zeros(2)
+
+    @property
+    def done(self) -> bool:
+        """The plan has reached its last stage (released and retreating)."""
+        return self.stage >= len(STAGES) - 1
+
+    @property
+    def stage_name(self) -> str:
+        return STAGES[min(self.stage, len(STAGES) - 1)]
+
+    def act(self, tcp: np.ndarray, object_position: np.ndarray, target_position: np.ndarray) -> np.ndarray:
+        """One policy step: the 7-D action for the current observation.
+
+        Args:
+            tcp: TCP position [m] (3,).
+            object_position: Object position [m] (3,).
+            target_position: Placement target (plate top) position [m] (3,).
+        Returns:
+            Action (7,) in policy units.
+        """
+        f = self.failures
+        tcp = np.asarray(tcp, dtype=float)
+        # Once closing, the plan is anchored where the object was grasped (the
+        # object then moves with the hand).
+        if self._grasp_point is None or self.stage < 2:
+            self._grasp_point = np.asarray(object_position, dtype=float) + self.grasp_offset
+        grasp = self._grasp_point.copy()
+        if self.stage in (1, 2):  # the lateral drift failure: the hand slides while descending / closing
+            self._drift += f.grasp_drift
+            grasp[:2] += self._drift
+        place = np.asarray(target_position, dtype=float) + self.grasp_offset
+        place[:2] += f.placement_bias
+        up = np.array([0.0, 0.0, 1.0])
+        plan = [  # (waypoint, gripper, wait steps once reached)
+            (grasp + self.approach_height * up, -1.0, 0),
+            (grasp + f.premature_close * up, -1.0, 0),
+            (grasp + f.premature_close * up, 1.0, self.close_steps),
+            (grasp + 0.10 * up, 1.0, 0),
+            (place + (self.approach_height + 0.02) * up, 1.0, 0),
+            (place + self.place_height * up, 1.0, 0),
+            (place + self.place_height * up, -1.0, self.close_steps),
+            (place + 0.12 * up, -1.0, 0),
+        ]
+        stage = min(self.stage, len(plan) - 1)
+        waypoint, g, hold = plan[stage]
+        err = waypoint - tcp
+        if np.linalg.norm(err) < self.reach_tolerance and stage < len(plan) - 1:
+            if self.wait >= hold:
+                self.stage, self.wait = self.stage + 1, 0
+            else:
+                self.wait += 1
+        a = np.zeros(7)
+        a[:3] = np.clip(self.gain * err / self.scale, -1.0, 1.0)
+        if f.overshoot and stage == 5:
+            a[2] = -1.0  # full speed down onto the plate, never slowing
+            if tcp[2] < waypoint[2] + 0.005:
+                self.stage, self.wait = 6, 0  # it only stops once it has hit/passed the placement height
+        if f.noise:
+            a[:2] += f.noise * self.rng.standard_normal(2)
+        a[6] = g
+        return a
+
+
+class ReplayPolicy:
+    """Stand-in frozen policy (NOT a VLA): plays a recorded action stream.
+
+    After the stream ends it emits zero motion with the last gripper command
+    (a frozen policy that has nothing more to say holds still).
+
+    Args:
+        actions: Recorded actions, shape (K, 7), policy units.
+        label: Name for tables and logs.
+    """
+
+    def __init__(self, actions: np.ndarray, label: str = "replay"):
+        a = np.asarray(actions, dtype=float)
+        if a.ndim != 2 or a.shape[1] != 7 or a.shape[0] == 0:
+            raise ValueError(f"ReplayPolicy: actions must have shape (K, 7) with K >= 1, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.argwhere(~np.isfinite(a))[0]
+            raise ValueError(f"ReplayPolicy: non-finite action at step {bad[0]}, component {bad[1]}")
+        self.actions = a
+        self.label = label
+        self.k = 0
+
+    @classmethod
+    def load(cls, path: str | Path) -> "ReplayPolicy":
+        """From a ``.npy`` (K, 7) array or a ``.csv`` with 7 columns (``#`` comments allowed)."""
+        p = Path(path)
+        if p.suffix == ".npy":
+            a = np.load(p)
+        elif p.suffix in (".csv", ".txt"):
+            a = np.loadtxt(p, delimiter=",", ndmin=2)
+        else:
+            raise ValueError(f"ReplayPolicy.load: {p}: use a .npy or .csv file of shape (K, 7)")
+        return cls(a, label=f"replay:{p.name}")
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.k = 0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.actions)
+
+    def act(self, tcp=None, object_position=None, target_position=None) -> np.ndarray:
+        if self.k < len(self.actions):
+            a = self.actions[self.k].copy()
+        else:
+            a = np.zeros(7)
+            a[6] = self.actions[-1, 6]
+        self.k += 1
+        return a
