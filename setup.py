@@ -11,11 +11,14 @@ install_requires = ["numpy>=1.24", "pin>=3.0", "python-can>=4.3", "pyyaml>=5.4"]
 extras_require = {
     # ROS 2 Jazzy from PyPI wheels; on a ROS install these come from apt instead.
     "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-    "sim": ["mujoco>=3.2"],
+    # MuJoCo scene; report plots (matplotlib, Agg) and rosbag2/MCAP recordings (rosbags, pure Python).
+    "sim": ["mujoco>=3.2", "matplotlib>=3.6", "rosbags>=0.11"],
     "panda": ["example-robot-data"],
     "test": ["pytest>=7", "hypothesis>=6", "piper-sdk>=0.6", "mujoco>=3.2", "example-robot-data",
              # colcon build and the ament index lookup `ros2 run` performs, tested without a ROS install
-             "colcon-core", "colcon-ros", "colcon-python-setup-py", "ros-jazzy-ament-package"],
+             "colcon-core", "colcon-ros", "colcon-python-setup-py", "ros-jazzy-ament-package",
+             # sim report / recording tests; mcap + mcap-ros2-support read the bags as a second tool
+             "matplotlib>=3.6", "rosbags>=0.11", "mcap>=1.1", "mcap-ros2-support>=0.5"],
 }
 extras_require["all"] = sorted({d for k in ("ros", "sim", "panda") for d in extras_require[k]})
 

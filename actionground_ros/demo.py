@@ -33,19 +33,20 @@ from .core.params import build_from_params, load_params
 from .paths import config_path
 from .sim.policies import FailureModes, ScriptedExpert
 
-#: Start pose, object and target (base frame, table top at z = 0) per robot.
+#: Object centre height above its support [m] (a 35 mm cube, as in the MuJoCo scene).
+OBJECT_HALF_HEIGHT = 0.0175
+#: Start pose, object (centre) and target (top surface) in the base frame, table top at z = 0.
 LAYOUTS = {
-    "piper": dict(q0=[0.0, 1.3, -0.9, 0.0, 1.0, 0.0], obj=(0.30, 0.08, 0.0), tgt=(0.24, -0.12, 0.0)),
-    "panda": dict(q0=None, obj=(0.50, 0.10, 0.0), tgt=(0.42, -0.15, 0.0)),
+    "piper": dict(q0=[0.0, 1.3, -0.9, 0.0, 1.0, 0.0], obj=(0.30, 0.08, OBJECT_HALF_HEIGHT), tgt=(0.24, -0.12, 0.0)),
+    "panda": dict(q0=None, obj=(0.50, 0.10, OBJECT_HALF_HEIGHT), tgt=(0.42, -0.15, 0.0)),
 }
-GRASP_HEIGHT = 0.02  # [m] TCP height above the object's base when grasping
 GRASP_TOLERANCE = 0.025  # [m] TCP-to-grasp-point distance within which closing grasps
 
 
 class KinematicWorld:
     """Toy world: perfect joint tracking, a point object carried when grasped."""
 
-    def __init__(self, robot: RobotModel, q0: np.ndarray, obj, tgt):
+    def __init__(self, robot: RobotModel, q0: np.ndarray, obj, tgt, grasp_offset=(0.0, 0.0, 0.0)):
         self.robot = robot
         self.oracle = DynamicsOracle(robot)
         self.q = np.array(q0, dtype=float)
@@ -53,6 +54,7 @@ class KinematicWorld:
         self.effort = np.zeros(robot.n_arm)
         self.obj = np.array(obj, dtype=float)
         self.tgt = np.array(tgt, dtype=float)
+        self.grasp_offset = np.array(grasp_offset, dtype=float)  # TCP relative to the object centre when held
         self.finger = robot.gripper_range[1] if robot.gripper_range else 0.0
         self.grasped = False
         self.time = 0.0
@@ -86,12 +88,12 @@ class KinematicWorld:
         if self.grasped and not closed:
             self.grasped = False
             on_target = np.hypot(*(self.obj[:2] - self.tgt[:2])) < 0.06
-            self.obj[2] = self.tgt[2] if on_target else 0.0
+            self.obj[2] = (self.tgt[2] if on_target else 0.0) + OBJECT_HALF_HEIGHT
         elif not self.grasped and closed:
-            if np.linalg.norm(tcp - (self.obj + (0.0, 0.0, GRASP_HEIGHT))) < GRASP_TOLERANCE:
+            if np.linalg.norm(tcp - (self.obj + self.grasp_offset)) < GRASP_TOLERANCE:
                 self.grasped = True
         if self.grasped:
-            self.obj = tcp - (0.0, 0.0, GRASP_HEIGHT)
+            self.obj = tcp - self.grasp_offset
 
 
 @dataclass
@@ -125,9 +127,11 @@ def run_episode(robot: RobotModel, base: CorrectorConfig, mode: str, noise: floa
     policy_dt = config.action.policy_period
     ticks = max(1, round(policy_dt / period))
     streamer = JointCommandStreamer(corrector.envelope, period)
-    world = KinematicWorld(robot, start_pose(robot, layout), layout["obj"], layout["tgt"])
+    # The grasp point is the one the corrector's grasp guidance uses (one convention for both).
+    grasp = np.array(config.correction.grasp_waypoint_offset)
+    world = KinematicWorld(robot, start_pose(robot, layout), layout["obj"], layout["tgt"], grasp)
     expert = ScriptedExpert(config.action.position_scale, FailureModes(noise=noise), seed=seed,
-                            grasp_offset=(0.0, 0.0, GRASP_HEIGHT))
+                            grasp_offset=grasp, place_height=OBJECT_HALF_HEIGHT + 0.005)
     corrector.reset()
     world.apply(streamer.reset(world.q), period, None)  # first command = measured position
     ee_track, overhead = [], []

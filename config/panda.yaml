@@ -17,7 +17,7 @@ actionground_node:
       gripper_closed: 1.0
       policy_period: 0.05      # [s]
     correction:
-      grasp_waypoint_offset: [0.0, 0.0, 0.02]   # [m]
+      grasp_waypoint_offset: [0.0, 0.0, 0.01]   # [m] TCP at the grasp relative to the object position (its centre)
     execution:
       ik_damping: 0.02
       max_joint_step: 0.5      # [rad]

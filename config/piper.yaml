@@ -21,7 +21,7 @@ actionground_node:
       gripper_closed: 1.0
       policy_period: 0.05      # [s] 20 Hz policy
     correction:
-      grasp_waypoint_offset: [0.0, 0.0, 0.02]   # [m] grasp point above the object's base
+      grasp_waypoint_offset: [0.0, 0.0, -0.005]   # [m] TCP at the grasp relative to the object position (the cube centre, as the MuJoCo scene publishes)
     execution:
       ik_damping: 0.02
       max_joint_step: 0.5      # [rad] continuity guard per policy step

@@ -46,7 +46,7 @@ def test_params_files_load_into_a_robot_and_a_valid_config(name, robot):
     params = load_params(ROOT / "config" / name)
     r, cfg, rest = build_from_params(params)
     assert r.name == robot and isinstance(cfg, CorrectorConfig)
-    assert cfg.correction.grasp_waypoint_offset == (0.0, 0.0, 0.02)
+    assert cfg.correction.grasp_waypoint_offset == (0.0, 0.0, -0.005)
 
 
 def test_params_errors_name_the_parameter(tmp_path):

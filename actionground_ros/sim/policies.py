@@ -33,6 +33,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+#: TCP height above the object centre for a grasp [m], per built-in robot: the Piper
+#: TCP is the fingertip end (fingers 60 mm long behind it; -5 mm keeps the tilted
+#: fingertip corner 7.5 mm above the table for the 3.5 cm cube), the Panda's
+#: ``panda_hand_tcp`` is 15 mm above its fingertips. config/<robot>.yaml's
+#: ``correction.grasp_waypoint_offset`` says the same to the corrector.
+GRASP_OFFSET: dict[str, float] = {"piper": -0.005, "panda": 0.01}
+
 #: Expert plan stages (index into the waypoint list of :meth:`ScriptedExpert.act`).
 STAGES = ("above_object", "descend", "close", "lift", "above_target", "lower", "release", "retreat")
 
@@ -125,11 +132,14 @@ class ScriptedExpert:
         place_height: TCP height above ``target_position + grasp_offset`` at the
             release [m] (about half the object height plus a few mm when the object
             position is its centre).
+        max_action: Largest |dx|, |dy|, |dz| the expert commands [action units]
+            before noise (0.5 = 2.5 cm per step = 0.5 m/s at 20 Hz and 0.05 m/unit).
     """
 
     def __init__(self, position_scale: float, failures: FailureModes = FailureModes(), seed: int = 0,
                  gain: float = 0.6, grasp_offset: Sequence[float] = (0.0, 0.0, 0.0), close_steps: int = 3,
-                 reach_tolerance: float = 0.01, approach_height: float = 0.08, place_height: float = 0.015):
+                 reach_tolerance: float = 0.01, approach_height: float = 0.08, place_height: float = 0.015,
+                 max_action: float = 1.0):
         if not (np.isfinite(position_scale) and position_scale > 0):
             raise ValueError(f"position_scale={position_scale}: must be > 0 m per action unit")
         self.scale = float(position_scale)
@@ -141,6 +151,7 @@ class ScriptedExpert:
         self.reach_tolerance = reach_tolerance
         self.approach_height = approach_height
         self.place_height = place_height
+        self.max_action = float(max_action)
         self.reset(seed)
 
     @property
@@ -208,7 +219,7 @@ class ScriptedExpert:
             else:
                 self.wait += 1
         a = np.zeros(7)
-        a[:3] = np.clip(self.gain * err / self.scale, -1.0, 1.0)
+        a[:3] = np.clip(self.gain * err / self.scale, -self.max_action, self.max_action)
         if f.overshoot and stage == 5:
             a[2] = -1.0  # full speed down onto the plate, never slowing
             if tcp[2] < waypoint[2] + 0.005:

@@ -1,0 +1,282 @@
+"""mujoco_bridge: the MuJoCo pick-and-place scene as a ROS 2 robot.
+
+It stands where a robot driver stands: it takes joint position commands
+(``sensor_msgs/JointState`` by joint name, what actionground_node streams)
+and publishes ``joint_states`` with the actuator effort, the object and
+target poses (``geometry_msgs/PoseStamped`` in the robot base frame) and
+``/clock``, so the other nodes run with ``use_sim_time:=true``. Physics runs
+on its own thread in real time (``real_time_factor``), stepping
+``robot period`` per cycle; commands are stored by their callback and read
+by the physics thread.
+
+Episodes: set ``layout`` and ``seed`` (parameters), call ``~/reset``
+(std_srvs/Trigger): the arm, object and plate are placed, velocities zero,
+the held command = the start position. Success (object resting on the plate,
+released) is published once per episode on ``~/episode_result``
+(diagnostic_msgs/DiagnosticStatus); ``~/status`` (Trigger) answers the
+current verdict as JSON at any time.
+
+    ros2 run actionground_ros mujoco_bridge --ros-args -p robot:=piper -p layout:=3
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from typing import Optional
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from actionground_ros.core import RobotModel
+from msg_adapters import (AdapterError, diagnostic_status, joint_state_sample, measured_joint_state,
+                          pose_stamped, time_from_sec)
+
+from .parameters import NodeParam, descriptor
+from .runtime import run
+
+#: Base frame and feedback topic of each built-in robot, matching config/<robot>.yaml.
+ROBOT_DEFAULTS = {
+    "piper": dict(base_frame="base_link", joint_states_topic="joint_states_single"),
+    "panda": dict(base_frame="panda_link0", joint_states_topic="joint_states"),
+}
+
+BRIDGE_PARAMS = (
+    NodeParam("robot", "piper", "built-in robot: piper or panda (the corrector's own description)", read_only=True),
+    NodeParam("layout", 0, "layout of the next ~/reset (LIBERO-Spatial-like T0..T9)", "", 0, 9),
+    NodeParam("seed", 0, "seed of the next ~/reset (object and plate jitter)", "", 0, 2 ** 31 - 1),
+    NodeParam("physics_dt", 0.0, "physics time step (0: 0.002 for a 200 Hz robot, 0.001 for 1 kHz)", "s", 0.0, 0.002, read_only=True),
+    NodeParam("actuator", "position", "position (position actuators) or torque (joint impedance law in the sim)", read_only=True),
+    NodeParam("real_time_factor", 1.0, "simulated seconds per wall second (DDS and the nodes must keep up)", "", 0.05, 10.0, read_only=True),
+    NodeParam("joint_command_topic", "actionground/joint_command", "joint position commands in: sensor_msgs/JointState by name", read_only=True),
+    NodeParam("joint_states_topic", "", "joint_states out (empty: the robot config's, joint_states_single for the Piper)", read_only=True),
+    NodeParam("object_pose_topic", "scene/object_pose", "object pose out: geometry_msgs/PoseStamped, base frame", read_only=True),
+    NodeParam("target_pose_topic", "scene/target_pose", "plate (placement target) pose out: geometry_msgs/PoseStamped", read_only=True),
+    NodeParam("base_frame", "", "frame_id of the poses (empty: base_link for the Piper, panda_link0 for the Panda)", read_only=True),
+    NodeParam("pose_decimation", 4, "publish the poses every N robot periods", "", 1, 1000, read_only=True),
+    NodeParam("success_hold_time", 0.3, "success must hold this long before it is published", "s", 0.0, 10.0),
+    NodeParam("viewer", False, "open the MuJoCo viewer (needs a display)", read_only=True),
+)
+
+
+class MujocoBridge(Node):
+    """The scene behind ROS topics (see the module docstring)."""
+
+    def __init__(self, node_name: str = "mujoco_bridge", **kwargs):
+        super().__init__(node_name, **kwargs)
+        for p in BRIDGE_PARAMS:
+            self.declare_parameter(p.name, p.default, descriptor(p))
+        self.p = {p.name: self.get_parameter(p.name).value for p in BRIDGE_PARAMS}
+        robot_name = self.p["robot"]
+        if robot_name not in ROBOT_DEFAULTS:
+            raise ValueError(f"parameter robot={robot_name!r}: choose piper or panda")
+        if self.p["actuator"] not in ("position", "torque"):
+            raise ValueError(f"parameter actuator={self.p['actuator']!r}: choose position or torque")
+        defaults = ROBOT_DEFAULTS[robot_name]
+        from actionground_ros.sim.harness import default_physics_dt
+        from actionground_ros.sim.scene import PickPlaceSim, SimConfig  # mujoco only here
+
+        self.robot = RobotModel.builtin(robot_name)
+        self.period = 1.0 / self.robot.control_rate_hz
+        physics_dt = float(self.p["physics_dt"]) or default_physics_dt(self.robot)
+        self.sim = PickPlaceSim(self.robot, SimConfig(physics_dt=physics_dt, actuator=self.p["actuator"]))
+        self.base_frame = self.p["base_frame"] or defaults["base_frame"]
+        self.names = list(self.sim.joint_names)
+        self._lock = threading.Lock()
+        self._command: Optional[np.ndarray] = None
+        self._gripper: Optional[float] = None
+        self._episode = 0
+        self._success_since: Optional[float] = None
+        self._result_sent = False
+        self.counters = {"commands": 0, "rejected": 0, "cycles": 0, "overruns": 0, "resets": 0}
+        self.rejected: dict[str, int] = {}
+
+        sensor_reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_js = self.create_publisher(JointState, self.p["joint_states_topic"] or defaults["joint_states_topic"],
+                                            sensor_reliable)
+        self.pub_object = self.create_publisher(PoseStamped, self.p["object_pose_topic"], 10)
+        self.pub_target = self.create_publisher(PoseStamped, self.p["target_pose_topic"], 10)
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10)
+        # Latched: a runner that subscribes late still gets the last episode's result.
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_result = self.create_publisher(DiagnosticStatus, "~/episode_result", latched)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, self.p["joint_command_topic"], self._on_command, sensor_reliable)
+        self.create_service(Trigger, "~/reset", self._srv_reset)
+        self.create_service(Trigger, "~/status", self._srv_status)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._reset(int(self.p["layout"]), int(self.p["seed"]))
+        self._viewer = self._open_viewer() if self.p["viewer"] else None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._physics_loop, name="mujoco_physics", daemon=True)
+        self._thread.start()
+        self.get_logger().info(f"{robot_name} scene, layout T{self.p['layout']} seed {self.p['seed']}, physics "
+                               f"{1 / physics_dt:.0f} Hz, joint_states at {self.robot.control_rate_hz:.0f} Hz "
+                               f"on {self.pub_js.topic_name}, x{self.p['real_time_factor']} real time")
+
+    # ------------------------------------------------------------------ inputs (store only)
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            s = joint_state_sample(msg, self.robot.arm_joint_names, self.robot.gripper_joint_names[:1])
+        except AdapterError as exc:
+            self._count_rejection(exc.reason)
+            return
+        q = s.position[: self.robot.n_arm]
+        env = self.sim_envelope
+        if np.any(q < env[0]) or np.any(q > env[1]):
+            self._count_rejection("beyond_limits")  # the sim stands in for a robot: it refuses, it does not clamp
+            return
+        with self._lock:
+            self._command = q.copy()
+            if s.has_optional:
+                self._gripper = float(s.position[self.robot.n_arm])
+            self.counters["commands"] += 1
+
+    def _count_rejection(self, reason: str) -> None:
+        self.counters["rejected"] += 1
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self.get_logger().warn(f"joint command rejected ({reason}); holding the last one",
+                               throttle_duration_sec=1.0)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name in self.p:
+                self.p[p.name] = p.value
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ episodes
+    def _reset(self, layout: int, seed: int) -> None:
+        with self._lock:
+            self.sim.reset(layout=layout, seed=seed)
+            lo, hi = self.robot.model.lowerPositionLimit, self.robot.model.upperPositionLimit
+            idx = self.robot.arm_q_index
+            self.sim_envelope = (lo[idx] - 1e-9, hi[idx] + 1e-9)
+            self._command = self.sim.q.copy()
+            self._gripper = None
+            self._episode += 1
+            self._success_since = None
+            self._result_sent = False
+            self.counters["resets"] += 1
+            self._publish_state()
+
+    def _srv_reset(self, request, response):
+        layout, seed = int(self.p["layout"]), int(self.p["seed"])
+        try:
+            self._reset(layout, seed)
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.message = json.dumps({"episode": self._episode, "layout": layout, "seed": seed})
+        return response
+
+    def status_dict(self) -> dict:
+        with self._lock:
+            st = self.sim.status()
+            obj, _ = self.sim.object_pose()
+            tgt, _ = self.sim.target_pose()
+            return {"episode": self._episode, "layout": int(self.p["layout"]), "seed": int(self.p["seed"]),
+                    "time": self.sim.time, "success": bool(st.success), "grasped": bool(st.grasped),
+                    "object_on_target": bool(st.object_on_target), "released": bool(st.released),
+                    "object_dropped": bool(st.object_dropped), "placement_error": float(st.placement_error),
+                    "object_position": [float(v) for v in obj], "target_position": [float(v) for v in tgt],
+                    "warnings": int(self.sim.warnings)}
+
+    def _srv_status(self, request, response):
+        response.success, response.message = True, json.dumps(self.status_dict())
+        return response
+
+    # ------------------------------------------------------------------ physics thread
+    def _physics_loop(self) -> None:
+        wall_period = self.period / float(self.p["real_time_factor"])
+        next_t = time.perf_counter()
+        k = 0
+        while not self._stop.is_set() and self.context.ok():
+            delay = next_t - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            with self._lock:
+                self.sim.set_joint_command(self._command, self._gripper)
+                self.sim.step(self.period)
+                self.counters["cycles"] += 1
+                self._publish_state(poses=k % int(self.p["pose_decimation"]) == 0)
+                self._check_success()
+            if self._viewer is not None and self._viewer.is_running():
+                self._viewer.sync()
+            k += 1
+            next_t += wall_period
+            if time.perf_counter() - next_t > 10 * wall_period:  # fell behind (loaded machine): sim time slows
+                next_t = time.perf_counter()
+                self.counters["overruns"] += 1
+
+    def _publish_state(self, poses: bool = True) -> None:
+        stamp = time_from_sec(self.sim.time)
+        self.pub_clock.publish(Clock(clock=stamp))
+        q, qd, effort = self.sim.joint_state()
+        self.pub_js.publish(measured_joint_state(self.names, q, qd, effort, stamp))
+        if poses:
+            self.pub_object.publish(pose_stamped(self.base_frame, *self.sim.object_pose(), stamp))
+            self.pub_target.publish(pose_stamped(self.base_frame, *self.sim.target_pose(), stamp))
+
+    def _check_success(self) -> None:
+        if self._result_sent:
+            return
+        st = self.sim.status()
+        if not st.success:
+            self._success_since = None
+            return
+        if self._success_since is None:
+            self._success_since = self.sim.time
+        if self.sim.time - self._success_since >= float(self.p["success_hold_time"]):
+            self._result_sent = True
+            self.pub_result.publish(diagnostic_status(
+                "mujoco_bridge/episode", self.robot.name, "ok", "success: object on the plate, released",
+                {"episode": self._episode, "success": True, "time": self.sim.time,
+                 "placement_error": float(st.placement_error)}))
+
+    # ------------------------------------------------------------------ diagnostics, viewer
+    def _publish_diagnostics(self) -> None:
+        c = dict(self.counters)
+        level = "ok" if self.sim.warnings == 0 else "warn"
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [diagnostic_status("mujoco_bridge", self.robot.name, level,
+                                        "running" if level == "ok" else "MuJoCo warnings (see sim.warnings)",
+                                        {**c, "mujoco_warnings": self.sim.warnings,
+                                         **{f"rejected.{k}": v for k, v in self.rejected.items()}})]
+        self.pub_diag.publish(msg)
+
+    def _open_viewer(self):
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            self.get_logger().warn("viewer:=true but no display (DISPLAY unset): running headless")
+            return None
+        import mujoco.viewer
+
+        return mujoco.viewer.launch_passive(self.sim.model, self.sim.data)
+
+    def shutdown(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        if self._viewer is not None:
+            self._viewer.close()
+
+
+def main(args=None) -> None:
+    run(MujocoBridge, args=args, on_exit=lambda node: node.shutdown())
+
+
+if __name__ == "__main__":
+    main()

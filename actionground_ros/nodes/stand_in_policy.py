@@ -1,0 +1,189 @@
+"""stand_in_policy: a STAND-IN for a frozen VLA policy (it is not one).
+
+It publishes what a VLA wrapper publishes - a 7-D delta end-effector action
+(``std_msgs/Float64MultiArray``) at the policy rate - from a scripted expert
+with the paper's injectable failure modes, or replays a recorded action
+stream. Observations: ``joint_states`` (the TCP by forward kinematics of the
+same robot description) and the object/target poses. State callbacks store;
+a timer at the policy period (sim time under ``use_sim_time``) acts.
+
+Services: ``~/reset`` (new episode: re-seeded from ``seed``, the plan
+restarts, publishing stops until ``~/start``), ``~/start``, ``~/stop``.
+``~/status`` (diagnostic_msgs/DiagnosticStatus) says the plan stage, steps
+and whether the plan is done, once per action.
+
+    ros2 run actionground_ros stand_in_policy --ros-args -p failures:="noise=0.2" -p seed:=3
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Optional
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from actionground_ros.core import DynamicsOracle, RobotModel
+from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
+from msg_adapters import AdapterError, array_from_action, diagnostic_status, joint_state_sample, point_from_pose
+
+from .mujoco_bridge import ROBOT_DEFAULTS
+from .parameters import NodeParam, descriptor
+from .runtime import run
+
+POLICY_PARAMS = (
+    NodeParam("robot", "piper", "built-in robot: piper or panda (for the TCP by forward kinematics)", read_only=True),
+    NodeParam("failures", "none", 'injected failure modes, e.g. "noise=0.2" or "placement_bias=0.03:0,overshoot"'),
+    NodeParam("seed", 0, "seed of the next ~/reset (noise)", "", 0, 2 ** 31 - 1),
+    NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7) instead of the expert", read_only=True),
+    NodeParam("policy_period", 0.05, "time between actions (the corrector's action.policy_period)", "s", 0.01, 1.0, read_only=True),
+    NodeParam("position_scale", 0.05, "metres per action unit (the corrector's action.position_scale)", "m", 1e-4, 1.0, read_only=True),
+    NodeParam("close_steps", 8, "steps the expert waits while the gripper closes or opens", "", 0, 100),
+    NodeParam("place_height", 0.0225, "TCP height above the plate top + grasp offset when releasing (half the cube + 5 mm)", "m", 0.0, 0.2),
+    NodeParam("grasp_height", float("nan"), "TCP height above the object position at the grasp (NaN: the robot's, Piper -0.005, Panda 0.01)", "m", read_only=True),
+    NodeParam("autostart", False, "publish from startup (otherwise from ~/start)", read_only=True),
+    NodeParam("action_topic", "policy/action", "action out: std_msgs/Float64MultiArray (7 values)", read_only=True),
+    NodeParam("joint_states_topic", "", "joint_states in (empty: the robot's, joint_states_single for the Piper)", read_only=True),
+    NodeParam("object_pose_topic", "scene/object_pose", "object pose in", read_only=True),
+    NodeParam("target_pose_topic", "scene/target_pose", "plate pose in", read_only=True),
+    NodeParam("base_frame", "", "frame_id the poses must carry (empty: the robot's base)", read_only=True),
+)
+
+
+class StandInPolicy(Node):
+    """Scripted expert or replay behind ROS topics (see the module docstring)."""
+
+    def __init__(self, node_name: str = "stand_in_policy", **kwargs):
+        super().__init__(node_name, **kwargs)
+        for p in POLICY_PARAMS:
+            self.declare_parameter(p.name, p.default, descriptor(p))
+        self.p = {p.name: self.get_parameter(p.name).value for p in POLICY_PARAMS}
+        if self.p["robot"] not in ROBOT_DEFAULTS:
+            raise ValueError(f"parameter robot={self.p['robot']!r}: choose piper or panda")
+        defaults = ROBOT_DEFAULTS[self.p["robot"]]
+        self.robot = RobotModel.builtin(self.p["robot"])
+        self.oracle = DynamicsOracle(self.robot)
+        self.base_frame = self.p["base_frame"] or defaults["base_frame"]
+        self.policy = self._make_policy(self.p["failures"])
+        self._lock = threading.Lock()
+        self._q_full = self.robot.neutral_q()
+        self._tcp: Optional[np.ndarray] = None
+        self._object: Optional[np.ndarray] = None
+        self._target: Optional[np.ndarray] = None
+        self.running = bool(self.p["autostart"])
+        self.steps = 0
+        self.rejected: dict[str, int] = {}
+
+        self.pub_action = self.create_publisher(Float64MultiArray, self.p["action_topic"],
+                                                QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", 10)
+        self.create_subscription(JointState, self.p["joint_states_topic"] or defaults["joint_states_topic"],
+                                 self._on_joint_state, qos_profile_sensor_data)
+        self.create_subscription(PoseStamped, self.p["object_pose_topic"], self._on_object, 10)
+        self.create_subscription(PoseStamped, self.p["target_pose_topic"], self._on_target, 10)
+        for name, cb in (("reset", self._srv_reset), ("start", self._srv_start), ("stop", self._srv_stop)):
+            self.create_service(Trigger, f"~/{name}", cb)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(float(self.p["policy_period"]), self._on_tick)
+        self.get_logger().info(f"STAND-IN policy (not a VLA): {self.policy.label}, "
+                               f"{1 / self.p['policy_period']:.0f} Hz on {self.pub_action.topic_name}")
+
+    def _make_policy(self, failures: str):
+        if self.p["replay_file"]:
+            return ReplayPolicy.load(self.p["replay_file"])
+        grasp = float(self.p["grasp_height"])
+        if not np.isfinite(grasp):
+            grasp = GRASP_OFFSET[self.p["robot"]]
+        return ScriptedExpert(float(self.p["position_scale"]), FailureModes.parse(failures), seed=int(self.p["seed"]),
+                              close_steps=int(self.p["close_steps"]), place_height=float(self.p["place_height"]),
+                              grasp_offset=(0.0, 0.0, grasp))
+
+    # ------------------------------------------------------------------ inputs (store only)
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            s = joint_state_sample(msg, self.robot.arm_joint_names)
+        except AdapterError as exc:
+            self._reject(exc.reason)
+            return
+        with self._lock:
+            self._q_full[self.robot.arm_q_index] = s.position
+            self._tcp = self.oracle.fk(self._q_full).translation.copy()
+
+    def _on_object(self, msg: PoseStamped) -> None:
+        try:
+            self._object = point_from_pose(msg, self.base_frame)[1]
+        except AdapterError as exc:
+            self._reject(exc.reason)
+
+    def _on_target(self, msg: PoseStamped) -> None:
+        try:
+            self._target = point_from_pose(msg, self.base_frame)[1]
+        except AdapterError as exc:
+            self._reject(exc.reason)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "failures":
+                try:
+                    FailureModes.parse(p.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=f"failures: {exc}")
+        for p in params:
+            if p.name in self.p:
+                self.p[p.name] = p.value
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ acting
+    def _on_tick(self) -> None:
+        if not self.running:
+            return
+        with self._lock:
+            tcp = self._tcp
+        if tcp is None or self._object is None or self._target is None:
+            return  # no observation yet: a policy without an observation says nothing
+        a = self.policy.act(tcp, self._object, self._target)
+        self.pub_action.publish(array_from_action(a))
+        self.steps += 1
+        stage = getattr(self.policy, "stage_name", "replay")
+        self.pub_status.publish(diagnostic_status("stand_in_policy", self.robot.name, "ok", self.policy.label,
+                                                  {"step": self.steps, "stage": stage, "done": self.policy.done}))
+
+    def _srv_reset(self, request, response):
+        self.running = False
+        try:
+            self.policy = self._make_policy(self.p["failures"])
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        self.policy.reset(int(self.p["seed"]))
+        self.steps = 0
+        response.success, response.message = True, f"{self.policy.label}, seed {self.p['seed']}: call ~/start"
+        return response
+
+    def _srv_start(self, request, response):
+        self.running = True
+        response.success, response.message = True, "publishing actions"
+        return response
+
+    def _srv_stop(self, request, response):
+        self.running = False
+        response.success, response.message = True, "stopped"
+        return response
+
+
+def main(args=None) -> None:
+    run(StandInPolicy, args=args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,227 @@
+"""The fast in-process harness: sim, stand-in policy and core in lockstep, no DDS.
+
+It runs exactly the loop the ROS nodes run, with function calls instead of
+topics, so sweeps over modes x layouts x seeds take seconds:
+
+    every policy period (20 Hz):
+        scene  = sim.scene_state()                 # what joint_states + poses carry
+        a_raw  = policy.act(tcp, object, target)   # the stand-in policy node
+        result = corrector.step(a_raw, scene)      # actionground_node's action callback
+        streamer.set_target(result.joint_target)
+    every robot period (200 Hz Piper / 1 kHz Panda):
+        sim.set_joint_command(streamer.step(), result.gripper_target)
+        sim.step(robot period)                     # mujoco_bridge
+
+The ROS path differs only by transport (and its latency): its results on the
+same seeds match this harness within the tolerance that ``test_sim_e2e``
+states.
+
+    python -m actionground_ros.sim.harness --modes baseline,actionground_el --layouts 0-9 --seeds 0-2
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+
+from ..core import (MODES, ActionGroundCorrector, CorrectorConfig, JointCommandStreamer, RobotModel)
+from ..core import metrics as M
+from .episode import EpisodeLog, EpisodeRecorder
+from .policies import GRASP_OFFSET, FailureModes, ScriptedExpert
+
+#: Policy steps after the expert's release before the episode is judged anyway.
+SETTLE_STEPS = 6
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode to run.
+
+    Attributes:
+        mode: Corrector mode.
+        layout: Layout index of the robot's scene (0-9).
+        seed: Seed of the layout jitter and the policy noise.
+        failures: Injected policy failure modes.
+        max_steps: Policy steps before the episode is cut (efficiency's denominator).
+    """
+
+    mode: str
+    layout: int = 0
+    seed: int = 0
+    failures: FailureModes = FailureModes()
+    max_steps: int = 300
+
+
+def episode_metrics(log: EpisodeLog, success: bool, max_steps: int) -> dict:
+    """The paper's four metrics of a finished log (formulas in ``core.metrics``).
+
+    Success is the sim's verdict (object resting on the plate, released);
+    precision is measured on the final object position even on failure.
+    """
+    final = log.object_position[-1] if log.steps else np.full(3, np.nan)
+    steps = log.completed_step + 1 if log.completed_step is not None else log.steps
+    return {
+        "success": float(success),
+        "stability": M.stability(log.tcp, log.policy_period),
+        "precision": M.precision(final, log.target_position),
+        "efficiency": M.efficiency(steps, max_steps, success),
+        "cumulative_jerk": M.cumulative_jerk(log.tcp, log.policy_period),
+    }
+
+
+#: The expert's speed cap [action units]: 0.5 m/s at 0.05 m/unit and 20 Hz. Faster
+#: Cartesian steps with a fixed tool orientation ask the Piper's wrist for more than
+#: execution.max_joint_step (0.5 rad) per step near the inner workspace, and the
+#: continuity guard then holds (as it should).
+MAX_ACTION = 0.5
+
+#: Steps the expert waits while the gripper closes or opens (the sim's fingers slew at 0.1 m/s).
+CLOSE_STEPS = 8
+
+
+def default_physics_dt(robot: RobotModel) -> float:
+    """Physics step [s]: 2 ms (500 Hz) for a 200 Hz robot, 1 ms when commands come at 1 kHz,
+    so that every command period is a whole number of physics steps."""
+    return 0.001 if robot.control_rate_hz > 500.0 else 0.002
+
+
+def make_policy(robot: RobotModel, config: CorrectorConfig, failures: FailureModes, seed: int,
+                object_size: float = 0.035) -> ScriptedExpert:
+    """The stand-in scripted expert for the MuJoCo scene (object position = cube centre):
+    grasps at the robot's :data:`GRASP_OFFSET`, releases 5 mm above the plate."""
+    return ScriptedExpert(config.action.position_scale, failures, seed=seed, close_steps=CLOSE_STEPS,
+                          grasp_offset=(0.0, 0.0, GRASP_OFFSET.get(robot.name, 0.0)),
+                          place_height=0.5 * object_size + 0.005, max_action=MAX_ACTION)
+
+
+class Harness:
+    """Runs episodes of one robot in-process.
+
+    Args:
+        robot: The robot model (shared by the corrector and the scene).
+        config: Corrector configuration (its ``mode`` is overridden per episode).
+        sim_config: Scene configuration (``scene.SimConfig``), default if None.
+    """
+
+    def __init__(self, robot: RobotModel, config: CorrectorConfig, sim_config=None):
+        from .scene import PickPlaceSim, SimConfig  # mujoco is imported only here
+
+        self.robot = robot
+        self.config = config
+        self.sim = PickPlaceSim(robot, sim_config or SimConfig(physics_dt=default_physics_dt(robot)))
+        self.period = 1.0 / robot.control_rate_hz
+        self.policy_period = config.action.policy_period
+        self.ticks = max(1, round(self.policy_period / self.period))
+
+    def run(self, spec: EpisodeSpec, policy=None) -> EpisodeLog:
+        """Run one episode and return its log (metrics included)."""
+        if spec.mode not in MODES:
+            raise ValueError(f"mode {spec.mode!r} unknown; choose from {list(MODES)}")
+        config = self.config.replace(mode=spec.mode)
+        corrector = ActionGroundCorrector(self.robot, config)
+        streamer = JointCommandStreamer(corrector.envelope, self.period)
+        policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size)
+        policy.reset(spec.seed)
+        sim = self.sim
+        sim.reset(layout=spec.layout, seed=spec.seed)
+        corrector.reset()
+        sim.set_joint_command(streamer.reset(sim.q))  # first command = measured position
+        scale = config.action.position_scale
+        rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
+                              policy=getattr(policy, "label", "policy"), policy_period=self.policy_period)
+        gripper = None
+        completed = None
+        after_release = 0
+        for k in range(spec.max_steps):
+            scene = sim.scene_state()
+            tcp = sim.tcp_position()
+            a_raw = policy.act(tcp, scene.object_position, scene.target_position)
+            t0 = time.perf_counter()
+            res = corrector.step(a_raw, scene)
+            overhead = (time.perf_counter() - t0) * 1e6
+            if res.joint_target is not None:
+                streamer.set_target(res.joint_target, self.policy_period)
+            if res.gripper_target is not None:
+                gripper = res.gripper_target
+            d = res.diagnostics
+            rec.add(t=scene.time, raw_action=a_raw, refined_action=res.action, tcp=tcp,
+                    tcp_raw_goal=tcp + scale * np.asarray(a_raw[:3]),
+                    tcp_refined_goal=tcp + scale * np.asarray(res.action[:3]),
+                    phase=int(d.phase) if d is not None else -1,
+                    residual_norm=d.residual_norm if d is not None and d.residual_norm is not None else np.nan,
+                    overhead_us=overhead, object_position=scene.object_position)
+            for _ in range(self.ticks):
+                sim.set_joint_command(streamer.step(), gripper)
+                sim.step(self.period)
+            if policy.done:
+                st = sim.status()
+                if st.success and completed is None:
+                    completed = k
+                after_release += 1
+                if completed is not None or after_release >= SETTLE_STEPS:
+                    break
+            if sim.status().object_dropped:
+                break
+        st = sim.status()
+        log = rec.finish(target_position=sim.target_pose()[0], success=bool(st.success),
+                         completed_step=completed if st.success else None)
+        log.metrics = episode_metrics(log, bool(st.success), spec.max_steps)
+        log.metrics["placement_error"] = float(st.placement_error)
+        log.metrics["sim_warnings"] = float(sim.warnings)
+        return log
+
+    def sweep(self, specs: Iterable[EpisodeSpec], progress=None) -> list[EpisodeLog]:
+        logs = []
+        for spec in specs:
+            log = self.run(spec)
+            logs.append(log)
+            if progress:
+                progress(log)
+        return logs
+
+
+def parse_range(text: str) -> list[int]:
+    """``"0-2,5"`` -> [0, 1, 2, 5]."""
+    out: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b) + 1) if b else [int(a)])
+    return out
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    from ..core.params import build_from_params, load_params
+    from ..paths import config_path
+    from . import report
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot", default="piper", choices=("piper", "panda"))
+    ap.add_argument("--config", help="params file (default: config/<robot>.yaml of this package)")
+    ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--layouts", default="0-9")
+    ap.add_argument("--seeds", default="0")
+    ap.add_argument("--failures", default="noise=0.2", help='e.g. "none", "noise=0.3,placement_bias=0.03:0"')
+    ap.add_argument("--max-steps", type=int, default=300)
+    args = ap.parse_args(argv)
+    robot, base, _ = build_from_params(load_params(args.config or config_path(f"{args.robot}.yaml")))
+    failures = FailureModes.parse(args.failures)
+    h = Harness(robot, base)
+    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps) for m in args.modes.split(",")
+             for lay in parse_range(args.layouts) for s in parse_range(args.seeds)]
+    t0 = time.perf_counter()
+    logs = h.sweep(specs, progress=lambda g: print(f"  {g.label:<48} success {g.success!s:<5} steps {g.steps}",
+                                                    file=sys.stderr))
+    wall = time.perf_counter() - t0
+    sim_time = sum(g.steps for g in logs) * h.policy_period
+    print(report.format_table(report.summarize(logs)))
+    print(f"{len(logs)} episodes, {sim_time:.1f} s simulated in {wall:.1f} s wall: real-time factor {sim_time / wall:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,508 @@
+"""The sim-in-the-loop demo (the README's main command).
+
+Three separate ROS 2 processes talk over real DDS, exactly as on a robot:
+
+    stand_in_policy --policy/action--> actionground_node --actionground/joint_command--> mujoco_bridge
+          ^                                   ^                                              |
+          +------ joint_states, scene/object_pose, scene/target_pose, /clock ----------------+
+
+This runner is a fourth node: per episode it resets the scene (layout, seed),
+re-activates actionground_node in the episode's mode, starts the stand-in
+policy (NOT a VLA: a scripted expert with the paper's failure modes), and
+watches the topics until the bridge reports success, the policy gives up, or
+the step budget is spent. It prints progress, then a table (success,
+stability, precision, efficiency with 95% CIs, per-step overhead), and writes
+PNG plots, a JSON summary and a rosbag2 (MCAP) recording of the first episode
+of every mode into ``--out``.
+
+    python -m actionground_ros.sim_demo                       # Piper, 4 modes, 2 episodes each
+    python -m actionground_ros.sim_demo --modes baseline,actionground_el --episodes 3 --failures noise=0.3
+    python -m actionground_ros.sim_demo --fast                # the same episodes in-process (no DDS)
+
+DDS stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
+unless the environment says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .core import MODES, Phase
+from .core.params import build_from_params, load_params
+from .paths import config_path
+from .sim.episode import EpisodeLog, EpisodeRecorder
+from .sim.harness import EpisodeSpec, Harness, episode_metrics, parse_range
+from .sim.policies import FailureModes
+
+#: Topics recorded in the MCAP bag of one episode per mode: name -> type.
+RECORDED = {
+    "policy/action": "std_msgs/msg/Float64MultiArray",
+    "actionground/refined_action": "std_msgs/msg/Float64MultiArray",
+    "actionground/joint_command": "sensor_msgs/msg/JointState",
+    "actionground/debug": "diagnostic_msgs/msg/DiagnosticStatus",
+    "scene/object_pose": "geometry_msgs/msg/PoseStamped",
+    "scene/target_pose": "geometry_msgs/msg/PoseStamped",
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+@dataclass
+class _Episode:
+    """What the runner collects while one episode runs (callbacks append)."""
+
+    raw: list = field(default_factory=list)  # (sim time, action, tcp, object position)
+    refined: list = field(default_factory=list)
+    debug: list = field(default_factory=list)
+    result: Optional[dict] = None
+    policy_done_steps: int = 0
+
+
+class _Processes:
+    """The three node processes, their logs, and a clean SIGINT shutdown."""
+
+    def __init__(self, log_dir: Path):
+        self.log_dir = log_dir
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, module: str, ros_args: Sequence[str]) -> None:
+        log = open(self.log_dir / f"{name}.log", "w")
+        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+        self.procs.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())))
+
+    def check(self) -> None:
+        for name, p in self.procs:
+            if p.poll() is not None:
+                tail = (self.log_dir / f"{name}.log").read_text().splitlines()[-15:]
+                raise RuntimeError(f"{name} exited with {p.returncode}:\n  " + "\n  ".join(tail))
+
+    def stop(self) -> None:
+        for _, p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for _, p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+class RosRunner:
+    """Drives episodes over DDS (see the module docstring)."""
+
+    def __init__(self, robot_name: str, params_file: str, out: Path, failures: FailureModes,
+                 max_steps: int, record: bool = True, quiet: bool = False):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from .core import DynamicsOracle, RobotModel
+
+        self.robot_name = robot_name
+        self.params_file = params_file
+        self.out = out
+        self.failures = failures
+        self.max_steps = max_steps
+        self.record = record
+        self.quiet = quiet
+        robot, config, _ = build_from_params(load_params(params_file))
+        self.robot, self.config = robot, config
+        self.oracle = DynamicsOracle(robot)
+        self._q_full = robot.neutral_q()
+        self.policy_period = config.action.policy_period
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        self.procs = _Processes(out / "logs")
+        self._rclpy = rclpy
+        if not rclpy.ok():
+            rclpy.init()
+        self.node = rclpy.create_node("sim_demo_runner")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self._spin = threading.Thread(target=self._spin_forever, daemon=True)
+        self._lock = threading.Lock()
+        self.ep = _Episode()
+        self._tcp = None
+        self._time = 0.0
+        self._object = None
+        self._bag = None
+        self._diag: dict = {}
+        del RobotModel
+
+    def _spin_forever(self):
+        try:
+            self.executor.spin()
+        except Exception:  # shutdown
+            pass
+
+    # ------------------------------------------------------------------ setup
+    def start(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, qos_profile_sensor_data
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from geometry_msgs.msg import PoseStamped
+
+        from .nodes.mujoco_bridge import ROBOT_DEFAULTS
+
+        js_topic = ROBOT_DEFAULTS[self.robot_name]["joint_states_topic"]
+        sim_time = ["-p", "use_sim_time:=true"]
+        self.procs.start("mujoco_bridge", "actionground_ros.nodes.mujoco_bridge",
+                         ["-p", f"robot:={self.robot_name}"])
+        self.procs.start("actionground_node", "actionground_ros.nodes.actionground_node",
+                         ["--params-file", self.params_file, *sim_time])
+        scale, period = self.config.action.position_scale, self.config.action.policy_period
+        self.procs.start("stand_in_policy", "actionground_ros.nodes.stand_in_policy",
+                         ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self._failure_spec()}",
+                          "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}", *sim_time])
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        n = self.node
+        n.create_subscription(JointState, js_topic, self._on_js, qos_profile_sensor_data)
+        n.create_subscription(PoseStamped, "scene/object_pose", self._on_object, 10)
+        n.create_subscription(Float64MultiArray, "policy/action", self._on_raw, reliable)
+        n.create_subscription(Float64MultiArray, "actionground/refined_action", self._on_refined, reliable)
+        n.create_subscription(DiagnosticStatus, "actionground/debug", self._on_debug, reliable)
+        n.create_subscription(DiagnosticStatus, "stand_in_policy/status", self._on_policy_status, reliable)
+        n.create_subscription(DiagnosticStatus, "mujoco_bridge/episode_result", self._on_result,
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        if self.record:
+            from rosidl_runtime_py.utilities import get_message
+
+            for topic, msgtype in RECORDED.items():
+                cls = get_message(msgtype)
+                n.create_subscription(cls, topic, lambda data, t=topic: self._on_raw_bytes(t, data),
+                                      qos_profile_sensor_data if topic.startswith("scene") else reliable, raw=True)
+        self._spin.start()
+        self._wait_services()
+
+    def _failure_spec(self) -> str:
+        f = self.failures
+        parts = []
+        if f.noise:
+            parts.append(f"noise={f.noise}")
+        if any(f.placement_bias):
+            parts.append("placement_bias={}:{}".format(*f.placement_bias))
+        if any(f.grasp_drift):
+            parts.append("grasp_drift={}:{}".format(*f.grasp_drift))
+        if f.premature_close:
+            parts.append(f"premature_close={f.premature_close}")
+        if f.overshoot:
+            parts.append("overshoot")
+        return ",".join(parts) or "none"
+
+    def _client(self, srv_type, name):
+        key = (srv_type, name)
+        if not hasattr(self, "_clients"):
+            self._clients = {}
+        if key not in self._clients:
+            self._clients[key] = self.node.create_client(srv_type, name)
+        return self._clients[key]
+
+    def _call(self, srv_type, name, request=None, timeout=10.0):
+        cli = self._client(srv_type, name)
+        deadline = time.monotonic() + timeout
+        while not cli.wait_for_service(timeout_sec=0.2):
+            self.procs.check()
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"service {name} not available after {timeout} s (see {self.out}/logs)")
+        future = cli.call_async(request if request is not None else srv_type.Request())
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"service {name} did not answer within {timeout} s")
+            time.sleep(0.005)
+        return future.result()
+
+    def _wait_services(self) -> None:
+        from lifecycle_msgs.srv import GetState
+        from std_srvs.srv import Trigger
+
+        deadline = time.monotonic() + 60.0
+        for name in ("mujoco_bridge/reset", "stand_in_policy/reset"):
+            cli = self._client(Trigger, name)
+            while not cli.wait_for_service(timeout_sec=0.2):
+                self.procs.check()
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"service {name} not available after 60 s (see {self.out}/logs)")
+        deadline = time.monotonic() + 60.0
+        while True:  # actionground_node configures and activates itself once joint_states flow
+            state = self._call(GetState, "actionground_node/get_state", timeout=60.0).current_state.label
+            if state == "active":
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"actionground_node did not become active (state {state}); "
+                                   f"see {self.out}/logs/actionground_node.log")
+            time.sleep(0.2)
+
+    def _set_params(self, node: str, **values) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        res = self._call(SetParameters, f"{node}/set_parameters", req)
+        bad = [r.reason for r in res.results if not r.successful]
+        if bad:
+            raise RuntimeError(f"{node}: setting {values} refused: {bad}")
+
+    def _transition(self, transition_id: int) -> None:
+        from lifecycle_msgs.srv import ChangeState
+
+        req = ChangeState.Request()
+        req.transition.id = transition_id
+        if not self._call(ChangeState, "actionground_node/change_state", req, timeout=20.0).success:
+            raise RuntimeError(f"actionground_node refused lifecycle transition {transition_id}; "
+                               f"see {self.out}/logs/actionground_node.log")
+
+    # ------------------------------------------------------------------ callbacks (store only)
+    def _on_js(self, msg) -> None:
+        from msg_adapters import AdapterError, joint_state_sample
+
+        try:
+            s = joint_state_sample(msg, self.robot.arm_joint_names)
+        except AdapterError:
+            return
+        with self._lock:
+            self._q_full[self.robot.arm_q_index] = s.position
+            self._tcp = self.oracle.fk(self._q_full).translation.copy()
+            self._time = s.stamp
+
+    def _on_object(self, msg) -> None:
+        p = msg.pose.position
+        self._object = np.array([p.x, p.y, p.z])
+
+    def _on_raw(self, msg) -> None:
+        with self._lock:
+            if self._tcp is not None and self._object is not None:
+                self.ep.raw.append((self._time, np.array(msg.data), self._tcp.copy(), self._object.copy()))
+
+    def _on_refined(self, msg) -> None:
+        self.ep.refined.append(np.array(msg.data))
+
+    def _on_debug(self, msg) -> None:
+        from msg_adapters import status_values
+
+        self.ep.debug.append(status_values(msg))
+
+    def _on_policy_status(self, msg) -> None:
+        from msg_adapters import status_values
+
+        if status_values(msg).get("done") == "True":
+            self.ep.policy_done_steps += 1
+
+    def _on_result(self, msg) -> None:
+        from msg_adapters import status_values
+
+        self.ep.result = status_values(msg)
+
+    def _on_diagnostics(self, msg) -> None:
+        from msg_adapters import status_values
+
+        for st in msg.status:
+            self._diag[st.name] = status_values(st)
+
+    def _on_raw_bytes(self, topic: str, data: bytes) -> None:
+        bag = self._bag
+        if bag is not None:
+            bag.write(topic, data, time.time_ns())
+
+    # ------------------------------------------------------------------ episodes
+    def run(self, spec: EpisodeSpec, record: bool) -> EpisodeLog:
+        from lifecycle_msgs.msg import Transition
+        from std_srvs.srv import Trigger
+
+        self.procs.check()
+        self._call(Trigger, "stand_in_policy/stop")
+        self._transition(Transition.TRANSITION_DEACTIVATE)  # smooth halt, then nothing commands the arm
+        self._set_params("mujoco_bridge", layout=spec.layout, seed=spec.seed)
+        self._call(Trigger, "mujoco_bridge/reset")
+        self._set_params("actionground_node", mode=spec.mode)
+        self._set_params("stand_in_policy", seed=spec.seed)
+        self._call(Trigger, "stand_in_policy/reset")
+        time.sleep(0.1)  # joint_states of the new start pose reach the node
+        self._transition(Transition.TRANSITION_ACTIVATE)  # first command = the measured start pose
+        self._call(Trigger, "actionground_node/reset")
+        bag_path = None
+        if record:
+            from .sim.recording import BagWriter
+
+            bag_path = self.out / "bags" / f"{spec.mode}_T{spec.layout}_seed{spec.seed}"
+            bag_path.parent.mkdir(parents=True, exist_ok=True)
+            if bag_path.exists():
+                import shutil
+
+                shutil.rmtree(bag_path)
+            writer = BagWriter(bag_path)
+            writer.__enter__()
+            for topic, msgtype in RECORDED.items():
+                writer.add_topic(topic, msgtype)
+            self._bag = writer
+        self.ep = _Episode()
+        self._call(Trigger, "stand_in_policy/start")
+        deadline = time.monotonic() + spec.max_steps * self.policy_period * 3 + 10.0
+        while True:
+            time.sleep(0.02)
+            self.procs.check()
+            n = len(self.ep.raw)
+            if self.ep.result is not None and self.ep.result.get("success") == "True":
+                break
+            if self.ep.policy_done_steps > 20 or n >= spec.max_steps or time.monotonic() > deadline:
+                break
+        self._call(Trigger, "stand_in_policy/stop")
+        time.sleep(0.1)  # the last refined/debug messages arrive
+        status = json.loads(self._call(Trigger, "mujoco_bridge/status").message)
+        if self._bag is not None:
+            bag, self._bag = self._bag, None
+            bag.__exit__(None, None, None)
+        return self._log(spec, status, bag_path)
+
+    def _log(self, spec: EpisodeSpec, status: dict, bag_path: Optional[Path]) -> EpisodeLog:
+        ep = self.ep
+        scale = self.config.action.position_scale
+        rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
+                              policy=self.failures.label, policy_period=self.policy_period)
+        k_max = min(len(ep.raw), len(ep.refined), len(ep.debug))
+        for k in range(k_max):
+            t, raw, tcp, obj = ep.raw[k]
+            refined, dbg = ep.refined[k], ep.debug[k]
+            phase = dbg.get("phase")
+            rec.add(t=t, raw_action=raw, refined_action=refined, tcp=tcp, tcp_raw_goal=tcp + scale * raw[:3],
+                    tcp_refined_goal=tcp + scale * refined[:3],
+                    phase=int(Phase[phase.upper()]) if isinstance(phase, str) else -1,
+                    residual_norm=dbg.get("residual_norm") if isinstance(dbg.get("residual_norm"), float) else np.nan,
+                    overhead_us=dbg.get("compute_time_us") or np.nan, object_position=obj)
+        success = bool(status["success"])
+        completed = None
+        if success and ep.result is not None:
+            completed = k_max - 1
+        log = rec.finish(target_position=np.array(status["target_position"]), success=success,
+                         completed_step=completed)
+        if log.steps:
+            log.object_position[-1] = status["object_position"]
+        log.metrics = episode_metrics(log, success, spec.max_steps)
+        log.metrics["placement_error"] = status["placement_error"]
+        log.metrics["sim_warnings"] = float(status["warnings"])
+        log.metrics["unmatched_messages"] = float(max(len(ep.raw), len(ep.refined), len(ep.debug)) - k_max)
+        if bag_path is not None:
+            log.metrics["bag"] = str(bag_path)
+        return log
+
+    def node_counters(self) -> dict:
+        for name, values in self._diag.items():
+            if name.startswith("actionground_node"):
+                return values
+        return {}
+
+    def close(self) -> None:
+        self.procs.stop()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+def _progress(log: EpisodeLog, i: int, n: int, wall: float) -> None:
+    m = log.metrics
+    print(f"  [{i:2d}/{n}] {log.mode:<16} T{log.layout} seed {log.seed}  "
+          f"{'success' if log.success else 'FAIL   '}  steps {log.steps:3d}  "
+          f"stability {m['stability']:.3f}  precision {m['precision']:.3f}  ({wall:.1f} s)", flush=True)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot", default="piper", choices=("piper", "panda"))
+    ap.add_argument("--config", help="params file of actionground_node (default: config/<robot>.yaml)")
+    ap.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of " + ",".join(MODES))
+    ap.add_argument("--episodes", type=int, default=2, help="episodes per mode (layout and seed vary)")
+    ap.add_argument("--layouts", default="0,4", help='layouts cycled through, e.g. "0-9"')
+    ap.add_argument("--failures", default="noise=0.2",
+                    help='stand-in policy failure modes: "none", "noise=0.3", "placement_bias=0.03:0", '
+                         '"grasp_drift=0.002:0", "premature_close=0.03", "overshoot", comma-separated')
+    ap.add_argument("--seed", type=int, default=0, help="first seed (episode i uses seed + i)")
+    ap.add_argument("--max-steps", type=int, default=300, help="policy steps per episode at most")
+    ap.add_argument("--out", default="sim_demo_results", help="output folder (plots, bags, summary.json, logs)")
+    ap.add_argument("--fast", action="store_true", help="run the in-process harness (no DDS) instead")
+    ap.add_argument("--no-record", action="store_true", help="do not write the MCAP recordings")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        ap.error(f"--modes: unknown {bad}; choose from {list(MODES)}")
+    try:
+        failures = FailureModes.parse(args.failures)
+    except ValueError as exc:
+        ap.error(f"--failures: {exc}")
+    layouts = parse_range(args.layouts)
+    params_file = args.config or str(config_path(f"{args.robot}.yaml"))
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps)
+             for mode in modes for i in range(args.episodes)]
+    path = "in-process harness (no DDS)" if args.fast else "3 ROS 2 nodes over DDS (bridge, actionground_node, policy)"
+    print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; stand-in policy (NOT a VLA): scripted expert "
+          f"[{failures.label}]; {len(modes)} mode(s) x {args.episodes} episode(s); output {out}", flush=True)
+    logs: list[EpisodeLog] = []
+    t0 = time.perf_counter()
+    runner = None
+    try:
+        if args.fast:
+            robot, base, _ = build_from_params(load_params(params_file))
+            h = Harness(robot, base)
+            for i, spec in enumerate(specs, 1):
+                t = time.perf_counter()
+                logs.append(h.run(spec))
+                _progress(logs[-1], i, len(specs), time.perf_counter() - t)
+        else:
+            runner = RosRunner(args.robot, params_file, out, failures, args.max_steps, record=not args.no_record)
+            print("  starting mujoco_bridge, actionground_node, stand_in_policy ...", flush=True)
+            runner.start()
+            recorded: set[str] = set()
+            for i, spec in enumerate(specs, 1):
+                t = time.perf_counter()
+                logs.append(runner.run(spec, record=not args.no_record and spec.mode not in recorded))
+                recorded.add(spec.mode)
+                _progress(logs[-1], i, len(specs), time.perf_counter() - t)
+    except KeyboardInterrupt:
+        print("interrupted: reporting the episodes run so far", file=sys.stderr)
+    finally:
+        counters = runner.node_counters() if runner is not None else {}
+        if runner is not None:
+            runner.close()
+    if not logs:
+        print("no episode completed", file=sys.stderr)
+        return 1
+    from .sim import report
+
+    rows = report.summarize(logs)
+    print()
+    print(report.format_table(rows))
+    wall = time.perf_counter() - t0
+    sim_time = sum(g.steps for g in logs) * logs[0].policy_period
+    print(f"\n{len(logs)} episodes, {sim_time:.1f} s simulated in {wall:.1f} s wall")
+    if counters:
+        keys = ("actions_received", "actions_executed", "actions_superseded", "actions_rejected", "actions_pending")
+        print("actionground_node counters: " + ", ".join(f"{k.replace('actions_', '')} {int(counters[k])}"
+                                                        for k in keys if isinstance(counters.get(k), float)))
+    plots = report.write_plots(logs, out)
+    report.write_summary_json(rows, logs, out / "summary.json")
+    bags = sorted({g.metrics["bag"] for g in logs if "bag" in g.metrics})
+    print(f"plots: {', '.join(str(p.relative_to(out)) for p in plots)}  (in {out})")
+    if bags:
+        print(f"recordings (rosbag2, MCAP): {', '.join(str(Path(b).relative_to(out)) for b in bags)}")
+    print(f"summary: {out / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

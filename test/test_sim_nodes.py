@@ -1,0 +1,205 @@
+"""mujoco_bridge and stand_in_policy as ROS 2 nodes over real DDS (in-process, own context)."""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+pytest.importorskip("mujoco")
+
+from actionground_ros.nodes.mujoco_bridge import MujocoBridge  # noqa: E402
+from actionground_ros.nodes.stand_in_policy import StandInPolicy  # noqa: E402
+from actionground_ros.sim.scene import get_layout  # noqa: E402
+
+ARM = [f"joint{i}" for i in range(1, 7)]
+REL = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Rig:
+    """A node under test and a peer, each on its own executor thread, on a private context."""
+
+    def __init__(self, make):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = make(self.ctx)
+        self.peer = rclpy.create_node("test_peer", context=self.ctx)
+        self.lock = threading.Lock()
+        self.executors = []
+        for n in (self.node, self.peer):
+            ex = SingleThreadedExecutor(context=self.ctx)
+            ex.add_node(n)
+            threading.Thread(target=ex.spin, daemon=True).start()
+            self.executors.append(ex)
+
+    def record(self, cls, topic, qos=REL):
+        out = []
+        self.peer.create_subscription(cls, topic, lambda m: out.append((time.monotonic(), m)), qos)
+        return out
+
+    def call(self, name, timeout=5.0):
+        cli = self.peer.create_client(Trigger, name)
+        assert cli.wait_for_service(timeout_sec=timeout), name
+        fut = cli.call_async(Trigger.Request())
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return fut.result()
+
+    def close(self):
+        if hasattr(self.node, "shutdown"):
+            self.node.shutdown()
+        for ex in self.executors:
+            ex.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def wait(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+@pytest.fixture
+def bridge():
+    r = Rig(lambda ctx: MujocoBridge(context=ctx, parameter_overrides=[
+        Parameter("layout", value=1), Parameter("seed", value=2)]))
+    yield r
+    r.close()
+
+
+def test_bridge_publishes_joint_states_with_effort_poses_and_clock(bridge):
+    js = bridge.record(JointState, "joint_states_single", QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    clock = bridge.record(Clock, "/clock", 10)
+    obj = bridge.record(PoseStamped, "scene/object_pose", 10)
+    tgt = bridge.record(PoseStamped, "scene/target_pose", 10)
+    assert wait(lambda: len(js) > 50 and len(obj) > 3 and len(tgt) > 3 and len(clock) > 50)
+    m = js[-1][1]
+    assert list(m.name[:6]) == ARM and len(m.name) == len(m.position) == len(m.velocity) == len(m.effort)
+    assert np.all(np.isfinite(m.effort)) and np.abs(m.effort[:6]).max() > 0.1  # gravity is carried
+    stamps = [x.header.stamp.sec + 1e-9 * x.header.stamp.nanosec for _, x in js]
+    assert np.all(np.diff(stamps) > 0)  # sim time, 5 ms apart at 200 Hz
+    assert np.median(np.diff(stamps)) == pytest.approx(0.005, abs=1e-9)
+    ct = [c.clock.sec + 1e-9 * c.clock.nanosec for _, c in clock]
+    assert np.all(np.diff(ct) >= 0)
+    assert obj[-1][1].header.frame_id == "base_link"
+    lay = get_layout("piper", 1)
+    p = obj[-1][1].pose.position
+    assert np.hypot(p.x - lay.object_xy[0], p.y - lay.object_xy[1]) < 0.03  # layout (with its jitter)
+
+
+def test_bridge_follows_commands_by_name_and_rejects_bad_ones(bridge):
+    js = bridge.record(JointState, "joint_states_single", QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    pub = bridge.peer.create_publisher(JointState, "actionground/joint_command", REL)
+    assert wait(lambda: len(js) > 5 and pub.get_subscription_count() > 0)
+    q0 = np.array(js[-1][1].position[:6])
+    goal = q0 + np.array([0.1, 0.0, 0.0, 0.0, 0.05, 0.0])
+    cmd = JointState(name=list(reversed(ARM)), position=list(reversed(goal.tolist())))  # order by name
+    for _ in range(40):
+        pub.publish(cmd)
+        time.sleep(0.02)
+    assert wait(lambda: np.abs(np.array(js[-1][1].position[:6]) - goal).max() < 5e-3, 3.0)
+    n_ok = bridge.node.counters["commands"]
+    bad = JointState(name=ARM, position=[float("nan")] + goal.tolist()[1:])
+    beyond = JointState(name=ARM, position=[10.0] + goal.tolist()[1:])
+    short = JointState(name=ARM[:5], position=goal.tolist()[:5])
+    for m in (bad, beyond, short):
+        pub.publish(m)
+    assert wait(lambda: bridge.node.counters["rejected"] == 3)
+    assert bridge.node.rejected == {"non_finite": 1, "beyond_limits": 1, "missing_joint": 1}
+    assert bridge.node.counters["commands"] == n_ok
+    time.sleep(0.2)
+    assert np.abs(np.array(js[-1][1].position[:6]) - goal).max() < 5e-3  # held the last good command
+
+
+def test_bridge_reset_places_the_layout_and_status_reports_it(bridge):
+    obj = bridge.record(PoseStamped, "scene/object_pose", 10)
+    bridge.node.set_parameters([Parameter("layout", value=4), Parameter("seed", value=0)])
+    res = bridge.call("mujoco_bridge/reset")
+    assert res.success and json.loads(res.message)["layout"] == 4
+    lay = get_layout("piper", 4)
+    status = json.loads(bridge.call("mujoco_bridge/status").message)
+    assert status["layout"] == 4 and status["success"] is False and status["warnings"] == 0
+    assert np.hypot(*(np.array(status["object_position"][:2]) - lay.object_xy)) < 0.03
+    assert np.hypot(*(np.array(status["target_position"][:2]) - lay.target_xy)) < 0.03
+    t0 = time.monotonic()
+    assert wait(lambda: any(t > t0 and np.hypot(m.pose.position.x - lay.object_xy[0],
+                                                m.pose.position.y - lay.object_xy[1]) < 0.03 for t, m in obj))
+
+
+@pytest.fixture
+def policy():
+    r = Rig(lambda ctx: StandInPolicy(context=ctx, parameter_overrides=[
+        Parameter("failures", value="noise=0.2"), Parameter("seed", value=5)]))
+    yield r
+    r.close()
+
+
+def _observe(rig, stop):
+    js = rig.peer.create_publisher(JointState, "joint_states_single", 10)
+    obj = rig.peer.create_publisher(PoseStamped, "scene/object_pose", 10)
+    tgt = rig.peer.create_publisher(PoseStamped, "scene/target_pose", 10)
+
+    def pose(x, y, z):
+        m = PoseStamped()
+        m.header.frame_id = "base_link"
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = x, y, z
+        m.pose.orientation.w = 1.0
+        return m
+
+    while not stop.is_set():
+        js.publish(JointState(name=ARM, position=[0.0, 1.3, -0.9, 0.0, 1.0, 0.0]))
+        obj.publish(pose(0.30, 0.08, 0.0175))
+        tgt.publish(pose(0.24, -0.12, 0.005))
+        time.sleep(0.01)
+
+
+def test_policy_publishes_seeded_actions_only_when_started(policy):
+    actions = policy.record(Float64MultiArray, "policy/action")
+    status = policy.record(DiagnosticStatus, "stand_in_policy/status")
+    stop = threading.Event()
+    threading.Thread(target=_observe, args=(policy, stop), daemon=True).start()
+    try:
+        time.sleep(0.3)
+        assert actions == []  # not started: a policy node never acts on its own by default
+        assert policy.call("stand_in_policy/start").success
+        assert wait(lambda: len(actions) >= 10)
+        t = np.array([a[0] for a in actions])
+        assert np.median(np.diff(t)) == pytest.approx(0.05, abs=0.015)  # 20 Hz
+        first = np.array([list(m.data) for _, m in actions[:5]])
+        assert first.shape == (5, 7) and np.all(np.abs(first[:, :6]) <= 1.0 + 4 * 0.2)
+        assert status and status[-1][1].message == "noise0.2"
+        # reset re-seeds: the same observations give the same actions again
+        assert policy.call("stand_in_policy/reset").success
+        n = len(actions)
+        time.sleep(0.2)
+        assert len(actions) == n  # reset stops publishing until ~/start
+        assert policy.call("stand_in_policy/start").success
+        assert wait(lambda: len(actions) >= n + 5)
+        again = np.array([list(m.data) for _, m in actions[n:n + 5]])
+        assert np.allclose(again, first)
+    finally:
+        stop.set()
+
+
+def test_policy_refuses_a_bad_failure_spec_with_the_reason(policy):
+    res = policy.node.set_parameters([Parameter("failures", value="nois=0.2")])
+    assert not res[0].successful and "nois" in res[0].reason
+    assert policy.node.p["failures"] == "noise=0.2"
