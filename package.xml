@@ -24,8 +24,10 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>pinocchio</exec_depend>            <!-- ros-jazzy-pinocchio; or pip: pin -->
   <exec_depend>python3-can</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>   <!-- sim demo plots -->
   <!-- pip only (no rosdep key resolves to these versions):
        mujoco>=3.2 (simulation bridge; the core never imports it),
+       rosbags>=0.11 (the sim demo's rosbag2 MCAP recordings; mcap and mcap-ros2-support to read them in tests),
        example-robot-data (built-in Panda description),
        piper-sdk (tests only: cross-check against the vendor's FK). -->
 

@@ -178,10 +178,12 @@ class RosRunner:
                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         if self.record:
-            from rosidl_runtime_py.utilities import get_message
+            from rosgraph_msgs.msg import Clock
 
+            classes = {c.__name__: c for c in (Float64MultiArray, JointState, DiagnosticStatus, PoseStamped, Clock,
+                                               DiagnosticArray)}
             for topic, msgtype in RECORDED.items():
-                cls = get_message(msgtype)
+                cls = classes[msgtype.rsplit("/", 1)[1]]
                 n.create_subscription(cls, topic, lambda data, t=topic: self._on_raw_bytes(t, data),
                                       qos_profile_sensor_data if topic.startswith("scene") else reliable, raw=True)
         self._spin.start()

@@ -55,7 +55,7 @@ BRIDGE_PARAMS = (
     NodeParam("robot", "piper", "built-in robot: piper or panda (the corrector's own description)", read_only=True),
     NodeParam("layout", 0, "layout of the next ~/reset (LIBERO-Spatial-like T0..T9)", "", 0, 9),
     NodeParam("seed", 0, "seed of the next ~/reset (object and plate jitter)", "", 0, 2 ** 31 - 1),
-    NodeParam("physics_dt", 0.0, "physics time step (0: 0.002 for a 200 Hz robot, 0.001 for 1 kHz)", "s", 0.0, 0.002, read_only=True),
+    NodeParam("physics_dt", 0.0, "physics time step (0: 0.001, a whole number of steps per command period)", "s", 0.0, 0.002, read_only=True),
     NodeParam("actuator", "position", "position (position actuators) or torque (joint impedance law in the sim)", read_only=True),
     NodeParam("real_time_factor", 1.0, "simulated seconds per wall second (DDS and the nodes must keep up)", "", 0.05, 10.0, read_only=True),
     NodeParam("joint_command_topic", "actionground/joint_command", "joint position commands in: sensor_msgs/JointState by name", read_only=True),

@@ -85,9 +85,10 @@ CLOSE_STEPS = 8
 
 
 def default_physics_dt(robot: RobotModel) -> float:
-    """Physics step [s]: 2 ms (500 Hz) for a 200 Hz robot, 1 ms when commands come at 1 kHz,
-    so that every command period is a whole number of physics steps."""
-    return 0.001 if robot.control_rate_hz > 500.0 else 0.002
+    """Physics step [s] of the harness and the bridge: 1 ms (1 kHz), a whole number of
+    steps per command period of both robots (Piper 5 ms, Panda 1 ms), so that sim time
+    (and every joint_states stamp) advances by exactly one command period per cycle."""
+    return 0.001
 
 
 def make_policy(robot: RobotModel, config: CorrectorConfig, failures: FailureModes, seed: int,

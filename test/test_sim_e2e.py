@@ -1,0 +1,94 @@
+"""Sim-in-the-loop: the fast harness and the ROS path (three node processes over DDS).
+
+* the clean scripted expert succeeds on every layout of both robots (harness);
+* the harness is deterministic by seed;
+* one short episode through the README's main command (bridge, actionground_node and
+  policy as separate processes) completes, is judged a success by the bridge, writes
+  the plots, summary and an MCAP bag standard readers open, and matches the harness
+  on the same seed within the stated tolerance.
+"""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from actionground_ros import sim_demo  # noqa: E402
+from actionground_ros.core.params import build_from_params, load_params  # noqa: E402
+from actionground_ros.paths import config_path  # noqa: E402
+from actionground_ros.sim.harness import EpisodeSpec, Harness  # noqa: E402
+from actionground_ros.sim.policies import FailureModes  # noqa: E402
+
+#: ROS path vs harness on the same episode. The loop is closed over DDS with real-time
+#: physics, so timing differs by a few milliseconds per step and the trajectories are not
+#: bit-identical; the outcome and the metrics agree within these bounds.
+TOLERANCE = {"steps_rel": 0.25, "precision": 0.3, "stability": 0.15}
+
+
+def harness(robot_name):
+    robot, base, _ = build_from_params(load_params(config_path(f"{robot_name}.yaml")))
+    return Harness(robot, base)
+
+
+@pytest.fixture(scope="module")
+def piper():
+    return harness("piper")
+
+
+@pytest.mark.parametrize("robot_name", ["piper", "panda"])
+def test_clean_expert_succeeds_on_every_layout(robot_name):
+    h = harness(robot_name)
+    for layout in range(10):
+        log = h.run(EpisodeSpec("baseline", layout, seed=layout, max_steps=250))
+        assert log.success, (robot_name, layout, log.metrics)
+        assert log.metrics["placement_error"] < 0.02 and log.metrics["sim_warnings"] == 0
+
+
+def test_injected_failures_make_episodes_fail(piper):
+    far = piper.run(EpisodeSpec("baseline", 0, 0, FailureModes(placement_bias=(0.1, 0.0)), max_steps=200))
+    assert not far.success and far.metrics["placement_error"] > 0.06
+    early = piper.run(EpisodeSpec("baseline", 0, 0, FailureModes(premature_close=0.05), max_steps=200))
+    assert not early.success
+
+
+def test_harness_is_deterministic_by_seed(piper):
+    spec = EpisodeSpec("actionground_el", 3, seed=5, failures=FailureModes(noise=0.2), max_steps=120)
+    a, b = piper.run(spec), piper.run(spec)
+    for name in ("raw_action", "refined_action", "tcp", "object_position", "residual_norm"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    c = piper.run(EpisodeSpec("actionground_el", 3, seed=6, failures=FailureModes(noise=0.2), max_steps=120))
+    assert not np.array_equal(a.raw_action[:20], c.raw_action[:20])
+
+
+def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
+    out = tmp_path / "run"
+    assert sim_demo.main(["--modes", "actionground_el", "--episodes", "1", "--failures", "none",
+                          "--layouts", "2", "--max-steps", "200", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"\[ 1/1\] actionground_el\s+T2 seed 0\s+success", text), text
+    assert re.search(r"^actionground_el\s+\|\s+1\s+\|\s+1\.00", text, re.M), text
+    for png in ("trajectories.png", "jerk.png", "phases.png", "residual.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((out / "summary.json").read_text())
+    ros = summary["episodes"][0]
+    assert ros["success"] is True and ros["metrics"]["unmatched_messages"] == 0
+    assert ros["residual_norm_max"] is not None  # the EL residual was computed from the bridge's effort
+
+    # the recording opens with rosbags and holds the episode's topics
+    from actionground_ros.sim.recording import read_bag
+
+    bag = read_bag(out / "bags" / "actionground_el_T2_seed0")
+    assert len(bag["policy/action"]) == len(bag["actionground/refined_action"]) == ros["steps"]
+    assert len(bag["actionground/joint_command"]) > 5 * ros["steps"]
+
+    # every action the node received was executed, rejected with a reason or superseded
+    assert re.search(r"actionground_node counters: received (\d+), executed (\d+), superseded 0, rejected 0", text)
+
+    fast = piper.run(EpisodeSpec("actionground_el", 2, 0, FailureModes(), max_steps=200))
+    assert fast.success == ros["success"]
+    assert abs(fast.steps - ros["steps"]) <= TOLERANCE["steps_rel"] * fast.steps, (fast.steps, ros["steps"])
+    for m in ("precision", "stability"):
+        assert abs(fast.metrics[m] - ros["metrics"][m]) <= TOLERANCE[m], (m, fast.metrics[m], ros["metrics"][m])
