@@ -103,7 +103,7 @@ class RosRunner:
     """Drives episodes over DDS (see the module docstring)."""
 
     def __init__(self, robot_name: str, params_file: str, out: Path, failures: FailureModes,
-                 max_steps: int, record: bool = True, quiet: bool = False):
+                 max_steps: int, record: bool = True, quiet: bool = False, real_time_factor: float = 1.0):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -116,6 +116,7 @@ class RosRunner:
         self.max_steps = max_steps
         self.record = record
         self.quiet = quiet
+        self.real_time_factor = real_time_factor
         robot, config, _ = build_from_params(load_params(params_file))
         self.robot, self.config = robot, config
         self.oracle = DynamicsOracle(robot)
@@ -158,7 +159,7 @@ class RosRunner:
         js_topic = ROBOT_DEFAULTS[self.robot_name]["joint_states_topic"]
         sim_time = ["-p", "use_sim_time:=true"]
         self.procs.start("mujoco_bridge", "actionground_ros.nodes.mujoco_bridge",
-                         ["-p", f"robot:={self.robot_name}"])
+                         ["-p", f"robot:={self.robot_name}", "-p", f"real_time_factor:={self.real_time_factor}"])
         self.procs.start("actionground_node", "actionground_ros.nodes.actionground_node",
                          ["--params-file", self.params_file, *sim_time])
         scale, period = self.config.action.position_scale, self.config.action.policy_period
@@ -351,6 +352,7 @@ class RosRunner:
                 writer.add_topic(topic, msgtype)
             self._bag = writer
         self.ep = _Episode()
+        wall0 = time.monotonic()
         self._call(Trigger, "stand_in_policy/start")
         deadline = time.monotonic() + spec.max_steps * self.policy_period * 3 + 10.0
         while True:
@@ -362,12 +364,16 @@ class RosRunner:
             if self.ep.policy_done_steps > 20 or n >= spec.max_steps or time.monotonic() > deadline:
                 break
         self._call(Trigger, "stand_in_policy/stop")
+        wall = time.monotonic() - wall0
         time.sleep(0.1)  # the last refined/debug messages arrive
         status = json.loads(self._call(Trigger, "mujoco_bridge/status").message)
         if self._bag is not None:
             bag, self._bag = self._bag, None
             bag.__exit__(None, None, None)
-        return self._log(spec, status, bag_path)
+        log = self._log(spec, status, bag_path)
+        if log.steps > 1:  # simulated seconds per wall second while the policy ran
+            log.metrics["real_time_factor"] = float((log.t[-1] - log.t[0]) / max(wall, 1e-9))
+        return log
 
     def _log(self, spec: EpisodeSpec, status: dict, bag_path: Optional[Path]) -> EpisodeLog:
         ep = self.ep
@@ -435,6 +441,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--out", default="sim_demo_results", help="output folder (plots, bags, summary.json, logs)")
     ap.add_argument("--fast", action="store_true", help="run the in-process harness (no DDS) instead")
     ap.add_argument("--no-record", action="store_true", help="do not write the MCAP recordings")
+    ap.add_argument("--real-time-factor", type=float, default=1.0,
+                    help="simulated seconds per wall second of the bridge (the nodes must keep up)")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
@@ -466,7 +474,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 logs.append(h.run(spec))
                 _progress(logs[-1], i, len(specs), time.perf_counter() - t)
         else:
-            runner = RosRunner(args.robot, params_file, out, failures, args.max_steps, record=not args.no_record)
+            runner = RosRunner(args.robot, params_file, out, failures, args.max_steps, record=not args.no_record,
+                               real_time_factor=args.real_time_factor)
             print("  starting mujoco_bridge, actionground_node, stand_in_policy ...", flush=True)
             runner.start()
             recorded: set[str] = set()

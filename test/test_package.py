@@ -46,7 +46,9 @@ def test_params_files_load_into_a_robot_and_a_valid_config(name, robot):
     params = load_params(ROOT / "config" / name)
     r, cfg, rest = build_from_params(params)
     assert r.name == robot and isinstance(cfg, CorrectorConfig)
-    assert cfg.correction.grasp_waypoint_offset == (0.0, 0.0, -0.005)
+    # The corrector's grasp point is the one the scene's grasp and the stand-in expert use.
+    from actionground_ros.sim.policies import GRASP_OFFSET
+    assert cfg.correction.grasp_waypoint_offset == (0.0, 0.0, GRASP_OFFSET[robot])
 
 
 def test_params_errors_name_the_parameter(tmp_path):
@@ -82,3 +84,18 @@ def test_readme_node_parameter_table_is_generated_from_the_declarations():
     text = (ROOT / "README.md").read_text()
     block = text.split("<!-- node-parameters:start -->\n")[1].split("\n<!-- node-parameters:end -->")[0]
     assert block == node_parameter_markdown(), "regenerate README's table from node_parameter_markdown()"
+
+
+@pytest.mark.parametrize("marker, module, name", [
+    ("bridge-parameters", "actionground_ros.nodes.mujoco_bridge", "BRIDGE_PARAMS"),
+    ("policy-parameters", "actionground_ros.nodes.stand_in_policy", "POLICY_PARAMS"),
+])
+def test_readme_sim_node_parameter_tables_are_generated_from_the_declarations(marker, module, name):
+    import importlib
+
+    from actionground_ros.nodes.parameters import node_parameter_markdown
+    pytest.importorskip("mujoco")
+    params = getattr(importlib.import_module(module), name)
+    text = (ROOT / "README.md").read_text()
+    block = text.split(f"<!-- {marker}:start -->\n")[1].split(f"\n<!-- {marker}:end -->")[0]
+    assert block == node_parameter_markdown(params), f"regenerate README's table from node_parameter_markdown({name})"
