@@ -15,7 +15,7 @@ stability, precision, efficiency with 95% CIs, per-step overhead), and writes
 PNG plots, a JSON summary and a rosbag2 (MCAP) recording of the first episode
 of every mode into ``--out``.
 
-    python -m actionground_ros.sim_demo                       # Piper, 4 modes, 2 episodes each
+    python -m actionground_ros.sim_demo                       # Piper, 4 modes, 3 episodes each
     python -m actionground_ros.sim_demo --modes baseline,actionground_el --episodes 3 --failures noise=0.3
     python -m actionground_ros.sim_demo --fast                # the same episodes in-process (no DDS)
 
@@ -431,8 +431,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--robot", default="piper", choices=("piper", "panda"))
     ap.add_argument("--config", help="params file of actionground_node (default: config/<robot>.yaml)")
     ap.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of " + ",".join(MODES))
-    ap.add_argument("--episodes", type=int, default=2, help="episodes per mode (layout and seed vary)")
-    ap.add_argument("--layouts", default="0,4", help='layouts cycled through, e.g. "0-9"')
+    ap.add_argument("--episodes", type=int, default=3, help="episodes per mode (layout and seed vary)")
+    ap.add_argument("--layouts", default="0,4,9", help='layouts cycled through, e.g. "0-9"')
     ap.add_argument("--failures", default="noise=0.2",
                     help='stand-in policy failure modes: "none", "noise=0.3", "placement_bias=0.03:0", '
                          '"grasp_drift=0.002:0", "premature_close=0.03", "overshoot", comma-separated')
@@ -505,6 +505,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         keys = ("actions_received", "actions_executed", "actions_superseded", "actions_rejected", "actions_pending")
         print("actionground_node counters: " + ", ".join(f"{k.replace('actions_', '')} {int(counters[k])}"
                                                         for k in keys if isinstance(counters.get(k), float)))
+        reasons = {k: int(v) for k, v in counters.items() if k.startswith("rejected.") and isinstance(v, float) and v}
+        if reasons:
+            print("  rejected by reason: " + ", ".join(f"{k[9:]} {v}" for k, v in sorted(reasons.items())))
     plots = report.write_plots(logs, out)
     report.write_summary_json(rows, logs, out / "summary.json")
     bags = sorted({g.metrics["bag"] for g in logs if "bag" in g.metrics})

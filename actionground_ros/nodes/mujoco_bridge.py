@@ -28,7 +28,7 @@ import time
 from typing import Optional
 
 import numpy as np
-import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -211,8 +211,13 @@ class MujocoBridge(Node):
                 self.sim.set_joint_command(self._command, self._gripper)
                 self.sim.step(self.period)
                 self.counters["cycles"] += 1
-                self._publish_state(poses=k % int(self.p["pose_decimation"]) == 0)
-                self._check_success()
+                try:
+                    self._publish_state(poses=k % int(self.p["pose_decimation"]) == 0)
+                    self._check_success()
+                except RCLError:
+                    if not self.context.ok():
+                        return  # Ctrl-C shut the context down under this thread: stop quietly
+                    raise
             if self._viewer is not None and self._viewer.is_running():
                 self._viewer.sync()
             k += 1

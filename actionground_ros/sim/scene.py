@@ -517,6 +517,10 @@ class PickPlaceSim:
         model = spec.compile()
         model.body_gravcomp[:] = 0.0
         model.dof_armature[:] = 0.0
+        # Joint limits as hard stops, like the firmware's: MuJoCo's default limit constraint
+        # (time constant 20 ms) lets a joint pushed by a contact sink ~1 cm past its range,
+        # which a driver rightly reports as a fault. 2 physics steps is the stiffest stable one.
+        model.jnt_solref[model.jnt_limited.astype(bool)] = [2.0 * cfg.physics_dt, 1.0]
         return model
 
     def _index(self) -> None:
