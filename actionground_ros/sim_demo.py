@@ -43,7 +43,7 @@ from .core import MODES, Phase
 from .core.params import build_from_params, load_params
 from .paths import config_path
 from .sim.episode import EpisodeLog, EpisodeRecorder
-from .sim.harness import EpisodeSpec, Harness, episode_metrics, parse_range
+from .sim.harness import EpisodeJudge, EpisodeSpec, Harness, completed_step, episode_metrics, parse_range
 from .sim.policies import FailureModes
 
 #: Topics recorded in the MCAP bag of one episode per mode: name -> type.
@@ -64,10 +64,8 @@ class _Episode:
     """What the runner collects while one episode runs (callbacks append)."""
 
     raw: list = field(default_factory=list)  # (sim time, action, tcp, object position)
-    refined: list = field(default_factory=list)
-    debug: list = field(default_factory=list)
-    result: Optional[dict] = None
-    policy_done_steps: int = 0
+    debug: list = field(default_factory=list)  # the node's per-step records (raw, refined, status, phase, ...)
+    done: list = field(default_factory=list)  # the policy's "done" flag per step
 
 
 class _Processes:
@@ -76,9 +74,11 @@ class _Processes:
     def __init__(self, log_dir: Path):
         self.log_dir = log_dir
         self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.logs: list = []
 
     def start(self, name: str, module: str, ros_args: Sequence[str]) -> None:
         log = open(self.log_dir / f"{name}.log", "w")
+        self.logs.append(log)
         cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
         self.procs.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())))
 
@@ -97,6 +97,9 @@ class _Processes:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait(timeout=5)
+        for log in self.logs:
+            log.close()
 
 
 class RosRunner:
@@ -133,18 +136,23 @@ class RosRunner:
         self._spin = threading.Thread(target=self._spin_forever, daemon=True)
         self._lock = threading.Lock()
         self.ep = _Episode()
-        self._tcp = None
+        self._q = None
         self._time = 0.0
         self._object = None
         self._bag = None
+        self._bag_lock = threading.Lock()
+        self._bag_errors = 0
+        self._spin_error: Optional[BaseException] = None
+        self._episode_no = 0
         self._diag: dict = {}
         del RobotModel
 
     def _spin_forever(self):
         try:
             self.executor.spin()
-        except Exception:  # shutdown
-            pass
+        except Exception as exc:
+            if self.node.context.ok():  # not a shutdown: make the main thread report it
+                self._spin_error = exc
 
     # ------------------------------------------------------------------ setup
     def start(self) -> None:
@@ -157,6 +165,7 @@ class RosRunner:
         from .nodes.mujoco_bridge import ROBOT_DEFAULTS
 
         js_topic = ROBOT_DEFAULTS[self.robot_name]["joint_states_topic"]
+        self.base_frame = ROBOT_DEFAULTS[self.robot_name]["base_frame"]
         sim_time = ["-p", "use_sim_time:=true"]
         self.procs.start("mujoco_bridge", "actionground_ros.nodes.mujoco_bridge",
                          ["-p", f"robot:={self.robot_name}", "-p", f"real_time_factor:={self.real_time_factor}"])
@@ -171,7 +180,6 @@ class RosRunner:
         n.create_subscription(JointState, js_topic, self._on_js, qos_profile_sensor_data)
         n.create_subscription(PoseStamped, "scene/object_pose", self._on_object, 10)
         n.create_subscription(Float64MultiArray, "policy/action", self._on_raw, reliable)
-        n.create_subscription(Float64MultiArray, "actionground/refined_action", self._on_refined, reliable)
         n.create_subscription(DiagnosticStatus, "actionground/debug", self._on_debug, reliable)
         n.create_subscription(DiagnosticStatus, "stand_in_policy/status", self._on_policy_status, reliable)
         n.create_subscription(DiagnosticStatus, "mujoco_bridge/episode_result", self._on_result,
@@ -213,7 +221,13 @@ class RosRunner:
             self._clients[key] = self.node.create_client(srv_type, name)
         return self._clients[key]
 
+    def _check(self) -> None:
+        self.procs.check()
+        if self._spin_error is not None:
+            raise RuntimeError(f"the runner's executor stopped: {self._spin_error!r}")
+
     def _call(self, srv_type, name, request=None, timeout=10.0):
+        self._check()
         cli = self._client(srv_type, name)
         deadline = time.monotonic() + timeout
         while not cli.wait_for_service(timeout_sec=0.2):
@@ -277,21 +291,30 @@ class RosRunner:
         except AdapterError:
             return
         with self._lock:
-            self._q_full[self.robot.arm_q_index] = s.position
-            self._tcp = self.oracle.fk(self._q_full).translation.copy()
-            self._time = s.stamp
+            self._q, self._time = s.position, s.stamp
 
     def _on_object(self, msg) -> None:
-        p = msg.pose.position
-        self._object = np.array([p.x, p.y, p.z])
+        from msg_adapters import AdapterError, point_from_pose
+
+        try:
+            self._object = point_from_pose(msg, self.base_frame)[1]
+        except AdapterError:
+            pass
 
     def _on_raw(self, msg) -> None:
-        with self._lock:
-            if self._tcp is not None and self._object is not None:
-                self.ep.raw.append((self._time, np.array(msg.data), self._tcp.copy(), self._object.copy()))
+        """A policy step: what the policy saw (joint state -> TCP, object) when it acted."""
+        from msg_adapters import AdapterError, action_chunk_from_array
 
-    def _on_refined(self, msg) -> None:
-        self.ep.refined.append(np.array(msg.data))
+        try:
+            action = action_chunk_from_array(msg)[0]
+        except AdapterError:
+            return  # the node rejects it too (counted there)
+        with self._lock:
+            if self._q is None or self._object is None:
+                return
+            self._q_full[self.robot.arm_q_index] = self._q
+            tcp = self.oracle.fk(self._q_full).translation.copy()
+            self.ep.raw.append((self._time, action, tcp, self._object.copy()))
 
     def _on_debug(self, msg) -> None:
         from msg_adapters import status_values
@@ -301,24 +324,34 @@ class RosRunner:
     def _on_policy_status(self, msg) -> None:
         from msg_adapters import status_values
 
-        if status_values(msg).get("done") == "True":
-            self.ep.policy_done_steps += 1
+        self.ep.done.append(status_values(msg).get("done") == "True")
 
     def _on_result(self, msg) -> None:
         from msg_adapters import status_values
 
-        self.ep.result = status_values(msg)
+        self._last_result = status_values(msg)
+
+    def _result(self) -> Optional[dict]:
+        """The bridge's verdict on the current episode, if it has given one."""
+        r = getattr(self, "_last_result", None)
+        if r is None or r.get("episode") != float(self._episode_no):
+            return None  # none yet, or the latched one of an earlier episode
+        return r
 
     def _on_diagnostics(self, msg) -> None:
         from msg_adapters import status_values
 
         for st in msg.status:
-            self._diag[st.name] = status_values(st)
+            self._diag[st.name] = (time.monotonic(), status_values(st))
 
     def _on_raw_bytes(self, topic: str, data: bytes) -> None:
-        bag = self._bag
-        if bag is not None:
-            bag.write(topic, data, time.time_ns())
+        with self._bag_lock:  # the main thread closes the bag between episodes
+            if self._bag is None:
+                return
+            try:
+                self._bag.write(topic, data, time.time_ns())
+            except (RuntimeError, ValueError):
+                self._bag_errors += 1
 
     # ------------------------------------------------------------------ episodes
     def run(self, spec: EpisodeSpec, record: bool) -> EpisodeLog:
@@ -329,7 +362,10 @@ class RosRunner:
         self._call(Trigger, "stand_in_policy/stop")
         self._transition(Transition.TRANSITION_DEACTIVATE)  # smooth halt, then nothing commands the arm
         self._set_params("mujoco_bridge", layout=spec.layout, seed=spec.seed)
-        self._call(Trigger, "mujoco_bridge/reset")
+        reset = self._call(Trigger, "mujoco_bridge/reset")
+        if not reset.success:
+            raise RuntimeError(f"mujoco_bridge refused the reset: {reset.message}")
+        self._episode_no = int(json.loads(reset.message)["episode"])
         self._set_params("actionground_node", mode=spec.mode)
         self._set_params("stand_in_policy", seed=spec.seed)
         self._call(Trigger, "stand_in_policy/reset")
@@ -350,66 +386,104 @@ class RosRunner:
             writer.__enter__()
             for topic, msgtype in RECORDED.items():
                 writer.add_topic(topic, msgtype)
-            self._bag = writer
+            with self._bag_lock:
+                self._bag = writer
         self.ep = _Episode()
         wall0 = time.monotonic()
         self._call(Trigger, "stand_in_policy/start")
-        deadline = time.monotonic() + spec.max_steps * self.policy_period * 3 + 10.0
-        while True:
-            time.sleep(0.02)
-            self.procs.check()
-            n = len(self.ep.raw)
-            if self.ep.result is not None and self.ep.result.get("success") == "True":
+        # The episode ends by EpisodeJudge's rule: the bridge judges the scene (held success,
+        # object dropped) and publishes its verdict; policy progress and the step budget here.
+        judge = EpisodeJudge(spec.max_steps)
+        deadline = time.monotonic() + (spec.max_steps * self.policy_period / self.real_time_factor) * 3 + 10.0
+        seen_done = 0
+        while not judge.over:
+            time.sleep(0.01)
+            self._check()
+            result = self._result()
+            if result is not None:
+                judge.over, judge.success, judge.reason = True, result.get("success") == "True", str(result["reason"])
+                judge.success_since = result.get("success_since") if judge.success else None
                 break
-            if self.ep.policy_done_steps > 20 or n >= spec.max_steps or time.monotonic() > deadline:
-                break
+            while seen_done < len(self.ep.done):
+                seen_done += 1
+                judge.policy_step(seen_done, self.ep.done[seen_done - 1])
+            if time.monotonic() > deadline:
+                judge.over, judge.reason = True, "wall_clock_timeout"
         self._call(Trigger, "stand_in_policy/stop")
         wall = time.monotonic() - wall0
-        time.sleep(0.1)  # the last refined/debug messages arrive
+        time.sleep(0.1)  # the last debug messages arrive
         status = json.loads(self._call(Trigger, "mujoco_bridge/status").message)
-        if self._bag is not None:
+        with self._bag_lock:
             bag, self._bag = self._bag, None
+        if bag is not None:
             bag.__exit__(None, None, None)
-        log = self._log(spec, status, bag_path)
+        log = self._log(spec, status, judge, bag_path)
         if log.steps > 1:  # simulated seconds per wall second while the policy ran
             log.metrics["real_time_factor"] = float((log.t[-1] - log.t[0]) / max(wall, 1e-9))
         return log
 
-    def _log(self, spec: EpisodeSpec, status: dict, bag_path: Optional[Path]) -> EpisodeLog:
+    def _log(self, spec: EpisodeSpec, status: dict, judge: EpisodeJudge, bag_path: Optional[Path]) -> EpisodeLog:
+        """The episode's log: one row per policy action the node refined.
+
+        The node's debug record of each step carries the raw action it refined; it is matched
+        to the runner's record of the same action (what the policy saw) in order, so an action
+        the node rejected before refining it (inactive, stale state, ...) leaves no row and is
+        counted in ``unmatched_actions`` instead of shifting every later row.
+        """
         ep = self.ep
         scale = self.config.action.position_scale
         rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
                               policy=self.failures.label, policy_period=self.policy_period)
-        k_max = min(len(ep.raw), len(ep.refined), len(ep.debug))
-        for k in range(k_max):
-            t, raw, tcp, obj = ep.raw[k]
-            refined, dbg = ep.refined[k], ep.debug[k]
-            phase = dbg.get("phase")
+        i, unmatched_debug, step_times = 0, 0, []
+        for dbg in ep.debug:
+            raw_seen = dbg.get("raw_action")
+            if not isinstance(raw_seen, np.ndarray) or raw_seen.shape != (7,):
+                unmatched_debug += 1
+                continue
+            for j in range(i, min(i + 10, len(ep.raw))):
+                if np.allclose(ep.raw[j][1], raw_seen, rtol=1e-5, atol=1e-6):  # 6 digits in the record
+                    break
+            else:
+                unmatched_debug += 1
+                continue
+            t, raw, tcp, obj = ep.raw[j]
+            i = j + 1
+            refined = dbg.get("refined_action")
+            refined = refined if isinstance(refined, np.ndarray) and refined.shape == (7,) else np.zeros(7)
+            phase, residual = dbg.get("phase"), dbg.get("residual_norm")
             rec.add(t=t, raw_action=raw, refined_action=refined, tcp=tcp, tcp_raw_goal=tcp + scale * raw[:3],
                     tcp_refined_goal=tcp + scale * refined[:3],
-                    phase=int(Phase[phase.upper()]) if isinstance(phase, str) else -1,
-                    residual_norm=dbg.get("residual_norm") if isinstance(dbg.get("residual_norm"), float) else np.nan,
-                    overhead_us=dbg.get("compute_time_us") or np.nan, object_position=obj)
-        success = bool(status["success"])
-        completed = None
-        if success and ep.result is not None:
-            completed = k_max - 1
+                    phase=int(Phase[phase.upper()]) if isinstance(phase, str) and phase.upper() in Phase.__members__ else -1,
+                    residual_norm=residual if isinstance(residual, float) else np.nan,
+                    overhead_us=dbg.get("compute_time_us") if isinstance(dbg.get("compute_time_us"), float) else np.nan,
+                    object_position=obj)
+            step_times.append(t)
+        success = judge.success
         log = rec.finish(target_position=np.array(status["target_position"]), success=success,
-                         completed_step=completed)
+                         completed_step=completed_step(step_times, judge.success_since) if success else None)
         if log.steps:
             log.object_position[-1] = status["object_position"]
         log.metrics = episode_metrics(log, success, spec.max_steps)
         log.metrics["placement_error"] = status["placement_error"]
         log.metrics["sim_warnings"] = float(status["warnings"])
-        log.metrics["unmatched_messages"] = float(max(len(ep.raw), len(ep.refined), len(ep.debug)) - k_max)
+        log.metrics["unmatched_actions"] = float(len(ep.raw) - log.steps)
+        log.metrics["unmatched_debug"] = float(unmatched_debug)
+        log.metrics["end"] = judge.reason
         if bag_path is not None:
             log.metrics["bag"] = str(bag_path)
+            log.metrics["bag_write_errors"] = float(self._bag_errors)
         return log
 
-    def node_counters(self) -> dict:
-        for name, values in self._diag.items():
-            if name.startswith("actionground_node"):
-                return values
+    def node_counters(self, timeout: float = 3.0) -> dict:
+        """actionground_node's counters from a /diagnostics message published after this call
+        (the node publishes every diagnostics_period, 1 s): the final count, not a stale one."""
+        asked = time.monotonic()
+        deadline = asked + timeout
+        while time.monotonic() < deadline:
+            for name, (t, values) in list(self._diag.items()):
+                if name.startswith("actionground_node") and t > asked:
+                    return values
+            time.sleep(0.02)
         return {}
 
     def close(self) -> None:
@@ -443,8 +517,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--no-record", action="store_true", help="do not write the MCAP recordings")
     ap.add_argument("--real-time-factor", type=float, default=1.0,
                     help="simulated seconds per wall second of the bridge (the nodes must keep up)")
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's, else a random 1..100)")
+    ap.add_argument("--network", action="store_true",
+                    help="keep the environment's ROS_AUTOMATIC_DISCOVERY_RANGE (default: LOCALHOST, nothing leaves the machine)")
     args = ap.parse_args(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if not args.network:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    elif not os.environ.get("ROS_DOMAIN_ID"):
+        import random
+
+        # A domain of its own, so the demo never talks to a robot on the default domain 0.
+        os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
+    if not 0 < args.real_time_factor <= 10:
+        ap.error("--real-time-factor must be in (0, 10]")
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]
     if bad:
@@ -459,7 +546,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps)
              for mode in modes for i in range(args.episodes)]
-    path = "in-process harness (no DDS)" if args.fast else "3 ROS 2 nodes over DDS (bridge, actionground_node, policy)"
+    path = ("in-process harness (no DDS)" if args.fast else
+            f"3 ROS 2 nodes over DDS (bridge, actionground_node, policy; domain {os.environ['ROS_DOMAIN_ID']}, "
+            f"discovery {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')})")
     print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; stand-in policy (NOT a VLA): scripted expert "
           f"[{failures.label}]; {len(modes)} mode(s) x {args.episodes} episode(s); output {out}", flush=True)
     logs: list[EpisodeLog] = []

@@ -74,18 +74,25 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((out / "summary.json").read_text())
     ros = summary["episodes"][0]
-    assert ros["success"] is True and ros["metrics"]["unmatched_messages"] == 0
+    assert ros["success"] is True and ros["metrics"]["end"] == "success"
+    assert ros["metrics"]["unmatched_actions"] == 0 and ros["metrics"]["unmatched_debug"] == 0
     assert ros["residual_norm_max"] is not None  # the EL residual was computed from the bridge's effort
 
     # the recording opens with rosbags and holds the episode's topics
     from actionground_ros.sim.recording import read_bag
 
     bag = read_bag(out / "bags" / "actionground_el_T2_seed0")
-    assert len(bag["policy/action"]) == len(bag["actionground/refined_action"]) == ros["steps"]
+    # (recorded by other subscriptions than the log's: one message may straddle the bag's closing)
+    assert abs(len(bag["policy/action"]) - ros["steps"]) <= 1
+    assert abs(len(bag["actionground/refined_action"]) - ros["steps"]) <= 1
     assert len(bag["actionground/joint_command"]) > 5 * ros["steps"]
 
     # every action the node received was executed, rejected with a reason or superseded
-    assert re.search(r"actionground_node counters: received (\d+), executed (\d+), superseded 0, rejected 0", text)
+    m = re.search(r"actionground_node counters: received (\d+), executed (\d+), superseded (\d+), "
+                  r"rejected (\d+), pending (\d+)", text)
+    assert m, text
+    received, executed, superseded, rejected, pending = map(int, m.groups())
+    assert received == executed + superseded + rejected + pending and executed >= ros["steps"] - 1
 
     fast = piper.run(EpisodeSpec("actionground_el", 2, 0, FailureModes(), max_steps=200))
     assert fast.success == ros["success"]

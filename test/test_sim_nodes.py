@@ -120,21 +120,28 @@ def test_bridge_follows_commands_by_name_and_rejects_bad_ones(bridge):
     bad = JointState(name=ARM, position=[float("nan")] + goal.tolist()[1:])
     beyond = JointState(name=ARM, position=[10.0] + goal.tolist()[1:])
     short = JointState(name=ARM[:5], position=goal.tolist()[:5])
-    for m in (bad, beyond, short):
+    wide_gripper = JointState(name=ARM + ["joint7"], position=goal.tolist() + [0.05])  # opening is 0..0.035 m
+    for m in (bad, beyond, short, wide_gripper):
         pub.publish(m)
-    assert wait(lambda: bridge.node.counters["rejected"] == 3)
-    assert bridge.node.rejected == {"non_finite": 1, "beyond_limits": 1, "missing_joint": 1}
+    assert wait(lambda: bridge.node.counters["rejected"] == 4)
+    assert bridge.node.rejected == {"non_finite": 1, "beyond_limits": 1, "missing_joint": 1,
+                                    "gripper_beyond_range": 1}
     assert bridge.node.counters["commands"] == n_ok
     time.sleep(0.2)
     assert np.abs(np.array(js[-1][1].position[:6]) - goal).max() < 5e-3  # held the last good command
+    assert bridge.node.fatal is None and bridge.node._thread.is_alive()  # and the physics runs on
 
 
 def test_bridge_reset_places_the_layout_and_status_reports_it(bridge):
     obj = bridge.record(PoseStamped, "scene/object_pose", 10)
+    clock = bridge.record(Clock, "/clock", 10)
+    assert wait(lambda: len(clock) > 20)
     bridge.node.set_parameters([Parameter("layout", value=4), Parameter("seed", value=0)])
     res = bridge.call("mujoco_bridge/reset")
     assert res.success and json.loads(res.message)["layout"] == 4
+    n_clock = len(clock)
     lay = get_layout("piper", 4)
+    bridge.node.set_parameters([Parameter("layout", value=7)])  # for the next reset, not this episode
     status = json.loads(bridge.call("mujoco_bridge/status").message)
     assert status["layout"] == 4 and status["success"] is False and status["warnings"] == 0
     assert np.hypot(*(np.array(status["object_position"][:2]) - lay.object_xy)) < 0.03
@@ -142,6 +149,20 @@ def test_bridge_reset_places_the_layout_and_status_reports_it(bridge):
     t0 = time.monotonic()
     assert wait(lambda: any(t > t0 and np.hypot(m.pose.position.x - lay.object_xy[0],
                                                 m.pose.position.y - lay.object_xy[1]) < 0.03 for t, m in obj))
+    # sim time keeps running across the reset: stamps never go back
+    assert wait(lambda: len(clock) > n_clock + 20)
+    ct = [c.clock.sec + 1e-9 * c.clock.nanosec for _, c in clock]
+    assert np.all(np.diff(ct) > 0) and status["episode_time"] < status["time"]
+
+
+def test_bridge_refuses_a_physics_step_that_does_not_divide_the_period():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(ValueError, match="physics_dt=0.0015.*must divide the robot period"):
+            MujocoBridge(context=ctx, parameter_overrides=[Parameter("physics_dt", value=0.0015)])
+    finally:
+        rclpy.shutdown(context=ctx)
 
 
 @pytest.fixture
@@ -184,12 +205,13 @@ def test_policy_publishes_seeded_actions_only_when_started(policy):
         t = np.array([a[0] for a in actions])
         assert np.median(np.diff(t)) == pytest.approx(0.05, abs=0.015)  # 20 Hz
         first = np.array([list(m.data) for _, m in actions[:5]])
-        assert first.shape == (5, 7) and np.all(np.abs(first[:, :6]) <= 1.0 + 4 * 0.2)
+        assert first.shape == (5, 7) and np.all(np.abs(first[:, :6]) <= 1.0)  # policy units, noise included
         assert status and status[-1][1].message == "noise0.2"
         # reset re-seeds: the same observations give the same actions again
         assert policy.call("stand_in_policy/reset").success
+        time.sleep(0.2)  # an action in flight at the reset arrives
         n = len(actions)
-        time.sleep(0.2)
+        time.sleep(0.3)
         assert len(actions) == n  # reset stops publishing until ~/start
         assert policy.call("stand_in_policy/start").success
         assert wait(lambda: len(actions) >= n + 5)

@@ -42,7 +42,8 @@ def test_clean_expert_completes_pick_and_place_with_open_close_open_gripper():
     assert np.linalg.norm(close_tcp - OBJ) < 0.011  # closes at the grasp point
     release_tcp = rows[changes[1] + 1][0]
     assert np.linalg.norm(release_tcp[:2] - TGT[:2]) < 0.011
-    assert np.all(np.abs(np.array([a[:6] for _, a, _ in rows])) <= 1.0)
+    capped = rollout(ScriptedExpert(SCALE, max_action=0.5))
+    assert np.abs(np.array([a[:6] for _, a, _ in capped])).max() == pytest.approx(0.5)  # the speed cap holds
 
 
 def test_same_seed_same_actions_other_seed_other_noise():
@@ -57,11 +58,17 @@ def test_same_seed_same_actions_other_seed_other_noise():
     assert np.array_equal(np.array(first), np.array([a for _, a, _ in rollout(e, 40)]))
 
 
+def test_noisy_actions_stay_in_policy_units():
+    rows = rollout(ScriptedExpert(SCALE, FailureModes(noise=0.4), seed=1, max_action=0.5), 200)
+    a = np.array([a for _, a, _ in rows])
+    assert np.abs(a[:, :3]).max() <= 1.0 and np.abs(a[:, :3]).max() > 0.9  # clipped, and noise reaches it
+
+
 def test_noise_is_gaussian_xy_only_with_the_requested_sigma():
-    e = ScriptedExpert(SCALE, FailureModes(noise=0.3), seed=0)
-    clean = ScriptedExpert(SCALE)
+    # a slow expert (|a| <= 0.2) so that the final clip to [-1, 1] almost never cuts the noise
+    e = ScriptedExpert(SCALE, FailureModes(noise=0.3), seed=0, max_action=0.2)
+    clean = ScriptedExpert(SCALE, max_action=0.2)
     d = np.array([e.act(START, OBJ, TGT) - clean.act(START, OBJ, TGT) for _ in range(4000)])
-    # far from the first waypoint the P action saturates: compare unclipped components only
     assert np.std(d[:, 0]) == pytest.approx(0.3, rel=0.08) and np.std(d[:, 1]) == pytest.approx(0.3, rel=0.08)
     assert np.all(d[:, 2:] == 0.0)
 
@@ -112,6 +119,9 @@ def test_failure_mode_specs_parse(spec, expected):
     ("nois=0.2", ["nois", "unknown"]),
     ("noise=2", ["noise=2.0", "[0, 1]"]),
     ("placement_bias=0.5:0", ["placement_bias", "0.2"]),
+    ("noise=abc", ["noise=abc", "noise=<number>"]),
+    ("overshoot=maybe", ["overshoot=maybe", "true/false"]),
+    ("grasp_drift=0.1:0:3", ["grasp_drift", "X:Y"]),
 ])
 def test_bad_failure_specs_are_refused_with_the_field(spec, words):
     with pytest.raises(ValueError) as e:

@@ -290,7 +290,14 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         # The executor is single-threaded (rclpy's multi-threaded one streams at a
         # quarter of the rate), so wait for joint states here without it.
         deadline = time.monotonic() + self._p("activation_timeout")
-        self._js = None  # start from a sample taken now, never from one before the arm was inactive
+        # Start from a sample taken now, never from one before the arm was inactive, with the
+        # staleness and stall detectors of the previous activation forgotten.
+        self._js = None
+        self._jump_streak = 0
+        self._state_stale = False
+        self._stale_seen = (False, False)
+        self._last_tick = None
+        self._action_late_seen = False
         while not self._fresh_state() and time.monotonic() < deadline:
             ok, msg = wait_for_message(JointState, self, self._p("joint_states_topic"),
                                        qos_profile=qos_profile_sensor_data,
@@ -389,6 +396,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self.counters.state_rejected[exc.reason] += 1
             return
         now = self._now()
+        if self._js is not None and 0.0 < sample.stamp < self._js[0].stamp:
+            # Older than what is already in use (queued before a simulator reset, or a
+            # reordering transport): never let the state go back in time.
+            self.counters.state_rejected["out_of_order"] += 1
+            return
         q = sample.position[: self.robot.n_arm]
         # Jumps matter only while commanding; an inactive node takes the arm where it is
         # (moved by hand, or an episode reset of a simulator) and starts from there.

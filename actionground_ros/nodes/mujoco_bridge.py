@@ -11,10 +11,14 @@ by the physics thread.
 
 Episodes: set ``layout`` and ``seed`` (parameters), call ``~/reset``
 (std_srvs/Trigger): the arm, object and plate are placed, velocities zero,
-the held command = the start position. Success (object resting on the plate,
-released) is published once per episode on ``~/episode_result``
-(diagnostic_msgs/DiagnosticStatus); ``~/status`` (Trigger) answers the
-current verdict as JSON at any time.
+the held command = the start position. The verdict follows
+:class:`~actionground_ros.sim.harness.EpisodeJudge` (the fast harness's rule):
+success once the object has rested on the plate, released, for
+``success_hold_time``; failure when it drops off the table. It is published
+once per episode on ``~/episode_result`` (diagnostic_msgs/DiagnosticStatus,
+latched); ``~/status`` (Trigger) answers the current state as JSON at any time.
+Sim time (``/clock`` and every stamp) keeps running across resets, so stamps
+never go back.
 
     ros2 run actionground_ros mujoco_bridge --ros-args -p robot:=piper -p layout:=3
 """
@@ -28,6 +32,7 @@ import time
 from typing import Optional
 
 import numpy as np
+import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -55,7 +60,7 @@ BRIDGE_PARAMS = (
     NodeParam("robot", "piper", "built-in robot: piper or panda (the corrector's own description)", read_only=True),
     NodeParam("layout", 0, "layout of the next ~/reset (LIBERO-Spatial-like T0..T9)", "", 0, 9),
     NodeParam("seed", 0, "seed of the next ~/reset (object and plate jitter)", "", 0, 2 ** 31 - 1),
-    NodeParam("physics_dt", 0.0, "physics time step (0: 0.001, a whole number of steps per command period)", "s", 0.0, 0.002, read_only=True),
+    NodeParam("physics_dt", 0.0, "physics time step; must divide the robot period (0: 0.001)", "s", 0.0, 0.002, read_only=True),
     NodeParam("actuator", "position", "position (position actuators) or torque (joint impedance law in the sim)", read_only=True),
     NodeParam("real_time_factor", 1.0, "simulated seconds per wall second (DDS and the nodes must keep up)", "", 0.05, 10.0, read_only=True),
     NodeParam("joint_command_topic", "actionground/joint_command", "joint position commands in: sensor_msgs/JointState by name", read_only=True),
@@ -89,6 +94,10 @@ class MujocoBridge(Node):
         self.robot = RobotModel.builtin(robot_name)
         self.period = 1.0 / self.robot.control_rate_hz
         physics_dt = float(self.p["physics_dt"]) or default_physics_dt(self.robot)
+        ratio = self.period / physics_dt
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"parameter physics_dt={physics_dt}: must divide the robot period {self.period} s "
+                             f"(e.g. 0.001), or sim time would stall on some command periods")
         self.sim = PickPlaceSim(self.robot, SimConfig(physics_dt=physics_dt, actuator=self.p["actuator"]))
         self.base_frame = self.p["base_frame"] or defaults["base_frame"]
         self.names = list(self.sim.joint_names)
@@ -96,8 +105,11 @@ class MujocoBridge(Node):
         self._command: Optional[np.ndarray] = None
         self._gripper: Optional[float] = None
         self._episode = 0
-        self._success_since: Optional[float] = None
+        self._episode_layout = self._episode_seed = 0
+        self._clock_offset = 0.0  # sim time of earlier episodes: stamps keep increasing across resets
+        self._judge = None
         self._result_sent = False
+        self.fatal: Optional[str] = None
         self.counters = {"commands": 0, "rejected": 0, "cycles": 0, "overruns": 0, "resets": 0}
         self.rejected: dict[str, int] = {}
 
@@ -138,10 +150,16 @@ class MujocoBridge(Node):
         if np.any(q < env[0]) or np.any(q > env[1]):
             self._count_rejection("beyond_limits")  # the sim stands in for a robot: it refuses, it does not clamp
             return
+        gripper = float(s.position[self.robot.n_arm]) if s.has_optional else None
+        if gripper is not None:
+            lo, hi = sorted(self.robot.gripper_range)
+            if not lo - 1e-9 <= gripper <= hi + 1e-9:
+                self._count_rejection("gripper_beyond_range")
+                return
         with self._lock:
             self._command = q.copy()
-            if s.has_optional:
-                self._gripper = float(s.position[self.robot.n_arm])
+            if gripper is not None:
+                self._gripper = gripper
             self.counters["commands"] += 1
 
     def _count_rejection(self, reason: str) -> None:
@@ -158,7 +176,11 @@ class MujocoBridge(Node):
 
     # ------------------------------------------------------------------ episodes
     def _reset(self, layout: int, seed: int) -> None:
+        from actionground_ros.sim.harness import EpisodeJudge
+
         with self._lock:
+            if self._episode:
+                self._clock_offset += self.sim.time + self.period
             self.sim.reset(layout=layout, seed=seed)
             lo, hi = self.robot.model.lowerPositionLimit, self.robot.model.upperPositionLimit
             idx = self.robot.arm_q_index
@@ -166,7 +188,8 @@ class MujocoBridge(Node):
             self._command = self.sim.q.copy()
             self._gripper = None
             self._episode += 1
-            self._success_since = None
+            self._episode_layout, self._episode_seed = layout, seed
+            self._judge = EpisodeJudge(hold_time=float(self.p["success_hold_time"]))
             self._result_sent = False
             self.counters["resets"] += 1
             self._publish_state()
@@ -187,12 +210,18 @@ class MujocoBridge(Node):
             st = self.sim.status()
             obj, _ = self.sim.object_pose()
             tgt, _ = self.sim.target_pose()
-            return {"episode": self._episode, "layout": int(self.p["layout"]), "seed": int(self.p["seed"]),
-                    "time": self.sim.time, "success": bool(st.success), "grasped": bool(st.grasped),
+            return {"episode": self._episode, "layout": self._episode_layout, "seed": self._episode_seed,
+                    "time": self._clock_offset + self.sim.time, "episode_time": self.sim.time,
+                    "verdict": self._judge.reason, "success_since": self._since(),
+                    "success": bool(st.success), "grasped": bool(st.grasped),
                     "object_on_target": bool(st.object_on_target), "released": bool(st.released),
                     "object_dropped": bool(st.object_dropped), "placement_error": float(st.placement_error),
                     "object_position": [float(v) for v in obj], "target_position": [float(v) for v in tgt],
                     "warnings": int(self.sim.warnings)}
+
+    def _since(self) -> Optional[float]:
+        j = self._judge
+        return None if j is None or j.success_since is None else self._clock_offset + j.success_since
 
     def _srv_status(self, request, response):
         response.success, response.message = True, json.dumps(self.status_dict())
@@ -207,27 +236,36 @@ class MujocoBridge(Node):
             delay = next_t - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            with self._lock:
-                self.sim.set_joint_command(self._command, self._gripper)
-                self.sim.step(self.period)
-                self.counters["cycles"] += 1
-                try:
+            try:
+                with self._lock:
+                    self.sim.set_joint_command(self._command, self._gripper)
+                    self.sim.step(self.period)
+                    self.counters["cycles"] += 1
                     self._publish_state(poses=k % int(self.p["pose_decimation"]) == 0)
-                    self._check_success()
-                except RCLError:
-                    if not self.context.ok():
-                        return  # Ctrl-C shut the context down under this thread: stop quietly
-                    raise
-            if self._viewer is not None and self._viewer.is_running():
-                self._viewer.sync()
+                    self._judge_episode()
+                    if self._viewer is not None and self._viewer.is_running():
+                        self._viewer.sync()
+            except RCLError:
+                if not self.context.ok():
+                    return  # Ctrl-C shut the context down under this thread: stop quietly
+                self._die("publishing failed")
+                return
+            except Exception as exc:  # a simulator that stops must not look alive: end the process
+                self._die(f"{type(exc).__name__}: {exc}")
+                return
             k += 1
             next_t += wall_period
             if time.perf_counter() - next_t > 10 * wall_period:  # fell behind (loaded machine): sim time slows
                 next_t = time.perf_counter()
                 self.counters["overruns"] += 1
 
+    def _die(self, why: str) -> None:
+        self.fatal = why
+        self.get_logger().fatal(f"physics stopped ({why}); shutting down so that nothing waits on a dead simulator")
+        rclpy.try_shutdown(context=self.context)
+
     def _publish_state(self, poses: bool = True) -> None:
-        stamp = time_from_sec(self.sim.time)
+        stamp = time_from_sec(self._clock_offset + self.sim.time)
         self.pub_clock.publish(Clock(clock=stamp))
         q, qd, effort = self.sim.joint_state()
         self.pub_js.publish(measured_joint_state(self.names, q, qd, effort, stamp))
@@ -235,31 +273,32 @@ class MujocoBridge(Node):
             self.pub_object.publish(pose_stamped(self.base_frame, *self.sim.object_pose(), stamp))
             self.pub_target.publish(pose_stamped(self.base_frame, *self.sim.target_pose(), stamp))
 
-    def _check_success(self) -> None:
+    def _judge_episode(self) -> None:
         if self._result_sent:
             return
         st = self.sim.status()
-        if not st.success:
-            self._success_since = None
+        if not self._judge.scene(self.sim.time, st.success, st.object_dropped):
             return
-        if self._success_since is None:
-            self._success_since = self.sim.time
-        if self.sim.time - self._success_since >= float(self.p["success_hold_time"]):
-            self._result_sent = True
-            self.pub_result.publish(diagnostic_status(
-                "mujoco_bridge/episode", self.robot.name, "ok", "success: object on the plate, released",
-                {"episode": self._episode, "success": True, "time": self.sim.time,
-                 "placement_error": float(st.placement_error)}))
+        self._result_sent = True
+        ok = self._judge.success
+        self.pub_result.publish(diagnostic_status(
+            "mujoco_bridge/episode", self.robot.name, "ok" if ok else "warn",
+            "success: object on the plate, released" if ok else f"failure: {self._judge.reason}",
+            {"episode": self._episode, "success": ok, "reason": self._judge.reason,
+             "time": self._clock_offset + self.sim.time, "success_since": self._since() if ok else "",
+             "placement_error": float(st.placement_error)}))
 
     # ------------------------------------------------------------------ diagnostics, viewer
     def _publish_diagnostics(self) -> None:
-        c = dict(self.counters)
-        level = "ok" if self.sim.warnings == 0 else "warn"
+        with self._lock:
+            c = dict(self.counters)
+            warnings = int(self.sim.warnings)
+        level = "ok" if warnings == 0 else "warn"
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [diagnostic_status("mujoco_bridge", self.robot.name, level,
                                         "running" if level == "ok" else "MuJoCo warnings (see sim.warnings)",
-                                        {**c, "mujoco_warnings": self.sim.warnings,
+                                        {**c, "mujoco_warnings": warnings,
                                          **{f"rejected.{k}": v for k, v in self.rejected.items()}})]
         self.pub_diag.publish(msg)
 
@@ -280,7 +319,15 @@ class MujocoBridge(Node):
 
 
 def main(args=None) -> None:
-    run(MujocoBridge, args=args, on_exit=lambda node: node.shutdown())
+    nodes = []
+
+    def on_exit(node):
+        nodes.append(node)
+        node.shutdown()
+
+    run(MujocoBridge, args=args, on_exit=on_exit)
+    if nodes and nodes[0].fatal:
+        raise SystemExit(f"mujoco_bridge: physics stopped: {nodes[0].fatal}")
 
 
 if __name__ == "__main__":

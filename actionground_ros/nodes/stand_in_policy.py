@@ -34,19 +34,22 @@ from actionground_ros.core import DynamicsOracle, RobotModel
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
 from msg_adapters import AdapterError, array_from_action, diagnostic_status, joint_state_sample, point_from_pose
 
+from actionground_ros.sim.harness import CLOSE_STEPS, MAX_ACTION
+
 from .mujoco_bridge import ROBOT_DEFAULTS
 from .parameters import NodeParam, descriptor
 from .runtime import run
 
 POLICY_PARAMS = (
     NodeParam("robot", "piper", "built-in robot: piper or panda (for the TCP by forward kinematics)", read_only=True),
-    NodeParam("failures", "none", 'injected failure modes, e.g. "noise=0.2" or "placement_bias=0.03:0,overshoot"'),
+    NodeParam("failures", "none", 'injected failure modes, e.g. "noise=0.2" or "placement_bias=0.03:0,overshoot" (applies at ~/reset)'),
     NodeParam("seed", 0, "seed of the next ~/reset (noise)", "", 0, 2 ** 31 - 1),
     NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7) instead of the expert", read_only=True),
     NodeParam("policy_period", 0.05, "time between actions (the corrector's action.policy_period)", "s", 0.01, 1.0, read_only=True),
     NodeParam("position_scale", 0.05, "metres per action unit (the corrector's action.position_scale)", "m", 1e-4, 1.0, read_only=True),
-    NodeParam("close_steps", 8, "steps the expert waits while the gripper closes or opens", "", 0, 100),
-    NodeParam("place_height", 0.0225, "TCP height above the plate top + grasp offset when releasing (half the cube + 5 mm)", "m", 0.0, 0.2),
+    NodeParam("close_steps", CLOSE_STEPS, "steps the expert waits while the gripper closes or opens (applies at ~/reset)", "", 0, 100),
+    NodeParam("place_height", 0.0225, "TCP height above the plate top + grasp offset when releasing: half the cube + 5 mm (applies at ~/reset)", "m", 0.0, 0.2),
+    NodeParam("max_action", MAX_ACTION, "the expert's speed cap per component before noise (applies at ~/reset)", "", 0.01, 1.0),
     NodeParam("grasp_height", float("nan"), "TCP height above the object position at the grasp (NaN: the robot's, Piper -0.005, Panda 0.01)", "m", read_only=True),
     NodeParam("autostart", False, "publish from startup (otherwise from ~/start)", read_only=True),
     NodeParam("action_topic", "policy/action", "action out: std_msgs/Float64MultiArray (7 values)", read_only=True),
@@ -74,7 +77,7 @@ class StandInPolicy(Node):
         self.policy = self._make_policy(self.p["failures"])
         self._lock = threading.Lock()
         self._q_full = self.robot.neutral_q()
-        self._tcp: Optional[np.ndarray] = None
+        self._q: Optional[np.ndarray] = None
         self._object: Optional[np.ndarray] = None
         self._target: Optional[np.ndarray] = None
         self.running = bool(self.p["autostart"])
@@ -103,11 +106,13 @@ class StandInPolicy(Node):
             grasp = GRASP_OFFSET[self.p["robot"]]
         return ScriptedExpert(float(self.p["position_scale"]), FailureModes.parse(failures), seed=int(self.p["seed"]),
                               close_steps=int(self.p["close_steps"]), place_height=float(self.p["place_height"]),
-                              grasp_offset=(0.0, 0.0, grasp))
+                              grasp_offset=(0.0, 0.0, grasp), max_action=float(self.p["max_action"]))
 
     # ------------------------------------------------------------------ inputs (store only)
     def _reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self.get_logger().warn(f"observation rejected ({reason}); acting on the last good one",
+                               throttle_duration_sec=1.0)
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
@@ -116,8 +121,7 @@ class StandInPolicy(Node):
             self._reject(exc.reason)
             return
         with self._lock:
-            self._q_full[self.robot.arm_q_index] = s.position
-            self._tcp = self.oracle.fk(self._q_full).translation.copy()
+            self._q = s.position
 
     def _on_object(self, msg: PoseStamped) -> None:
         try:
@@ -148,21 +152,24 @@ class StandInPolicy(Node):
         if not self.running:
             return
         with self._lock:
-            tcp = self._tcp
-        if tcp is None or self._object is None or self._target is None:
+            q = self._q
+        if q is None or self._object is None or self._target is None:
             return  # no observation yet: a policy without an observation says nothing
+        self._q_full[self.robot.arm_q_index] = q
+        tcp = self.oracle.fk(self._q_full).translation
         a = self.policy.act(tcp, self._object, self._target)
         self.pub_action.publish(array_from_action(a))
         self.steps += 1
         stage = getattr(self.policy, "stage_name", "replay")
         self.pub_status.publish(diagnostic_status("stand_in_policy", self.robot.name, "ok", self.policy.label,
-                                                  {"step": self.steps, "stage": stage, "done": self.policy.done}))
+                                                  {"step": self.steps, "stage": stage, "done": self.policy.done,
+                                                   **{f"rejected.{k}": v for k, v in self.rejected.items()}}))
 
     def _srv_reset(self, request, response):
         self.running = False
         try:
             self.policy = self._make_policy(self.p["failures"])
-        except ValueError as exc:
+        except (ValueError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
         self.policy.reset(int(self.p["seed"]))

@@ -29,13 +29,65 @@ from typing import Iterable, Optional, Sequence
 
 import numpy as np
 
-from ..core import (MODES, ActionGroundCorrector, CorrectorConfig, JointCommandStreamer, RobotModel)
+from ..core import MODES, ActionGroundCorrector, CorrectorConfig, JointCommandStreamer, RobotModel, StepStatus
 from ..core import metrics as M
 from .episode import EpisodeLog, EpisodeRecorder
 from .policies import GRASP_OFFSET, FailureModes, ScriptedExpert
 
-#: Policy steps after the expert's release before the episode is judged anyway.
-SETTLE_STEPS = 6
+#: Success must hold this long (object resting on the plate, released) to count [s].
+SUCCESS_HOLD_TIME = 0.3
+#: Policy steps the policy may report "done" without a success before the episode ends.
+SETTLE_STEPS = 20
+
+
+class EpisodeJudge:
+    """When an episode ends and how it is judged: the one rule of the harness, the bridge
+    (``mujoco_bridge`` publishes its verdict) and the ROS runner.
+
+    An episode ends with success once the scene's success condition has held for
+    ``hold_time``; with failure when the object drops off the table, when the policy has
+    reported done for ``settle_steps`` steps without success, or after ``max_steps``.
+
+    Attributes:
+        over: The episode has ended.
+        success: It ended with success.
+        success_since: Time the final success began [s] (its onset), else None.
+        reason: "success", "object_dropped", "policy_done", "max_steps" or "" while running.
+    """
+
+    def __init__(self, max_steps: Optional[int] = None, hold_time: float = SUCCESS_HOLD_TIME,
+                 settle_steps: int = SETTLE_STEPS):
+        self.max_steps, self.hold_time, self.settle_steps = max_steps, hold_time, settle_steps
+        self.over = self.success = False
+        self.success_since: Optional[float] = None
+        self.reason = ""
+        self._done_steps = 0
+
+    def scene(self, t: float, success_now: bool, dropped: bool) -> bool:
+        """Feed the scene's state at time t [s] (any rate); True once the episode is over."""
+        if self.over:
+            return True
+        if success_now:
+            if self.success_since is None:
+                self.success_since = t
+            if t - self.success_since >= self.hold_time - 1e-9:
+                self.over, self.success, self.reason = True, True, "success"
+        else:
+            self.success_since = None
+            if dropped:
+                self.over, self.reason = True, "object_dropped"
+        return self.over
+
+    def policy_step(self, steps_done: int, policy_done: bool) -> bool:
+        """Feed the policy's progress after ``steps_done`` steps; True once the episode is over."""
+        if self.over:
+            return True
+        self._done_steps = self._done_steps + 1 if policy_done else 0
+        if self._done_steps > self.settle_steps:
+            self.over, self.reason = True, "policy_done"
+        elif self.max_steps is not None and steps_done >= self.max_steps:
+            self.over, self.reason = True, "max_steps"
+        return self.over
 
 
 @dataclass(frozen=True)
@@ -136,8 +188,8 @@ class Harness:
         rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
                               policy=getattr(policy, "label", "policy"), policy_period=self.policy_period)
         gripper = None
-        completed = None
-        after_release = 0
+        judge = EpisodeJudge(spec.max_steps)
+        step_times = []
         for k in range(spec.max_steps):
             scene = sim.scene_state()
             tcp = sim.tcp_position()
@@ -145,10 +197,10 @@ class Harness:
             t0 = time.perf_counter()
             res = corrector.step(a_raw, scene)
             overhead = (time.perf_counter() - t0) * 1e6
-            if res.joint_target is not None:
+            if res.status == StepStatus.OK:  # as actionground_node: a hold keeps the last target
                 streamer.set_target(res.joint_target, self.policy_period)
-            if res.gripper_target is not None:
-                gripper = res.gripper_target
+                if res.gripper_target is not None:
+                    gripper = res.gripper_target
             d = res.diagnostics
             rec.add(t=scene.time, raw_action=a_raw, refined_action=res.action, tcp=tcp,
                     tcp_raw_goal=tcp + scale * np.asarray(a_raw[:3]),
@@ -156,24 +208,26 @@ class Harness:
                     phase=int(d.phase) if d is not None else -1,
                     residual_norm=d.residual_norm if d is not None and d.residual_norm is not None else np.nan,
                     overhead_us=overhead, object_position=scene.object_position)
+            step_times.append(scene.time)
+            over = False
             for _ in range(self.ticks):
                 sim.set_joint_command(streamer.step(), gripper)
                 sim.step(self.period)
-            if policy.done:
                 st = sim.status()
-                if st.success and completed is None:
-                    completed = k
-                after_release += 1
-                if completed is not None or after_release >= SETTLE_STEPS:
-                    break
-            if sim.status().object_dropped:
+                over = judge.scene(sim.time, st.success, st.object_dropped) or over
+            if over or judge.policy_step(k + 1, policy.done):
                 break
+        return self._finish(rec, judge, step_times, spec)
+
+    def _finish(self, rec: EpisodeRecorder, judge: "EpisodeJudge", step_times: list, spec: EpisodeSpec) -> EpisodeLog:
+        sim = self.sim
         st = sim.status()
-        log = rec.finish(target_position=sim.target_pose()[0], success=bool(st.success),
-                         completed_step=completed if st.success else None)
-        log.metrics = episode_metrics(log, bool(st.success), spec.max_steps)
+        completed = completed_step(step_times, judge.success_since) if judge.success else None
+        log = rec.finish(target_position=sim.target_pose()[0], success=judge.success, completed_step=completed)
+        log.metrics = episode_metrics(log, judge.success, spec.max_steps)
         log.metrics["placement_error"] = float(st.placement_error)
         log.metrics["sim_warnings"] = float(sim.warnings)
+        log.metrics["end"] = judge.reason or "max_steps"
         return log
 
     def sweep(self, specs: Iterable[EpisodeSpec], progress=None) -> list[EpisodeLog]:
@@ -184,6 +238,14 @@ class Harness:
             if progress:
                 progress(log)
         return logs
+
+
+def completed_step(step_times: Sequence[float], success_since: Optional[float]) -> Optional[int]:
+    """The last policy step before the success began: steps whose time is before the onset,
+    minus one (the step whose motion completed the task)."""
+    if success_since is None:
+        return None
+    return max(0, int(np.searchsorted(np.asarray(step_times), success_since, side="left")) - 1)
 
 
 def parse_range(text: str) -> list[int]:

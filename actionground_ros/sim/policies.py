@@ -88,13 +88,24 @@ class FailureModes:
             key = key.strip()
             if key not in names:
                 raise ValueError(f"failure mode {key!r} unknown; choose from {sorted(names)}")
-            if key == "overshoot":
-                kw[key] = value.strip().lower() not in ("0", "false", "no") if value else True
-            elif key in ("placement_bias", "grasp_drift"):
-                parts = [float(p) for p in value.split(":")]
-                kw[key] = (parts[0], parts[1] if len(parts) > 1 else 0.0)
-            else:
-                kw[key] = float(value)
+            try:
+                if key == "overshoot":
+                    flag = value.strip().lower() if value else "true"
+                    if flag not in ("1", "true", "yes", "0", "false", "no"):
+                        raise ValueError(flag)
+                    kw[key] = flag in ("1", "true", "yes")
+                elif key in ("placement_bias", "grasp_drift"):
+                    parts = [float(p) for p in value.split(":")]
+                    if len(parts) > 2:
+                        raise ValueError(value)
+                    kw[key] = (parts[0], parts[1] if len(parts) > 1 else 0.0)
+                else:
+                    kw[key] = float(value)
+            except ValueError:
+                form = {"overshoot": "overshoot or overshoot=true/false",
+                        "placement_bias": "placement_bias=X:Y (metres)",
+                        "grasp_drift": "grasp_drift=X:Y (metres per step)"}.get(key, f"{key}=<number>")
+                raise ValueError(f"failure mode {item!r}: write {form}") from None
         return cls(**kw)
 
     @property
@@ -226,6 +237,7 @@ class ScriptedExpert:
                 self.stage, self.wait = 6, 0  # it only stops once it has hit/passed the placement height
         if f.noise:
             a[:2] += f.noise * self.rng.standard_normal(2)
+        np.clip(a[:3], -1.0, 1.0, out=a[:3])  # policy units stay in [-1, 1], noise included
         a[6] = g
         return a
 
