@@ -18,6 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "actionground_ros"
 LAUNCH_FILES = sorted((ROOT / "launch").glob("*.launch.py"))
+ROBOT_LAUNCH_FILES = [p for p in LAUNCH_FILES if p.name.startswith("actionground_")]
 EXTRA_PARAMS = {"autostart", "use_sim_time"}
 
 
@@ -84,8 +85,11 @@ def analyse(source: str) -> dict:
     return dict(tree=tree, nodes=nodes, yamls=yamls, arguments=arguments)
 
 
-def problems(info: dict, executables: set[str], installed_configs: set[str], declared: set[str]) -> list[str]:
-    """Every reason a launch file would fail on a ROS install (empty: fine)."""
+def problems(info: dict, executables: set[str], installed_configs: set[str], declared: dict) -> list[str]:
+    """Every reason a launch file would fail on a ROS install (empty: fine).
+
+    ``declared``: executable -> (the node name its params files / services expect, its parameters).
+    """
     out = []
     if not info["nodes"]:
         out.append("starts no Node")
@@ -94,13 +98,15 @@ def problems(info: dict, executables: set[str], installed_configs: set[str], dec
             out.append(f"package {node['package']!r} is not {PKG}")
         if node["executable"] not in executables:
             out.append(f"executable {node['executable']!r} is not a console_scripts entry of setup.py")
-        if node["name"] != "actionground_node":
-            out.append(f"node name {node['name']!r}: the params files are keyed on actionground_node")
+        # an unknown executable (already reported) is checked as if it were actionground_node
+        name, params = declared.get(node["executable"], declared["actionground_node"])
+        if node["name"] != name:
+            out.append(f"node name {node['name']!r}: {node['executable']}'s params files and services are keyed on {name}")
         if node["parameters"] is None:
             out.append("Node without parameters=")
         for p in node["parameter_names"]:
-            if p not in declared:
-                out.append(f"parameter {p!r} is not declared by actionground_node")
+            if p not in params:
+                out.append(f"parameter {p!r} is not declared by {name}")
     for y in info["yamls"]:
         if not (ROOT / "config" / y).is_file():
             out.append(f"params file config/{y} does not exist")
@@ -119,11 +125,24 @@ def declared_parameters():
 
 
 @pytest.fixture(scope="module")
-def context(setup_kwargs, declared_parameters):
+def declared_by_executable(declared_parameters):
+    out = {"actionground_node": ("actionground_node", declared_parameters)}
+    try:
+        from actionground_ros.nodes.mujoco_bridge import BRIDGE_PARAMS
+        from actionground_ros.nodes.stand_in_policy import POLICY_PARAMS
+    except ImportError:  # no mujoco: the sim launch file is not checked
+        return out
+    out["mujoco_bridge"] = ("mujoco_bridge", {p.name for p in BRIDGE_PARAMS} | EXTRA_PARAMS)
+    out["stand_in_policy"] = ("stand_in_policy", {p.name for p in POLICY_PARAMS} | EXTRA_PARAMS)
+    return out
+
+
+@pytest.fixture(scope="module")
+def context(setup_kwargs, declared_by_executable):
     files = installed_files(setup_kwargs)
     return dict(executables=console_scripts(setup_kwargs),
                 installed_configs=files.get(f"share/{PKG}/config", set()),
-                declared=declared_parameters)
+                declared=declared_by_executable)
 
 
 def test_there_is_a_launch_file_per_robot():
@@ -139,7 +158,7 @@ def test_setup_installs_the_launch_files_and_every_config(setup_kwargs):
     assert f"resource/{PKG}" in files.get("share/ament_index/resource_index/packages", set())
 
 
-@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", ROBOT_LAUNCH_FILES, ids=lambda p: p.name)
 def test_launch_file_names_only_what_the_package_installs_and_declares(path, context):
     info = analyse(path.read_text())
     assert problems(info, **context) == []
@@ -161,6 +180,16 @@ def test_params_file_of_each_launch_file_sets_only_declared_parameters(path, dec
     for y in analyse(path.read_text())["yamls"]:
         unknown = set(load_params(ROOT / "config" / y)) - declared_parameters
         assert not unknown, f"{y}: {sorted(unknown)}"
+
+
+def test_sim_launch_file_starts_the_three_sim_nodes_with_sim_time(context):
+    pytest.importorskip("mujoco")
+    info = analyse((ROOT / "launch" / "sim_in_the_loop.launch.py").read_text())
+    assert problems(info, **context) == []
+    assert {n["executable"] for n in info["nodes"]} == {"mujoco_bridge", "actionground_node", "stand_in_policy"}
+    for n in info["nodes"]:
+        if n["executable"] != "mujoco_bridge":  # the clock's source runs on wall time
+            assert "use_sim_time" in n["parameter_names"], n["executable"]
 
 
 def test_piper_launch_file_says_feedback_is_joint_states_single():
