@@ -39,7 +39,10 @@ class Rig:
         self.channel = f"bridge_test_{next(_channels)}"
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        params = dict(simulated=True, channel=self.channel, autostart=False)
+        # A lenient feedback fault timeout: the simulated arm is a thread of this test process
+        # and can stall for 0.1 s on a loaded CI machine. The 0.1 s bound itself is checked with
+        # a manual clock in test_piper_driver.py; the loss tests here wait long enough for 0.5 s.
+        params = dict(simulated=True, channel=self.channel, autostart=False, fault_timeout=0.5)
         params.update(bridge_params)
         self.bridge = PiperCanBridge(context=self.ctx,
                                      parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])

@@ -63,10 +63,24 @@ def test_harness_is_deterministic_by_seed(piper):
     assert not np.array_equal(a.raw_action[:20], c.raw_action[:20])
 
 
+def lenient_config(tmp_path) -> str:
+    """config/piper.yaml with the joint-state watchdogs relaxed: they are tested in test_node.py;
+    here a stall of a loaded CI machine must not turn the episode into a (correct) fault."""
+    import yaml
+
+    cfg = yaml.safe_load(config_path("piper.yaml").read_text())
+    cfg["actionground_node"]["ros__parameters"].update(
+        joint_state_hold_periods=20, joint_state_fault_timeout=1.0, action_timeout=0.5)
+    path = tmp_path / "piper_lenient.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return str(path)
+
+
 def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
     out = tmp_path / "run"
     assert sim_demo.main(["--modes", "actionground_el", "--episodes", "1", "--failures", "none",
-                          "--layouts", "2", "--max-steps", "200", "--out", str(out)]) == 0
+                          "--layouts", "2", "--max-steps", "200", "--out", str(out),
+                          "--config", lenient_config(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert re.search(r"\[ 1/1\] actionground_el\s+T2 seed 0\s+success", text), text
     assert re.search(r"^actionground_el\s+\|\s+1\s+\|\s+1\.00", text, re.M), text
