@@ -555,6 +555,10 @@ class PickPlaceSim:
         self._robot_geom = np.array([m.geom_bodyid[g] in robot_bodies for g in range(m.ngeom)])
         finger_bodies = [m.jnt_bodyid[m.joint(j).id] for j in robot.gripper_joint_names]
         self._finger_geoms = [np.flatnonzero(m.geom_bodyid == b) for b in finger_bodies]
+        # finger index of each geom (-1: not a finger), so the contact check is one lookup
+        self._finger_of_geom = np.full(m.ngeom, -1, dtype=np.intp)
+        for i, fg in enumerate(self._finger_geoms):
+            self._finger_of_geom[fg] = i
         self._static_geom = np.zeros(m.ngeom, dtype=bool)
         for name in ("table", "object_stand", "plate_stand", "plate"):
             self._static_geom[m.geom(name).id] = True
@@ -818,7 +822,8 @@ class PickPlaceSim:
         if not hit.any():
             return False, False, False
         other = np.where(pairs[hit, 0] == og, pairs[hit, 1], pairs[hit, 0])
-        fingers = all(np.isin(other, fg).any() for fg in self._finger_geoms) if self._finger_geoms else False
+        touching = self._finger_of_geom[other]
+        fingers = bool(self._finger_geoms) and all((touching == i).any() for i in range(len(self._finger_geoms)))
         return fingers, bool(self._robot_geom[other].any()), bool(self._static_geom[other].any())
 
     def status(self) -> EpisodeStatus:
