@@ -2,7 +2,8 @@
 
 Not a test: a benchmark. The driver (this process) measures the round trip
 ``policy/action -> actionground_node -> actionground/refined_action`` and, in
-the same run, back to back at the same rate, the round trip through a trivial
+the same run at the same rate, alternating with it in blocks (``--blocks``) so
+that drifting machine load hits both alike, the round trip through a trivial
 relay process (subscribes ``std_msgs/Float64MultiArray``, republishes it, same
 QoS as the node). The transport, serialisation and driver overhead are in both,
 so ``node p50 - relay p50`` is the latency the node adds and
@@ -371,16 +372,26 @@ class Driver:
 
 
 # ---------------------------------------------------------------------- stats
-def _stats(ph: Phase) -> dict:
+def _stats(phases) -> dict:
+    """Statistics of one target's streams (one Phase, or the interleaved blocks of a run)."""
     import numpy as np
-    ok = ~np.isnan(ph.recv_t)
-    rt = (ph.recv_t[ok] - ph.send_t[ok]) * 1e6
-    span = ph.send_t[-1] - ph.send_t[0] if ph.n > 1 else float("nan")
-    out = {"sent": ph.n, "received": int(ok.sum()), "dropped": int(ph.n - ok.sum()),
-           "achieved_rate_hz": (ph.n - 1) / span if span > 0 else float("nan"),
-           "matched_by_order": ph.by_order, "changed_by_node": ph.changed,
-           "duplicates": ph.duplicates, "strays": ph.strays,
-           "driver_joint_states_max_gap_ms": ph.js_gap * 1e3, "node_joint_command_max_gap_ms": ph.cmd_gap * 1e3}
+    phases = phases if isinstance(phases, list) else [phases]
+    n = sum(ph.n for ph in phases)
+    rts, spans, received = [], [], 0
+    for ph in phases:
+        ok = ~np.isnan(ph.recv_t)
+        received += int(ok.sum())
+        rts.append((ph.recv_t[ok] - ph.send_t[ok]) * 1e6)
+        if ph.n > 1:
+            spans.append(((ph.n - 1), ph.send_t[-1] - ph.send_t[0]))
+    rt = np.concatenate(rts) if rts else np.zeros(0)
+    rate = sum(k for k, _ in spans) / sum(t for _, t in spans) if spans and sum(t for _, t in spans) > 0 else float("nan")
+    out = {"sent": n, "received": received, "dropped": n - received, "blocks": len(phases),
+           "achieved_rate_hz": rate,
+           "matched_by_order": sum(ph.by_order for ph in phases), "changed_by_node": sum(ph.changed for ph in phases),
+           "duplicates": sum(ph.duplicates for ph in phases), "strays": sum(ph.strays for ph in phases),
+           "driver_joint_states_max_gap_ms": max(ph.js_gap for ph in phases) * 1e3,
+           "node_joint_command_max_gap_ms": max(ph.cmd_gap for ph in phases) * 1e3}
     if rt.size:
         out.update(p50_us=float(np.percentile(rt, 50)), p90_us=float(np.percentile(rt, 90)),
                    p99_us=float(np.percentile(rt, 99)), max_us=float(rt.max()), mean_us=float(rt.mean()))
@@ -415,6 +426,9 @@ def main() -> int:
                     help="actions per stream, one per rate or one for all (default 2000,5000)")
     ap.add_argument("--modes", default="baseline,actionground_el", help="node modes (default baseline,actionground_el)")
     ap.add_argument("--warmup", type=float, default=0.3, help="warm-up stream before each measurement [s]")
+    ap.add_argument("--blocks", type=int, default=5,
+                    help="relay and node streams alternate in this many blocks per rate, so that both are "
+                         "measured under the same machine conditions (default 5)")
     ap.add_argument("--params-file", default="config/piper.yaml")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 1..100)")
     ap.add_argument("--json", metavar="FILE", help="save the results as JSON")
@@ -472,31 +486,40 @@ def main() -> int:
                     raise RuntimeError(f"{target}: topics never matched (discovery)")
             for rate, n in zip(rates, counts):
                 row = {"mode": mode, "rate_hz": rate}
+                if not driver.reset_node():
+                    print(f"  [{mode}] ~/reset did not answer", flush=True)
+                # Relay and node alternate in blocks (relay, node, relay, node, ...), each after
+                # a short warm-up, so that drifting machine load hits both alike.
+                blocks = max(1, args.blocks)
+                sizes = [n // blocks + (1 if b < n % blocks else 0) for b in range(blocks)]
+                phases = {"relay": [], "node": []}
+                cpu = {"relay": [], "node": []}
+                before = driver.fresh_diag(time.perf_counter())
+                for size in sizes:
+                    for target in ("relay", "node"):
+                        nw = max(1, int(args.warmup * rate / blocks))
+                        driver.run_phase(target, rate, nw, next_id)
+                        next_id += nw
+                        pids = [os.getpid(), relay.proc.pid, node.proc.pid]
+                        c0 = _cpu_sample(pids)
+                        phases[target].append(driver.run_phase(target, rate, size, next_id))
+                        cpu[target].append(_foreign_load(c0, _cpu_sample(pids)))
+                        next_id += size
+                after = driver.fresh_diag(time.perf_counter())
                 for target in ("relay", "node"):
-                    if target == "node" and not driver.reset_node():
-                        print(f"  [{mode}] ~/reset did not answer", flush=True)
-                    nw = max(1, int(args.warmup * rate))
-                    driver.run_phase(target, rate, nw, next_id)
-                    next_id += nw
-                    before = driver.fresh_diag(time.perf_counter()) if target == "node" else None
-                    pids = [os.getpid(), relay.proc.pid, node.proc.pid]
-                    c0 = _cpu_sample(pids)
-                    ph = driver.run_phase(target, rate, n, next_id)
-                    c1 = _cpu_sample(pids)
-                    next_id += n
-                    row[target] = _stats(ph)
-                    row[target]["other_processes_cpus"] = _foreign_load(c0, c1)
-                    if target == "node":
-                        after = driver.fresh_diag(time.perf_counter())
-                        row["node_counters"] = _counter_delta(before, after)
-                        if after is not None:
-                            row["node_compute_us_p50"] = float(after.get("compute_us_p50", "nan") or "nan")
-                            row["node_status"] = after.get("status")
-                        c = row["node_counters"]
-                        if c is not None:
-                            rx, rej = c.get("actions_received", 0), c.get("actions_rejected", 0)
-                            row["drops_split"] = {"not_received_by_node": n - rx, "rejected_by_node": rej,
-                                                  "lost_on_return": (rx - rej) - row["node"]["received"]}
+                    row[target] = _stats(phases[target])
+                    row[target]["other_processes_cpus"] = max(cpu[target])
+                # The node's counters also count its warm-up actions: compare the measured ones.
+                warm = sum(max(1, int(args.warmup * rate / blocks)) for _ in sizes)
+                row["node_counters"] = _counter_delta(before, after)
+                if after is not None:
+                    row["node_compute_us_p50"] = float(after.get("compute_us_p50", "nan") or "nan")
+                    row["node_status"] = after.get("status")
+                c = row["node_counters"]
+                if c is not None:
+                    rx, rej = c.get("actions_received", 0) - warm, c.get("actions_rejected", 0)
+                    row["drops_split"] = {"not_received_by_node": n - rx, "rejected_by_node": rej,
+                                          "lost_on_return": (rx - rej) - row["node"]["received"]}
                 r, m = row["relay"], row["node"]
                 row["added_p50_us"] = m["p50_us"] - r["p50_us"]
                 row["added_p99_us"] = m["p99_us"] - r["p99_us"]
