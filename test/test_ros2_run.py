@@ -252,7 +252,11 @@ def robot():
 
 def test_ros2_run_streams_from_the_measured_position_refines_actions_and_stops_on_sigint(installed, robot):
     params = installed["share"] / "config" / "piper.yaml"
-    node = NodeProcess(installed, params, "piper", [])
+    # The installed config, with the joint-state watchdogs relaxed: this test's fake robot is a
+    # Python thread of the test process, which a loaded CI machine can stall past the Piper's
+    # 50 ms fault timeout (the watchdogs themselves are tested in test_node.py).
+    lenient = ["-p", "joint_state_hold_periods:=20", "-p", "joint_state_fault_timeout:=1.0", "-p", "action_timeout:=1.0"]
+    node = NodeProcess(installed, params, "piper", lenient)
     try:
         # Configured: its publishers exist and match ours (then the first command cannot be missed).
         sub_cmd = [s for s in robot.node.subscriptions if s.topic_name.endswith("actionground/joint_command")][0]
