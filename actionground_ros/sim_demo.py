@@ -66,6 +66,7 @@ class _Episode:
     raw: list = field(default_factory=list)  # (sim time, action, tcp, object position)
     debug: list = field(default_factory=list)  # the node's per-step records (raw, refined, status, phase, ...)
     done: list = field(default_factory=list)  # the policy's "done" flag per step
+    joint_states: list = field(default_factory=list)  # (stamp [s], arm q) of every joint_states sample
 
 
 class _Processes:
@@ -292,6 +293,7 @@ class RosRunner:
             return
         with self._lock:
             self._q, self._time = s.position, s.stamp
+            self.ep.joint_states.append((s.stamp, s.position))
 
     def _on_object(self, msg) -> None:
         from msg_adapters import AdapterError, point_from_pose
@@ -434,6 +436,20 @@ class RosRunner:
         scale = self.config.action.position_scale
         rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
                               policy=self.failures.label, policy_period=self.policy_period)
+        # The TCP of step k from the bridge's joint_states at sim time t0 + k * policy_period
+        # (the policy acts on a sim-time timer, one action per period), not at the moment this
+        # runner happened to receive the action: on a loaded machine that moment jitters, and
+        # jitter sampled as motion reads as jerk.
+        js_t = np.array([t for t, _ in ep.joint_states]) if ep.joint_states else np.zeros(0)
+        t0 = ep.raw[0][0] if ep.raw else 0.0
+
+        def tcp_at(k: int, fallback: np.ndarray) -> np.ndarray:
+            if js_t.size == 0:
+                return fallback
+            k = max(0, int(np.searchsorted(js_t, t0 + k * self.policy_period + 1e-9, side="right")) - 1)
+            self._q_full[self.robot.arm_q_index] = ep.joint_states[k][1]
+            return self.oracle.fk(self._q_full).translation.copy()
+
         i, unmatched_debug, step_times = 0, 0, []
         for dbg in ep.debug:
             raw_seen = dbg.get("raw_action")
@@ -447,6 +463,7 @@ class RosRunner:
                 unmatched_debug += 1
                 continue
             t, raw, tcp, obj = ep.raw[j]
+            tcp = tcp_at(j, tcp)
             i = j + 1
             refined = dbg.get("refined_action")
             refined = refined if isinstance(refined, np.ndarray) and refined.shape == (7,) else np.zeros(7)

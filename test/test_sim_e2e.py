@@ -23,9 +23,12 @@ from actionground_ros.sim.harness import EpisodeSpec, Harness  # noqa: E402
 from actionground_ros.sim.policies import FailureModes  # noqa: E402
 
 #: ROS path vs harness on the same episode. The loop is closed over DDS with real-time
-#: physics, so timing differs by a few milliseconds per step and the trajectories are not
-#: bit-identical; the outcome and the metrics agree within these bounds.
-TOLERANCE = {"steps_rel": 0.25, "precision": 0.3, "stability": 0.15}
+#: physics, so the policy sees each observation a few milliseconds later than in lockstep and
+#: the trajectories are not bit-identical; the outcome and the metrics agree within these
+#: bounds. Measured: quiet machine steps +-5 %, stability +-0.05; with two CPU hogs beside the
+#: four processes on two cores up to +27 % steps and -0.18 stability (delay in the closed loop
+#: makes the expert's P control overshoot its 1 cm reach tolerance more often).
+TOLERANCE = {"steps_rel": 0.4, "precision": 0.3, "stability": 0.25}
 
 
 def harness(robot_name):
@@ -109,6 +112,8 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
     assert received == executed + superseded + rejected + pending and executed >= ros["steps"] - 1
 
     fast = piper.run(EpisodeSpec("actionground_el", 2, 0, FailureModes(), max_steps=200))
+    print(f"harness vs ROS: steps {fast.steps} / {ros['steps']}, stability {fast.metrics['stability']:.3f} / "
+          f"{ros['metrics']['stability']:.3f}, precision {fast.metrics['precision']:.3f} / {ros['metrics']['precision']:.3f}")
     assert fast.success == ros["success"]
     assert abs(fast.steps - ros["steps"]) <= TOLERANCE["steps_rel"] * fast.steps, (fast.steps, ros["steps"])
     for m in ("precision", "stability"):
