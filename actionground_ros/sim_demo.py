@@ -174,7 +174,7 @@ class RosRunner:
                          ["--params-file", self.params_file, *sim_time])
         scale, period = self.config.action.position_scale, self.config.action.policy_period
         self.procs.start("stand_in_policy", "actionground_ros.nodes.stand_in_policy",
-                         ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self._failure_spec()}",
+                         ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self.failures.spec}",
                           "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}", *sim_time])
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
@@ -198,21 +198,6 @@ class RosRunner:
                                       qos_profile_sensor_data if topic.startswith("scene") else reliable, raw=True)
         self._spin.start()
         self._wait_services()
-
-    def _failure_spec(self) -> str:
-        f = self.failures
-        parts = []
-        if f.noise:
-            parts.append(f"noise={f.noise}")
-        if any(f.placement_bias):
-            parts.append("placement_bias={}:{}".format(*f.placement_bias))
-        if any(f.grasp_drift):
-            parts.append("grasp_drift={}:{}".format(*f.grasp_drift))
-        if f.premature_close:
-            parts.append(f"premature_close={f.premature_close}")
-        if f.overshoot:
-            parts.append("overshoot")
-        return ",".join(parts) or "none"
 
     def _client(self, srv_type, name):
         key = (srv_type, name)

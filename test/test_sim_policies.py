@@ -113,6 +113,7 @@ def test_overshoot_descends_at_full_speed_onto_the_plate():
 ])
 def test_failure_mode_specs_parse(spec, expected):
     assert FailureModes.parse(spec) == expected
+    assert FailureModes.parse(expected.spec) == expected  # spec is parse's inverse (what the demo passes on)
 
 
 @pytest.mark.parametrize("spec, words", [

@@ -108,20 +108,30 @@ class FailureModes:
                 raise ValueError(f"failure mode {item!r}: write {form}") from None
         return cls(**kw)
 
-    @property
-    def label(self) -> str:
+    def _parts(self, names: dict) -> list[str]:
         parts = []
         if self.noise:
-            parts.append(f"noise{self.noise:g}")
-        if any(self.placement_bias):
-            parts.append("bias{:g}:{:g}".format(*self.placement_bias))
-        if any(self.grasp_drift):
-            parts.append("drift{:g}:{:g}".format(*self.grasp_drift))
+            parts.append(f"{names['noise']}{self.noise!r}")
+        for field in ("placement_bias", "grasp_drift"):
+            if any(getattr(self, field)):
+                parts.append("{}{!r}:{!r}".format(names[field], *getattr(self, field)))
         if self.premature_close:
-            parts.append(f"early_close{self.premature_close:g}")
+            parts.append(f"{names['premature_close']}{self.premature_close!r}")
         if self.overshoot:
             parts.append("overshoot")
-        return "+".join(parts) or "expert"
+        return parts
+
+    @property
+    def spec(self) -> str:
+        """The command-line form that :meth:`parse` reads back (``parse(f.spec) == f``)."""
+        return ",".join(self._parts({k: f"{k}=" for k in ("noise", "placement_bias", "grasp_drift",
+                                                            "premature_close")})) or "none"
+
+    @property
+    def label(self) -> str:
+        """Short name for tables: ``expert``, ``noise0.2``, ``bias0.03:0+overshoot``, ..."""
+        return "+".join(self._parts({"noise": "noise", "placement_bias": "bias", "grasp_drift": "drift",
+                                     "premature_close": "early_close"})) or "expert"
 
 
 class ScriptedExpert:
