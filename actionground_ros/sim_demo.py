@@ -63,7 +63,7 @@ RECORDED = {
 class _Episode:
     """What the runner collects while one episode runs (callbacks append)."""
 
-    raw: list = field(default_factory=list)  # (sim time, action, tcp, object position)
+    raw: list = field(default_factory=list)  # (sim time, action, object position) per policy action
     debug: list = field(default_factory=list)  # the node's per-step records (raw, refined, status, phase, ...)
     done: list = field(default_factory=list)  # the policy's "done" flag per step
     joint_states: list = field(default_factory=list)  # (stamp [s], arm q) of every joint_states sample
@@ -107,19 +107,17 @@ class RosRunner:
     """Drives episodes over DDS (see the module docstring)."""
 
     def __init__(self, robot_name: str, params_file: str, out: Path, failures: FailureModes,
-                 max_steps: int, record: bool = True, quiet: bool = False, real_time_factor: float = 1.0):
+                 record: bool = True, real_time_factor: float = 1.0):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from .core import DynamicsOracle, RobotModel
+        from .core import DynamicsOracle
 
         self.robot_name = robot_name
         self.params_file = params_file
         self.out = out
         self.failures = failures
-        self.max_steps = max_steps
         self.record = record
-        self.quiet = quiet
         self.real_time_factor = real_time_factor
         robot, config, _ = build_from_params(load_params(params_file))
         self.robot, self.config = robot, config
@@ -135,10 +133,11 @@ class RosRunner:
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self._spin = threading.Thread(target=self._spin_forever, daemon=True)
-        self._lock = threading.Lock()
+        self._clients: dict = {}
+        # Written by the subscription callbacks (the executor thread), read by run() / _log()
+        # on the main thread once an episode is over.
         self.ep = _Episode()
-        self._q = None
-        self._time = 0.0
+        self._time: Optional[float] = None  # stamp of the newest joint_states [s]
         self._object = None
         self._bag = None
         self._bag_lock = threading.Lock()
@@ -146,7 +145,6 @@ class RosRunner:
         self._spin_error: Optional[BaseException] = None
         self._episode_no = 0
         self._diag: dict = {}
-        del RobotModel
 
     def _spin_forever(self):
         try:
@@ -201,11 +199,17 @@ class RosRunner:
 
     def _client(self, srv_type, name):
         key = (srv_type, name)
-        if not hasattr(self, "_clients"):
-            self._clients = {}
         if key not in self._clients:
             self._clients[key] = self.node.create_client(srv_type, name)
         return self._clients[key]
+
+    def _wait_for_service(self, srv_type, name, deadline: float, timeout: float):
+        cli = self._client(srv_type, name)
+        while not cli.wait_for_service(timeout_sec=0.2):
+            self.procs.check()
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"service {name} not available after {timeout} s (see {self.out}/logs)")
+        return cli
 
     def _check(self) -> None:
         self.procs.check()
@@ -214,12 +218,8 @@ class RosRunner:
 
     def _call(self, srv_type, name, request=None, timeout=10.0):
         self._check()
-        cli = self._client(srv_type, name)
         deadline = time.monotonic() + timeout
-        while not cli.wait_for_service(timeout_sec=0.2):
-            self.procs.check()
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"service {name} not available after {timeout} s (see {self.out}/logs)")
+        cli = self._wait_for_service(srv_type, name, deadline, timeout)
         future = cli.call_async(request if request is not None else srv_type.Request())
         while not future.done():
             if time.monotonic() > deadline:
@@ -233,11 +233,7 @@ class RosRunner:
 
         deadline = time.monotonic() + 60.0
         for name in ("mujoco_bridge/reset", "stand_in_policy/reset"):
-            cli = self._client(Trigger, name)
-            while not cli.wait_for_service(timeout_sec=0.2):
-                self.procs.check()
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"service {name} not available after 60 s (see {self.out}/logs)")
+            self._wait_for_service(Trigger, name, deadline, 60.0)
         deadline = time.monotonic() + 60.0
         while True:  # actionground_node configures and activates itself once joint_states flow
             state = self._call(GetState, "actionground_node/get_state", timeout=60.0).current_state.label
@@ -276,9 +272,8 @@ class RosRunner:
             s = joint_state_sample(msg, self.robot.arm_joint_names)
         except AdapterError:
             return
-        with self._lock:
-            self._q, self._time = s.position, s.stamp
-            self.ep.joint_states.append((s.stamp, s.position))
+        self._time = s.stamp
+        self.ep.joint_states.append((s.stamp, s.position))
 
     def _on_object(self, msg) -> None:
         from msg_adapters import AdapterError, point_from_pose
@@ -289,19 +284,15 @@ class RosRunner:
             pass
 
     def _on_raw(self, msg) -> None:
-        """A policy step: what the policy saw (joint state -> TCP, object) when it acted."""
+        """A policy step: the action, when it came (sim time) and where the object was."""
         from msg_adapters import AdapterError, action_chunk_from_array
 
         try:
             action = action_chunk_from_array(msg)[0]
         except AdapterError:
             return  # the node rejects it too (counted there)
-        with self._lock:
-            if self._q is None or self._object is None:
-                return
-            self._q_full[self.robot.arm_q_index] = self._q
-            tcp = self.oracle.fk(self._q_full).translation.copy()
-            self.ep.raw.append((self._time, action, tcp, self._object.copy()))
+        if self.ep.joint_states and self._object is not None:  # the TCP is found from them in _log
+            self.ep.raw.append((self._time, action, self._object.copy()))
 
     def _on_debug(self, msg) -> None:
         from msg_adapters import status_values
@@ -388,14 +379,13 @@ class RosRunner:
             self._check()
             result = self._result()
             if result is not None:
-                judge.over, judge.success, judge.reason = True, result.get("success") == "True", str(result["reason"])
-                judge.success_since = result.get("success_since") if judge.success else None
+                judge.end(result.get("success") == "True", str(result["reason"]), result.get("success_since"))
                 break
             while seen_done < len(self.ep.done):
                 seen_done += 1
                 judge.policy_step(seen_done, self.ep.done[seen_done - 1])
             if time.monotonic() > deadline:
-                judge.over, judge.reason = True, "wall_clock_timeout"
+                judge.end(False, "wall_clock_timeout")
         self._call(Trigger, "stand_in_policy/stop")
         wall = time.monotonic() - wall0
         time.sleep(0.1)  # the last debug messages arrive
@@ -425,14 +415,14 @@ class RosRunner:
         # (the policy acts on a sim-time timer, one action per period), not at the moment this
         # runner happened to receive the action: on a loaded machine that moment jitters, and
         # jitter sampled as motion reads as jerk.
-        js_t = np.array([t for t, _ in ep.joint_states]) if ep.joint_states else np.zeros(0)
+        # (every raw record has a joint_states sample before it: see _on_raw)
+        joint_states = list(ep.joint_states)  # the callbacks keep appending to ep's
+        js_t = np.array([t for t, _ in joint_states])
         t0 = ep.raw[0][0] if ep.raw else 0.0
 
-        def tcp_at(k: int, fallback: np.ndarray) -> np.ndarray:
-            if js_t.size == 0:
-                return fallback
-            k = max(0, int(np.searchsorted(js_t, t0 + k * self.policy_period + 1e-9, side="right")) - 1)
-            self._q_full[self.robot.arm_q_index] = ep.joint_states[k][1]
+        def tcp_at(k: int) -> np.ndarray:
+            n = max(0, int(np.searchsorted(js_t, t0 + k * self.policy_period + 1e-9, side="right")) - 1)
+            self._q_full[self.robot.arm_q_index] = joint_states[n][1]
             return self.oracle.fk(self._q_full).translation.copy()
 
         i, unmatched_debug, step_times = 0, 0, []
@@ -447,8 +437,8 @@ class RosRunner:
             else:
                 unmatched_debug += 1
                 continue
-            t, raw, tcp, obj = ep.raw[j]
-            tcp = tcp_at(j, tcp)
+            t, raw, obj = ep.raw[j]
+            tcp = tcp_at(j)
             i = j + 1
             refined = dbg.get("refined_action")
             refined = refined if isinstance(refined, np.ndarray) and refined.shape == (7,) else np.zeros(7)
@@ -565,7 +555,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 logs.append(h.run(spec))
                 _progress(logs[-1], i, len(specs), time.perf_counter() - t)
         else:
-            runner = RosRunner(args.robot, params_file, out, failures, args.max_steps, record=not args.no_record,
+            runner = RosRunner(args.robot, params_file, out, failures, record=not args.no_record,
                                real_time_factor=args.real_time_factor)
             print("  starting mujoco_bridge, actionground_node, stand_in_policy ...", flush=True)
             runner.start()

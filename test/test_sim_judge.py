@@ -35,3 +35,14 @@ def test_step_budget():
 @pytest.mark.parametrize("since, expected", [(0.0, 0), (0.12, 2), (0.1, 1), (0.26, 5), (None, None)])
 def test_completed_step_is_the_last_step_before_the_onset(since, expected):
     assert completed_step([0.0, 0.05, 0.1, 0.15, 0.2, 0.25], since) == expected
+
+
+def test_a_verdict_from_elsewhere_ends_the_episode_once():
+    j = EpisodeJudge(max_steps=100)
+    j.end(True, "success", success_since=2.5)
+    assert j.over and j.success and j.success_since == 2.5 and j.reason == "success"
+    j.end(False, "wall_clock_timeout")  # the first verdict stands
+    assert j.success and j.reason == "success"
+    k = EpisodeJudge()
+    k.end(False, "object_dropped", success_since=1.0)
+    assert k.over and not k.success and k.success_since is None

@@ -88,12 +88,12 @@ class MujocoBridge(Node):
         if self.p["actuator"] not in ("position", "torque"):
             raise ValueError(f"parameter actuator={self.p['actuator']!r}: choose position or torque")
         defaults = ROBOT_DEFAULTS[robot_name]
-        from actionground_ros.sim.harness import default_physics_dt
+        from actionground_ros.sim.harness import PHYSICS_DT
         from actionground_ros.sim.scene import PickPlaceSim, SimConfig  # mujoco only here
 
         self.robot = RobotModel.builtin(robot_name)
         self.period = 1.0 / self.robot.control_rate_hz
-        physics_dt = float(self.p["physics_dt"]) or default_physics_dt(self.robot)
+        physics_dt = float(self.p["physics_dt"]) or PHYSICS_DT
         ratio = self.period / physics_dt
         if abs(ratio - round(ratio)) > 1e-6:
             raise ValueError(f"parameter physics_dt={physics_dt}: must divide the robot period {self.period} s "

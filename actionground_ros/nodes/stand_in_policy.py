@@ -5,7 +5,8 @@ It publishes what a VLA wrapper publishes - a 7-D delta end-effector action
 with the paper's injectable failure modes, or replays a recorded action
 stream. Observations: ``joint_states`` (the TCP by forward kinematics of the
 same robot description) and the object/target poses. State callbacks store;
-a timer at the policy period (sim time under ``use_sim_time``) acts.
+a timer at the policy period (sim time under ``use_sim_time``) acts; both run
+on the node's single-threaded executor.
 
 Services: ``~/reset`` (new episode: re-seeded from ``seed``, the plan
 restarts, publishing stops until ``~/start``), ``~/start``, ``~/stop``.
@@ -17,7 +18,6 @@ and whether the plan is done, once per action.
 
 from __future__ import annotations
 
-import threading
 from typing import Optional
 
 import numpy as np
@@ -75,7 +75,6 @@ class StandInPolicy(Node):
         self.oracle = DynamicsOracle(self.robot)
         self.base_frame = self.p["base_frame"] or defaults["base_frame"]
         self.policy = self._make_policy(self.p["failures"])
-        self._lock = threading.Lock()
         self._q_full = self.robot.neutral_q()
         self._q: Optional[np.ndarray] = None
         self._object: Optional[np.ndarray] = None
@@ -120,8 +119,7 @@ class StandInPolicy(Node):
         except AdapterError as exc:
             self._reject(exc.reason)
             return
-        with self._lock:
-            self._q = s.position
+        self._q = s.position
 
     def _on_object(self, msg: PoseStamped) -> None:
         try:
@@ -151,8 +149,7 @@ class StandInPolicy(Node):
     def _on_tick(self) -> None:
         if not self.running:
             return
-        with self._lock:
-            q = self._q
+        q = self._q
         if q is None or self._object is None or self._target is None:
             return  # no observation yet: a policy without an observation says nothing
         self._q_full[self.robot.arm_q_index] = q

@@ -78,6 +78,13 @@ class EpisodeJudge:
                 self.over, self.reason = True, "object_dropped"
         return self.over
 
+    def end(self, success: bool, reason: str, success_since: Optional[float] = None) -> None:
+        """End by a verdict reached elsewhere (the bridge judges the scene for the ROS runner)
+        or by a limit of the runner's own (a wall-clock timeout)."""
+        if not self.over:
+            self.over, self.success, self.reason = True, bool(success), reason
+            self.success_since = success_since if success else None
+
     def policy_step(self, steps_done: int, policy_done: bool) -> bool:
         """Feed the policy's progress after ``steps_done`` steps; True once the episode is over."""
         if self.over:
@@ -136,11 +143,10 @@ MAX_ACTION = 0.5
 CLOSE_STEPS = 8
 
 
-def default_physics_dt(robot: RobotModel) -> float:
-    """Physics step [s] of the harness and the bridge: 1 ms (1 kHz), a whole number of
-    steps per command period of both robots (Piper 5 ms, Panda 1 ms), so that sim time
-    (and every joint_states stamp) advances by exactly one command period per cycle."""
-    return 0.001
+#: Physics step [s] of the harness and the bridge: 1 ms (1 kHz), a whole number of steps
+#: per command period of both robots (Piper 5 ms, Panda 1 ms), so that sim time (and every
+#: joint_states stamp) advances by exactly one command period per cycle.
+PHYSICS_DT = 0.001
 
 
 def make_policy(robot: RobotModel, config: CorrectorConfig, failures: FailureModes, seed: int,
@@ -166,7 +172,7 @@ class Harness:
 
         self.robot = robot
         self.config = config
-        self.sim = PickPlaceSim(robot, sim_config or SimConfig(physics_dt=default_physics_dt(robot)))
+        self.sim = PickPlaceSim(robot, sim_config or SimConfig(physics_dt=PHYSICS_DT))
         self.period = 1.0 / robot.control_rate_hz
         self.policy_period = config.action.policy_period
         self.ticks = max(1, round(self.policy_period / self.period))

@@ -35,6 +35,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from .episode import EpisodeLog
+from .report import PHASE_NAMES
 
 #: Topics of :func:`write_episode_bag`: key -> (default name, message type). Names and
 #: types are those of the live system (``actionground_node`` defaults in the root
@@ -50,8 +51,6 @@ EPISODE_TOPICS: dict[str, tuple[str, str]] = {
     "tcp_refined_goal": ("/eval/tcp_refined_goal", "geometry_msgs/msg/PointStamped"),
 }
 
-#: ``core.Phase`` names by value, as the live debug topic spells them.
-PHASE_NAMES = {0: "approach", 1: "grasp", 2: "transport", 3: "place"}
 
 
 def jazzy_typestore():
