@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from typing import Callable
 
 import rclpy
@@ -47,22 +49,37 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
     # Nodes with a second executor thread share the GIL with it; the default 5 ms switch
     # interval would make one wait a whole control period for the other.
     sys.setswitchinterval(2e-4)
+    interrupted = threading.Event()
+
+    def on_sigint(signum, frame):
+        # rclpy's handler (installed by init) chains to this one: remember that Ctrl-C came,
+        # because rclpy can surface it as an error from a C++ call rather than KeyboardInterrupt.
+        interrupted.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
     rclpy.init(args=args)
-    node = make_node()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    node, executor = None, None
     try:
+        # Inside the try: Ctrl-C while a node is still being built (a MuJoCo scene takes about
+        # a second) is a shutdown too, not a traceback.
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # Ctrl-C shuts the context down between two waits of the executor; any other
-        # RCL error is real.
-        if node.context.ok():
+    except (RCLError, RuntimeError):
+        # Ctrl-C shuts the context down between two waits of the executor (or under a node's
+        # constructor): rclpy then fails the next take or publish (RCLError, or a pybind11
+        # RuntimeError from take_message while the interrupt is pending). Otherwise it is real.
+        if rclpy.ok() and not interrupted.is_set():
             raise
     finally:
-        if on_exit is not None:
+        if node is not None and on_exit is not None:
             on_exit(node)
-        executor.shutdown()
-        node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
