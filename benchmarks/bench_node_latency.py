@@ -207,10 +207,20 @@ class Driver:
         self.pub_tgt = n.create_publisher(PoseStamped, "scene/target_pose", sensor)
         self.pub_action = {"node": n.create_publisher(Float64MultiArray, "policy/action", qin),
                            "relay": n.create_publisher(Float64MultiArray, RELAY_IN, qin)}
-        self.sub_out = {"node": n.create_subscription(Float64MultiArray, "actionground/refined_action",
-                                                      lambda m: self._on_echo(m, "node"), qin),
-                        "relay": n.create_subscription(Float64MultiArray, RELAY_OUT,
-                                                       lambda m: self._on_echo(m, "relay"), qin)}
+        # The echoes are taken by a thread of their own that waits on just these two
+        # subscriptions and stamps each message as it is taken: through the executor (which
+        # rebuilds its wait set of every entity per wake-up) the driver's own overhead and
+        # its jitter would sit in both round trips, raising and blurring the floor.
+        self.echo_node = Node("bench_node_latency_echo", context=self.context, start_parameter_services=False,
+                              enable_rosout=False)
+        self.sub_out = {"node": self.echo_node.create_subscription(Float64MultiArray, "actionground/refined_action",
+                                                                   lambda m: None, qin),
+                        "relay": self.echo_node.create_subscription(Float64MultiArray, RELAY_OUT,
+                                                                    lambda m: None, qin)}
+        self._echo_stop = threading.Event()
+        self._echo_wake = self.echo_node.create_guard_condition(lambda: None)
+        self.echo_thread = threading.Thread(target=self._take_echoes, daemon=True)
+        self.echo_thread.start()
         self.command_seen = threading.Event()
         self.sub_cmd = n.create_subscription(JointState, "actionground/joint_command", self._on_command, 10)
         self.diag = None  # (receive time, {key: value}) of the node's latest /diagnostics
@@ -232,6 +242,30 @@ class Driver:
             self.executor.spin()
         except Exception:  # shutdown
             pass
+
+    def _take_echoes(self) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        subs = [(sub, target) for target, sub in self.sub_out.items()]
+        try:
+            while not self._echo_stop.is_set() and self.context.ok():
+                wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, self.context.handle)
+                wait_set.clear_entities()
+                for sub, _ in subs:
+                    wait_set.add_subscription(sub.handle)
+                wait_set.add_guard_condition(self._echo_wake.handle)
+                wait_set.wait(int(0.1e9))
+                ready = wait_set.get_ready_entities("subscription")
+                for sub, target in subs:
+                    if sub.handle.pointer not in ready:
+                        continue
+                    while True:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is None:
+                            break
+                        self._on_echo(taken[0], target, time.perf_counter())
+        except Exception:  # shutdown
+            if self.context.ok() and not self._echo_stop.is_set():
+                raise
 
     # --- inputs for the node
     def _publish_joint_state(self) -> None:
@@ -270,8 +304,7 @@ class Driver:
                 self.diag = (time.perf_counter(), {kv.key: kv.value for kv in st.values})
 
     # --- echoes
-    def _on_echo(self, msg, target: str) -> None:
-        t = time.perf_counter()
+    def _on_echo(self, msg, target: str, t: float) -> None:
         ph = self.phase
         if ph is None or ph.target != target:
             return
@@ -363,10 +396,14 @@ class Driver:
         return False
 
     def close(self) -> None:
+        self._echo_stop.set()
+        self._echo_wake.trigger()
+        self.echo_thread.join(timeout=1.0)
         try:
             self.executor.shutdown(timeout_sec=1.0)
         except Exception:
             pass
+        self.echo_node.destroy_node()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
 

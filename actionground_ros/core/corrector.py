@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional
+from typing import Optional, Sequence
 
 import eigenpy
 import numpy as np
@@ -150,6 +150,9 @@ class ActionGroundCorrector:
         self._const_w = np.full(_N_ACTION, 1.0 / _N_ACTION)
         self._name_cache: dict[tuple, np.ndarray] = {}
         self._temporal_ema = None
+        # Terms of the last configuration (see prepare); the config they used may have changed.
+        self._state_key: Optional[list] = None
+        self._state_terms: Optional[tuple] = None
 
     def reset(self) -> None:
         """Start a new episode: clear filters, phase memory and the last target."""
@@ -271,11 +274,10 @@ class ActionGroundCorrector:
             changes |= _VELOCITY_ESTIMATED
         self._prev_q, self._prev_t = q_meas, scene.time
 
-        # -- kinematics ---------------------------------------------------------
-        p_ref, rot_ref, jac_full = self.oracle.kinematics(q_full)
-        ex, ey, ez = p_ref.tolist()
-        p_eef = np.array((ex, ey, ez))
-        jac = jac_full[:, arm]
+        # -- kinematics (and the rest that depends on q only) -----------------------
+        terms = self._state_terms if self._state_key == q_full.tolist() else self._compute_state_terms(q_full)
+        (ex, ey, ez), rot_ref, jac, llt, weights = terms
+        p_eef = np.array((ex, ey, ez))  # the caller's own (Diagnostics keeps it)
         d_obj = math.hypot(ox - ex, oy - ey)
         d_tgt = math.hypot(tx - ex, ty - ey)
 
@@ -287,18 +289,10 @@ class ActionGroundCorrector:
         else:
             a_A = a_raw
 
-        # One factorisation of J J^T + lambda^2 I serves the implied motion of
-        # the raw action (Branch B) and the refined action's IK step.
-        jjt = jac @ jac.T
-        jjt.flat[::7] += self._damping2
-        llt = eigenpy.LLT(jjt)
-
         # -- Branch B ------------------------------------------------------------
-        weights = residual = residual_norm = we_residual = None
+        residual = residual_norm = we_residual = None
         if self._el:
             model, data = self.oracle.model, self.oracle.data
-            mass = pin.crba(model, data, q_full)
-            weights = self._weights(mass, jac)
             if tau is not None:
                 dt = cfg.action.policy_period
                 dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
@@ -381,7 +375,55 @@ class ActionGroundCorrector:
                            we_residual, d_obj, d_tgt, p_eef, (time.perf_counter() - t0) * 1e6)
         return StepResult(a, target, self._gripper_target(g), status, diag)
 
+    def prepare(self, q, joint_names: Optional[Sequence[str]] = None) -> None:
+        """Compute ahead the part of the next :meth:`step` that depends on the
+        configuration only: forward kinematics, the Jacobian and its damped
+        factorisation, and in ``actionground_el`` M(q) and the Branch B weights.
+
+        Optional: :meth:`step` computes these itself unless the last prepared
+        configuration is exactly its ``scene.q``. A live node calls this when a
+        joint state arrives, so that a policy action waits only for its own
+        part (measured: about 60 % of a step). Implausible states are left to step.
+
+        Args:
+            q: Joint positions, as ``SceneState.q`` (model order unless
+                ``joint_names`` is given).
+            joint_names: As ``SceneState.joint_names``.
+
+        Raises:
+            InputError: as :meth:`step` for ``scene.q``.
+        """
+        names = joint_names
+        layout, n_names = (None, 0) if names is None else (self._layout_index(names), len(names))
+        q_arm, q_grip = self._read_vector("scene.q", q, layout, n_names)
+        if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
+            return
+        q_full = self._q_full
+        q_full[self._arm_slice] = q_arm
+        if q_grip is not None:
+            q_full[self.robot.gripper_q_index] = q_grip
+        if self._state_key != q_full.tolist():
+            self._compute_state_terms(q_full)
+
     # ------------------------------------------------------------------ helpers
+    def _compute_state_terms(self, q_full: np.ndarray) -> tuple:
+        """(EE position [m] as 3 floats, EE rotation (3, 3), arm Jacobian (6, n_arm),
+        LLT of J J^T + lambda^2 I, Branch B weights (7,) or None), kept for q_full."""
+        p_ref, rot_ref, jac_full = self.oracle.kinematics(q_full)
+        xyz = tuple(p_ref.tolist())
+        jac = jac_full[:, self._arm_slice]
+        # One factorisation of J J^T + lambda^2 I serves the implied motion of
+        # the raw action (Branch B) and the refined action's IK step.
+        jjt = jac @ jac.T
+        jjt.flat[::7] += self._damping2
+        weights = None
+        if self._el:
+            weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac)
+        # Copies: the oracle's Data is overwritten by the next Pinocchio call.
+        self._state_terms = (xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
+        self._state_key = q_full.tolist()
+        return self._state_terms
+
     def _weights(self, mass: np.ndarray, jac: np.ndarray) -> np.ndarray:
         """Branch B weights w (7,) on the probability simplex."""
         blend = self.config.blend

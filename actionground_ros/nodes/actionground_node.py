@@ -19,6 +19,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
+import traceback
 from typing import Optional
 
 import numpy as np
@@ -104,6 +105,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self._params = {p.name: self.get_parameter(p.name).value for p in NODE_PARAMS}
         self.counters = ActionCounters()
         self.executor_stalls = 0
+        self.fatal: Optional[str] = None
         self._lock = threading.RLock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub_diag = None
@@ -194,27 +196,35 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _make_entities(self, p: dict) -> None:
-        # Policy actions are taken by an input node of their own, in a thread that waits on
-        # just its two subscriptions and drains every queued message per wake-up: rclpy's
-        # executors rebuild the wait set of all entities (lifecycle, parameter, service) on
-        # each wake-up and dispatch one callback, which at 1 kHz could not keep up. Both
-        # threads share self._lock.
-        self._action_input = rclpy.create_node(f"{self.get_name()}_action_input", namespace=self.get_namespace(),
-                                               context=self.context, start_parameter_services=False,
-                                               enable_rosout=False)
-        self._action_subs = [
-            (self._action_input.create_subscription(Float64MultiArray, p["action_topic"], self._on_action,
-                                                    _RELIABLE), self._on_action),
-            (self._action_input.create_subscription(JointTrajectory, p["action_stamped_topic"],
-                                                    self._on_action_stamped, _RELIABLE), self._on_action_stamped),
-        ]
-        self._action_stop = threading.Event()
-        self._action_wake = self._action_input.create_guard_condition(lambda: None)
-        self._action_thread = threading.Thread(target=self._spin_actions, name="action-input", daemon=True)
-        self._action_thread.start()
-        self._subscriptions_own = [
+        # The control loop (policy actions and joint_states in, the command timer) runs in a
+        # thread of its own that waits on just those entities and drains every queued message
+        # per wake-up, as ros2_control and MoveIt Servo keep their loop off the executor.
+        # rclpy's executors rebuild, in Python, a wait set of every entity (lifecycle,
+        # parameter and our services) on each wake-up to dispatch one callback: at the robot
+        # rate that work, and the GIL it holds while an action waits, was most of the latency
+        # this node added (measured: benchmarks/bench_node_latency.py). The executor keeps the
+        # slow side: services, parameters, lifecycle, scene poses, /clock, diagnostics.
+        # Shared state is guarded by self._lock.
+        self._control = rclpy.create_node(f"{self.get_name()}_control", namespace=self.get_namespace(),
+                                          context=self.context, start_parameter_services=False,
+                                          enable_rosout=False, use_global_arguments=False)
+        # Names resolved by this node, so its remaps (global and node-specific) apply.
+        topic = self.resolve_topic_name
+        c = self._control
+        self._control_subs = [
+            (c.create_subscription(Float64MultiArray, topic(p["action_topic"]), self._on_action, _RELIABLE),
+             self._on_action),
+            (c.create_subscription(JointTrajectory, topic(p["action_stamped_topic"]), self._on_action_stamped,
+                                   _RELIABLE), self._on_action_stamped),
             # Best effort matches both reliable and best-effort publishers.
-            self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, qos_profile_sensor_data),
+            (c.create_subscription(JointState, topic(p["joint_states_topic"]), self._on_joint_state,
+                                   qos_profile_sensor_data), self._on_joint_state),
+        ]
+        # On this node's clock: simulated time (use_sim_time) paces the commands too.
+        self._control_timer = c.create_timer(self.command_period, self._on_tick, clock=self.get_clock())
+        self._control_stop = threading.Event()
+        self._control_wake = c.create_guard_condition(lambda: None)
+        self._subscriptions_own = [
             self.create_subscription(PoseStamped, p["object_pose_topic"], self._on_object, qos_profile_sensor_data),
             self.create_subscription(PoseStamped, p["target_pose_topic"], self._on_target, qos_profile_sensor_data),
         ]
@@ -228,24 +238,29 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self.pub_command_array = self.create_lifecycle_publisher(Float64MultiArray, p["joint_command_array_topic"], _OUT)
         self.pub_debug = self.create_lifecycle_publisher(DiagnosticStatus, p["debug_topic"], _OUT)
         self.pub_diag = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", _OUT)
-        self._timers_own = [
-            self.create_timer(self.command_period, self._on_tick),
-            self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics),
-        ]
+        self._timers_own = [self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics)]
+        self._control_thread = threading.Thread(target=self._control_loop, name="control", daemon=True)
+        self._control_thread.start()
 
-    def _spin_actions(self) -> None:
+    def _control_loop(self) -> None:
         sigint = SignalHandlerGuardCondition(context=self.context)
+        timer = self._control_timer
+        subs = self._control_subs
         try:
-            while not self._action_stop.is_set() and self.context.ok():
-                wait_set = _rclpy.WaitSet(len(self._action_subs), 2, 0, 0, 0, 0, self.context.handle)
+            wait_set = _rclpy.WaitSet(len(subs), 2, 1, 0, 0, 0, self.context.handle)
+            while not self._control_stop.is_set() and self.context.ok():
                 wait_set.clear_entities()
-                for sub, _ in self._action_subs:
+                for sub, _ in subs:
                     wait_set.add_subscription(sub.handle)
-                wait_set.add_guard_condition(self._action_wake.handle)
+                wait_set.add_timer(timer.handle)
+                wait_set.add_guard_condition(self._control_wake.handle)
                 wait_set.add_guard_condition(sigint.handle)
                 wait_set.wait(int(0.1e9))
+                if self._control_stop.is_set():
+                    break
                 ready = wait_set.get_ready_entities("subscription")
-                for sub, callback in self._action_subs:
+                # Inputs first, so that a tick due at the same wake-up uses them.
+                for sub, callback in subs:
                     if sub.handle.pointer not in ready:
                         continue
                     while True:  # drain: everything queued since the last wake-up
@@ -253,26 +268,37 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                         if taken is None:
                             break
                         callback(taken[0])
-        except RCLError:
-            if self.context.ok() and not self._action_stop.is_set():
-                raise
+                if timer.handle.pointer in wait_set.get_ready_entities("timer") and timer.handle.is_timer_ready():
+                    timer.handle.call_timer()
+                    self._on_tick()
+        except RCLError as exc:
+            if self.context.ok() and not self._control_stop.is_set():
+                self._die(f"{type(exc).__name__}: {exc}")
+        except Exception as exc:  # a control loop that stops must not look alive: end the process
+            self._die(f"{type(exc).__name__}: {exc}")
         finally:
             sigint.destroy()
 
-    def _stop_action_input(self) -> None:
-        if getattr(self, "_action_input", None) is not None:
-            self._action_stop.set()
-            self._action_wake.trigger()
-            self._action_thread.join(timeout=1.0)
-            self._action_input.destroy_node()
-            self._action_input = None
+    def _die(self, why: str) -> None:
+        self.fatal = why
+        self.get_logger().fatal(f"control loop stopped ({why}\n{traceback.format_exc()}); "
+                                "shutting down: the robot's driver holds when the commands stop")
+        rclpy.try_shutdown(context=self.context)
+
+    def _stop_control(self) -> None:
+        if getattr(self, "_control", None) is not None:
+            self._control_stop.set()
+            self._control_wake.trigger()
+            self._control_thread.join(timeout=1.0)
+            self._control.destroy_node()
+            self._control = None
 
     def destroy_node(self) -> None:
-        self._stop_action_input()
+        self._stop_control()
         super().destroy_node()
 
     def _destroy_entities(self) -> None:
-        self._stop_action_input()
+        self._stop_control()
         for sub in getattr(self, "_subscriptions_own", []):
             self.destroy_subscription(sub)
         for srv in getattr(self, "_services_own", []):
@@ -422,6 +448,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self._set_fault(f"measured {j} beyond its limit by {float(over.max()):.4f} rad")
             return
         self._js = (sample, now)
+        if self._active:
+            # The part of the next refinement that depends on the state alone (kinematics,
+            # M(q), weights) is done now, so that a policy action waits only for its own.
+            with self._lock:
+                self.corrector.prepare(sample.position)
 
     def _on_object(self, msg: PoseStamped) -> None:
         self._object = self._pose(msg, "object")
@@ -669,7 +700,10 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
 
 def main(args=None) -> None:
-    run(ActionGroundNode, args)
+    nodes = []
+    run(ActionGroundNode, args, on_exit=nodes.append)
+    if nodes and nodes[0].fatal:
+        raise SystemExit(f"actionground_node: control loop stopped: {nodes[0].fatal}")
 
 
 if __name__ == "__main__":
