@@ -493,3 +493,61 @@ def test_a_callers_envelope_survives_reconfiguration():
     rng = np.random.default_rng(24)
     res = c.step(random_action(rng) * 10, random_scene(r, rng, env=env))
     assert env.contains(res.joint_target)
+
+
+def _same_result(r1, r2):
+    assert r1.status == r2.status
+    assert r1.action.tolist() == r2.action.tolist()
+    assert r1.joint_target.tolist() == r2.joint_target.tolist()
+    d1, d2 = r1.diagnostics, r2.diagnostics
+    assert d1.phase == d2.phase and d1.changes == d2.changes
+    assert (d1.weights is None) == (d2.weights is None)
+    if d1.weights is not None:
+        assert d1.weights.tolist() == d2.weights.tolist()
+    assert d1.residual_norm == d2.residual_norm
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("weighting", ["inertia", "lambda"])
+def test_prepare_gives_exactly_the_step_without_it(name, weighting):
+    """prepare() only moves work earlier: same results, bit for bit, whether the prepared
+    configuration is the step's (used) or another one (recomputed)."""
+    rng = np.random.default_rng(7)
+    r = robot(name)
+    plain = corrector(name, mode="actionground_el", **{"blend.weighting": weighting})
+    ahead = corrector(name, mode="actionground_el", **{"blend.weighting": weighting})
+    for k in range(20):
+        scene = random_scene(r, rng)
+        a = random_action(rng)
+        if k % 3 == 2:  # prepared for a configuration the step does not get
+            ahead.prepare(scene.q + 0.01)
+        else:
+            ahead.prepare(scene.q)
+        _same_result(plain.step(a, scene), ahead.step(a, scene))
+
+
+def test_prepared_terms_follow_a_live_reconfiguration():
+    rng = np.random.default_rng(3)
+    r = robot("piper")
+    scene, a = random_scene(r, rng), random_action(rng)
+    c = corrector("piper", mode="actionground_el", **{"blend.weighting": "inertia"})
+    c.prepare(scene.q)
+    c.configure(c.config.replace(**{"blend.weighting": "constant", "execution.ik_damping": 0.2}))
+    fresh = corrector("piper", mode="actionground_el", **{"blend.weighting": "constant", "execution.ik_damping": 0.2})
+    _same_result(fresh.step(a, scene), c.step(a, scene))
+    assert c.step(a, scene).diagnostics.weights.tolist() == [1.0 / 7] * 7
+
+
+def test_prepare_maps_joint_names_and_leaves_bad_states_to_step():
+    rng = np.random.default_rng(5)
+    r = robot("piper")
+    scene, a = random_scene(r, rng), random_action(rng)
+    names = list(r.arm_joint_names)[::-1]
+    c = corrector("piper", mode="actionground_el")
+    c.prepare(scene.q[::-1], joint_names=names)
+    _same_result(corrector("piper", mode="actionground_el").step(a, scene), c.step(a, scene))
+    c.prepare(np.full(r.n_arm, np.nan))  # no exception, nothing cached from it
+    assert c.step(a, SceneState(q=np.full(r.n_arm, np.nan), object_position=scene.object_position,
+                                target_position=scene.target_position)).status == StepStatus.REJECTED_STATE
+    with pytest.raises(InputError, match="scene.q"):
+        c.prepare(np.zeros(3))
