@@ -40,7 +40,8 @@ LENIENT = {"joint_state_period": 0.05, "joint_state_hold_periods": 10, "joint_st
 
 
 class Harness:
-    def __init__(self, overrides: Optional[dict] = None, config: str = "piper.yaml", lenient: bool = True):
+    def __init__(self, overrides: Optional[dict] = None, config: str = "piper.yaml", lenient: bool = True,
+                 cli_args: Optional[list] = None):
         self.ctx = Context()
         rclpy.init(context=self.ctx)
         params = load_params(ROOT / "config" / config)
@@ -49,7 +50,7 @@ class Harness:
         params.update(overrides or {})
         params.setdefault("autostart", False)
         plist = [Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in params.items()]
-        self.node = ActionGroundNode(context=self.ctx, parameter_overrides=plist)
+        self.node = ActionGroundNode(context=self.ctx, parameter_overrides=plist, cli_args=cli_args)
         self.peer = rclpy.create_node("test_peer", context=self.ctx)
         self.js_topic = params.get("joint_states_topic", "joint_states")
         self.pub_js = self.peer.create_publisher(JointState, self.js_topic, 10)

@@ -7,6 +7,8 @@ import time
 import numpy as np
 import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from actionground_ros.core import ActionGroundCorrector, SceneState
 from actionground_ros.core.params import build_from_params, load_params
@@ -433,3 +435,24 @@ def test_best_effort_joint_state_publishers_reach_the_node(h):
     h.pub_js = h.peer.create_publisher(JointState, h.js_topic, qos_profile_sensor_data)
     h.configure_and_activate()  # activation needs the (best-effort) joint states
     assert h.node.lifecycle_state() == "active"
+
+
+def test_node_specific_remaps_reach_the_control_loop_subscriptions():
+    """Actions and joint_states are taken by the control loop's own helper node; their
+    names are resolved by actionground_node, so its remaps (here node-specific) apply."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    h = Harness(cli_args=["--ros-args", "-r", "actionground_node:policy/action:=vla/action",
+                          "-r", "actionground_node:joint_states_single:=arm/joint_states"])
+    try:
+        unmapped = h.pub_act
+        h.pub_js = h.peer.create_publisher(JointState, "arm/joint_states", 10)
+        h.pub_act = h.peer.create_publisher(Float64MultiArray, "vla/action",
+                                            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        h.configure_and_activate()  # activation needs joint states: they came on the remapped name
+        assert h.wait_for(lambda: len(h.commands) > 5)
+        h.act(ACTION)
+        assert h.wait_for(lambda: len(h.refined) == 1)
+        assert unmapped.get_subscription_count() == 0  # nobody listens on the default name
+        assert h.node.counters.received == 1
+    finally:
+        h.close()

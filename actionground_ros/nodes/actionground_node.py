@@ -482,6 +482,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self.counters.received += 1
             self.counters.rejected[exc.reason] += 1
             return
+        if len(actions) == 1:
+            self._start_chunk(actions, (now,), now)
+            return
         period = self.corrector.config.action.policy_period if self.corrector else 0.05
         self._start_chunk(actions, now + period * np.arange(len(actions)), now)
 
@@ -517,6 +520,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         with self._lock:
             self.counters.received += len(actions)
             self._drop_chunk()  # a newer action supersedes what is left of the last chunk
+            if len(actions) == 1 and due[0] <= now + 1e-9:
+                self._refine(actions[0], now)  # a single action due now: no queue (the usual case)
+                return
             self._chunk.extend(zip(due.tolist(), actions))
             self.counters.queued = len(self._chunk)
             self._run_due(now)
