@@ -27,6 +27,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
+from rosgraph_msgs.msg import Clock
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -106,6 +107,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self.counters = ActionCounters()
         self.executor_stalls = 0
         self.fatal: Optional[str] = None
+        self._clock_taken = False
         self._lock = threading.RLock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub_diag = None
@@ -128,6 +130,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     def _reset_inputs(self) -> None:
         self._js = None  # (JointStateSample, receive time [s])
+        self._prepared = None  # the self._js the corrector last prepared
         self._js_prev_q = None
         self._jump_streak = 0
         self._object = None
@@ -196,15 +199,16 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _make_entities(self, p: dict) -> None:
-        # The control loop (policy actions and joint_states in, the command timer) runs in a
-        # thread of its own that waits on just those entities and drains every queued message
-        # per wake-up, as ros2_control and MoveIt Servo keep their loop off the executor.
-        # rclpy's executors rebuild, in Python, a wait set of every entity (lifecycle,
-        # parameter and our services) on each wake-up to dispatch one callback: at the robot
-        # rate that work, and the GIL it holds while an action waits, was most of the latency
-        # this node added (measured: benchmarks/bench_node_latency.py). The executor keeps the
-        # slow side: services, parameters, lifecycle, scene poses, /clock, diagnostics.
-        # Shared state is guarded by self._lock.
+        # The control loop (every topic in: policy actions, joint_states, scene poses, /clock
+        # in sim; and the command timer) runs in a thread of its own that waits on just those
+        # entities and drains every queued message per wake-up, as ros2_control and MoveIt
+        # Servo keep their loop off the executor. rclpy's executors rebuild, in Python, a wait
+        # set of every entity (lifecycle, parameter and our services) on each wake-up to
+        # dispatch one callback (about 1 ms of CPU here): at the robot rate that work, and the
+        # GIL it holds while an action waits, was most of the latency this node added
+        # (measured: benchmarks/bench_node_latency.py). The executor keeps the slow side:
+        # services, parameters, lifecycle transitions, diagnostics. Shared state is guarded by
+        # self._lock.
         self._control = rclpy.create_node(f"{self.get_name()}_control", namespace=self.get_namespace(),
                                           context=self.context, start_parameter_services=False,
                                           enable_rosout=False, use_global_arguments=False)
@@ -219,15 +223,18 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             # Best effort matches both reliable and best-effort publishers.
             (c.create_subscription(JointState, topic(p["joint_states_topic"]), self._on_joint_state,
                                    qos_profile_sensor_data), self._on_joint_state),
+            # A simulator publishes the scene at a fraction of the robot rate: each wake-up of
+            # the executor for it would cost more than the pose itself (about 1 ms of Python).
+            (c.create_subscription(PoseStamped, topic(p["object_pose_topic"]), self._on_object,
+                                   qos_profile_sensor_data), self._on_object),
+            (c.create_subscription(PoseStamped, topic(p["target_pose_topic"]), self._on_target,
+                                   qos_profile_sensor_data), self._on_target),
         ]
+        self._take_clock_topic(c)
         # On this node's clock: simulated time (use_sim_time) paces the commands too.
         self._control_timer = c.create_timer(self.command_period, self._on_tick, clock=self.get_clock())
         self._control_stop = threading.Event()
         self._control_wake = c.create_guard_condition(lambda: None)
-        self._subscriptions_own = [
-            self.create_subscription(PoseStamped, p["object_pose_topic"], self._on_object, qos_profile_sensor_data),
-            self.create_subscription(PoseStamped, p["target_pose_topic"], self._on_target, qos_profile_sensor_data),
-        ]
         self._services_own = [
             self.create_service(Trigger, "~/reset", self._srv_reset),
             self.create_service(SetBool, "~/set_shadow", self._srv_shadow),
@@ -241,6 +248,23 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self._timers_own = [self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics)]
         self._control_thread = threading.Thread(target=self._control_loop, name="control", daemon=True)
         self._control_thread.start()
+
+    def _take_clock_topic(self, control) -> None:
+        """With use_sim_time, /clock (published at the robot rate by a simulator) is taken by
+        the control loop rather than the executor: the clock its timer runs on then advances
+        without a hop through the executor, whose Python dispatch at 1 kHz fought this thread
+        for the GIL (measured: Panda in sim, late ticks and stale-state holds). rclpy's
+        TimeSource keeps owning the clock; only its subscription moves (restored on cleanup)."""
+        ts = self._time_source
+        if not (ts.ros_time_is_active and getattr(ts, "_clock_sub", None) is not None):
+            return
+        self.destroy_subscription(ts._clock_sub)
+        ts._clock_sub = None
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # First in the list: a tick due at the same wake-up sees the new time.
+        self._control_subs.insert(0, (control.create_subscription(Clock, "/clock", ts.clock_callback, qos),
+                                      ts.clock_callback))
+        self._clock_taken = True
 
     def _control_loop(self) -> None:
         sigint = SignalHandlerGuardCondition(context=self.context)
@@ -271,6 +295,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 if timer.handle.pointer in wait_set.get_ready_entities("timer") and timer.handle.is_timer_ready():
                     timer.handle.call_timer()
                     self._on_tick()
+                self._prepare_state()
         except RCLError as exc:
             if self.context.ok() and not self._control_stop.is_set():
                 self._die(f"{type(exc).__name__}: {exc}")
@@ -292,6 +317,10 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self._control_thread.join(timeout=1.0)
             self._control.destroy_node()
             self._control = None
+            if self._clock_taken:
+                self._clock_taken = False
+                if self.context.ok() and self._time_source.ros_time_is_active:
+                    self._time_source._subscribe_to_clock_topic()  # /clock back to the executor
 
     def destroy_node(self) -> None:
         self._stop_control()
@@ -299,8 +328,6 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     def _destroy_entities(self) -> None:
         self._stop_control()
-        for sub in getattr(self, "_subscriptions_own", []):
-            self.destroy_subscription(sub)
         for srv in getattr(self, "_services_own", []):
             self.destroy_service(srv)
         for timer in getattr(self, "_timers_own", []):
@@ -310,7 +337,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
                 setattr(self, name, None)
-        self._subscriptions_own, self._services_own, self._timers_own = [], [], []
+        self._services_own, self._timers_own = [], []
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         # The executor is single-threaded (rclpy's multi-threaded one streams at a
@@ -422,6 +449,12 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self.counters.state_rejected[exc.reason] += 1
             return
         now = self._now()
+        if self._clock_taken and sample.stamp > now:
+            # Simulated time: when this loop catches up on a backlog it takes the newest /clock
+            # (depth 1) before draining the joint states, so a sample can be stamped ahead of
+            # the clock it is received on. It is at least as fresh as its stamp; capped at one
+            # hold window so that a skewed publisher cannot hide a stall for long.
+            now = min(sample.stamp, now + self._p("joint_state_period") * self._p("joint_state_hold_periods"))
         if self._js is not None and 0.0 < sample.stamp < self._js[0].stamp:
             # Older than what is already in use (queued before a simulator reset, or a
             # reordering transport): never let the state go back in time.
@@ -448,11 +481,18 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self._set_fault(f"measured {j} beyond its limit by {float(over.max()):.4f} rad")
             return
         self._js = (sample, now)
-        if self._active:
-            # The part of the next refinement that depends on the state alone (kinematics,
-            # M(q), weights) is done now, so that a policy action waits only for its own.
-            with self._lock:
-                self.corrector.prepare(sample.position)
+
+    def _prepare_state(self) -> None:
+        """The part of the next refinement that depends on the state alone (kinematics, M(q),
+        weights), done ahead for the newest joint state so that a policy action waits only for
+        its own part. Once per wake-up of the control loop, after its tick: not per sample of
+        a backlog, and never before a command that is due."""
+        js = self._js
+        if js is None or js is self._prepared or not self._active:
+            return
+        self._prepared = js
+        with self._lock:
+            self.corrector.prepare(js[0].position)
 
     def _on_object(self, msg: PoseStamped) -> None:
         self._object = self._pose(msg, "object")
