@@ -27,8 +27,9 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
-from rosgraph_msgs.msg import Clock
+from rosgraph_msgs.msg import Clock as ClockMsg
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerGuardCondition
@@ -245,7 +246,10 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self.pub_command_array = self.create_lifecycle_publisher(Float64MultiArray, p["joint_command_array_topic"], _OUT)
         self.pub_debug = self.create_lifecycle_publisher(DiagnosticStatus, p["debug_topic"], _OUT)
         self.pub_diag = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", _OUT)
-        self._timers_own = [self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics)]
+        # Diagnostics in wall time: a timer on simulated time wakes the executor at every
+        # /clock message (1 kHz from a simulator) to find it is not due yet.
+        self._timers_own = [self.create_timer(self._p("diagnostics_period"), self._publish_diagnostics,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))]
         self._control_thread = threading.Thread(target=self._control_loop, name="control", daemon=True)
         self._control_thread.start()
 
@@ -262,7 +266,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         ts._clock_sub = None
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         # First in the list: a tick due at the same wake-up sees the new time.
-        self._control_subs.insert(0, (control.create_subscription(Clock, "/clock", ts.clock_callback, qos),
+        self._control_subs.insert(0, (control.create_subscription(ClockMsg, "/clock", ts.clock_callback, qos),
                                       ts.clock_callback))
         self._clock_taken = True
 
