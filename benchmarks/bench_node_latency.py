@@ -26,7 +26,7 @@ and lost on the way back.
 Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
 random ``ROS_DOMAIN_ID`` of its own (1..100), passed to the child processes.
 
-    python benchmarks/bench_node_latency.py [--rates 200,1000] [--count 2000,5000]
+    python benchmarks/bench_node_latency.py [--rates 200,1000] [--count 4000,5000] [--blocks 20]
                                             [--modes baseline,actionground_el] [--json FILE]
 """
 
@@ -459,13 +459,15 @@ def main() -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--relay", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--rates", default="200,1000", help="input rates [Hz], comma-separated (default 200,1000)")
-    ap.add_argument("--count", default="2000,5000",
-                    help="actions per stream, one per rate or one for all (default 2000,5000)")
+    ap.add_argument("--count", default="4000,5000",
+                    help="actions per stream, one per rate or one for all (default 4000,5000)")
     ap.add_argument("--modes", default="baseline,actionground_el", help="node modes (default baseline,actionground_el)")
     ap.add_argument("--warmup", type=float, default=0.3, help="warm-up stream before each measurement [s]")
-    ap.add_argument("--blocks", type=int, default=5,
+    ap.add_argument("--blocks", type=int, default=20,
                     help="relay and node streams alternate in this many blocks per rate, so that both are "
-                         "measured under the same machine conditions (default 5)")
+                         "measured under the same machine conditions and over many phases of the action "
+                         "stream against the node's 200 Hz joint-state/command cycle, which moves one block's "
+                         "p50 by up to ~150 us (default 20)")
     ap.add_argument("--params-file", default="config/piper.yaml")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 1..100)")
     ap.add_argument("--json", metavar="FILE", help="save the results as JSON")
@@ -509,7 +511,11 @@ def main() -> int:
         for mode in modes:
             node = Child(f"node_{mode}", [sys.executable, "-m", "actionground_ros.nodes.actionground_node",
                                           "--ros-args", "--params-file", params_file,
+                                          # Watchdogs relaxed: this measures latency, and a stall of this
+                                          # (Python) driver's 200 Hz joint states must not turn into holds
+                                          # that count as drops (they are tested in test_node.py).
                                           "-p", "action_timeout:=1.0", "-p", "joint_state_fault_timeout:=1.0",
+                                          "-p", "joint_state_hold_periods:=20",
                                           "-p", f"mode:={mode}"], env)
             children.append(node)
             driver.command_seen.clear()
