@@ -17,8 +17,9 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -37,6 +38,13 @@ TARGET = (0.24, -0.12, 0.0)
 # sharing the GIL with the node must not trip a 50 ms fault by accident.
 LENIENT = {"joint_state_period": 0.05, "joint_state_hold_periods": 10, "joint_state_fault_timeout": 2.0,
            "action_timeout": 1.0}
+
+
+def _spin(executor) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass  # the context was shut down under it (by the node under test, in a test of that)
 
 
 class Harness:
@@ -77,9 +85,9 @@ class Harness:
         self.executor.add_node(self.node)
         self.peer_executor = SingleThreadedExecutor(context=self.ctx)
         self.peer_executor.add_node(self.peer)
-        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spin = threading.Thread(target=_spin, args=(self.executor,), daemon=True)
         self._spin.start()
-        self._spin_peer = threading.Thread(target=self.peer_executor.spin, daemon=True)
+        self._spin_peer = threading.Thread(target=_spin, args=(self.peer_executor,), daemon=True)
         self._spin_peer.start()
         self.q = np.concatenate([PIPER_Q, [0.02, -0.02]])
         self.names = list(NAMES)
@@ -123,9 +131,16 @@ class Harness:
         def run():
             k = 0
             while self._feeding:
-                self.publish_state()
-                if k % 10 == 0:
-                    self.publish_scene()
+                if not self.ctx.ok():
+                    return  # the node under test shut the context down (a test of that)
+                try:
+                    self.publish_state()
+                    if k % 10 == 0:
+                        self.publish_scene()
+                except RCLError:
+                    if self.ctx.ok():
+                        raise
+                    return
                 k += 1
                 time.sleep(period)
 
@@ -200,4 +215,4 @@ class Harness:
         self._spin_peer.join(timeout=2.0)
         self.node.destroy_node()
         self.peer.destroy_node()
-        rclpy.shutdown(context=self.ctx)
+        rclpy.try_shutdown(context=self.ctx)

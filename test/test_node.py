@@ -456,3 +456,56 @@ def test_node_specific_remaps_reach_the_control_loop_subscriptions():
         assert h.node.counters.received == 1
     finally:
         h.close()
+
+
+def test_sim_time_clock_moves_to_the_control_loop_and_back_on_cleanup():
+    """With use_sim_time the control loop takes /clock (its timer runs on that clock); a joint
+    state stamped ahead of a lagging /clock counts as received at its stamp, capped at one hold
+    window; cleanup gives /clock back to rclpy's TimeSource."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    h = Harness(overrides={"use_sim_time": True})
+    try:
+        pub_clock = h.peer.create_publisher(Clock, "/clock", 10)
+
+        def set_clock(t):
+            pub_clock.publish(Clock(clock=Time(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))))
+
+        assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        ts = h.node._time_source
+        assert ts._clock_sub is None and h.node._clock_taken
+        assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0 and h.pub_js.get_subscription_count() > 0)
+        set_clock(5.0)
+        assert h.wait_for(lambda: abs(h.node._now() - 5.0) < 1e-9)
+        h.stamp_offset = 0.004  # stamped 4 ms ahead of the node's clock
+        h.publish_state()
+        assert h.wait_for(lambda: h.node._js is not None and abs(h.node._js[0].stamp - 5.004) < 1e-9)
+        assert abs(h.node._js[1] - 5.004) < 1e-9
+        h.stamp_offset = 2.0  # far ahead: credited one hold window only
+        h.publish_state()
+        window = h.node._p("joint_state_period") * h.node._p("joint_state_hold_periods")
+        assert h.wait_for(lambda: abs(h.node._js[0].stamp - 7.0) < 1e-9)
+        assert abs(h.node._js[1] - (5.0 + window)) < 1e-9
+        assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert ts._clock_sub is not None and not h.node._clock_taken
+        assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0)
+        set_clock(6.0)
+        assert h.wait_for(lambda: abs(h.node._now() - 6.0) < 1e-9)
+    finally:
+        h.close()
+
+
+def test_an_exception_in_the_control_loop_ends_the_node_loudly(h):
+    """A control loop that dies must not leave a node that looks alive: the reason is kept
+    (main() exits with it) and the context is shut down."""
+    h.configure_and_activate()
+    assert h.wait_for(lambda: len(h.commands) > 5)
+
+    def boom():
+        raise RuntimeError("boom")
+
+    h.node._on_tick = boom
+    assert h.wait_for(lambda: h.node.fatal is not None)
+    assert "RuntimeError: boom" in h.node.fatal
+    assert h.wait_for(lambda: not h.ctx.ok())
