@@ -509,3 +509,50 @@ def test_an_exception_in_the_control_loop_ends_the_node_loudly(h):
     assert h.wait_for(lambda: h.node.fatal is not None)
     assert "RuntimeError: boom" in h.node.fatal
     assert h.wait_for(lambda: not h.ctx.ok())
+
+
+def test_lifecycle_cycles_while_streaming_leave_the_node_alive(h):
+    """cleanup / configure / activate again and again under a 200 Hz joint-state stream: the
+    control loop is stopped before its entities go (it must never see them destroyed and take
+    that for a crash), and each activation streams again from the measured position."""
+    h.configure_and_activate()
+    for _ in range(4):
+        assert h.wait_for(lambda: len(h.commands) > 3)
+        assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert h.node._control is None
+        assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert h.wait_for(lambda: h.node._js is not None)
+        with h._lock:
+            h.commands.clear()
+        assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    assert h.wait_for(lambda: len(h.commands) > 3)
+    np.testing.assert_allclose(h.snapshot(h.commands)[0][1][:6], PIPER_Q, atol=1e-6)
+    assert h.node.fatal is None and h.ctx.ok()
+
+
+def test_cleanup_while_the_control_loop_is_inside_a_callback(h):
+    """The loop is stopped (joined) before cleanup takes the lock and destroys its entities:
+    a callback in progress finishes, and the loop never touches a destroyed subscription."""
+    import threading
+
+    h.configure_and_activate()
+    assert h.wait_for(lambda: len(h.commands) > 3)
+    node, entered = h.node, threading.Event()
+    original = node._on_joint_state
+
+    def slow(msg):  # in the loop's thread: a callback that needs the lock, late
+        entered.set()
+        time.sleep(0.2)
+        with node._lock:
+            original(msg)
+
+    # The loop reads its (subscription, callback) list in place: patch the joint-state entry.
+    for i, (sub, cb) in enumerate(node._control_subs):
+        if cb == original:
+            node._control_subs[i] = (sub, slow)
+    assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert entered.wait(2.0)
+    assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+    time.sleep(0.3)
+    assert node.fatal is None and h.ctx.ok()

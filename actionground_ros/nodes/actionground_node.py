@@ -28,7 +28,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock as ClockMsg
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -291,20 +290,22 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 for sub, callback in subs:
                     if sub.handle.pointer not in ready:
                         continue
-                    while True:  # drain: everything queued since the last wake-up
+                    while not self._control_stop.is_set():  # drain: everything queued since the last wake-up
                         taken = sub.handle.take_message(sub.msg_type, sub.raw)
                         if taken is None:
                             break
                         callback(taken[0])
+                if self._control_stop.is_set():
+                    break
                 if timer.handle.pointer in wait_set.get_ready_entities("timer") and timer.handle.is_timer_ready():
                     timer.handle.call_timer()
                     self._on_tick()
                 self._prepare_state()
-        except RCLError as exc:
+        except Exception as exc:
+            # Stopping (cleanup, Ctrl-C): entities may go away under the last wake-up. Otherwise
+            # a control loop that stops must not look alive: end the process with the reason.
             if self.context.ok() and not self._control_stop.is_set():
                 self._die(f"{type(exc).__name__}: {exc}")
-        except Exception as exc:  # a control loop that stops must not look alive: end the process
-            self._die(f"{type(exc).__name__}: {exc}")
         finally:
             sigint.destroy()
 
@@ -403,6 +404,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # The loop is stopped before taking the lock: it may be waiting for it, and its
+        # entities must not be destroyed under it.
+        self._stop_control()
         with self._lock:
             self._destroy_entities()
             self.corrector = self.streamer = None
@@ -410,8 +414,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._stop_control()  # before the lock, as in on_cleanup
         with self._lock:
-            self._active = False
             self._destroy_entities()
         return TransitionCallbackReturn.SUCCESS
 
