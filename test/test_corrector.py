@@ -551,3 +551,18 @@ def test_prepare_maps_joint_names_and_leaves_bad_states_to_step():
                                 target_position=scene.target_position)).status == StepStatus.REJECTED_STATE
     with pytest.raises(InputError, match="scene.q"):
         c.prepare(np.zeros(3))
+
+
+@pytest.mark.parametrize("weighting", ["inertia", "lambda"])
+def test_prepare_of_another_gripper_state_leaves_an_arm_only_step_unchanged(weighting):
+    """prepare() must not write into the step's configuration: an arm-only scene.q keeps the
+    gripper coordinates of the last step, whatever was prepared in between."""
+    rng = np.random.default_rng(11)
+    r = robot("piper")
+    plain = corrector("piper", mode="actionground_el", **{"blend.weighting": weighting})
+    ahead = corrector("piper", mode="actionground_el", **{"blend.weighting": weighting})
+    for k in range(6):
+        scene, a = random_scene(r, rng), random_action(rng)
+        closed = np.concatenate([scene.q + 0.02, [0.0, 0.0]])  # arm + both fingers closed
+        ahead.prepare(closed)
+        _same_result(plain.step(a, scene), ahead.step(a, scene))

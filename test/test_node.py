@@ -556,3 +556,19 @@ def test_cleanup_while_the_control_loop_is_inside_a_callback(h):
     assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
     time.sleep(0.3)
     assert node.fatal is None and h.ctx.ok()
+
+
+def test_a_remapped_clock_topic_still_paces_the_node():
+    """Several simulators on one domain: /clock remapped for this node reaches its control loop."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    h = Harness(overrides={"use_sim_time": True}, cli_args=["--ros-args", "-r", "/clock:=/sim1/clock"])
+    try:
+        pub_clock = h.peer.create_publisher(Clock, "/sim1/clock", 10)
+        assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0)
+        pub_clock.publish(Clock(clock=Time(sec=42, nanosec=500_000_000)))
+        assert h.wait_for(lambda: abs(h.node._now() - 42.5) < 1e-9)
+    finally:
+        h.close()

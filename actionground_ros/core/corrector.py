@@ -398,7 +398,9 @@ class ActionGroundCorrector:
         q_arm, q_grip = self._read_vector("scene.q", q, layout, n_names)
         if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
             return
-        q_full = self._q_full
+        # A copy: the step's own buffer keeps the gripper coordinates of the last step, which
+        # an arm-only scene.q leaves as they are.
+        q_full = self._q_full.copy()
         q_full[self._arm_slice] = q_arm
         if q_grip is not None:
             q_full[self.robot.gripper_q_index] = q_grip
@@ -418,13 +420,13 @@ class ActionGroundCorrector:
         jjt.flat[::7] += self._damping2
         weights = None
         if self._el:
-            weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac)
+            weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
         # Copies: the oracle's Data is overwritten by the next Pinocchio call.
         self._state_terms = (xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
         self._state_key = q_full.tolist()
         return self._state_terms
 
-    def _weights(self, mass: np.ndarray, jac: np.ndarray) -> np.ndarray:
+    def _weights(self, mass: np.ndarray, jac: np.ndarray, q_full: np.ndarray) -> np.ndarray:
         """Branch B weights w (7,) on the probability simplex."""
         blend = self.config.blend
         if blend.weighting == "constant":
@@ -435,7 +437,7 @@ class ActionGroundCorrector:
             return softmax([1.0 / m for m in mass.diagonal()[:_N_ACTION].tolist()])
         arm = self._arm_slice
         m_arm = mass[arm, arm] if isinstance(arm, slice) else mass[np.ix_(arm, arm)]
-        lam_diag = self.oracle.operational_space_inertia(self._q_full, jac, m_arm).diagonal()
+        lam_diag = self.oracle.operational_space_inertia(q_full, jac, m_arm).diagonal()
         g_w = blend.lambda_gripper_weight
         w = np.empty(_N_ACTION)
         w[:6] = (1.0 - g_w) * softmax([1.0 / v for v in lam_diag.tolist()])

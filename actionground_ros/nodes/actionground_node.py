@@ -33,7 +33,6 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.wait_for_message import wait_for_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -52,6 +51,7 @@ from .runtime import AutostartMixin, run
 _RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
 _OUT = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 _NODE_PARAM_NAMES = {p.name for p in NODE_PARAMS}
+_DRAIN_MAX = _RELIABLE.depth  # messages taken per subscription per wake-up of the control loop
 
 #: Node status codes with their messages (diagnostics level in brackets).
 STATUS = {
@@ -264,8 +264,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self.destroy_subscription(ts._clock_sub)
         ts._clock_sub = None
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        # First in the list: a tick due at the same wake-up sees the new time.
-        self._control_subs.insert(0, (control.create_subscription(ClockMsg, "/clock", ts.clock_callback, qos),
+        # First in the list: the inputs taken after it are received on the new time (a tick
+        # it makes due runs at the next wake-up, at once: rcl judged readiness in the wait).
+        # Resolved by this node: a remapped /clock (several simulators on one domain) still applies.
+        topic = self.resolve_topic_name("/clock")
+        self._control_subs.insert(0, (control.create_subscription(ClockMsg, topic, ts.clock_callback, qos),
                                       ts.clock_callback))
         self._clock_taken = True
 
@@ -290,7 +293,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 for sub, callback in subs:
                     if sub.handle.pointer not in ready:
                         continue
-                    while not self._control_stop.is_set():  # drain: everything queued since the last wake-up
+                    # Drain what is queued (at most a queue's depth: a publisher faster than
+                    # this loop must not starve the tick, which also runs the watchdogs).
+                    for _ in range(_DRAIN_MAX):
+                        if self._control_stop.is_set():
+                            break
                         taken = sub.handle.take_message(sub.msg_type, sub.raw)
                         if taken is None:
                             break
@@ -319,8 +326,13 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         if getattr(self, "_control", None) is not None:
             self._control_stop.set()
             self._control_wake.trigger()
-            self._control_thread.join(timeout=1.0)
-            self._control.destroy_node()
+            self._control_thread.join(timeout=2.0)
+            if self._control_thread.is_alive():
+                # Stuck in a callback: leave its entities to the process exit rather than
+                # destroying them under it.
+                self.get_logger().error("control loop did not stop within 2 s; its entities are left in place")
+            else:
+                self._control.destroy_node()
             self._control = None
             if self._clock_taken:
                 self._clock_taken = False
@@ -345,25 +357,21 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self._services_own, self._timers_own = [], []
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        # The executor is single-threaded (rclpy's multi-threaded one streams at a
-        # quarter of the rate), so wait for joint states here without it.
         deadline = time.monotonic() + self._p("activation_timeout")
         # Start from a sample taken now, never from one before the arm was inactive, with the
         # staleness and stall detectors of the previous activation forgotten.
-        self._js = None
-        self._jump_streak = 0
-        self._state_stale = False
-        self._stale_seen = (False, False)
-        self._last_tick = None
-        self._action_late_seen = False
+        with self._lock:
+            self._js = None
+            self._jump_streak = 0
+            self._state_stale = False
+            self._stale_seen = (False, False)
+            self._last_tick = None
+            self._action_late_seen = False
+        # The control loop keeps taking joint states (and /clock in sim) meanwhile.
         while not self._fresh_state() and time.monotonic() < deadline:
-            ok, msg = wait_for_message(JointState, self, self._p("joint_states_topic"),
-                                       qos_profile=qos_profile_sensor_data,
-                                       time_to_wait=max(0.0, deadline - time.monotonic()))
-            if ok:
-                self._on_joint_state(msg)
-            elif not self.context.ok():
+            if not self.context.ok():
                 return TransitionCallbackReturn.FAILURE  # shutting down
+            time.sleep(0.002)
         if not self._fresh_state():
             self.get_logger().error(f"activate refused: no fresh joint_states on "
                                     f"{self._p('joint_states_topic')} within activation_timeout "
@@ -435,12 +443,13 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return SetParametersResult(successful=False, reason=str(exc))
             with self._lock:
                 self.corrector.configure(new)
-        if "hold" in node_changes and node_changes["hold"] and self.streamer is not None and self.streamer.started:
-            with self._lock:
+        with self._lock:
+            # Read-only ones never get here (rclpy refuses them); ranges were checked by rclpy.
+            # Cached first, under the lock: an action after the halt below already sees hold.
+            self._params.update(node_changes)
+            if node_changes.get("hold") and self.streamer is not None and self.streamer.started:
                 self.streamer.halt()
                 self._drop_chunk()
-        # Read-only ones never get here (rclpy refuses them); ranges were checked by rclpy.
-        self._params.update(node_changes)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ state in
@@ -450,6 +459,10 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return self._now() - self._js[1] <= self._p("joint_state_period") * self._p("joint_state_hold_periods")
 
     def _on_joint_state(self, msg: JointState) -> None:
+        with self._lock:  # against on_activate's reset, ~/reset and faults from the executor
+            self._take_joint_state(msg)
+
+    def _take_joint_state(self, msg: JointState) -> None:
         if self.corrector is None:
             return
         try:
@@ -646,10 +659,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return
             now = self._now()
             self._run_due(now)
-            # After a stall of this process the executor runs the due timer before the
-            # messages that queued meanwhile, so one tick alone cannot tell a lost input
-            # from a late self: an input counts as stale when two consecutive ticks see it
-            # stale (detection one control period later, no false alarm after a stall).
+            # After a stall of this process the due tick can run before every message that
+            # queued meanwhile was taken (a drain is capped; a message may land after the
+            # wait), so one tick alone cannot tell a lost input from a late self: an input
+            # counts as stale when two consecutive ticks see it stale (detection one control
+            # period later, no false alarm after a stall).
             if self._last_tick is not None and now - self._last_tick > 2.5 * self.command_period:
                 self.executor_stalls += 1
             self._last_tick = now
