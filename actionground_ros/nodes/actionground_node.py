@@ -752,15 +752,17 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
     def _publish_diagnostics(self) -> None:
         if self.pub_diag is None:
             return
-        code = self.status_code()
-        level, message = STATUS[code]
-        if code == "fault":
-            message = f"{message}: {self._fault}"
-        values: dict[str, object] = {"status": code, "mode": self.corrector.config.mode, "phase": self._last_phase,
-                                     "residual_norm": self._last_residual, "executor_stalls": self.executor_stalls,
-                                     **self.counters.as_dict()}
-        if self._compute_us:
-            c = np.array(self._compute_us)
+        with self._lock:  # one consistent snapshot: the counters add up (the loop updates them)
+            code = self.status_code()
+            level, message = STATUS[code]
+            if code == "fault":
+                message = f"{message}: {self._fault}"
+            values: dict[str, object] = {"status": code, "mode": self.corrector.config.mode,
+                                         "phase": self._last_phase, "residual_norm": self._last_residual,
+                                         "executor_stalls": self.executor_stalls, **self.counters.as_dict()}
+            compute_us = list(self._compute_us)
+        if compute_us:
+            c = np.array(compute_us)
             values["compute_us_p50"], values["compute_us_p99"] = float(np.percentile(c, 50)), float(np.percentile(c, 99))
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
