@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from actionground_ros.core.params import load_params
 from actionground_ros.nodes.actionground_node import ActionGroundNode
+from waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 PIPER_Q = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])
@@ -183,12 +184,7 @@ class Harness:
 
     # -- control ----------------------------------------------------------------
     def wait_for(self, predicate: Callable[[], bool], timeout: float = 5.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(0.005)
-        return predicate()
+        return wait_until(predicate, timeout)
 
     def wait_matched(self, timeout: float = 5.0) -> None:
         """Wait until DDS discovery connected the peer's publishers to the node."""

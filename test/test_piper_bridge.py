@@ -28,6 +28,7 @@ from actionground_ros.nodes.piper_can_bridge import PiperCanBridge
 from actionground_ros.piper import codec
 from actionground_ros.piper import protocol as P
 from node_harness import ROOT
+from waiting import wait_until
 
 _channels = itertools.count()
 ENV = RobotModel.piper().envelope()
@@ -110,12 +111,7 @@ class Rig:
 
 
 def wait(pred, timeout=3.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.005)
-    return pred()
+    return wait_until(pred, timeout)
 
 
 @pytest.fixture

@@ -15,6 +15,7 @@ from actionground_ros.piper import codec
 from actionground_ros.piper import protocol as P
 from actionground_ros.piper.driver import (CAN_ERR_BUSOFF, PiperConnectionError, PiperDriver, PiperFault,
                                            check_socketcan)
+from waiting import wait_until
 
 Q = (0.0, 1.3, -0.9, 0.0, 1.0, 0.0)
 _channels = itertools.count()
@@ -90,12 +91,7 @@ def rig():
 
 
 def wait(pred, timeout=2.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.002)
-    return pred()
+    return wait_until(pred, timeout, poll=0.002)
 
 
 def test_feedback_assembled_per_cycle(rig):

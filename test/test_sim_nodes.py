@@ -23,6 +23,7 @@ pytest.importorskip("mujoco")
 from actionground_ros.nodes.mujoco_bridge import MujocoBridge  # noqa: E402
 from actionground_ros.nodes.stand_in_policy import StandInPolicy  # noqa: E402
 from actionground_ros.sim.scene import get_layout  # noqa: E402
+from waiting import wait_until  # noqa: E402
 
 ARM = [f"joint{i}" for i in range(1, 7)]
 REL = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -69,12 +70,7 @@ class Rig:
 
 
 def wait(pred, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    return wait_until(pred, timeout, poll=0.01)
 
 
 @pytest.fixture

@@ -275,7 +275,8 @@ class ActionGroundCorrector:
         self._prev_q, self._prev_t = q_meas, scene.time
 
         # -- kinematics (and the rest that depends on q only) -----------------------
-        terms = self._state_terms if self._state_key == q_full.tolist() else self._compute_state_terms(q_full)
+        key = q_full.tolist()
+        terms = self._state_terms if self._state_key == key else self._compute_state_terms(q_full, key)
         (ex, ey, ez), rot_ref, jac, llt, weights = terms
         p_eef = np.array((ex, ey, ez))  # the caller's own (Diagnostics keeps it)
         d_obj = math.hypot(ox - ex, oy - ey)
@@ -404,13 +405,15 @@ class ActionGroundCorrector:
         q_full[self._arm_slice] = q_arm
         if q_grip is not None:
             q_full[self.robot.gripper_q_index] = q_grip
-        if self._state_key != q_full.tolist():
-            self._compute_state_terms(q_full)
+        key = q_full.tolist()
+        if self._state_key != key:
+            self._compute_state_terms(q_full, key)
 
     # ------------------------------------------------------------------ helpers
-    def _compute_state_terms(self, q_full: np.ndarray) -> tuple:
+    def _compute_state_terms(self, q_full: np.ndarray, key: list) -> tuple:
         """(EE position [m] as 3 floats, EE rotation (3, 3), arm Jacobian (6, n_arm),
-        LLT of J J^T + lambda^2 I, Branch B weights (7,) or None), kept for q_full."""
+        LLT of J J^T + lambda^2 I, Branch B weights (7,) or None), kept under ``key``
+        (``q_full.tolist()``)."""
         p_ref, rot_ref, jac_full = self.oracle.kinematics(q_full)
         xyz = tuple(p_ref.tolist())
         jac = jac_full[:, self._arm_slice]
@@ -423,7 +426,7 @@ class ActionGroundCorrector:
             weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
         # Copies: the oracle's Data is overwritten by the next Pinocchio call.
         self._state_terms = (xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
-        self._state_key = q_full.tolist()
+        self._state_key = key
         return self._state_terms
 
     def _weights(self, mass: np.ndarray, jac: np.ndarray, q_full: np.ndarray) -> np.ndarray:

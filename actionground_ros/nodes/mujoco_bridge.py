@@ -47,7 +47,7 @@ from actionground_ros.core import RobotModel
 from msg_adapters import (AdapterError, diagnostic_status, joint_state_sample, measured_joint_state,
                           pose_stamped, time_from_sec)
 
-from .parameters import NodeParam, descriptor
+from .parameters import NodeParam, declare_params
 from .runtime import run
 
 #: Base frame and feedback topic of each built-in robot, matching config/<robot>.yaml.
@@ -79,9 +79,7 @@ class MujocoBridge(Node):
 
     def __init__(self, node_name: str = "mujoco_bridge", **kwargs):
         super().__init__(node_name, **kwargs)
-        for p in BRIDGE_PARAMS:
-            self.declare_parameter(p.name, p.default, descriptor(p))
-        self.p = {p.name: self.get_parameter(p.name).value for p in BRIDGE_PARAMS}
+        self.p = declare_params(self, BRIDGE_PARAMS)
         robot_name = self.p["robot"]
         if robot_name not in ROBOT_DEFAULTS:
             raise ValueError(f"parameter robot={robot_name!r}: choose piper or panda")

@@ -133,6 +133,14 @@ def descriptor(p: NodeParam) -> ParameterDescriptor:
     return _descriptor(p.description, p.unit, p.low, p.high, p.default, p.read_only)
 
 
+def declare_params(node, params) -> dict:
+    """Declare each :class:`NodeParam` on ``node`` (rclpy checks type and range of the
+    overrides); returns ``{name: value}``."""
+    for p in params:
+        node.declare_parameter(p.name, p.default, descriptor(p))
+    return {p.name: node.get_parameter(p.name).value for p in params}
+
+
 def node_parameter_markdown(params=None) -> str:
     """Node parameters as Markdown (README "Node parameters"; a test keeps it so).
 

@@ -37,7 +37,7 @@ from msg_adapters import AdapterError, array_from_action, diagnostic_status, joi
 from actionground_ros.sim.harness import CLOSE_STEPS, MAX_ACTION
 
 from .mujoco_bridge import ROBOT_DEFAULTS
-from .parameters import NodeParam, descriptor
+from .parameters import NodeParam, declare_params
 from .runtime import run
 
 POLICY_PARAMS = (
@@ -65,9 +65,7 @@ class StandInPolicy(Node):
 
     def __init__(self, node_name: str = "stand_in_policy", **kwargs):
         super().__init__(node_name, **kwargs)
-        for p in POLICY_PARAMS:
-            self.declare_parameter(p.name, p.default, descriptor(p))
-        self.p = {p.name: self.get_parameter(p.name).value for p in POLICY_PARAMS}
+        self.p = declare_params(self, POLICY_PARAMS)
         if self.p["robot"] not in ROBOT_DEFAULTS:
             raise ValueError(f"parameter robot={self.p['robot']!r}: choose piper or panda")
         defaults = ROBOT_DEFAULTS[self.p["robot"]]
