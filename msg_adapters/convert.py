@@ -422,3 +422,106 @@ def status_values(msg: DiagnosticStatus) -> dict[str, object]:
         except ValueError:
             out[kv.key] = v
     return out
+
+
+# ------------------------------------------------------------------ cameras, policy-server chunks
+# (policy_client and the MuJoCo bridge's cameras)
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
+
+
+def image_rgb8(pixels: np.ndarray, frame: str, stamp: Time) -> Image:
+    """An RGB image (uint8, shape (height, width, 3), row 0 at the top) as a
+    ``sensor_msgs/Image`` with encoding ``rgb8``.
+
+    Raises:
+        AdapterError: ``wrong_size`` (not (H, W, 3) with H, W >= 1) or ``wrong_type`` (not uint8).
+    """
+    a = np.asarray(pixels)
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise AdapterError("image", "wrong_size", f"an rgb8 image is (height, width, 3); got {a.shape}")
+    if a.dtype != np.uint8:
+        raise AdapterError("image", "wrong_type", f"an rgb8 image is uint8; got {a.dtype}")
+    msg = Image()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.height, msg.width = int(a.shape[0]), int(a.shape[1])
+    msg.encoding, msg.is_bigendian, msg.step = "rgb8", 0, 3 * msg.width
+    msg.data = np.ascontiguousarray(a).tobytes()
+    return msg
+
+
+#: Encodings :func:`rgb_from_image` reads: channels and whether they are BGR(A).
+_IMAGE_ENCODINGS = {"rgb8": (3, False), "bgr8": (3, True), "rgba8": (4, False), "bgra8": (4, True), "mono8": (1, False)}
+
+
+@_typed("image")
+def rgb_from_image(msg: Image) -> tuple[float, np.ndarray]:
+    """Stamp [s] and pixels (uint8, (height, width, 3), RGB) of a ``sensor_msgs/Image``
+    in rgb8, bgr8, rgba8, bgra8 or mono8 (``step`` may pad rows).
+
+    Raises:
+        AdapterError: ``bad_encoding`` (another encoding), ``wrong_size`` (data shorter than
+            height x step, or step shorter than a row), ``wrong_type``.
+    """
+    if msg.encoding not in _IMAGE_ENCODINGS:
+        raise AdapterError("image.encoding", "bad_encoding",
+                           f"{msg.encoding!r}: use one of {sorted(_IMAGE_ENCODINGS)}")
+    ch, bgr = _IMAGE_ENCODINGS[msg.encoding]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h < 1 or w < 1 or step < w * ch:
+        raise AdapterError("image", "wrong_size", f"{w}x{h} px with step {step} B ({ch} B per pixel)")
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if data.size < h * step:
+        raise AdapterError("image.data", "wrong_size", f"{data.size} B for {h} rows of {step} B")
+    px = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
+    if ch == 1:
+        px = np.repeat(px, 3, axis=2)
+    elif bgr:
+        px = px[:, :, 2::-1]
+    else:
+        px = px[:, :, :3]
+    return _stamp(msg.header.stamp, "image.header.stamp"), np.ascontiguousarray(px)
+
+
+def camera_info(width: int, height: int, k: Sequence[float], p: Sequence[float], frame: str, stamp: Time) -> CameraInfo:
+    """A ``sensor_msgs/CameraInfo`` of an undistorted pinhole camera (``plumb_bob``, zero
+    distortion) with camera matrix ``k`` (9 values, row-major) and projection ``p`` (12).
+
+    Raises:
+        AdapterError: ``wrong_size``, ``non_finite``, ``wrong_type``.
+    """
+    msg = CameraInfo()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.width, msg.height = int(width), int(height)
+    msg.distortion_model = "plumb_bob"
+    msg.d = [0.0] * 5
+    msg.k = _values(k, "camera_info.k", 9)
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = _values(p, "camera_info.p", 12)
+    return msg
+
+
+def action_trajectory(actions: np.ndarray, period: float, frame: str, stamp: Time) -> JointTrajectory:
+    """An action chunk (H, 7) as the stamped form :func:`action_chunk_from_trajectory` reads:
+    joint_names :data:`ACTION_NAMES`, point k at ``k * period`` [s] after ``stamp`` (the
+    observation time the policy acted on).
+
+    Raises:
+        AdapterError: ``wrong_size`` (not (H >= 1, 7)), ``bad_timing`` (period <= 0),
+            ``non_finite``, ``wrong_type``.
+    """
+    a = np.asarray(actions, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] != _N:
+        raise AdapterError("action", "wrong_size", f"a chunk is (H, {_N}); got {a.shape}")
+    if not (math.isfinite(period) and period > 0):
+        raise AdapterError("action.period", "bad_timing", f"period {period} s must be > 0")
+    msg = JointTrajectory()
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.joint_names = list(ACTION_NAMES)
+    for k, row in enumerate(a):
+        pt = JointTrajectoryPoint()
+        pt.positions = _values(row, f"action[{k}]", _N)
+        sec, nanosec = divmod(round(k * period * 1e9), 1_000_000_000)
+        pt.time_from_start.sec, pt.time_from_start.nanosec = int(sec), int(nanosec)
+        msg.points.append(pt)
+    return msg

@@ -17,6 +17,15 @@ success once the object has rested on the plate, released, for
 ``success_hold_time``; failure when it drops off the table. It is published
 once per episode on ``~/episode_result`` (diagnostic_msgs/DiagnosticStatus,
 latched); ``~/status`` (Trigger) answers the current state as JSON at any time.
+
+Cameras (off by default: ``camera_rate:=0``): with ``camera_rate`` > 0 the scene's
+``front`` (agentview-like) and ``wrist`` cameras are rendered offscreen on the CPU
+(:mod:`actionground_ros.sim.cameras`: ``MUJOCO_GL=egl`` with Mesa) every
+``1 / camera_rate`` simulated seconds and published as ``sensor_msgs/Image`` (rgb8) on
+``camera/<name>/image_raw`` with ``sensor_msgs/CameraInfo`` on ``camera/<name>/camera_info``,
+stamped with the sim time of the state they show (frame ``<name>_camera_optical_frame``).
+A render thread draws from a snapshot of the joint positions, so physics never waits for
+the GL; a frame whose turn comes while the last one is still drawn is skipped (counted).
 Sim time (``/clock`` and every stamp) keeps running across resets, so stamps
 never go back.
 
@@ -44,8 +53,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from actionground_ros.core import CommandMonitor, RobotModel
-from msg_adapters import (AdapterError, diagnostic_status, joint_state_sample, measured_joint_state,
-                          pose_stamped, stamp_to_sec, time_from_sec)
+from msg_adapters import (AdapterError, camera_info, diagnostic_status, image_rgb8, joint_state_sample,
+                          measured_joint_state, pose_stamped, stamp_to_sec, time_from_sec)
 
 from .parameters import NodeParam, declare_params
 from .runtime import run
@@ -71,6 +80,10 @@ BRIDGE_PARAMS = (
     NodeParam("pose_decimation", 4, "publish the poses every N robot periods", "", 1, 1000, read_only=True),
     NodeParam("success_hold_time", 0.3, "success must hold this long before it is published", "s", 0.0, 10.0),
     NodeParam("viewer", False, "open the MuJoCo viewer (needs a display)", read_only=True),
+    NodeParam("camera_rate", 0.0, "camera images per simulated second (0: no cameras); each frame costs ~5-10 ms of CPU per camera at 224 px", "Hz", 0.0, 60.0, read_only=True),
+    NodeParam("cameras", "front,wrist", "comma-separated scene cameras to publish (front: agentview-like, wrist: on the hand)", read_only=True),
+    NodeParam("camera_width", 224, "camera image width", "px", 16, 1280, read_only=True),
+    NodeParam("camera_height", 224, "camera image height", "px", 16, 1024, read_only=True),
     NodeParam("monitor_limits", True, "runtime monitor: a joint command outside the robot's hard limits, faster than its velocity limit, or starting a stream away from the measured position faults the simulated arm (it holds; ~/reset clears)", read_only=True),
 )
 
@@ -88,6 +101,10 @@ class MujocoBridge(Node):
             raise ValueError(f"parameter actuator={self.p['actuator']!r}: choose position or torque")
         defaults = ROBOT_DEFAULTS[robot_name]
         from actionground_ros.sim.harness import PHYSICS_DT
+        if self.p["camera_rate"] > 0:
+            from actionground_ros.sim.cameras import ensure_gl_backend
+
+            ensure_gl_backend()  # before mujoco is imported: it reads MUJOCO_GL then
         from actionground_ros.sim.scene import PickPlaceSim, SimConfig  # mujoco only here
 
         self.robot = RobotModel.builtin(robot_name)
@@ -139,6 +156,7 @@ class MujocoBridge(Node):
         self._reset(int(self.p["layout"]), int(self.p["seed"]))
         self._viewer = self._open_viewer() if self.p["viewer"] else None
         self._stop = threading.Event()
+        self._cameras = self._start_cameras() if self.p["camera_rate"] > 0 else None
         self._thread = threading.Thread(target=self._physics_loop, name="mujoco_physics", daemon=True)
         self._thread.start()
         self.get_logger().info(f"{robot_name} scene, layout T{self.p['layout']} seed {self.p['seed']}, physics "
@@ -272,6 +290,8 @@ class MujocoBridge(Node):
                     self.sim.step(self.period)
                     self.counters["cycles"] += 1
                     self._publish_state(poses=k % int(self.p["pose_decimation"]) == 0)
+                    if self._cameras is not None:
+                        self._cameras.sim_step(self._clock_offset + self.sim.time)
                     self._judge_episode()
                     if self._viewer is not None and self._viewer.is_running():
                         self._viewer.sync()
@@ -329,6 +349,8 @@ class MujocoBridge(Node):
             level, text = "error", f"limit monitor fault: {self.monitor_fault} (~/reset clears)"
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
+        if self._cameras is not None:
+            c.update(self._cameras.counters())
         msg.status = [diagnostic_status("mujoco_bridge", self.robot.name, level, text,
                                         {**c, "mujoco_warnings": warnings,
                                          **{f"rejected.{k}": v for k, v in self.rejected.items()}})]
@@ -342,12 +364,110 @@ class MujocoBridge(Node):
 
         return mujoco.viewer.launch_passive(self.sim.model, self.sim.data)
 
+    def _start_cameras(self) -> "_CameraPublisher":
+        names = [c.strip() for c in str(self.p["cameras"]).split(",") if c.strip()]
+        if not names:
+            raise ValueError("parameter cameras is empty: name at least one scene camera (front, wrist), "
+                             "or set camera_rate:=0")
+        return _CameraPublisher(self, names, int(self.p["camera_width"]), int(self.p["camera_height"]),
+                                1.0 / float(self.p["camera_rate"]))
+
     def shutdown(self) -> None:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+        if self._cameras is not None:
+            self._cameras.stop()
         if self._viewer is not None:
             self._viewer.close()
+
+
+class _CameraPublisher:
+    """The bridge's render thread: the physics loop hands it a joint-position snapshot when a
+    frame is due (:meth:`sim_step`); it draws and publishes. The GL context lives on this thread."""
+
+    def __init__(self, bridge: MujocoBridge, names: list, width: int, height: int, period: float):
+        from sensor_msgs.msg import CameraInfo, Image
+
+        self.bridge, self.names, self.period = bridge, names, period
+        self.size = (width, height)
+        self._next = None  # sim time of the next frame [s]
+        self._job = None  # (sim time, qpos) waiting for the render thread
+        self._cv = threading.Condition()
+        self._stopping = False
+        self.frames = self.skipped = self.render_us_total = 0
+        self.error: Optional[str] = None
+        self.pub_image = {c: bridge.create_publisher(Image, f"camera/{c}/image_raw", 2) for c in names}
+        self.pub_info = {c: bridge.create_publisher(CameraInfo, f"camera/{c}/camera_info", 2) for c in names}
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mujoco_cameras", daemon=True)
+        self._thread.start()
+        self._ready.wait(timeout=30.0)  # the GL context is made (or failed) before physics starts
+        if self.error is not None:
+            raise RuntimeError(f"cameras: {self.error}")
+
+    def sim_step(self, t: float) -> None:
+        """Called by the physics loop (under the bridge lock) after each step at sim time ``t``."""
+        if self._next is None or t + 1e-9 >= self._next:
+            self._next = t + self.period if self._next is None or t - self._next > self.period else self._next + self.period
+            from actionground_ros.sim.cameras import CameraRig
+
+            with self._cv:
+                if self._job is not None:
+                    self.skipped += 1  # the last frame is still waiting: the newer state wins
+                self._job = (t, CameraRig.snapshot(self.bridge.sim))
+                self._cv.notify()
+
+    def _run(self) -> None:
+        from actionground_ros.sim.cameras import CameraRig, ensure_gl_backend
+
+        try:
+            rig = CameraRig(self.bridge.sim, self.names, *self.size)
+            self.info = {c: rig.intrinsics(c) for c in self.names}
+        except Exception as exc:  # no GL: say which backend and what to install
+            self.error = (f"{type(exc).__name__}: {exc} (MUJOCO_GL={ensure_gl_backend()}; headless rendering needs "
+                          f"Mesa's EGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri, or libosmesa6 "
+                          f"with MUJOCO_GL=osmesa)")
+            self._ready.set()
+            return
+        self._ready.set()
+        try:
+            while True:
+                with self._cv:
+                    while self._job is None and not self._stopping:
+                        self._cv.wait(timeout=0.5)
+                    if self._stopping:
+                        return
+                    (t, qpos), self._job = self._job, None
+                t0 = time.perf_counter()
+                images = rig.render(qpos, lock=self.bridge._lock)
+                self.render_us_total += int((time.perf_counter() - t0) * 1e6)
+                stamp = time_from_sec(t)
+                for c, px in images.items():
+                    frame = f"{c}_camera_optical_frame"
+                    k = self.info[c]
+                    self.pub_info[c].publish(camera_info(k.width, k.height, k.k, k.p, frame, stamp))
+                    self.pub_image[c].publish(image_rgb8(px, frame, stamp))
+                self.frames += 1
+        except RCLError:
+            return  # shutting down
+        except Exception as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            self.bridge.get_logger().error(f"camera rendering stopped: {self.error}")
+        finally:
+            rig.close()
+
+    def counters(self) -> dict:
+        n = max(self.frames, 1)
+        return {"camera_frames": self.frames, "camera_frames_skipped": self.skipped,
+                "camera_render_ms_mean": self.render_us_total / n / 1e3,
+                "camera_error": self.error or ""}
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopping = True
+            self._cv.notify()
+        self._thread.join(timeout=5.0)
 
 
 def main(args=None) -> None:

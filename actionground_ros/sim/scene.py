@@ -261,6 +261,37 @@ _PLATE_THICKNESS = 0.01   # [m]
 _STAND_HALF = 0.15        # [m] half-height of the stand boxes (their top is at object_z / target_z)
 _TABLE_CENTER = (0.35, 0.0)   # [m] xy of the table centre
 _TABLE_HALF = (0.7, 0.7, 0.025)   # [m] half sizes; top at z = 0
+#: Cameras of the scene (for image-conditioned policies; rendering: :mod:`.cameras`). ``front``:
+#: LIBERO's agentview-like view from in front of the robot and above the table, looking back at
+#: the workspace: (position, look-at point) [m] in the base frame per robot, field of view [deg].
+#: ``wrist``: on the EE frame, behind and beside the fingers, looking along the tool z axis
+#: (the approach direction) at a point ahead of the fingertips: (position, look-at) in the EE
+#: frame. MuJoCo cameras look along their -z axis with +y up (the ROS optical frame is this
+#: frame turned 180 deg about x).
+CAMERAS = {
+    "front": dict(parent="world", fovy=45.0,
+                  pose={"piper": ((0.9, 0.0, 0.5), (0.2, 0.0, 0.1)),
+                        "panda": ((1.3, 0.0, 0.75), (0.4, 0.0, 0.15))}),
+    "wrist": dict(parent="ee", fovy=75.0, pose={"*": ((0.06, 0.0, -0.06), (0.0, 0.0, 0.08))}),
+}
+#: Largest rendered image [px] (MuJoCo's offscreen buffer is allocated at this size).
+MAX_CAMERA_SIZE = (1280, 1024)
+
+
+def _camera_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> list:
+    """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` (its -z axis on the line
+    of sight, x to the right, y up, as close to ``up`` as the line of sight allows)."""
+    forward = np.asarray(target, float) - np.asarray(pos, float)
+    forward /= np.linalg.norm(forward)
+    up = np.asarray(up, float)
+    if abs(float(forward @ up)) > 0.99:  # looking along `up`: any other reference will do
+        up = np.array([1.0, 0.0, 0.0])
+    x = np.cross(forward, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(-forward, x)  # camera z = -forward, y = z cross x
+    return [*x.tolist(), *y.tolist()]
+
+
 #: Horizontal TCP-to-cube / TCP-to-plate distance [m] below which the true phase
 #: (:attr:`EpisodeStatus.phase`) counts the hand as near the object / the target
 #: (the corrector's default ``phase.grasp_radius`` / ``phase.place_radius``).
@@ -535,6 +566,16 @@ class PickPlaceSim:
         for other in (root, _child_of(spec, root)):
             if other:
                 spec.add_exclude(bodyname1="table", bodyname2=other)
+        # Cameras and a light for them: no mass, no contact, no effect on the dynamics.
+        wb.add_light(name="camera_light", pos=[0.4, 0.0, 1.5], dir=[0.0, 0.0, -1.0], castshadow=False)
+        spec.visual.global_.offwidth, spec.visual.global_.offheight = MAX_CAMERA_SIZE
+        for name, cam in CAMERAS.items():
+            pos, target = cam["pose"].get(robot.name, cam["pose"].get("*", next(iter(cam["pose"].values()))))
+            parent = wb if cam["parent"] == "world" else ee
+            up = (0.0, 0.0, 1.0) if cam["parent"] == "world" else (-1.0, 0.0, 0.0)
+            c = parent.add_camera(name=f"{name}_camera", pos=list(pos), fovy=cam["fovy"])
+            c.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+            c.alt.xyaxes = _camera_xyaxes(pos, target, up)
 
         for k, jn in enumerate(robot.joint_names):
             act = spec.add_actuator(name=f"act_{jn}", target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
