@@ -222,8 +222,9 @@ def test_piper_envelope_from_tables():
     assert env.jerk is None
     assert np.all(env.velocity > 0) and np.all(env.acceleration > 0)
     assert np.all(env.lower < env.upper)
-    # Spot values: joint1 upper 2.168 (MOVEIT), joint3 lower -2.697 (MENAGERIE).
-    assert env.upper[0] == pytest.approx(2.168 - 0.05) and env.lower[2] == pytest.approx(-2.697 + 0.05)
+    # Spot values: joint1 upper 2.6179 and joint3 lower -2.967 (the vendor's table; the
+    # third-party typos 2.168 / -2.697 are not taken, descriptions/piper.py TYPOS).
+    assert env.upper[0] == pytest.approx(2.6179 - 0.05) and env.lower[2] == pytest.approx(-2.967 + 0.05)
     # Non-default margins pass through.
     env2 = robot.envelope(position_margin=0.1, velocity_fraction=0.5, acceleration_fraction=0.25)
     np.testing.assert_allclose(env2.lower, np.array(lower) - 0.05 + 0.1, atol=1e-12)

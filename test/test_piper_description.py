@@ -471,6 +471,7 @@ def test_limits_inside_sdk():
     installed = C_PiperParamManager().GetPiperParamOrigin()
     for i, name in enumerate(JOINT_NAMES_ARM, start=1):
         assert tuple(installed["joint_limit"][f"j{i}"]) == SDK_JOINT_LIMITS[name]  # the numbers we cite
+        assert tuple(piper.SDK_JOINT_LIMITS[name]) == SDK_JOINT_LIMITS[name]  # ... and the description's
         lo, hi = SDK_JOINT_LIMITS[name]
         assert lo <= LIMITS[name][0] < LIMITS[name][1] <= hi, name
     assert tuple(installed["gripper_range"]) == SDK_GRIPPER_RANGE
@@ -483,10 +484,14 @@ def test_limits_inside_vendor_urdfs(source):
     path = AGX_GRIPPER if source == "agx" else MOVEIT
     rename = {v: k for k, v in AGX_NAMES.items()} if source == "agx" else None
     ref = _urdf_limits(_need(path).read_text(), rename)
+    typos = {(j, end) for (src, j, end) in piper.TYPOS if src.startswith("Piper_ros_moveit")} if source == "moveit" else set()
     for name in ALL_JOINTS:
         lo, hi, vel, eff = ref[name]
-        assert lo <= LIMITS[name][0] and LIMITS[name][1] <= hi, (source, name)
+        assert (name, "lower") in typos or lo <= LIMITS[name][0], (source, name)
+        assert (name, "upper") in typos or LIMITS[name][1] <= hi, (source, name)
         assert LIMITS[name][2] <= vel and LIMITS[name][3] <= eff, (source, name)
+    if source == "moveit":  # the typo is still in the file, and our value is the vendor's
+        assert ref["joint1"][1] == 2.168 and LIMITS["joint1"][1] == SDK_JOINT_LIMITS["joint1"][1]
 
 
 def test_limits_inside_menagerie():
@@ -495,4 +500,8 @@ def test_limits_inside_menagerie():
         name = joint.get("name")
         if name in LIMITS:
             lo, hi = (float(v) for v in joint.get("range").split())
-            assert lo <= LIMITS[name][0] and LIMITS[name][1] <= hi, name
+            if ("MuJoCo Menagerie agilex_piper", name, "lower") in piper.TYPOS:
+                assert lo == -2.697 and LIMITS[name][0] == SDK_JOINT_LIMITS[name][0], name  # the decided typo
+            else:
+                assert lo <= LIMITS[name][0], name
+            assert LIMITS[name][1] <= hi, name

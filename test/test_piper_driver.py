@@ -388,8 +388,8 @@ def test_case_39_interface_down_and_wrong_bitrate(tmp_path, monkeypatch):
 # Plausibility of the feedback (fault cases 19 and 20): a well-formed frame is not a true one.
 # ---------------------------------------------------------------------------------------------
 
-HARD_LO = np.array([-2.6179, 0.0, -2.697, -1.745, -1.22, -2.09439])  # the Piper's own limits [rad]
-HARD_HI = np.array([2.168, 3.14, 0.0, 1.745, 1.22, 2.09439])
+HARD_LO = np.array([-2.6179, 0.0, -2.967, -1.745, -1.22, -2.09439])  # the Piper's own limits [rad]
+HARD_HI = np.array([2.6179, 3.14, 0.0, 1.745, 1.22, 2.09439])
 V_MAX = 3.0  # firmware maximum joint speed [rad/s]
 TOL = 0.0087  # ros2_control's out-of-bounds tolerance [rad]
 FEEDBACK_IDS = (P.ARM_STATUS, *P.JOINT_FB_IDS, P.GRIPPER_FB, *P.HIGH_SPEED_FB, *P.LOW_SPEED_FB)

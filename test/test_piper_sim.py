@@ -24,7 +24,7 @@ import pytest
 
 can = pytest.importorskip("can")
 
-from actionground_ros.core.descriptions.piper import JOINT_NAMES_ARM, LIMITS  # noqa: E402
+from actionground_ros.core.descriptions.piper import FIRMWARE_JOINT_LIMITS_DEG, JOINT_NAMES_ARM  # noqa: E402
 from actionground_ros.piper import protocol as P  # noqa: E402
 from actionground_ros.piper.codec import (  # noqa: E402
     ArmStatus, CodecError, GripperFeedback, HighSpeedFeedback, JointFeedback, LowSpeedFeedback,
@@ -36,8 +36,9 @@ from actionground_ros.piper.sim import CAN_ERR_BUSOFF, SimState, SimulatedPiper 
 Q0 = (0.0, 1.3, -0.9, 0.0, 1.0, 0.0)
 DT = 1.0 / 200.0
 QUANT = math.pi / 180_000.0  # one 0.001 deg step [rad]
-LOWER = np.array([LIMITS[n][0] for n in JOINT_NAMES_ARM])
-UPPER = np.array([LIMITS[n][1] for n in JOINT_NAMES_ARM])
+# The simulated firmware's own limits (the vendor's degree table), not ActionGround's envelope.
+LOWER = np.radians([FIRMWARE_JOINT_LIMITS_DEG[n][0] for n in JOINT_NAMES_ARM])
+UPPER = np.radians([FIRMWARE_JOINT_LIMITS_DEG[n][1] for n in JOINT_NAMES_ARM])
 
 
 class Rig:
@@ -658,6 +659,46 @@ def test_query_limits_replies(rig):
     assert lim[0].max_angle == pytest.approx(UPPER[1], abs=math.radians(0.1))
     assert lim[0].min_angle == pytest.approx(LOWER[1], abs=math.radians(0.1))
     assert lim[0].max_speed == pytest.approx(3.0) and acc[0].max_acc == pytest.approx(5.0)
+
+
+def test_query_limits_report_the_firmware_table(rig):
+    """0x473 carries the vendor's degree table in 0.1 deg (J1 +-150, J3 [-170, 0], ...), not
+    ActionGround's envelope (issue 13: it reported 124.2 / -154.5 deg, two third-party typos)."""
+    r = rig()
+    r.send(*[encode_query_limits(m) for m in range(1, 7)])
+    (c,) = r.cycles(1)
+    raw = {m.data[0]: (int.from_bytes(m.data[1:3], "big", signed=True), int.from_bytes(m.data[3:5], "big", signed=True))
+           for m in c if m.arbitration_id == P.LIMITS_ANGLE_SPEED_FB}
+    assert raw == {1: (1500, -1500), 2: (1800, 0), 3: (0, -1700), 4: (1000, -1000), 5: (700, -700), 6: (1200, -1200)}
+
+
+def test_target_beyond_the_limit_is_clamped_and_reported_as_0x04(rig):
+    r = rig()
+    r.enable(speed=100)
+    r.send(*encode_joint_command((math.radians(170.0), 1.3, -0.9, 0.0, 1.0, 0.0)))
+    c = r.cycles(400)
+    s = status(c[0])
+    assert s.arm_status == P.ArmStatusCode.TARGET_EXCEEDS_LIMIT and s.err_code == 1 << 8  # J1 angle limit
+    assert joints(c[-1])[0] == pytest.approx(math.radians(150.0), abs=QUANT)  # went to the limit, not beyond
+    assert np.all(joint_track(c)[:, 0] <= math.radians(150.0) + QUANT)
+    r.send(*encode_joint_command(Q0))  # a target within the limits clears it
+    (c,) = r.cycles(1)
+    assert (status(c).arm_status, status(c).err_code) == (P.ArmStatusCode.NORMAL, 0)
+    assert r.sim.state().q_target == pytest.approx(Q0, abs=QUANT)
+
+
+def test_enable_answers_0x476_and_0x4af_the_firmware_version(rig):
+    r = rig(firmware_version="S-V1.6-3")
+    r.send(encode_motor_enable(True), can.Message(arbitration_id=P.FIRMWARE_VERSION, data=bytes([1]) + bytes(7),
+                                                  is_extended_id=False))
+    (c,) = r.cycles(1)
+    resp = [bytes(m.data) for m in c if m.arbitration_id == P.SET_INSTRUCTION_RESPONSE]
+    assert resp == [bytes([0x71]) + bytes(7)]
+    assert b"".join(bytes(m.data) for m in c if m.arbitration_id == P.FIRMWARE_VERSION) == b"S-V1.6-3"
+    r.send(can.Message(arbitration_id=P.FIRMWARE_VERSION, data=bytes(4), is_extended_id=False))  # truncated
+    (c,) = r.cycles(1)
+    assert not [m for m in c if m.arbitration_id in (P.FIRMWARE_VERSION, P.SET_INSTRUCTION_RESPONSE)]
+    assert r.sim.state().reject_reasons["dlc"] == 1
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,8 +5,8 @@ started, runs one thread at ``rate_hz`` (200 Hz) that, each cycle:
 
 1. completes pending motor enables and expires timed faults,
 2. drains and executes the received command frames (0x150, 0x151, 0x155-0x157, 0x159, 0x471,
-   0x472; decoded with :func:`~actionground_ros.piper.codec.decode_message`, so malformed
-   frames are rejected and counted, never read as zeros),
+   0x472, 0x4AF; decoded with :func:`~actionground_ros.piper.codec.decode_message`, so
+   malformed frames are rejected and counted, never read as zeros),
 3. advances a simple joint model by one fixed step ``dt = 1 / rate_hz``,
 4. sends the feedback the real arm sends: 0x2A1, 0x2A2-0x2A4, 0x2A5-0x2A7, 0x2A8 and
    0x251-0x256 every cycle, 0x261-0x266 every 5th cycle (40 Hz).
@@ -28,10 +28,15 @@ Firmware model (after ``shared/reference/piper_can_protocol.md``; simplified):
   or the hanging equilibrium; from the default q0 the arm falls forward, J2 to 3.14 rad, and
   the forearm ends hanging, J3 ~ -1.57 rad).
 * 0x151 sets ctrl_mode / move_mode / speed % (unknown codes are ignored and counted).
+* Joint limits are the **firmware's own table**, ``joint_limits_deg`` (default
+  :data:`~actionground_ros.core.descriptions.piper.FIRMWARE_JOINT_LIMITS_DEG`: J1 +-150 deg,
+  J2 [0, 180], J3 [-170, 0], J4 +-100, J5 +-70, J6 +-120, the "limit(angle)" column of
+  piper_sdk's tables), not ActionGround's envelope: the simulator reports them in 0x473 and
+  the joints never leave them.
 * Joint targets 0x155-0x157 are accepted only if all six motors are enabled, ctrl_mode == CAN,
-  move_mode == MOVE J and arm_status == NORMAL; otherwise they are ignored and counted (see
-  :attr:`SimState.ignore_reasons`). Each accepted frame updates its two joints' targets (as the
-  firmware does), clamped to :data:`~actionground_ros.core.descriptions.piper.LIMITS`. Joints
+  move_mode == MOVE J and arm_status is NORMAL (or 0x04, below); otherwise they are ignored and
+  counted (see :attr:`SimState.ignore_reasons`). Each accepted frame updates its two joints'
+  targets (as the firmware does), clamped to the joint limits. Joints
   track the target with speed <= ``max_speed * speed% / 100`` and acceleration <= ``max_acc``
   (a per-cycle rate limiter with a stopping-distance bound: no overshoot). The arm keeps moving
   to its last accepted target if the mode is changed afterwards.
@@ -45,8 +50,27 @@ Firmware model (after ``shared/reference/piper_can_protocol.md``; simplified):
   disable).
 * Any other non-NORMAL arm_status (see :meth:`SimulatedPiper.set_arm_status`): targets ignored,
   powered joints decelerate and hold.
-* 0x472 is answered with 0x473 (limits from ``LIMITS``, ``max_speed``) or 0x47C (``max_acc``).
-
+* 0x472 is answered with 0x473 (the joint limits in 0.1 deg, ``max_speed``) or 0x47C
+  (``max_acc``).
+* 0x471 (a valid motor and flag) is answered with the set-instruction response 0x476
+  {B0 = 0x71 (the low byte of the instruction's ID), B1 = 0x00 (no zero point set)}, as the
+  SDK's ``ArmMsgFeedbackRespSetInstruction`` docstring describes and its
+  ``piper_read_resp_instruction.py`` demo waits for.
+* 0x4AF {0x01, 0, ...} (the SDK's ``SearchPiperFirmwareVersion``, sent by ``ConnectPort``) is
+  answered in the next cycle by 0x4AF frames carrying ``firmware_version`` as ASCII, zero
+  padded to whole frames (default ``"S-V1.6-3"``). The SDK concatenates the data of every 0x4AF
+  frame after its query and reads the 8 bytes from ``"S-V"`` (``GetPiperFirmwareVersion``); the
+  real arm's frame count and any text around the version are not documented [unverified].
+* **Targets beyond the joint limits** [documented: the code and the bit exist; the firmware's
+  reaction is unverified]: the reference lists arm_status 0x04 "target exceeds limit" (0x2A1
+  B1) and err_code bits 8-13 "J1-J6 angle limit exceeded". Modelled as: the joint's target is
+  clamped to the limit (the arm goes there, never beyond), its err_code bit is set and
+  arm_status reads 0x04 while that joint's last target was beyond its limit; a target within
+  the limits clears its bit, and arm_status returns to NORMAL when no bit is left. Targets are
+  taken and the arm moves under 0x04 (whether the real firmware rejects the frame instead,
+  latches the status, or sets the bit for the measured angle rather than the target is not
+  documented). ActionGround's bridge never sends such a target and treats any status other
+  than NORMAL as a fault.
 Feedback values: joint angles from the model; 0x2A2-0x2A4 the flange (link6) pose from the
 built-in Piper description (``dh_is_offset = 1``); 0x251-0x256 speed, a current that holds the
 arm against a gravity torque computed from the description's masses and COMs plus a viscous
@@ -59,6 +83,14 @@ than 10 missed periods the schedule is reset and :attr:`SimState.overruns` count
 deterministic tests call :meth:`SimulatedPiper.start` with ``thread=False`` and advance with
 :meth:`SimulatedPiper.step` (virtual-bus delivery is synchronous, so a frame sent before
 ``step()`` is processed in that step).
+
+Out of scope (not modelled; a frame with one of these IDs is counted in
+:attr:`SimState.rejected` or :attr:`SimState.ignored`, never executed): MOVE P / Cartesian
+targets (``EndPoseCtrl``, 0x152-0x154), MOVE L / MOVE C (0x158), MIT mode (0x15A-0x15F; 0x151
+MOVE M is taken as a mode, nothing follows it), 0x474 angle/speed limit setting, 0x475 joint
+config (zero point, acceleration, clear error), 0x477 parameter query/setting, master/slave
+0x470, collision levels 0x47A, teach and offline trajectories (0x150 B1-B5). A move_mode other
+than MOVE J is stored and reported but joint targets are then ignored ('move_mode').
 
 Fault injection (each method is documented): :meth:`~SimulatedPiper.drop_feedback`,
 :meth:`~SimulatedPiper.restore_feedback`, :meth:`~SimulatedPiper.delay_frame`,
@@ -81,7 +113,7 @@ from typing import Any, Deque, Dict, Iterable, List, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..core.descriptions.piper import JOINT_NAMES_ARM, JOINT_ORIGINS, LIMITS, LINKS
+from ..core.descriptions.piper import FIRMWARE_JOINT_LIMITS_DEG, JOINT_NAMES_ARM, JOINT_ORIGINS, LIMITS, LINKS
 from . import protocol as P
 from .codec import (
     CodecError, Frame, GripperCommand, JointCommand, MotionCtrl1, MotionCtrl2, MotorEnable,
@@ -100,6 +132,12 @@ CAN_ERR_BUSOFF = 0x040
 SIM_FEEDBACK_IDS = frozenset(P.FEEDBACK_200HZ_IDS) | frozenset(P.LOW_SPEED_FB)
 _COMMAND_IDS = frozenset({P.MOTION_CTRL_1, P.MOTION_CTRL_2, *P.JOINT_CTRL_IDS, P.GRIPPER_CTRL,
                           P.MOTOR_ENABLE, P.QUERY_LIMITS})
+#: 0x4AF B0 of the SDK's ``SearchPiperFirmwareVersion`` query ([0x01, 0, ..., 0]).
+_FIRMWARE_QUERY = 0x01
+#: Statuses in which the arm takes targets and moves under power: 0x04 "target exceeds limit"
+#: is modelled as a report about the last target (clamped), not a stop (see the module docstring).
+_MOVING_STATUSES = frozenset({P.ArmStatusCode.NORMAL, P.ArmStatusCode.TARGET_EXCEEDS_LIMIT})
+_ANGLE_LIMIT_MASK = sum(1 << b for b in P.ERR_ANGLE_LIMIT_BITS)
 _HISTORY = 64  # cycles of sent feedback kept for delay_frame()
 _LOW_SPEED_HZ = P.LOW_SPEED_FEEDBACK_RATE_HZ
 _EPS_T = 1e-9
@@ -266,7 +304,7 @@ class SimulatedPiper:
     Args:
         channel: python-can channel (for ``virtual``: any name shared with the host's Bus).
         interface: python-can interface name.
-        q0: initial joint angles [rad]; must lie within ``LIMITS``.
+        q0: initial joint angles [rad]; must lie within the joint limits.
         gripper0: initial gripper stroke [m], in [0, 0.07].
         rate_hz: feedback / simulation rate [Hz] (200 like the arm).
         max_speed: joint speed at 100 % [rad/s] (0x474 max 3.0).
@@ -277,6 +315,11 @@ class SimulatedPiper:
         sag_speed: J2/J3 fall speed with the motors disabled [rad/s].
         estop_sag_speed: J2/J3 damped sag speed after an e-stop [rad/s].
         gripper_speed: gripper stroke speed [m/s].
+        joint_limits_deg: the firmware's joint limits ``{joint: (lower, upper)}`` [deg], every
+            arm joint (default the vendor table ``FIRMWARE_JOINT_LIMITS_DEG``); reported in
+            0x473 (0.1 deg) and enforced.
+        firmware_version: the software version answered to 0x4AF (ASCII, starting with
+            ``"S-V"``, as the SDK searches for; at most 64 characters).
         bus_kwargs: extra keyword arguments for ``can.Bus``.
 
     Use as a context manager (``with SimulatedPiper(...) as sim:``) or call :meth:`start` /
@@ -288,15 +331,35 @@ class SimulatedPiper:
                  rate_hz: float = 200.0, max_speed: float = 3.0, max_acc: float = 5.0,
                  enable_delay: float = 0.05, seed: int = 0, *, sag_speed: float = 0.5,
                  estop_sag_speed: float = 0.05, gripper_speed: float = 0.1,
+                 joint_limits_deg: Mapping[str, Tuple[float, float]] = FIRMWARE_JOINT_LIMITS_DEG,
+                 firmware_version: str = "S-V1.6-3",
                  bus_kwargs: Optional[Mapping[str, Any]] = None) -> None:
-        self._lower = np.array([LIMITS[n][0] for n in JOINT_NAMES_ARM])
-        self._upper = np.array([LIMITS[n][1] for n in JOINT_NAMES_ARM])
+        missing = [n for n in JOINT_NAMES_ARM if n not in joint_limits_deg]
+        if missing:
+            raise ValueError(f"joint_limits_deg lacks {missing}: give (lower, upper) [deg] for every arm joint")
+        lim = np.array([[float(v) for v in joint_limits_deg[n]] for n in JOINT_NAMES_ARM])
+        if not (np.all(np.isfinite(lim)) and np.all(lim[:, 0] < lim[:, 1])
+                and np.all(np.abs(lim) * 10.0 <= P.INT16_MAX)):
+            raise ValueError(f"joint_limits_deg must be finite lower < upper pairs within +-3276.7 deg "
+                             f"(0x473 int16 0.1 deg), got {dict(joint_limits_deg)!r}")
+        self._lower = np.radians(lim[:, 0])
+        self._upper = np.radians(lim[:, 1])
+        if (not isinstance(firmware_version, str) or not firmware_version.startswith("S-V")
+                or not firmware_version.isascii() or len(firmware_version) > 64):
+            raise ValueError(f"firmware_version must be ASCII starting with 'S-V' (what the SDK "
+                             f"searches for), at most 64 characters; got {firmware_version!r}")
+        raw = firmware_version.encode("ascii")
+        raw += bytes(-len(raw) % P.DLC)
+        self._firmware_frames = tuple(Frame(P.FIRMWARE_VERSION, raw[k:k + P.DLC])
+                                      for k in range(0, len(raw), P.DLC))
+        self.firmware_version = firmware_version
         self._gripper_max = min(P.GRIPPER_STROKE_MAX_M, 2.0 * LIMITS["joint7"][1])
         q = np.array([float(v) for v in q0], dtype=float)
         if q.shape != (6,) or not np.all(np.isfinite(q)):
             raise ValueError(f"q0 must be 6 finite angles, got {q0!r}")
         if np.any(q < self._lower) or np.any(q > self._upper):
-            raise ValueError(f"q0 {tuple(q)} is outside the Piper joint limits")
+            raise ValueError(f"q0 {tuple(q)} is outside the Piper joint limits "
+                             f"{[(round(math.degrees(a), 1), round(math.degrees(b), 1)) for a, b in zip(self._lower, self._upper)]} deg")
         if not 0.0 <= float(gripper0) <= self._gripper_max:
             raise ValueError(f"gripper0 {gripper0!r} is outside [0, {self._gripper_max}] m")
         for name, v in (("rate_hz", rate_hz), ("max_speed", max_speed), ("max_acc", max_acc)):
@@ -339,6 +402,7 @@ class SimulatedPiper:
         self._speed = 0
         self._arm_status = int(P.ArmStatusCode.NORMAL)
         self._err_code = 0
+        self._beyond = [False] * 6  # the joint's last target was beyond its limit (0x04 model)
         self._gripper = float(gripper0)
         self._gripper_target = float(gripper0)
         self._gripper_enabled = False
@@ -432,6 +496,11 @@ class SimulatedPiper:
         """Current enable delay [s] (see :meth:`slow_enable`)."""
         with self._lock:
             return self._enable_delay
+
+    @property
+    def joint_limits(self) -> Tuple[np.ndarray, np.ndarray]:
+        """The firmware's joint limits (lower, upper) [rad], shape (6,) each (copies)."""
+        return self._lower.copy(), self._upper.copy()
 
     def step(self, n: int = 1) -> None:
         """Run ``n`` cycles now, on the calling thread (only when started with ``thread=False``)."""
@@ -580,14 +649,16 @@ class SimulatedPiper:
     def set_arm_status(self, code: int, err_code: int = 0) -> None:
         """Force 0x2A1 arm_status / err_code (e.g. 0x07 collision, 0x05 with comm-error bits).
 
-        Any non-NORMAL code makes the arm ignore targets; 0x01 behaves like an e-stop. Returning
-        to NORMAL re-seeds the targets at the measured angles (no jump)."""
+        Any code but NORMAL and 0x04 makes the arm ignore targets; 0x01 behaves like an e-stop.
+        Returning to NORMAL re-seeds the targets at the measured angles (no jump). Clears the
+        modelled 0x04 state (the next target beyond a limit sets it again)."""
         code, err_code = int(code), int(err_code)
         if not 0 <= code <= P.UINT8_MAX or not 0 <= err_code <= P.UINT16_MAX:
             raise ValueError("code must be 0..255 and err_code 0..65535")
         with self._lock:
             self._set_status(code)
             self._err_code = err_code
+            self._beyond = [False] * 6
 
     def slow_enable(self, delay_s: float) -> None:
         """Set the enable delay [s] for subsequent enable commands (``math.inf``: never)."""
@@ -710,6 +781,8 @@ class SimulatedPiper:
         if self._bus_off:
             self._ignore(can_id, "bus_off")
             return
+        if can_id == P.FIRMWARE_VERSION and not msg.is_error_frame:
+            return self._on_firmware_query(msg)
         try:
             m = decode_message(msg)
         except CodecError as e:
@@ -735,8 +808,22 @@ class SimulatedPiper:
         else:  # pragma: no cover - every command ID is handled above
             self._ignore(can_id, "not_a_command")
 
+    def _on_firmware_query(self, msg: Any) -> None:
+        # The codec has no 0x4AF (the ID carries a query one way and text the other): checked
+        # here as strictly, a malformed query is rejected with the codec's reasons.
+        reason = ("remote_frame" if msg.is_remote_frame else "extended_id" if msg.is_extended_id
+                  else "dlc" if len(msg.data) != P.DLC else None)
+        if reason is not None:
+            self._rejected[P.FIRMWARE_VERSION] += 1
+            self._reject_reasons[reason] += 1
+            return
+        self._received[P.FIRMWARE_VERSION] += 1
+        if msg.data[0] != _FIRMWARE_QUERY:
+            return self._ignore(P.FIRMWARE_VERSION, "bad_code")
+        self._replies.extend(self._firmware_frames)
+
     def _on_joint(self, can_id: int, m: JointCommand) -> None:
-        if self._arm_status != P.ArmStatusCode.NORMAL:
+        if self._arm_status not in _MOVING_STATUSES:
             return self._ignore(can_id, "arm_status")
         if not all(self._enabled):
             return self._ignore(can_id, "not_enabled")
@@ -747,9 +834,21 @@ class SimulatedPiper:
         for k, angle in enumerate(m.angles):
             j = 2 * m.index + k
             clamped = min(max(angle, self._lower[j]), self._upper[j])
+            self._beyond[j] = clamped != angle
             if clamped != angle:
                 self._clamped += 1
             self._target[j] = clamped
+        self._update_limit_status()
+
+    def _update_limit_status(self) -> None:
+        """err_code bits 8-13 and arm_status 0x04 from the joints whose last target was beyond
+        the limits (the model of the module docstring; other statuses take precedence)."""
+        bits = sum(1 << P.ERR_ANGLE_LIMIT_BITS[j] for j in range(6) if self._beyond[j])
+        self._err_code = (self._err_code & ~_ANGLE_LIMIT_MASK) | bits
+        if bits and self._arm_status == P.ArmStatusCode.NORMAL:
+            self._arm_status = int(P.ArmStatusCode.TARGET_EXCEEDS_LIMIT)
+        elif not bits and self._arm_status == P.ArmStatusCode.TARGET_EXCEEDS_LIMIT:
+            self._arm_status = int(P.ArmStatusCode.NORMAL)  # no re-seed: the targets stand
 
     def _on_mode(self, can_id: int, m: MotionCtrl2) -> None:
         if (m.ctrl_mode not in P.CTRL_MODES_COMMANDABLE or m.move_mode not in set(P.MoveMode)
@@ -764,6 +863,10 @@ class SimulatedPiper:
             joints = list(range(6))
         else:
             return self._ignore(can_id, "bad_code")
+        if m.flag in (P.MotorEnableFlag.ENABLE, P.MotorEnableFlag.DISABLE):
+            # Set-instruction response: B0 = low byte of the instruction's ID, B1 = 0x00 (no
+            # zero point set), as ArmMsgFeedbackRespSetInstruction documents for 0x471.
+            self._replies.append(Frame(P.SET_INSTRUCTION_RESPONSE, bytes([can_id & 0xFF]) + bytes(P.DLC - 1)))
         if m.flag == P.MotorEnableFlag.ENABLE:
             at = self._now() + self._enable_delay
             for j in joints:
@@ -787,6 +890,7 @@ class SimulatedPiper:
             # Reset: clears errors, but the arm loses power and falls.
             self._set_status(int(P.ArmStatusCode.NORMAL))
             self._err_code = 0
+            self._beyond = [False] * 6
             self._enabled = [False] * 6
             self._enable_at = [None] * 6
             self._gripper_enabled = False
@@ -797,7 +901,7 @@ class SimulatedPiper:
     def _on_gripper(self, can_id: int, m: GripperCommand) -> None:
         if m.code not in set(P.GripperCode):
             return self._ignore(can_id, "bad_code")
-        if self._arm_status != P.ArmStatusCode.NORMAL:
+        if self._arm_status not in _MOVING_STATUSES:
             return self._ignore(can_id, "arm_status")
         target = min(max(m.stroke, 0.0), self._gripper_max)
         if target != m.stroke:
@@ -819,7 +923,7 @@ class SimulatedPiper:
             self._ignore(can_id, "bad_code")
 
     def _set_status(self, code: int) -> None:
-        if code == P.ArmStatusCode.NORMAL and self._arm_status != P.ArmStatusCode.NORMAL:
+        if code == P.ArmStatusCode.NORMAL and self._arm_status not in _MOVING_STATUSES:
             self._target = self._q.copy()
         if code != self._arm_status:
             self._estop_settled = False
@@ -836,7 +940,7 @@ class SimulatedPiper:
         q, qd = self._q, self._qd
         tau_g = self._model.gravity_torque(q)
         self._tau_g = tau_g
-        normal = self._arm_status == P.ArmStatusCode.NORMAL
+        normal = self._arm_status in _MOVING_STATUSES
         estop = self._arm_status == P.ArmStatusCode.EMERGENCY_STOP
         for i in range(6):
             v = qd[i]

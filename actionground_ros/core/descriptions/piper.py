@@ -22,7 +22,9 @@ What was taken from AgileX (facts, copied as numbers):
       xacro (the newest AgileX numbers, 4.66 kg in total), used for both
       conventions. ``base_link`` also keeps its agx inertia tensor (it is
       plausible, and it never enters the fixed-base dynamics).
-    * Joint limits: the intersection of all sources, see ``LIMITS``.
+    * Joint limits: the intersection of all sources, see ``LIMITS``, except
+      two third-party typos (``TYPOS``); the vendor's own tables are
+      ``SDK_JOINT_LIMITS`` and ``FIRMWARE_JOINT_LIMITS_DEG``.
 
 What was chosen by us:
     * Inertia tensors of the moving links. The agx tensors are not credible
@@ -74,6 +76,11 @@ __all__ = [
     "EE_FRAME",
     "TCP_OFFSET",
     "LIMITS",
+    "SDK_JOINT_LIMITS",
+    "FIRMWARE_JOINT_LIMITS_DEG",
+    "FIRMWARE_MAX_JOINT_SPEED",
+    "FIRMWARE_MAX_JOINT_ACC",
+    "TYPOS",
     "ARMATURE_MENAGERIE",
     "LINKS",
     "JOINT_ORIGINS",
@@ -124,15 +131,14 @@ LIMITS: Mapping[str, tuple[float, float, float, float]] = MappingProxyType(
         # Velocity 3.0 rad/s = SDK max joint speed (all URDF values are >= 3 or 0).
         # Effort 100 N m = AGX = MOVEIT (Menagerie forcerange +-100).
         #
-        # lower -2.6179: SDK (AGX -2.6179938, MOVEIT/MENAGERIE -2.618).
-        # upper 2.168: MOVEIT (probably a typo of 2.618, but it is the strict
-        # intersection; SDK 2.6179, AGX 2.6179938, MENAGERIE 2.618).
-        "joint1": (-2.6179, 2.168, _SDK_MAX_JOINT_SPEED, 100.0),
+        # +-2.6179: SDK (AGX 2.6179938, MENAGERIE and Piper_ros noetic 2.618).
+        # MOVEIT's upper 2.168 is a typo of 2.618 and not taken (see TYPOS).
+        "joint1": (-2.6179, 2.6179, _SDK_MAX_JOINT_SPEED, 100.0),
         # [0, 3.14]: SDK, MOVEIT, MENAGERIE (AGX 3.1415926).
         "joint2": (0.0, 3.14, _SDK_MAX_JOINT_SPEED, 100.0),
-        # lower -2.697: MENAGERIE (probably a typo of -2.967, but it is the strict
-        # intersection; SDK/MOVEIT -2.967, AGX -2.9670597). upper 0: all.
-        "joint3": (-2.697, 0.0, _SDK_MAX_JOINT_SPEED, 100.0),
+        # lower -2.967: SDK, MOVEIT (AGX -2.9670597). MENAGERIE's -2.697 is a
+        # typo of -2.967 and not taken (see TYPOS). upper 0: all.
+        "joint3": (-2.967, 0.0, _SDK_MAX_JOINT_SPEED, 100.0),
         # +-1.745: SDK, MOVEIT (AGX 1.7453292, MENAGERIE 1.832).
         "joint4": (-1.745, 1.745, _SDK_MAX_JOINT_SPEED, 100.0),
         # +-1.22: SDK, MOVEIT, MENAGERIE (AGX 1.2217304).
@@ -148,7 +154,55 @@ LIMITS: Mapping[str, tuple[float, float, float, float]] = MappingProxyType(
     }
 )
 """Per-joint limits ``name -> (lower, upper, velocity, effort)``; the
-intersection of all sources (see the comments in the source)."""
+intersection of all sources except the values in :data:`TYPOS` (see the
+comments in the source). This is what our URDF writes."""
+
+SDK_JOINT_LIMITS: Mapping[str, tuple[float, float]] = MappingProxyType({
+    "joint1": (-2.6179, 2.6179),
+    "joint2": (0.0, 3.14),
+    "joint3": (-2.967, 0.0),
+    "joint4": (-1.745, 1.745),
+    "joint5": (-1.22, 1.22),
+    "joint6": (-2.09439, 2.09439),
+})
+"""The vendor's joint table [rad]: piper_sdk 0.6.2 ``piper_param_manager.py``
+(``C_PiperParamManager`` joint_limit), repeated in the ``JointCtrl`` docstring
+and in ``ArmMsgMotorAngleLimitMaxSpdSet`` (0x474). The SDK's CHANGELOG says
+these were "slightly reduced" from the degree table so that a conversion of
+radians to degrees cannot exceed the arm's limit."""
+
+FIRMWARE_JOINT_LIMITS_DEG: Mapping[str, tuple[float, float]] = MappingProxyType({
+    "joint1": (-150.0, 150.0),
+    "joint2": (0.0, 180.0),
+    "joint3": (-170.0, 0.0),
+    "joint4": (-100.0, 100.0),
+    "joint5": (-70.0, 70.0),
+    "joint6": (-120.0, 120.0),
+})
+"""The firmware's own joint table [deg]: the "limit(angle)" column next to
+:data:`SDK_JOINT_LIMITS` in piper_sdk 0.6.2 (``piper_param_manager.py``,
+``JointCtrl`` docstring, ``ArmMsgMotorAngleLimitMaxSpdSet`` 0x474, whose unit
+is 0.1 deg). What a Piper with factory settings is taken to report in 0x473
+(the simulator does; a real arm's answer is read at configure)."""
+
+FIRMWARE_MAX_JOINT_SPEED = 3.0
+"""[rad/s] 0x474 max joint speed range 0..3000 x 0.001 rad/s (docstring table [0, 3.0])."""
+FIRMWARE_MAX_JOINT_ACC = 5.0
+"""[rad/s^2] 0x475 max joint acceleration range 0..500 x 0.01 rad/s^2."""
+
+TYPOS: Mapping[tuple[str, str, str], str] = MappingProxyType({
+    ("Piper_ros_moveit humble URDF", "joint1", "upper"):
+        "2.168 rad (124.2 deg) is a typo of 2.618 (150 deg): the same file's lower is -2.618, "
+        "Piper_ros noetic says 2.618, agx_arm_urdf 2.6179938, the SDK table 2.6179 = +-150 deg, "
+        "the 0x474 docstring +-150.0 deg; every other vendor limit is a round degree value",
+    ("MuJoCo Menagerie agilex_piper", "joint3", "lower"):
+        "-2.697 rad (-154.5 deg) is a typo of -2.967 (-170 deg): the SDK table says -2.967 = "
+        "-170 deg, the 0x474 docstring -170 deg, agx_arm_urdf -2.9670597 and both Piper_ros "
+        "URDFs -2.967; Menagerie is derived from the vendor description, not a vendor source",
+})
+"""Third-party values our table does not take, ``(source, joint, end) -> why``:
+decided against the vendor's documentation (piper_sdk tables and docstrings,
+AgileX's URDFs). Both are digit transpositions off a round degree value."""
 
 ARMATURE_MENAGERIE: Mapping[str, float] = MappingProxyType(
     {name: 0.005 for name in JOINT_NAMES_ARM + JOINT_NAMES_GRIPPER}
