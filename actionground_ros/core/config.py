@@ -19,7 +19,10 @@ from typing import Any, Iterator, Mapping, get_type_hints
 
 from .errors import ConfigError, ConfigIssue
 
-MODES = ("baseline", "temporal", "actionground", "actionground_el")
+#: Refinement modes. The first four are the paper's (baseline, its uniform-smoothing control,
+#: Branch A, Branch A + B); ``actionground_adaptive`` is ours (issue 10 item 9): actionground_el
+#: on a noise-adaptive smoothing of the policy's goal (core.smoothing, config group ``smoothing``).
+MODES = ("baseline", "temporal", "actionground", "actionground_el", "actionground_adaptive")
 WEIGHTINGS = ("inertia", "lambda", "constant")
 LIFT_REFERENCES = ("table", "object_rest", "grasp")
 VETO_GRIPPER = ("open", "zero")
@@ -211,6 +214,18 @@ class DynamicsConfig(_Validated):
 
 
 @dataclass(frozen=True)
+class SmoothingConfig(_Validated):
+    """Noise-adaptive goal smoothing (``core.smoothing.AdaptiveGoalSmoother``): always on in mode
+    ``actionground_adaptive``, optional in any other mode (``smoothing.enabled``)."""
+
+    enabled: bool = param(False, "apply the noise-adaptive goal smoothing before the mode's refinement (mode actionground_adaptive always does)")
+    process_noise: float = param(0.01, "q: variance of the policy's intended goal change per step; larger follows the policy more closely, smaller smooths more", "unit^2", gt=0.0, le=10.0)
+    window: int = param(20, "raw actions the online noise estimate looks back over", ge=4, le=1000)
+    stages: int = param(2, "first-order Kalman stages in cascade (2 removes the high-frequency residue the jerk metric weighs)", ge=1, le=2)
+    min_noise: float = param(0.0, "floor of the estimated action-noise variance (0: clean actions pass unchanged)", "unit^2", ge=0.0, le=10.0)
+
+
+@dataclass(frozen=True)
 class CorrectorConfig(_Validated):
     """Everything the corrector needs besides the robot.
 
@@ -226,6 +241,7 @@ class CorrectorConfig(_Validated):
     blend: BlendConfig = field(default_factory=BlendConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
 
     def __post_init__(self) -> None:
         self.validate()

@@ -70,6 +70,8 @@ class Change(enum.IntFlag):
     VELOCITY_ESTIMATED = 1 << 11  #: joint velocity was not given; estimated by finite difference
     SPEED_CLAMPED = 1 << 12  #: the executed end-effector step was scaled to the speed limits
     JOINT_STEP_SCALED = 1 << 13  #: the executed end-effector step was scaled down to fit execution.max_joint_step
+    NO_SCENE = 1 << 14  #: no (fresh) object/target position: Branch A and phase detection skipped
+    GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing replaced the raw position part (actionground_adaptive)
 
 
 def describe_changes(mask: int) -> list[str]:
@@ -89,8 +91,9 @@ class SceneState:
             estimated from the previous step and flagged).
         effort: Measured joint efforts [N m], same layout, or None (then the
             Euler-Lagrange residual is not computed and flagged).
-        object_position: Object ("bowl") position [m], shape (3,), base frame.
-        target_position: Placement target ("plate") position [m], shape (3,).
+        object_position: Object ("bowl") position [m], shape (3,), base frame; None: no
+            object perception (Branch A is skipped, flagged ``no_scene``).
+        target_position: Placement target ("plate") position [m], shape (3,); None as above.
         table_height: Table top height [m] in the base frame.
         time: Time stamp of the state [s] (any monotonic clock).
         joint_names: Names of the entries of q/qd/effort, mapped by name to
@@ -98,8 +101,8 @@ class SceneState:
     """
 
     q: np.ndarray
-    object_position: np.ndarray
-    target_position: np.ndarray
+    object_position: Optional[np.ndarray]
+    target_position: Optional[np.ndarray]
     table_height: float = 0.0
     qd: Optional[np.ndarray] = None
     effort: Optional[np.ndarray] = None

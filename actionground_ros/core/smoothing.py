@@ -1,0 +1,116 @@
+"""Noise-adaptive goal smoothing: the filter behind the ``actionground_adaptive`` mode.
+
+Why a new filter (issue 10, item 9): the paper's capped blend lets at least 1 - c = 95 %
+of the raw action through, so it cannot remove much action noise; uniform EMA smoothing
+of the action (``temporal``) removes more but integrates the policy's own stop commands
+into momentum (the arm overshoots what a closed-loop policy asked for, and clean
+precision drops). This filter is built around three observations:
+
+* **Smooth the goal, not the step.** A delta action ``a`` from a closed-loop policy
+  means "go to ``p_eef + s a``" (s = ``action.position_scale``). Filtering that goal
+  point (``g = p_eef / s + a`` in action units) and commanding ``g_hat - p_eef / s``
+  keeps a policy's "stay here" a stay: a stationary goal is approached without the
+  overshoot an action-space filter adds in closed loop.
+* **Adapt to the measured noise.** The white part of the action is estimated online from
+  the second differences of the raw actions over a window (robust: median absolute
+  value, ``Var(d2 n) = 6 sigma^2`` for white noise, while a smooth intent contributes
+  little). The filter is the steady Kalman filter of a local-level model with that
+  measurement noise ``r`` and a fixed process noise ``q`` (how much the policy's intent
+  may move per step, squared, action units): with clean actions r ~ 0, the gain is 1 and
+  the action passes unchanged; the noisier the policy, the stronger the smoothing.
+* **Two stages.** The jerk metric is a third difference and weighs the highest
+  frequencies; one first-order stage feeds ``K * noise`` straight through every step.
+  A second identical stage on the first one's output removes most of that.
+
+The filter acts on the three position components only (rotation and gripper pass
+unchanged: rotating the goal of a rotation vector needs its own treatment and no
+failure mode here perturbs it).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Optional
+
+import numpy as np
+
+#: Normal-consistency factor of the median absolute value (sigma = median|x| / 0.6745).
+_MAD_TO_SIGMA = 1.0 / 0.6744897501960817
+
+
+class AdaptiveGoalSmoother:
+    """Two-stage, noise-adaptive Kalman smoothing of the position goal of delta actions.
+
+    Args:
+        process_noise: q, variance of the policy's intended goal change per step
+            [action units^2] (> 0). Larger follows the policy more closely, smaller smooths more.
+        window: Raw actions the noise estimate looks back over (>= 4).
+        stages: 1 or 2 first-order stages (2 removes the high-frequency residue).
+        min_noise: Floor of the estimated measurement variance r [action units^2] (>= 0);
+            0 lets clean actions through exactly.
+
+    Shapes and units: ``a`` is the (7,) action in policy units, ``p_eef_units`` the
+    measured end-effector position divided by ``action.position_scale`` (3,).
+    """
+
+    def __init__(self, process_noise: float = 0.01, window: int = 20, stages: int = 2, min_noise: float = 0.0):
+        if not (np.isfinite(process_noise) and process_noise > 0.0):
+            raise ValueError(f"process_noise={process_noise}: must be > 0 (action units^2)")
+        if int(window) < 4:
+            raise ValueError(f"window={window}: must be >= 4 steps")
+        if stages not in (1, 2):
+            raise ValueError(f"stages={stages}: must be 1 or 2")
+        if not (np.isfinite(min_noise) and min_noise >= 0.0):
+            raise ValueError(f"min_noise={min_noise}: must be >= 0")
+        self.q = float(process_noise)
+        self.window = int(window)
+        self.stages = int(stages)
+        self.min_noise = float(min_noise)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode (history, filter state)."""
+        self._history: deque = deque(maxlen=self.window)
+        self._x: Optional[np.ndarray] = None  # stage 1 goal estimate (action units)
+        self._y: Optional[np.ndarray] = None  # stage 2 goal estimate
+        self._p = np.zeros(3)
+        self.gain = np.ones(3)
+        self.noise = np.zeros(3)
+
+    def noise_variance(self) -> np.ndarray:
+        """Estimated white-noise variance r per position axis [action units^2], (3,)."""
+        if len(self._history) < 4:
+            return np.full(3, self.min_noise)
+        h = np.asarray(self._history)
+        d2 = np.diff(h, n=2, axis=0)
+        sigma = np.median(np.abs(d2), axis=0) * _MAD_TO_SIGMA
+        return np.maximum(sigma * sigma / 6.0, self.min_noise)
+
+    def filter(self, a: np.ndarray, p_eef_units: np.ndarray) -> np.ndarray:
+        """The smoothed action for raw action ``a`` at the measured position ``p_eef_units``.
+
+        Returns a new (7,) array; its position part stays within the policy's own range
+        (|component| <= max(1, largest raw component)): a goal the arm lags behind (a held or
+        scaled step) is caught up at the policy's speed, not faster. Non-finite inputs are
+        the caller's to reject (the corrector does before this).
+        """
+        self._history.append(np.array(a[:3], dtype=float))
+        goal = np.asarray(p_eef_units, dtype=float) + a[:3]
+        out = np.array(a, dtype=float)
+        if self._x is None:
+            self._x, self._y = goal.copy(), goal.copy()
+            return out
+        r = self.noise_variance()
+        p = self._p + self.q
+        k = p / (p + r)
+        self._p = (1.0 - k) * p
+        self._x = self._x + k * (goal - self._x)
+        if self.stages == 2:
+            self._y = self._y + k * (self._x - self._y)
+            smoothed = self._y
+        else:
+            smoothed = self._x
+        self.gain, self.noise = k, r
+        bound = max(1.0, float(np.max(np.abs(a[:3]))))
+        out[:3] = np.clip(smoothed - p_eef_units, -bound, bound)
+        return out

@@ -1,0 +1,131 @@
+"""The noise-adaptive goal smoother (core.smoothing) and the actionground_adaptive mode."""
+
+import numpy as np
+import pytest
+
+from actionground_ros.core import ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState
+from actionground_ros.core.smoothing import AdaptiveGoalSmoother
+from actionground_ros.core.types import Change
+
+
+def closed_loop(smoother, sigma, steps=400, seed=0, gain=0.6, goal=(0.3, -0.2, 0.1)):
+    """A point 'arm' that executes every delta action exactly, driven by a P-controller policy
+    with white XY noise; returns the executed positions (action units)."""
+    rng = np.random.default_rng(seed)
+    p = np.zeros(3)
+    out = []
+    for _ in range(steps):
+        a = np.zeros(7)
+        a[:3] = gain * (np.asarray(goal) - p)
+        a[:2] += sigma * rng.standard_normal(2)
+        if smoother is not None:
+            a = smoother.filter(a, p)
+        p = p + a[:3]
+        out.append(p.copy())
+    return np.asarray(out)
+
+
+def jerk(p):
+    return float(np.linalg.norm(np.diff(p, n=3, axis=0), axis=1).mean())
+
+
+def test_clean_actions_pass_unchanged():
+    s = AdaptiveGoalSmoother()
+    p = np.zeros(3)
+    for k in range(50):
+        a = np.array([0.1 * np.sin(0.1 * k), 0.05, -0.02, 0.1, 0.2, 0.3, 1.0])
+        out = s.filter(a, p)
+        # A smooth intent has tiny second differences: gain ~1, the action passes.
+        np.testing.assert_allclose(out, a, atol=2e-3)
+        p = p + out[:3]
+
+
+def test_rotation_and_gripper_are_untouched():
+    s = AdaptiveGoalSmoother()
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, 7)
+        out = s.filter(a, np.zeros(3))
+        assert out[3:].tolist() == a[3:].tolist()
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.4])
+def test_noise_jerk_falls_and_goal_is_still_reached(sigma):
+    raw = closed_loop(None, sigma)
+    smooth = closed_loop(AdaptiveGoalSmoother(), sigma)
+    clean = closed_loop(None, 0.0)
+    # Noise-driven jerk at least 5x smaller than unfiltered.
+    assert jerk(smooth) < 0.2 * jerk(raw)
+    # The stationary goal is held more precisely, not less (closed loop, no overshoot bias).
+    err_raw = np.linalg.norm(raw[200:, :2] - clean[-1, :2], axis=1).mean()
+    err_smooth = np.linalg.norm(smooth[200:, :2] - clean[-1, :2], axis=1).mean()
+    assert err_smooth < 0.5 * err_raw
+
+
+def test_noise_estimate_follows_the_noise():
+    for sigma in (0.1, 0.4):
+        s = AdaptiveGoalSmoother(window=200)
+        closed_loop(s, sigma, steps=300, seed=3)
+        # XY: the estimated sigma within 25 % of the injected one; Z has none.
+        est = np.sqrt(s.noise_variance())
+        assert est[:2] == pytest.approx([sigma, sigma], rel=0.25)
+        assert est[2] < 0.02
+
+
+def test_reset_forgets_the_episode():
+    s = AdaptiveGoalSmoother()
+    closed_loop(s, 0.4, steps=50)
+    s.reset()
+    a = np.array([0.5, -0.5, 0.2, 0, 0, 0, -1.0])
+    assert s.filter(a, np.ones(3)).tolist() == a.tolist()  # first step after reset: passthrough
+
+
+@pytest.mark.parametrize("bad", [dict(process_noise=0.0), dict(window=3), dict(stages=3), dict(min_noise=-1.0)])
+def test_bad_parameters_are_named(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        AdaptiveGoalSmoother(**bad)
+
+
+def test_config_rejects_bad_smoothing_parameter_by_name():
+    from actionground_ros.core.errors import ConfigError
+    with pytest.raises(ConfigError, match="smoothing.process_noise"):
+        CorrectorConfig.from_dict({"smoothing.process_noise": -1.0})
+
+
+def _scene(robot, q, t):
+    return SceneState(q=q, qd=np.zeros(robot.n_arm), effort=None, object_position=[0.3, 0.1, 0.02],
+                      target_position=[0.25, -0.1, 0.0], table_height=0.0, time=t)
+
+
+def test_adaptive_mode_smooths_and_reports_it():
+    robot = RobotModel.piper()
+    q = np.zeros(robot.n_arm)
+    rng = np.random.default_rng(0)
+    c_ad = ActionGroundCorrector(robot, CorrectorConfig(mode="actionground_adaptive"))
+    c_el = ActionGroundCorrector(robot, CorrectorConfig(mode="actionground_el"))
+    c_ad.reset(), c_el.reset()
+    diffs = []
+    for k in range(40):
+        a = np.zeros(7)
+        a[:2] = 0.4 * rng.standard_normal(2)
+        r_ad, r_el = c_ad.step(a, _scene(robot, q, 0.05 * k)), c_el.step(a, _scene(robot, q, 0.05 * k))
+        assert np.all(np.isfinite(r_ad.action))
+        assert r_ad.diagnostics.raw_action.tolist() == a.tolist()  # diagnostics keep the policy's action
+        if k > 5:
+            assert Change.GOAL_SMOOTHED & r_ad.diagnostics.changes
+            diffs.append(np.abs(r_ad.action[:2]).mean() / max(1e-9, np.abs(r_el.action[:2]).mean()))
+    # Same state every step (q fixed): pure white noise around a stay: most of it removed.
+    assert np.mean(diffs) < 0.5
+
+
+def test_smoothing_switch_works_with_any_mode_and_is_off_by_default():
+    robot = RobotModel.piper()
+    q = np.zeros(robot.n_arm)
+    a = np.array([0.3, -0.2, 0.1, 0, 0, 0, -1.0])
+    for mode in ("baseline", "temporal", "actionground"):
+        c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode))
+        c.reset()
+        assert not (Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes)
+        c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode).replace(**{"smoothing.enabled": True}))
+        c.reset()
+        assert Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes
