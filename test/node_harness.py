@@ -38,7 +38,7 @@ TARGET = (0.24, -0.12, 0.0)
 # Lenient watchdogs for tests that are not about them: a Python publisher thread
 # sharing the GIL with the node must not trip a 50 ms fault by accident.
 LENIENT = {"joint_state_period": 0.05, "joint_state_hold_periods": 10, "joint_state_fault_timeout": 2.0,
-           "action_timeout": 1.0}
+           "action_timeout": 1.0, "scene_timeout": 1000.0}
 
 
 def _spin(executor) -> None:

@@ -59,7 +59,7 @@ class World:
         self.measured = self.q[: self.n].copy()
         self.streams_started = 0
         self.keep = True  # keep every command (tests); the property run only checks them
-        self.sup.take_scene(OBJECT, TARGET)
+        self.sup.take_scene(OBJECT, TARGET)  # no receive time: never ages (scene tests feed their own)
 
     @property
     def t(self) -> float:

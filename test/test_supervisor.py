@@ -2,14 +2,16 @@
 motion-safety invariant (issue 9, items 1, 4, 5, 9-13), checked by MotionLimitChecker on
 every command of every test."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from actionground_ros.core import WatchdogConfig
+from actionground_ros.core import Change, WatchdogConfig
+from actionground_ros.core.supervisor import STATUS
 from actionground_ros.nodes.parameters import NODE_PARAMS
-from supervisor_world import World
+from supervisor_world import OBJECT, TARGET, World
 
 ACTION = [0.4, 0.6, -0.4, 0.0, 0.0, 0.0, -1.0]
 
@@ -282,7 +284,7 @@ def test_counters_balance_through_every_path(world):
     w.deactivate()
     c = w.sup.counters
     assert c.balanced() and c.pending == 0 and c.queued == 0, c.as_dict()
-    assert math.isclose(c.received, c.executed + c.superseded + sum(c.rejected.values()))
+    assert math.isclose(c.received, c.executed + c.superseded + c.skipped_late + sum(c.rejected.values()))
 
 
 @pytest.mark.parametrize("robot", ["piper", "panda"])
@@ -344,3 +346,222 @@ def test_a_measured_gripper_beyond_its_range_is_commanded_inside_it():
     w.activate()
     out_gripper = w.sup.gripper_target
     assert lo <= out_gripper <= hi
+
+
+# ------------------------------------------------------------------ issue 11: no scene, latency-aware chunks
+MODES = ("baseline", "temporal", "actionground", "actionground_el")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_without_scene_poses_every_mode_refines_and_moves(mode):
+    """No object perception: every mode executes; Branch A is off (flagged no_scene, status
+    no_scene in the modes that have one), never rejected.no_scene."""
+    w = World("piper", params={"mode": mode})
+    w.sup.object_position = w.sup.target_position = None  # World feeds a scene: take it away
+    w.activate()
+    steps = []
+    record = w.record
+
+    def keep_steps(out):
+        if out is not None:
+            steps.extend(out.steps)
+        record(out)
+
+    w.record = keep_steps
+    start = w.q[: w.n].copy()
+    moving(w)
+    c = w.sup.counters
+    assert c.executed > 0 and "no_scene" not in c.rejected, c.as_dict()
+    assert np.max(np.abs(w.q[: w.n] - start)) > 0.01
+    assert all(r.ok and r.diagnostics.changes & Change.NO_SCENE for r, _ in steps)
+    expected = "no_scene" if mode in ("actionground", "actionground_el") else "ok"
+    assert w.sup.status_code() == expected and STATUS[expected][0] == ("warn" if expected == "no_scene" else "ok")
+    assert w.sup.values()["scene"] == "none"
+    if mode in ("actionground", "actionground_el"):
+        # Branch A off: no phase correction moved the action (only the execution layers act).
+        assert all(np.array_equal(r.diagnostics.branch_a, a) for r, a in steps)
+    assert w.checker.violations == [] and c.balanced()
+
+
+def test_scene_poses_age_by_their_stamps_and_static_positions_stand_in():
+    w = World("piper", params={"mode": "actionground"}, overrides={"scene_timeout": 0.2})
+    w.activate()
+    w.sup.take_scene(OBJECT, TARGET, stamp=w.t - 0.15, now=w.t)  # arrives 150 ms old
+    w.run(1, action=ACTION)
+    assert w.sup.scene_source == "live"
+    w.run(int(round(0.1 / w.period)), action=ACTION, every=10)  # now 250 ms old
+    assert w.sup.scene_source == "none" and w.sup.status_code() == "no_scene"
+    # A fixed setup: the static positions stand in for the missing pose.
+    w.sup.watchdog = dataclasses.replace(w.sup.watchdog, static_scene=True,
+                                         static_object_position=tuple(OBJECT), static_target_position=tuple(TARGET))
+    w.run(10, action=ACTION, every=10)
+    assert w.sup.scene_source == "static" and w.sup.status_code() == "ok"
+    assert w.checker.violations == [] and w.sup.counters.balanced()
+
+
+def test_watchdog_rejects_an_unknown_seam_and_a_malformed_static_position():
+    base = {p.name: p.default for p in NODE_PARAMS}
+    bad = WatchdogConfig.from_params(dict(base, chunk_seam="average", static_target_position=[0.1, 0.2]))
+    assert {i.parameter for i in bad.issues(0.05)} == {"chunk_seam", "static_target_position"}
+
+
+def step_log(w: World) -> list:
+    """Every refinement as (refine time, timeline time of the step, raw action as a tuple)."""
+    log = []
+    record = w.record
+
+    def keep(out):
+        if out is not None:
+            for _, a_raw in out.steps:
+                log.append((w.t, w.sup.step_time, tuple(np.asarray(a_raw).tolist())))
+        record(out)
+
+    w.record = keep
+    return log
+
+
+def chunk(t_obs: float, h: int, tag: int, amplitude: float = 0.4) -> np.ndarray:
+    """A policy's chunk for the observation at ``t_obs``: a slow oscillation (each step the
+    action for its own time), tagged in the rotation so every step is identifiable."""
+    t = t_obs + 0.05 * np.arange(h)
+    a = np.zeros((h, 7))
+    a[:, 0] = amplitude * np.sin(2 * np.pi * t / 2.0)
+    a[:, 1] = amplitude * np.cos(2 * np.pi * t / 2.0)
+    a[:, 3] = 1e-4 * tag
+    a[:, 4] = 1e-5 * np.arange(h)
+    a[:, 6] = -1.0
+    return a
+
+
+def run_policy(w: World, latency: float, seam_steps_apart: int = 4, h: int = 16, seconds: float = 3.0,
+               jitter: float = 0.0, seed: int = 0):
+    """A policy server: an observation every ``seam_steps_apart`` policy periods, its
+    ``h``-step chunk delivered ``latency`` later, stamped with the observation's time."""
+    rng = np.random.default_rng(seed)
+    period = w.corrector.config.action.policy_period
+    every = int(round(seam_steps_apart * period / w.period))
+    lag = int(round(latency / w.period))
+    pending = {}  # tick of delivery -> (stamp, actions, tag)
+    ids = {}
+    unbalanced = 0
+    for i in range(int(round(seconds / w.period))):
+        w.k += 1
+        w.feed()
+        if i % every == 0:
+            tag = len(ids) + 1
+            a = chunk(w.t, h, tag, 0.4 * (1.0 + jitter * rng.uniform(-1, 1)))
+            pending[w.k + lag] = (w.t, a, tag)
+            ids.update({tuple(row.tolist()): (tag, j, w.t + period * j) for j, row in enumerate(a)})
+        if w.k in pending:
+            stamp, a, _ = pending.pop(w.k)
+            w.act(a, offsets=period * np.arange(len(a)), stamp=stamp)
+        w.tick()
+        unbalanced += not w.sup.counters.balanced()
+    return ids, unbalanced
+
+
+@pytest.mark.parametrize("robot", ["piper", "panda"])
+@pytest.mark.parametrize("latency", [0.0, 0.05, 0.15, 0.3])
+@pytest.mark.parametrize("seam", ["replace", "ensemble", "crossfade"])
+def test_latency_aware_chunks_overlapping_on_the_observation_timeline(robot, latency, seam):
+    w = World(robot, overrides={"chunk_seam": seam})
+    w.activate()
+    log = step_log(w)
+    ids, unbalanced = run_policy(w, latency, jitter=0.3)
+    c = w.sup.counters
+    period = w.corrector.config.action.policy_period
+    assert unbalanced == 0, c.as_dict()
+    assert w.checker.violations == [], w.checker.violations[:3]  # continuous across every seam
+    assert "stale" not in c.rejected and c.action_timeouts == 0, c.as_dict()  # never halted between chunks
+    times = [s for _, s, _ in log]
+    # None executed twice, none out of order: the timeline only moves forward.
+    assert all(b > a + 0.5 * period for a, b in zip(times, times[1:])), times[:20]
+    # Each step runs in its own slot, the one that contains the time it is refined at.
+    assert all(-1e-9 <= now - s < period + 1e-9 for now, s, _ in log)
+    # One step per policy period from the first chunk on (nothing missing but the skipped ones).
+    assert len(log) >= int((3.0 - latency) / period) - 2, len(log)
+    # The first chunk (no older one): its steps whose time had passed were skipped.
+    skipped_first = int(round(latency / period))
+    if seam == "replace":
+        executed = [ids[raw] for _, _, raw in log]
+        assert len(set(executed)) == len(executed)
+        assert executed[0][:2] == (1, skipped_first), executed[:3]
+        assert all(abs(t_step - s) < 1e-9 for (_, _, t_step), (_, s, _) in zip(executed, log))
+        assert c.skipped_late >= skipped_first
+    assert c.skipped_late + c.superseded > 0 or latency == 0.0
+
+
+@pytest.mark.parametrize("latency", [0.15, 0.3])
+def test_a_single_late_chunk_executes_its_remaining_steps(latency):
+    w = World("piper", overrides={"action_timeout": 0.1})
+    w.activate()
+    log = step_log(w)
+    a = chunk(w.t, 8, 1)
+    stamp = w.t
+    w.run(int(round(latency / w.period)))
+    w.act(a, offsets=0.05 * np.arange(8), stamp=stamp)
+    w.run(int(round(0.6 / w.period)))
+    c = w.sup.counters
+    late = int(round(latency / 0.05))
+    assert c.skipped_late == late and c.executed == 8 - late, c.as_dict()
+    assert [raw for _, _, raw in log] == [tuple(r.tolist()) for r in a[late:]]
+    assert w.checker.violations == [] and c.balanced()
+
+
+def test_a_chunk_whose_last_step_is_past_is_rejected_stale():
+    w = World("piper", overrides={"action_timeout": 0.1})
+    w.activate()
+    stamp = w.t
+    w.run(int(round((0.35 + 0.15) / w.period)))  # last step at +0.35 s, now +0.5 s
+    w.act(chunk(stamp, 8, 1), offsets=0.05 * np.arange(8), stamp=stamp)
+    c = w.sup.counters
+    assert c.rejected["stale"] == 8 and c.executed == 0 and c.balanced()
+
+
+def test_ensemble_averages_the_overlapping_predictions_act_style():
+    w = World("piper", overrides={"chunk_seam": "ensemble", "chunk_ensemble_decay": 0.0})
+    w.activate()
+    log = step_log(w)
+    t0 = w.t
+    first = np.tile([0.2, 0, 0, 0, 0, 0, -1.0], (8, 1))
+    second = np.tile([0.4, 0, 0, 0, 0, 0, -1.0], (8, 1))
+    w.act(first, offsets=0.05 * np.arange(8), stamp=t0)
+    w.run(int(round(0.1 / w.period)) - 1)
+    w.act(second, offsets=0.05 * np.arange(8), stamp=t0 + 0.1)  # overlaps steps 2..7 of the first
+    w.run(int(round(0.6 / w.period)))
+    dx = [raw[0] for _, _, raw in log]
+    # Steps 0, 1 of the first; six steps the mean of both; the second's last two alone.
+    np.testing.assert_allclose(dx, [0.2, 0.2] + [0.3] * 6 + [0.4, 0.4], atol=1e-12)
+    c = w.sup.counters
+    assert c.superseded == 6 and c.executed == 10 and c.balanced(), c.as_dict()
+    assert w.checker.violations == []
+
+
+def test_crossfade_fades_from_the_older_chunk_over_k_steps():
+    w = World("piper", overrides={"chunk_seam": "crossfade", "chunk_seam_steps": 3})
+    w.activate()
+    log = step_log(w)
+    t0 = w.t
+    w.act(np.tile([0.2, 0, 0, 0, 0, 0, -1.0], (8, 1)), offsets=0.05 * np.arange(8), stamp=t0)
+    w.run(int(round(0.1 / w.period)) - 1)
+    w.act(np.tile([0.6, 0, 0, 0, 0, 0, -1.0], (8, 1)), offsets=0.05 * np.arange(8), stamp=t0 + 0.1)
+    w.run(int(round(0.6 / w.period)))
+    dx = [raw[0] for _, _, raw in log]
+    np.testing.assert_allclose(dx, [0.2, 0.2, 0.3, 0.4, 0.5] + [0.6] * 5, atol=1e-12)
+    assert w.checker.violations == [] and w.sup.counters.balanced()
+
+
+def test_a_stall_skips_the_chunk_steps_it_missed_instead_of_catching_up():
+    w = World("piper")
+    w.activate()
+    log = step_log(w)
+    w.act(chunk(w.t, 8, 1), offsets=0.05 * np.arange(8), stamp=w.t)
+    w.run(2)
+    w.k += int(round(0.12 / w.period))  # this process stalled 120 ms: steps 1 and 2 passed
+    w.feed()
+    w.tick()
+    w.run(int(round(0.4 / w.period)))
+    c = w.sup.counters
+    assert c.skipped_late == 1 and c.executed == 7, c.as_dict()
+    assert [s for _, s, _ in log] == sorted(set(s for _, s, _ in log))
+    assert c.balanced()

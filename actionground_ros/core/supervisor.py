@@ -17,9 +17,22 @@ timeouts) or, on a fault, by going quiet (the robot's driver holds on its own
 watchdog). Whatever is quiet restarts from the measured position, never from an
 old command.
 
+Chunks live on a timeline: a stamped chunk's steps are placed at its
+observation stamp plus their offsets (an unstamped one at its arrival), so a
+chunk that arrives late (inference latency) starts at the step that is due now;
+the steps whose time has passed are skipped (``skipped_late``). A newer chunk
+replaces what is left of the older one from its own first step on, optionally
+blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
+overlapping steps, or a cross-fade over ``chunk_seam_steps``).
+
+Scene poses (object, target) age by their stamps: older than ``scene_timeout``
+they count as absent, and the corrector runs without Branch A (flagged
+``no_scene``; status ``no_scene`` in the modes that have a Branch A), unless a
+fixed setup gives static positions.
+
 Counters: every action received is executed, rejected (with a reason),
-superseded, pending (targeted, not yet streamed) or queued (a chunk step not
-yet due): :meth:`ActionCounters.balanced`.
+superseded, skipped late, pending (targeted, not yet streamed) or queued (a
+chunk step not yet due): :meth:`ActionCounters.balanced`.
 """
 
 from __future__ import annotations
@@ -42,6 +55,8 @@ STATUS = {
     "ok": ("ok", "streaming joint commands"),
     "inactive": ("warn", "not active: no joint commands"),
     "waiting_for_action": ("ok", "active, holding: no action yet"),
+    "no_scene": ("warn", "no_scene: Branch A off (no object/target pose within scene_timeout): "
+                         "streaming refined actions without the phase corrections"),
     "action_timeout": ("warn", "no fresh action within action_timeout: halted, holding"),
     "joint_states_stale": ("warn", "joint_states older than joint_state_hold_periods: holding"),
     "hold": ("warn", "hold switch on: holding, actions rejected"),
@@ -73,6 +88,15 @@ class WatchdogConfig:
             there) restarts the motion from rest at that command, instead of resuming at the
             old speed [s].
         table_height: Table top height in the base frame [m].
+        scene_timeout: Object/target poses older than this (by their stamps) count as absent [s].
+        static_scene: Use the static positions below when no fresh pose is there (a fixed setup).
+        static_object_position: Object position [m], (3,), base frame.
+        static_target_position: Placement target position [m], (3,), base frame.
+        chunk_seam: How a newer chunk takes over the overlapping steps of the older one:
+            ``replace``, ``ensemble`` (ACT's temporal ensembling) or ``crossfade``.
+        chunk_seam_steps: ``crossfade``: the first this many overlapping steps are faded.
+        chunk_ensemble_decay: ``ensemble``: the k-th prediction of a step weighs exp(-decay k)
+            (ACT's m; 0: plain mean, the oldest dominating as it grows).
     """
 
     action_timeout: float
@@ -87,11 +111,23 @@ class WatchdogConfig:
     policy_timeout: float
     max_command_gap: float
     table_height: float
+    scene_timeout: float = 0.2
+    static_scene: bool = False
+    static_object_position: tuple = (0.0, 0.0, 0.0)
+    static_target_position: tuple = (0.0, 0.0, 0.0)
+    chunk_seam: str = "replace"
+    chunk_seam_steps: int = 3
+    chunk_ensemble_decay: float = 0.01
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "WatchdogConfig":
-        """Take the fields from a parameter mapping (extra keys ignored)."""
-        return cls(**{f.name: params[f.name] for f in dataclasses.fields(cls)})
+        """Take the fields from a parameter mapping (extra keys ignored; the optional ones
+        keep their defaults when absent)."""
+        values = {f.name: params[f.name] for f in dataclasses.fields(cls) if f.name in params}
+        for name in ("static_object_position", "static_target_position"):
+            if name in values:
+                values[name] = tuple(float(v) for v in values[name])
+        return cls(**values)
 
     @property
     def hold_window(self) -> float:
@@ -115,21 +151,35 @@ class WatchdogConfig:
         if policy_period is not None and self.max_chunk_horizon < policy_period:
             out.append(ConfigIssue("max_chunk_horizon", self.max_chunk_horizon,
                                    f"must be >= action.policy_period ({policy_period} s)"))
+        if self.chunk_seam not in CHUNK_SEAMS:
+            out.append(ConfigIssue("chunk_seam", self.chunk_seam, f"must be one of {', '.join(CHUNK_SEAMS)}"))
+        for name in ("static_object_position", "static_target_position"):
+            value = getattr(self, name)
+            if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
+                out.append(ConfigIssue(name, list(value), "must be 3 finite numbers [m] (x, y, z in base_frame)"))
         return out
 
 
-class ActionCounters:
-    """Every action received is executed, rejected (with a reason) or superseded.
+#: The modes whose Branch A reads the scene (status ``no_scene`` without it).
+BRANCH_A_MODES = ("actionground", "actionground_el")
 
-    ``received == executed + superseded + sum(rejected) + pending + queued``
-    where ``pending`` is an accepted target not yet streamed and ``queued`` are
-    chunk steps not yet due.
+#: Values of ``chunk_seam``.
+CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
+
+
+class ActionCounters:
+    """Every action received is executed, rejected (with a reason), superseded or skipped late.
+
+    ``received == executed + superseded + skipped_late + sum(rejected) + pending + queued``
+    where ``pending`` is an accepted target not yet streamed, ``queued`` are chunk steps
+    not yet due and ``skipped_late`` chunk steps whose time had passed (the next was due).
     """
 
     def __init__(self):
         self.received = 0
         self.executed = 0
         self.superseded = 0
+        self.skipped_late = 0
         self.rejected: collections.Counter[str] = collections.Counter()
         self.pending = 0
         self.queued = 0
@@ -137,12 +187,13 @@ class ActionCounters:
         self.action_timeouts = 0
 
     def balanced(self) -> bool:
-        return self.received == (self.executed + self.superseded + sum(self.rejected.values())
-                                 + self.pending + self.queued)
+        return self.received == (self.executed + self.superseded + self.skipped_late
+                                 + sum(self.rejected.values()) + self.pending + self.queued)
 
     def as_dict(self) -> dict[str, int]:
         out = {"actions_received": self.received, "actions_executed": self.executed,
-               "actions_superseded": self.superseded, "actions_rejected": sum(self.rejected.values()),
+               "actions_superseded": self.superseded, "actions_skipped_late": self.skipped_late,
+               "actions_rejected": sum(self.rejected.values()),
                "actions_pending": self.pending + self.queued, "action_timeouts": self.action_timeouts}
         out.update({f"rejected.{k}": v for k, v in sorted(self.rejected.items())})
         out.update({f"joint_states_rejected.{k}": v for k, v in sorted(self.state_rejected.items())})
@@ -199,8 +250,12 @@ class ExecutionSupervisor:
         self._order_ref = None  # (stamp, receive time) stamps are ordered against; None: no reference
         self._stamp_run: list = []  # consecutive samples rejected for their stamps: (stamp, receive time)
         self._jump_streak = 0
-        self.object_position: Optional[np.ndarray] = None
+        self.object_position: Optional[np.ndarray] = None  # the newest received, fresh or not
         self.target_position: Optional[np.ndarray] = None
+        self._object_time: Optional[float] = None  # its stamp (receive time when unstamped) [s]
+        self._target_time: Optional[float] = None
+        self.scene_source = "none"  # of the last refinement (see scene())
+        self.step_time: Optional[float] = None  # timeline time [s] of the last chunk step refined
         self.last_action_time: Optional[float] = None
         self._last_policy_msg: Optional[float] = None
         self._last_stamp: Optional[float] = None
@@ -345,12 +400,42 @@ class ExecutionSupervisor:
                     "(teach mode / by hand) before commanding")
         return None
 
-    def take_scene(self, object_position=None, target_position=None) -> None:
-        """Object / placement target positions [m], shape (3,), base frame."""
+    def take_scene(self, object_position=None, target_position=None, stamp: float = 0.0,
+                   now: Optional[float] = None) -> None:
+        """Object / placement target positions [m], shape (3,), base frame.
+
+        Args:
+            stamp: The pose's stamp [s]; it ages from there (0: unstamped, from ``now``).
+            now: Receive time [s]; None: never ages (tests, a fixed setup fed once).
+        """
+        t = float(stamp) if stamp else (math.inf if now is None else float(now))
         if object_position is not None:
             self.object_position = np.asarray(object_position, dtype=float)
+            self._object_time = t
         if target_position is not None:
             self.target_position = np.asarray(target_position, dtype=float)
+            self._target_time = t
+
+    def scene(self, now: float) -> tuple[Optional[np.ndarray], Optional[np.ndarray], str]:
+        """(object position, target position, source) to refine with at ``now`` [s]: the live
+        pose if fresh (``scene_timeout`` by its stamp), else the static one if configured,
+        else None; source is ``live``, ``static``, ``live+static`` or ``none`` (either absent:
+        Branch A needs both)."""
+        wd = self.watchdog
+        out, sources = [], set()
+        for live, t, static in ((self.object_position, self._object_time, wd.static_object_position),
+                                (self.target_position, self._target_time, wd.static_target_position)):
+            if live is not None and (t == math.inf or now - t <= wd.scene_timeout):
+                out.append(live)
+                sources.add("live")
+            elif wd.static_scene:
+                out.append(np.array(static, dtype=float))
+                sources.add("static")
+            else:
+                out.append(None)
+                sources.add("none")
+        source = "none" if "none" in sources else "+".join(sorted(sources))
+        return out[0], out[1], source
 
     def reject_input(self, reason: str, n: int = 1) -> None:
         """``n`` actions that could not be read (a malformed message)."""
@@ -360,6 +445,13 @@ class ExecutionSupervisor:
     def take_actions(self, actions: np.ndarray, now: float, offsets: Optional[np.ndarray] = None,
                      stamp: Optional[float] = None, frame_ok: bool = True) -> TickOutput:
         """A policy message: one action or a chunk, shape (H, 7).
+
+        A chunk's steps are placed on the timeline at its stamp (the observation's time; an
+        unstamped chunk at ``now``) plus their offsets. Steps whose time has passed (the next
+        one is due already, or a step of an older chunk at that time was executed) are
+        skipped, counted ``skipped_late``; the step due now runs at once, the rest at their
+        times. Rejected whole (``stale``) only when even its last step is more than
+        ``action_timeout`` old.
 
         Args:
             actions: The actions (already checked finite and shaped by msg_adapters).
@@ -376,6 +468,7 @@ class ExecutionSupervisor:
         if offsets is None:
             offsets = period * np.arange(n)
         offsets = np.asarray(offsets, dtype=float) - float(offsets[0])
+        times = (now if stamp is None else float(stamp)) + offsets
         reason = None
         if stamp is not None:
             if not frame_ok:
@@ -386,7 +479,8 @@ class ExecutionSupervisor:
                 reason = "out_of_order"
             elif stamp - now > wd.max_future_stamp:
                 reason = "future_stamp"
-            elif now - stamp > wd.action_timeout:
+            elif now - float(times[-1]) > wd.action_timeout:
+                # Even its last step is past: nothing of it is still worth executing.
                 reason = "stale"
         if reason is None and (not self.active or self.deactivating):
             reason = "inactive"  # the whole message: no step of it may wait for a later activation
@@ -400,14 +494,58 @@ class ExecutionSupervisor:
             self._last_stamp = stamp
         self._last_policy_msg = now
         self.counters.received += n
-        self._drop_chunk()  # a newer action supersedes what is left of the last chunk
         if n == 1:
+            self._drop_chunk()  # a newer action supersedes what is left of the last chunk
+            self.step_time = float(times[0])
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
             return out
-        self.chunk.extend(zip((now + offsets).tolist(), actions))
-        self.counters.queued = len(self.chunk)
+        self._merge_chunk(times.tolist(), actions, now, stamped=stamp is not None)
         self._run_due(now, out)
         return out
+
+    def _merge_chunk(self, times: list, actions: np.ndarray, now: float, stamped: bool) -> None:
+        """Place a chunk on the timeline: its late steps skipped, what is left of the older
+        chunk replaced from its first remaining step on (blended at the seam per
+        ``chunk_seam``), the older steps due before that kept."""
+        c = self.counters
+        wd = self.watchdog
+        half = 0.5 * self.corrector.config.action.policy_period
+        eps = 1e-9
+        start = 0
+        # The step due now is the last one whose time has come; the ones before it are past.
+        while start + 1 < len(times) and times[start + 1] <= now + eps:
+            start += 1
+        if stamped and self.step_time is not None:
+            # A step at (or before) one already executed: that slot was served; executing it
+            # now would run the timeline backwards.
+            while start < len(times) and times[start] <= self.step_time + half:
+                start += 1
+        c.skipped_late += start
+        new = list(zip(times[start:], actions[start:]))
+        if not new:
+            return
+        take_over = new[0][0] - half
+        kept = [e for e in self.chunk if e[0] < take_over]  # due before the newer chunk starts
+        rest = [e for e in self.chunk if e[0] >= take_over]
+        c.superseded += len(rest)  # replaced, or merged into the newer step at their time
+        seam, k = wd.chunk_seam, wd.chunk_seam_steps
+        entries, i = [], 0
+        for j, (t, a) in enumerate(new):
+            while i < len(rest) and rest[i][0] < t - half:
+                i += 1
+            old = rest[i] if i < len(rest) and abs(rest[i][0] - t) <= half else None
+            a = np.asarray(a, dtype=float)
+            if old is not None and seam == "ensemble":
+                # ACT temporal ensembling: the k-th prediction of this step weighs exp(-m k).
+                w = math.exp(-wd.chunk_ensemble_decay * old[3])
+                entries.append([t, (old[2] * old[1] + w * a) / (old[2] + w), old[2] + w, old[3] + 1])
+            elif old is not None and seam == "crossfade" and j < k:
+                alpha = (j + 1) / (k + 1)
+                entries.append([t, (1.0 - alpha) * old[1] + alpha * a, 1.0, 1])
+            else:
+                entries.append([t, a, 1.0, 1])
+        self.chunk = collections.deque(kept + entries)
+        c.queued = len(self.chunk)
 
     def _drop_chunk(self, reason: Optional[str] = None) -> None:
         if self.chunk:
@@ -419,10 +557,17 @@ class ExecutionSupervisor:
             self.counters.queued = 0
 
     def _run_due(self, now: float, out: TickOutput) -> None:
-        while self.chunk and self.chunk[0][0] <= now + 1e-9:
-            _, action = self.chunk.popleft()
-            self.counters.queued = len(self.chunk)
-            self._refine(action, now, out)
+        """The chunk step due now, if any; the due ones before it (this process was late:
+        a stall) are past, skipped rather than caught up."""
+        chunk, c = self.chunk, self.counters
+        while chunk and chunk[0][0] <= now + 1e-9:
+            entry = chunk.popleft()
+            c.queued = len(chunk)
+            if chunk and chunk[0][0] <= now + 1e-9:
+                c.skipped_late += 1
+                continue
+            self.step_time = entry[0]
+            self._refine(entry[1], now, out)
 
     def _refine(self, a_raw: np.ndarray, now: float, out: TickOutput) -> None:
         """One policy step: refine; retarget the stream."""
@@ -440,9 +585,8 @@ class ExecutionSupervisor:
         if self.js is None or self.state_stale or not self.fresh_state(now):
             c.rejected["stale_joint_states"] += 1
             return
-        if self.object_position is None or self.target_position is None:
-            c.rejected["no_scene"] += 1
-            return
+        # Without (fresh) scene poses the corrector runs without Branch A (flagged no_scene).
+        obj, tgt, self.scene_source = self.scene(now)
         sample, _ = self.js
         n = self.robot.n_arm
         # Finger positions (when present) feed the dynamics; velocity and effort are used
@@ -450,8 +594,7 @@ class ExecutionSupervisor:
         scene = SceneState(q=sample.position,
                            qd=None if sample.velocity is None else sample.velocity[:n],
                            effort=None if sample.effort is None else sample.effort[:n],
-                           object_position=self.object_position, target_position=self.target_position,
-                           table_height=self.watchdog.table_height, time=sample.stamp)
+                           object_position=obj, target_position=tgt, table_height=self.watchdog.table_height, time=sample.stamp)
         result: StepResult = self.corrector.step(a_raw, scene)
         out.steps.append((result, a_raw))
         if result.status != StepStatus.OK:
@@ -538,6 +681,7 @@ class ExecutionSupervisor:
         self.state_stale = False
         self._last_tick = None
         self._last_stamp = None
+        self.step_time = None
         self.deactivating = False
         self._restart_pending = False
         if self.shadow:
@@ -604,6 +748,7 @@ class ExecutionSupervisor:
         self._drop_chunk()
         self._discard_pending()
         self._last_stamp = None
+        self.step_time = None
         self.halted = True
         self.last_action_time = None
         self._action_late = self._policy_silent = False
@@ -753,6 +898,8 @@ class ExecutionSupervisor:
             return "waiting_for_action"
         if self.halted:
             return "action_timeout"
+        if self.scene_source == "none" and self.corrector.config.mode in BRANCH_A_MODES:
+            return "no_scene"
         return "ok"
 
     def status(self) -> tuple[str, str, str]:
@@ -766,7 +913,8 @@ class ExecutionSupervisor:
     def values(self) -> dict[str, object]:
         """Counters and figures for diagnostics (a consistent snapshot under the caller's lock)."""
         values: dict[str, object] = {"status": self.status_code(), "mode": self.corrector.config.mode,
-                                     "phase": self.last_phase, "residual_norm": self.last_residual,
+                                     "phase": self.last_phase, "scene": self.scene_source,
+                                     "residual_norm": self.last_residual,
                                      "executor_stalls": self.executor_stalls, "stall_restarts": self.stall_restarts,
                                      **self.counters.as_dict()}
         if self.compute_us:

@@ -514,11 +514,12 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             if self.sup is None:
                 return
             try:
-                xyz = point_from_pose(msg, self._p("base_frame"))[1]
+                stamp, xyz = point_from_pose(msg, self._p("base_frame"))
             except AdapterError as exc:
                 self.sup.counters.state_rejected[f"{what}_{exc.reason}"] += 1
                 return
-            self.sup.take_scene(**{f"{what}_position": xyz})
+            # Aged by its stamp (scene_timeout): a perception that stops is noticed.
+            self.sup.take_scene(**{f"{what}_position": xyz}, stamp=stamp, now=self._now())
 
     # ------------------------------------------------------------------ actions in
     def _on_action(self, msg: Float64MultiArray) -> None:
