@@ -39,6 +39,7 @@ from .ik import solve_ik
 from .limits import LimitEnvelope
 from .phase import PhaseCorrection, PhaseDetector
 from .robot import ARMATURE_SOURCES, RobotModel
+from .smoothing import AdaptiveGoalSmoother
 from .types import Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
 
 _N_ACTION = 7
@@ -54,6 +55,7 @@ _POSITION_LIMIT = int(Change.POSITION_LIMIT)
 _SPEED_CLAMPED = int(Change.SPEED_CLAMPED)
 _JOINT_STEP_SCALED = int(Change.JOINT_STEP_SCALED)
 _NO_SCENE = int(Change.NO_SCENE)
+_GOAL_SMOOTHED = int(Change.GOAL_SMOOTHED)
 
 #: The continuity guard scales a step to this fraction of the exact fit: rounding, and
 #: the iterated IK's nonlinearity, then rarely push it back over max_joint_step.
@@ -89,6 +91,11 @@ def _point(field: str, value) -> list:
     if xyz is None or len(xyz) != 3:
         raise InputError(field, f"must be 3 numbers [m], got {value!r}")
     return xyz
+
+
+def _uses_branch_b(config: CorrectorConfig) -> bool:
+    """The mode runs Branch B (the Euler-Lagrange residual and the inertia blend)."""
+    return config.mode in ("actionground_el", "actionground_adaptive")
 
 
 def softmax(x) -> np.ndarray:
@@ -135,7 +142,7 @@ class ActionGroundCorrector:
         episode."""
         robot = self.robot
         issues = []
-        if config.mode == "actionground_el" and config.blend.weighting == "inertia" and robot.model.nv < _N_ACTION:
+        if _uses_branch_b(config) and config.blend.weighting == "inertia" and robot.model.nv < _N_ACTION:
             issues.append(ConfigIssue("blend.weighting", "inertia",
                                       f"needs >= 7 generalised coordinates, {robot.name} has {robot.model.nv}; "
                                       "use 'lambda' or 'constant'"))
@@ -168,9 +175,19 @@ class ActionGroundCorrector:
         # When the arm joints are the leading model coordinates (both built-in
         # robots), slice instead of fancy-index on the hot path.
         self._arm_slice = slice(0, n) if np.array_equal(robot.arm_q_index, np.arange(n)) else robot.arm_q_index
-        self._el = config.mode == "actionground_el"
-        self._branch_a = config.mode in ("actionground", "actionground_el")
+        self._el = _uses_branch_b(config)
+        self._branch_a = config.mode in ("actionground", "actionground_el", "actionground_adaptive")
         self._temporal = config.mode == "temporal"
+        sm = config.smoothing
+        # A new smoother only when its parameters change: a live reconfiguration of
+        # anything else keeps the episode's noise estimate.
+        key = (sm.process_noise, sm.window, sm.stages, sm.min_noise)
+        if sm.enabled or config.mode == "actionground_adaptive":
+            if getattr(self, "_smoother_key", None) != key:
+                self._smoother = AdaptiveGoalSmoother(sm.process_noise, sm.window, sm.stages, sm.min_noise)
+                self._smoother_key = key
+        else:
+            self._smoother, self._smoother_key = None, None
         self._const_w = np.full(_N_ACTION, 1.0 / _N_ACTION)
         self._name_cache: dict[tuple, np.ndarray] = {}
         self._temporal_ema = None
@@ -183,6 +200,8 @@ class ActionGroundCorrector:
         self.detector.reset()
         self.correction.reset()
         self._temporal_ema: Optional[np.ndarray] = None
+        if self._smoother is not None:
+            self._smoother.reset()
         self._last_target: Optional[np.ndarray] = None
         self._last_gripper: Optional[float] = None
         self._prev_q: Optional[np.ndarray] = None
@@ -312,6 +331,14 @@ class ActionGroundCorrector:
         d_obj = math.hypot(ox - ex, oy - ey) if scene_known else math.nan
         d_tgt = math.hypot(tx - ex, ty - ey) if scene_known else math.nan
 
+        # -- noise-adaptive goal smoothing (actionground_adaptive, or smoothing.enabled) ----
+        # Everything after it (Branch A, Branch B, the blend) refines the smoothed action;
+        # the diagnostics keep the policy's own.
+        a_policy = a_raw
+        if self._smoother is not None:
+            a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
+            changes |= _GOAL_SMOOTHED
+
         # -- Branch A ------------------------------------------------------------
         if not scene_known:
             # Phase-dependent: nothing to detect from. The last phase is reported, unchanged.
@@ -417,7 +444,7 @@ class ActionGroundCorrector:
             self._last_target = target
         g = float(a[6])
         self._last_gripper = g
-        diag = Diagnostics(phase, changes, a_raw, a_A, a_phys, weights, residual, residual_norm,
+        diag = Diagnostics(phase, changes, a_policy, a_A, a_phys, weights, residual, residual_norm,
                            we_residual, d_obj, d_tgt, p_eef, (time.perf_counter() - t0) * 1e6)
         return StepResult(a, target, self._gripper_target(g), status, diag)
 
