@@ -277,3 +277,28 @@ def test_noetic_urdf_zero_velocity_never_becomes_a_limit():
     assert env.velocity[0] == 3.0 and np.all(env.velocity[1:] == 1.0)  # noetic URDF: 1 rad/s elsewhere
     assert any("joint1" in n and robot.urdf_limit_source().name in n for n in env.notes), env.notes
     assert not math.isnan(env.velocity.sum())
+
+
+def test_exclusions_are_parsed_strictly_and_leave_out_only_what_they_name():
+    from actionground_ros.core.limits import LimitExclusion, exclude, limit_provenance, parse_exclusions
+
+    joints = ("j1", "j2")
+    with pytest.raises(ValueError) as e:
+        parse_exclusions("a; b.j3: why; c: why; a.j1:", ("a", "b"), joints)
+    msg = str(e.value)  # every problem at once, each naming the fix
+    assert msg.startswith("limit_exclusions: ") and msg.count("give a reason") == 2
+    assert "unknown joint 'j3'" in msg and "unknown source 'c'" in msg
+    ex = parse_exclusions(" b.j1 : a typo ; ", ("a", "b"), joints)
+    assert ex == (LimitExclusion("b", "j1", "a typo"),)
+    a = LimitSource("a", position={"j1": (-1.0, 1.0), "j2": (-1.0, 1.0)}, velocity={"j1": 2.0, "j2": 2.0},
+                    acceleration={"j1": 5.0, "j2": 5.0})
+    b = LimitSource("b", position={"j1": (-0.5, 0.5), "j2": (-0.5, 0.5)}, velocity={"j1": 1.0, "j2": 0.0})
+    kept = exclude((a, b), ex)
+    assert kept[0] == a and dict(kept[1].position) == {"j2": (-0.5, 0.5)} and dict(kept[1].velocity) == {"j2": 0.0}
+    env = LimitEnvelope.intersect(joints, kept, position_margin=0.1)
+    assert list(env.upper) == pytest.approx([0.9, 0.4])
+    prov = {(p.joint, p.quantity): p for p in limit_provenance(env, (a, b), ex)}
+    assert prov["j1", "upper"].excluded == {"b": "a typo"} and prov["j1", "upper"].winners == ("a",)
+    assert prov["j2", "upper"].winners == ("b",) and prov["j2", "upper"].envelope == pytest.approx(0.4)
+    assert prov["j2", "velocity"].values == {"a": 2.0, "b": None}  # 0 cannot be a limit: not a winner
+    assert exclude((a, b), parse_exclusions("b: not a source here", ("a", "b"), joints)) == (a,)

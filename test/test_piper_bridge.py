@@ -208,3 +208,97 @@ def test_readme_parameter_table_is_generated_from_the_declarations():
     text = (ROOT / "README.md").read_text()
     block = text.split("<!-- piper-bridge-parameters:start -->\n")[1].split("\n<!-- piper-bridge-parameters:end -->")[0]
     assert block == node_parameter_markdown(BRIDGE_PARAMS), "regenerate README's table from node_parameter_markdown(BRIDGE_PARAMS)"
+
+
+# ---------------------------------------------------------------------------------------------
+# Limit sources (issue 13): vendor table, URDF and what the arm reports, intersected on purpose
+# ---------------------------------------------------------------------------------------------
+
+def _own_arm(**bridge_params):
+    """A bridge on the virtual bus (not simulated in-process) and a SimulatedPiper of the test's
+    own on its channel, so the arm's limits can differ from the vendor table."""
+    from actionground_ros.core.descriptions.piper import FIRMWARE_JOINT_LIMITS_DEG
+    from actionground_ros.piper.sim import SimulatedPiper
+
+    r = Rig(simulated=False, interface="virtual", **bridge_params)
+    narrowed = dict(FIRMWARE_JOINT_LIMITS_DEG, joint1=(-150.0, 100.0))  # J1 upper 100 deg: the arm's own setting
+    sim = SimulatedPiper(channel=r.channel, joint_limits_deg=narrowed).start()
+    return r, sim
+
+
+def _diagnostic_values(r: Rig) -> dict:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    got = []
+    sub = r.peer.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    try:
+        assert wait(lambda: any(s.name.endswith(": piper") for m in got for s in m.status), 5.0)
+    finally:
+        r.peer.destroy_subscription(sub)
+    (st,) = [s for m in got[-1:] for s in m.status if s.name.endswith(": piper")]
+    return {kv.key: kv.value for kv in st.values}
+
+
+def test_the_arm_limits_reach_the_envelope_and_diagnostics_name_the_winner(capfd):
+    import math
+
+    r, sim = _own_arm()
+    try:
+        assert r.bridge.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        env = r.bridge.envelope
+        assert env.upper[0] == pytest.approx(math.radians(100.0) - 0.05)  # the arm won
+        assert env.lower[2] == pytest.approx(-2.967 + 0.05)  # vendor = urdf (arm -170 deg = -2.96706)
+        prov = {(p.joint, p.quantity): p for p in r.bridge.limit_provenance}
+        assert prov["joint1", "upper"].winners == ("arm",)
+        assert prov["joint1", "upper"].values == {"vendor": 2.6179, "urdf": 2.6179, "arm": pytest.approx(math.radians(100.0))}
+        assert prov["joint3", "lower"].winners == ("vendor", "urdf")
+        assert prov["joint1", "velocity"].winners == ("vendor", "urdf", "arm")  # 3.0 rad/s each
+        assert prov["joint1", "acceleration"].winners == ("vendor", "arm")  # the URDF has none
+        # the driver judges feedback by the same limits
+        np.testing.assert_allclose(r.bridge.driver.hard_upper, env.hard_upper)
+        assert "joint1 upper: vendor 2.6179, urdf 2.6179, arm 1.74533 -> 1.74533 (arm)" in capfd.readouterr().err
+        assert r.bridge.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        values = _diagnostic_values(r)
+        assert values["limits.joint1.upper"].startswith("vendor 2.6179, urdf 2.6179, arm 1.74533 -> 1.74533 (arm)")
+        assert values["limits.excluded"] == "none"
+        assert {f"limits.joint{i}.{q}" for i in range(1, 7) for q in ("lower", "upper", "velocity", "acceleration")} \
+            <= set(values)
+    finally:
+        r.close()
+        sim.stop()
+
+
+def test_a_source_excluded_with_a_reason_does_not_narrow_the_envelope():
+    r, sim = _own_arm(limit_exclusions="arm.joint1: set narrower for a test, not the arm's range")
+    try:
+        assert r.bridge.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert r.bridge.envelope.upper[0] == pytest.approx(2.6179 - 0.05)
+        p = next(p for p in r.bridge.limit_provenance if (p.joint, p.quantity) == ("joint1", "upper"))
+        assert p.excluded == {"arm": "set narrower for a test, not the arm's range"} and p.winners == ("vendor", "urdf")
+        assert "arm excluded (set narrower" in p.text()
+    finally:
+        r.close()
+        sim.stop()
+
+
+@pytest.mark.parametrize("bad", ["arm", "bogus: a reason", "urdf.joint9: a reason", "vendor; urdf; arm: all"])
+def test_a_bad_limit_exclusion_refuses_configure(bad):
+    r = Rig(limit_exclusions=bad)
+    try:
+        assert r.bridge.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert r.bridge.driver is None and r.bridge.sim is None  # nothing left open
+    finally:
+        r.close()
+
+
+def test_activate_refuses_when_the_arm_limits_narrowed_since_configure():
+    from actionground_ros.core.descriptions.piper import FIRMWARE_JOINT_LIMITS_DEG
+
+    r = Rig()
+    try:
+        assert r.bridge.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        r.bridge.sim.set_joint_limits(dict(FIRMWARE_JOINT_LIMITS_DEG, joint4=(-100.0, 50.0)))  # the vendor tool
+        assert r.bridge.trigger_activate() == TransitionCallbackReturn.FAILURE
+        assert not any(r.bridge.sim.state().enabled)  # never enabled
+    finally:
+        r.close()

@@ -100,6 +100,17 @@ def armature_values(source: Union[str, Mapping[str, float], None], arm_joint_nam
     return out, name
 
 
+def piper_vendor_limit_source(name: str = "vendor") -> LimitSource:
+    """AgileX's own Piper limits as one source: the piper_sdk 0.6.2 joint table [rad]
+    (``descriptions/piper.py`` ``SDK_JOINT_LIMITS``), the 0x474 max joint speed 3.0 rad/s and
+    the 0x475 max joint acceleration 5.0 rad/s^2 (the interface docstrings' ranges)."""
+    from .descriptions import piper as d
+
+    return LimitSource(name, position=dict(d.SDK_JOINT_LIMITS),
+                       velocity={j: d.FIRMWARE_MAX_JOINT_SPEED for j in d.JOINT_NAMES_ARM},
+                       acceleration={j: d.FIRMWARE_MAX_JOINT_ACC for j in d.JOINT_NAMES_ARM})
+
+
 class RobotModel:
     """A serial arm with an optional parallel gripper, backed by Pinocchio.
 
@@ -349,3 +360,19 @@ class RobotModel:
         """Write finger positions mirroring finger 0 into a full model q (in place)."""
         if self.gripper_q_index.size:
             q_full[self.gripper_q_index] = self.gripper_signs * finger0
+
+    def gripper_stroke(self, finger0: float) -> float:
+        """The gripper's opening as a stroke [m]: how far its fingers moved from closed, summed
+        (piper_ros's ``gripper`` joint: 0 closed .. 0.07 open on the Piper, two fingers of
+        0 .. 0.035 each; the Panda's Franka Hand width, 0 .. 0.08)."""
+        if self.gripper_range is None:
+            raise RobotModelError(f"{self.name} has no gripper: no stroke")
+        closed, _ = self.gripper_range
+        return float(len(self.gripper_signs) * abs(float(finger0) - closed))
+
+    def finger_from_stroke(self, stroke: float) -> float:
+        """Finger 0's position [m] for a stroke [m] (the inverse of :meth:`gripper_stroke`)."""
+        if self.gripper_range is None:
+            raise RobotModelError(f"{self.name} has no gripper: no stroke")
+        closed, opened = self.gripper_range
+        return float(closed + np.sign(opened - closed) * float(stroke) / len(self.gripper_signs))

@@ -16,12 +16,22 @@ the reset 0x02). Bus-off, lost or implausible feedback, failing transmission
 or an arm status other than normal -> stop commanding, fault; ``~/enable``
 recovers (a bus-off once the bus works again, without dropping power).
 
+The limit envelope is the intersection of three sources, minus the margin:
+``vendor`` (piper_sdk's joint table, 0x474/0x475 speed and acceleration
+ranges), ``urdf`` (the built-in description) and ``arm`` (what the arm
+reports to the 0x472 query at configure, 0x473/0x47C); ``limit_exclusions``
+leaves a source (or one joint of it) out, with a reason. The configure log
+and /diagnostics (``limits.<joint>.<lower|upper|velocity|acceleration>``)
+show each joint's limit per source and which one won. Activation re-reads
+the arm's limits and refuses if they narrowed since configure.
+
     ros2 run actionground_ros piper_can_bridge --ros-args -p channel:=can0
     ros2 run actionground_ros piper_can_bridge --ros-args -p simulated:=true   # no arm needed
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from typing import Optional
@@ -34,11 +44,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import JointCommandStreamer, RobotModel
-from actionground_ros.core.descriptions.piper import JOINT_NAMES_ARM as ARM, JOINT_NAMES_GRIPPER as GRIPPER
+from actionground_ros.core import JointCommandStreamer, RobotModel, RobotModelError
+from actionground_ros.core.descriptions.piper import FIRMWARE_MAX_JOINT_ACC, JOINT_NAMES_ARM as ARM, JOINT_NAMES_GRIPPER as GRIPPER
+from actionground_ros.core.limits import LimitEnvelope, exclude, limit_provenance, parse_exclusions
+from actionground_ros.core.robot import piper_vendor_limit_source
 from actionground_ros.core.safety import MotionLimitChecker
 from actionground_ros.piper.codec import CodecError
-from actionground_ros.piper.driver import POSITION_TOLERANCE, PiperConnectionError, PiperDriver, PiperFault
+from actionground_ros.piper.driver import (POSITION_TOLERANCE, PiperConnectionError, PiperDriver, PiperFault,
+                                           arm_limit_source)
 from msg_adapters import AdapterError, diagnostic_status, joint_state_sample
 
 from .parameters import NodeParam, declare_params
@@ -61,6 +74,7 @@ BRIDGE_PARAMS = (
     NodeParam("feedback_tolerance", POSITION_TOLERANCE, "a measured joint beyond the hard limits, or moved farther than its velocity limit allows, by more than this is rejected (ros2_control's 0.0087)", "rad", 0.0, 1.0, read_only=True),
     NodeParam("enable_timeout", 5.0, "all six drivers must report enabled within this", "s", 0.01, 60.0, read_only=True),
     NodeParam("monitor_limits", True, "check every command set against the envelope and the per-cycle limits (core.safety.MotionLimitChecker) before sending it; a violation is a fault (nothing more is sent)", read_only=True),
+    NodeParam("limit_exclusions", "", "limit sources left out of the envelope on purpose, 'source[.joint]: reason; ...' (a reason is required); sources: vendor (piper_sdk joint table, 0x474/0x475 ranges), urdf (the built-in description), arm (what the arm reports in 0x473/0x47C at configure)", read_only=True),
     NodeParam("autostart", True, "configure and activate at startup", read_only=True),
 )
 
@@ -69,6 +83,10 @@ BRIDGE_PARAMS = (
 REST_SPEED = 0.05
 #: After an enable, the arm status must be normal (CAN control, MOVE J) within this [s].
 HEALTHY_AFTER_ENABLE = 0.2
+#: The envelope's limit sources (``limit_exclusions`` names them): intersected, minus the margin.
+LIMIT_SOURCES = ("vendor", "urdf", "arm")
+#: Margin and fractions of the envelope (RobotModel.envelope's defaults).
+ENVELOPE_MARGINS = dict(position_margin=0.05, velocity_fraction=0.9, acceleration_fraction=0.9)
 
 
 class PiperCanBridge(AutostartMixin, LifecycleNode):
@@ -97,6 +115,10 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._bridge_services: list = []
         self._bridge_subscriptions: list = []
         self._pub_js = self._pub_diag = None
+        self.limit_exclusions: tuple = ()
+        self.limit_provenance: tuple = ()  # per joint and quantity: each source's limit, the winner
+        self._limit_values: dict = {}
+        self._arm_source = None  # what the arm reported at configure
         if self.p["autostart"]:
             self._start_autostart()
 
@@ -110,7 +132,17 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 "raise command_estop_timeout")
             return TransitionCallbackReturn.FAILURE
         robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
-        self.envelope = robot.envelope()
+        # Until the arm has answered its limit query, the envelope of the other sources judges
+        # the feedback; configure then intersects the arm's own limits too (_limits_from_arm).
+        known = (piper_vendor_limit_source("vendor"), dataclasses.replace(robot.urdf_limit_source(), name="urdf"))
+        try:
+            self.limit_exclusions = parse_exclusions(p["limit_exclusions"], LIMIT_SOURCES, ARM)
+            # (the acceleration default only stands in for the arm's: the driver judges no acceleration)
+            self.envelope = LimitEnvelope.intersect(ARM, exclude(known, self.limit_exclusions), **ENVELOPE_MARGINS,
+                                                    default_acceleration=FIRMWARE_MAX_JOINT_ACC)
+        except (ValueError, RobotModelError) as exc:
+            self.get_logger().error(f"configure refused: {exc} (parameter limit_exclusions)")
+            return TransitionCallbackReturn.FAILURE
         self.period = 1.0 / float(p["rate"])
         try:
             if p["simulated"]:
@@ -138,6 +170,11 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                     f"rejected: {dict(self.driver.rejected)})")
             self._close()
             return TransitionCallbackReturn.FAILURE
+        why = self._limits_from_arm(known)
+        if why is not None:
+            self.get_logger().error(f"configure refused: {why}")
+            self._close()
+            return TransitionCallbackReturn.FAILURE
         with self._lock:
             self.fault, self.estopped, self.streamer = None, False, None
             self._command, self._hold_q, self._published_stamp = None, None, None
@@ -162,9 +199,11 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.get_logger().error("activate refused: e-stopped; call ~/resume first (it drops arm power: support the arm)")
             return TransitionCallbackReturn.FAILURE
         try:
-            self.driver.check_firmware_limits()
+            why = self._arm_limits_narrowed(self.driver.check_firmware_limits())
         except PiperFault as exc:
-            self.get_logger().error(f"activate refused: {exc}")
+            why = str(exc)
+        if why is not None:
+            self.get_logger().error(f"activate refused: {why}")
             return TransitionCallbackReturn.FAILURE
         why = self._enable()
         if why is not None:
@@ -219,6 +258,54 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.streamer = self.monitor = None
             self._command = None
             self._close()
+
+    # ------------------------------------------------------------------ limits
+    def _limits_from_arm(self, known) -> Optional[str]:
+        """Ask the arm for its limits (0x472 -> 0x473/0x47C) and make the envelope the
+        intersection of every source; log each joint's limit per source and the winner.
+        None, or why configure cannot go on."""
+        try:
+            reported = self.driver.check_firmware_limits()
+        except PiperFault as exc:
+            return str(exc)
+        self._arm_source = arm_limit_source(reported, "arm", ARM)
+        sources = (*known, self._arm_source)
+        try:
+            env = LimitEnvelope.intersect(ARM, exclude(sources, self.limit_exclusions), **ENVELOPE_MARGINS)
+        except RobotModelError as exc:
+            return f"{exc} (parameter limit_exclusions)"
+        self.envelope = env
+        self.driver.set_limits(env.hard_lower, env.hard_upper, env.hard_velocity)
+        self.limit_provenance = limit_provenance(env, sources, self.limit_exclusions)
+        self._limit_values = {f"limits.{r.joint}.{r.quantity}": r.text() for r in self.limit_provenance}
+        self._limit_values["limits.excluded"] = "; ".join(map(str, self.limit_exclusions)) or "none"
+        lines = [f"  {r.joint} {r.quantity}: {r.text()}" for r in self.limit_provenance]
+        self.get_logger().info("limit envelope = intersection of vendor, urdf and arm minus the margin "
+                               f"({ENVELOPE_MARGINS}); excluded: {self._limit_values['limits.excluded']}\n"
+                               + "\n".join(lines))
+        return None
+
+    def _arm_limits_narrowed(self, reported) -> Optional[str]:
+        """Why the arm's limits are now tighter than at configure (changed meanwhile, e.g. with
+        the vendor tool: the envelope may lie outside them), or None. What limit_exclusions
+        leaves out of the arm source does not count."""
+        then = exclude((self._arm_source,), self.limit_exclusions) if self._arm_source is not None else ()
+        if not then:
+            return None
+        now, then, problems = arm_limit_source(reported, "arm", ARM), then[0], []
+        for j in ARM:
+            if j in then.position:
+                (lo0, hi0), (lo, hi) = then.position[j], now.position[j]
+                if lo > lo0 + 1e-9 or hi < hi0 - 1e-9:
+                    problems.append(f"{j} [{lo:.4f}, {hi:.4f}] rad, was [{lo0:.4f}, {hi0:.4f}]")
+            for what, a, b in (("max speed", then.velocity, now.velocity), ("max acceleration", then.acceleration,
+                                                                            now.acceleration)):
+                if j in a and b[j] < a[j] - 1e-9:
+                    problems.append(f"{j} {what} {b[j]:.3f}, was {a[j]:.3f}")
+        if problems:
+            return ("the arm's limits narrowed since configure: " + "; ".join(problems)
+                    + " (cleanup and configure again to take them)")
+        return None
 
     def _close(self) -> None:
         if self.driver is not None:
@@ -417,7 +504,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         message = self.fault or ("e-stop: call ~/resume (the arm drops power: support it) then ~/enable"
                                  if self.estopped else ("streaming" if self._active else "inactive"))
         rejected = self.driver.rejected
-        values = dict(self.counters, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
+        values = dict(self.counters, **self._limit_values, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
                       **{f"rejected_states.{k}": v for k, v in rejected.items() if k.startswith("implausible")},
                       **{f"rejected_frames.{k}": v for k, v in rejected.items() if not k.startswith("implausible")})
         arr = DiagnosticArray()

@@ -571,6 +571,18 @@ class PiperDriver:
             raise PiperFault("firmware limits look corrupt (reset them with the vendor tool): " + "; ".join(problems))
         return limits
 
+    def set_limits(self, hard_lower: Sequence[float], hard_upper: Sequence[float],
+                   velocity_limit: Sequence[float]) -> None:
+        """Replace the limits feedback is judged by (as the constructor's arguments): the bridge
+        sets its envelope's once the arm's own limits are known (0x473/0x47C at configure)."""
+        lo, hi = _joint_vector(hard_lower, "hard_lower"), _joint_vector(hard_upper, "hard_upper")
+        vel = _joint_vector(velocity_limit, "velocity_limit")
+        if not np.all(lo < hi) or not np.all(vel > 0):
+            raise ValueError(f"limits must have hard_lower < hard_upper and velocity_limit > 0 for every joint: "
+                             f"{lo.tolist()}, {hi.tolist()}, {vel.tolist()}")
+        with self._lock:
+            self.hard_lower, self.hard_upper, self.velocity_limit = lo, hi, vel
+
     def emergency_stop(self) -> bool:
         """Damped e-stop (0x150 B0 = 0x01): the arm descends slowly and takes no motion."""
         return self._send([codec.encode_emergency_stop()])
@@ -587,3 +599,23 @@ class PiperDriver:
         with self._lock:
             self._enabled = [False] * 6
         return self._send([codec.encode_resume()])
+
+
+def arm_limit_source(limits: dict, name: str = "arm", joint_names: Sequence[str] = (
+        "joint1", "joint2", "joint3", "joint4", "joint5", "joint6")):
+    """The limits the arm reported (:meth:`PiperDriver.check_firmware_limits`' result) as a
+    :class:`~actionground_ros.core.limits.LimitSource`: per joint the 0x473 angle range [rad]
+    and max speed [rad/s], the 0x47C max acceleration [rad/s^2] (joints without an answer are
+    left out)."""
+    from ..core.limits import LimitSource  # lazy: the driver alone needs no Pinocchio
+
+    pos, vel, acc = {}, {}, {}
+    for motor, j in enumerate(joint_names, start=1):
+        ang = limits.get(("AngleSpeedLimitFeedback", motor))
+        a = limits.get(("AccLimitFeedback", motor))
+        if ang is not None:
+            pos[j] = (float(ang.min_angle), float(ang.max_angle))
+            vel[j] = float(ang.max_speed)
+        if a is not None:
+            acc[j] = float(a.max_acc)
+    return LimitSource(name, position=pos, velocity=vel, acceleration=acc)

@@ -293,6 +293,19 @@ class _PiperModel:
         return (float(p[0]), float(p[1]), float(p[2])), (roll, pitch, yaw)
 
 
+def _limits_rad(joint_limits_deg: Mapping[str, Tuple[float, float]]) -> Tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) [rad] of a ``{joint: (lower, upper)}`` [deg] table, checked."""
+    missing = [n for n in JOINT_NAMES_ARM if n not in joint_limits_deg]
+    if missing:
+        raise ValueError(f"joint_limits_deg lacks {missing}: give (lower, upper) [deg] for every arm joint")
+    lim = np.array([[float(v) for v in joint_limits_deg[n]] for n in JOINT_NAMES_ARM])
+    if not (np.all(np.isfinite(lim)) and np.all(lim[:, 0] < lim[:, 1])
+            and np.all(np.abs(lim) * 10.0 <= P.INT16_MAX)):
+        raise ValueError(f"joint_limits_deg must be finite lower < upper pairs within +-3276.7 deg "
+                         f"(0x473 int16 0.1 deg), got {dict(joint_limits_deg)!r}")
+    return np.radians(lim[:, 0]), np.radians(lim[:, 1])
+
+
 # ---------------------------------------------------------------------------------------------
 # The simulator
 # ---------------------------------------------------------------------------------------------
@@ -334,16 +347,7 @@ class SimulatedPiper:
                  joint_limits_deg: Mapping[str, Tuple[float, float]] = FIRMWARE_JOINT_LIMITS_DEG,
                  firmware_version: str = "S-V1.6-3",
                  bus_kwargs: Optional[Mapping[str, Any]] = None) -> None:
-        missing = [n for n in JOINT_NAMES_ARM if n not in joint_limits_deg]
-        if missing:
-            raise ValueError(f"joint_limits_deg lacks {missing}: give (lower, upper) [deg] for every arm joint")
-        lim = np.array([[float(v) for v in joint_limits_deg[n]] for n in JOINT_NAMES_ARM])
-        if not (np.all(np.isfinite(lim)) and np.all(lim[:, 0] < lim[:, 1])
-                and np.all(np.abs(lim) * 10.0 <= P.INT16_MAX)):
-            raise ValueError(f"joint_limits_deg must be finite lower < upper pairs within +-3276.7 deg "
-                             f"(0x473 int16 0.1 deg), got {dict(joint_limits_deg)!r}")
-        self._lower = np.radians(lim[:, 0])
-        self._upper = np.radians(lim[:, 1])
+        self._lower, self._upper = _limits_rad(joint_limits_deg)
         if (not isinstance(firmware_version, str) or not firmware_version.startswith("S-V")
                 or not firmware_version.isascii() or len(firmware_version) > 64):
             raise ValueError(f"firmware_version must be ASCII starting with 'S-V' (what the SDK "
@@ -659,6 +663,15 @@ class SimulatedPiper:
             self._set_status(code)
             self._err_code = err_code
             self._beyond = [False] * 6
+
+    def set_joint_limits(self, joint_limits_deg: Mapping[str, Tuple[float, float]]) -> None:
+        """Change the firmware's joint limits [deg] (as the vendor's tool would with 0x474, which
+        the simulator does not take over CAN): reported in 0x473 from now on, enforced on the next
+        targets (a joint already beyond a new limit is set onto it at the next step, a jump: change
+        them with the arm inside the new limits)."""
+        lower, upper = _limits_rad(joint_limits_deg)
+        with self._lock:
+            self._lower, self._upper = lower, upper
 
     def slow_enable(self, delay_s: float) -> None:
         """Set the enable delay [s] for subsequent enable commands (``math.inf``: never)."""
