@@ -14,13 +14,18 @@ extras_require = {
     # MuJoCo scene; report plots (matplotlib, Agg) and rosbag2/MCAP recordings (rosbags, pure Python).
     "sim": ["mujoco>=3.2", "matplotlib>=3.6", "rosbags>=0.11"],
     "panda": ["example-robot-data"],
+    # policy_client: openpi's websocket protocol (msgpack-numpy) and its image resizing (PIL).
+    # Not PyPI's openpi-client itself: it pins numpy<2, which Pinocchio's cmeel-boost (numpy>=2) excludes.
+    "policy": ["websockets>=13", "msgpack>=1.0.5", "pillow>=9"],
     "test": ["pytest>=7", "hypothesis>=6", "piper-sdk>=0.6", "mujoco>=3.2", "example-robot-data",
              # colcon build and the ament index lookup `ros2 run` performs, tested without a ROS install
              "colcon-core", "colcon-ros", "colcon-python-setup-py", "ros-jazzy-ament-package",
              # sim report / recording tests; mcap + mcap-ros2-support read the bags as a second tool
-             "matplotlib>=3.6", "rosbags>=0.11", "mcap>=1.1", "mcap-ros2-support>=0.5"],
+             "matplotlib>=3.6", "rosbags>=0.11", "mcap>=1.1", "mcap-ros2-support>=0.5",
+             # policy_client against a websocket policy server started in the tests
+             "websockets>=13", "msgpack>=1.0.5", "pillow>=9"],
 }
-extras_require["all"] = sorted({d for k in ("ros", "sim", "panda") for d in extras_require[k]})
+extras_require["all"] = sorted({d for k in ("ros", "sim", "panda", "policy") for d in extras_require[k]})
 
 setup(
     name=package_name,
@@ -47,6 +52,7 @@ setup(
             "piper_can_bridge = actionground_ros.nodes.piper_can_bridge:main",
             "mujoco_bridge = actionground_ros.nodes.mujoco_bridge:main",
             "stand_in_policy = actionground_ros.nodes.stand_in_policy:main",
+            "policy_client = actionground_ros.nodes.policy_client:main",
             "sim_demo = actionground_ros.sim_demo:main",
         ],
     },

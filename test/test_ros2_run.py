@@ -330,8 +330,11 @@ def test_broken_params_file_is_refused_naming_every_problem_and_never_activates(
 
 def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
     """The sim executables as `ros2 run actionground_ros <exe>` starts them: the bridge
-    publishes /clock and joint_states, the policy answers its services; both stop on SIGINT."""
+    publishes /clock and joint_states, the policy answers its services, policy_client connects
+    to a policy server (test/policy_server.py); all stop on SIGINT."""
     pytest.importorskip("mujoco")
+    pytest.importorskip("websockets")
+    from policy_server import PolicyServer, ScriptedPolicy
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -340,13 +343,15 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
 
     lib = installed["prefix"] / "lib" / PKG
     procs = []
+    server = PolicyServer(ScriptedPolicy())
     ctx = Context()
     rclpy.init(context=ctx)
     peer = rclpy.create_node("ros2_run_sim_peer", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(peer)
     try:
-        for exe, args in (("mujoco_bridge", []), ("stand_in_policy", ["-p", "use_sim_time:=true"])):
+        for exe, args in (("mujoco_bridge", []), ("stand_in_policy", ["-p", "use_sim_time:=true"]),
+                          ("policy_client", ["-p", f"server_uri:={server.uri}", "-p", "use_sim_time:=true"])):
             path = lib / exe
             assert path.is_file() and os.access(path, os.X_OK), path
             out = open(installed["ws"] / f"{exe}.log", "w")
@@ -356,12 +361,14 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
         peer.create_subscription(Clock, "/clock", clocks.append, 10)
         cli = peer.create_client(Trigger, "stand_in_policy/start")
         deadline = time.monotonic() + 30
-        while (len(clocks) < 20 or not cli.service_is_ready()) and time.monotonic() < deadline:
+        while ((len(clocks) < 20 or not cli.service_is_ready() or server.connections < 1)
+               and time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.05)
         logs = {exe: (installed["ws"] / f"{exe}.log").read_text() for exe, _, _ in procs}
         assert len(clocks) >= 20, logs
         assert cli.service_is_ready(), logs
         assert "STAND-IN policy (not a VLA)" in logs["stand_in_policy"]
+        assert server.connections >= 1, logs["policy_client"]
     finally:
         for exe, out, p in procs:
             p.send_signal(signal.SIGINT)
@@ -376,5 +383,6 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
         executor.shutdown()
         peer.destroy_node()
         rclpy.shutdown(context=ctx)
-    assert codes == {"mujoco_bridge": 0, "stand_in_policy": 0}, (codes, {
+        server.stop()
+    assert codes == {"mujoco_bridge": 0, "stand_in_policy": 0, "policy_client": 0}, (codes, {
         exe: (installed["ws"] / f"{exe}.log").read_text()[-2000:] for exe in codes})

@@ -1,0 +1,141 @@
+"""A policy server for the tests that speaks openpi's websocket protocol, serving a scripted
+policy. Written from openpi's server (``openpi/serving/websocket_policy_server.py``) and
+openpi-client's ``msgpack_numpy``, independently of ``actionground_ros.remote_policy``, so a
+mistake in the client's encoding is not mirrored here:
+
+* on connect: the metadata map, packed;
+* per message: unpack the observation, ``infer``, add ``server_timing``, send it packed;
+* on an exception in the policy: the traceback as a text frame, then close with 1011.
+
+Fault switches for the tests: ``latency`` (seconds before each answer), ``stall`` (never
+answer), ``fail`` (raise in the policy: the error path), ``refuse`` (close every new
+connection at once). Runs on a thread (``websockets.sync.server``) on 127.0.0.1, port 0.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from typing import Callable, Optional
+
+import msgpack
+import numpy as np
+from websockets.sync.server import serve
+
+
+def _encode(obj):
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind in "VOc":
+            raise ValueError(f"Unsupported dtype: {obj.dtype}")
+        return {b"__ndarray__": True, b"data": obj.tobytes(), b"dtype": obj.dtype.str, b"shape": obj.shape}
+    if isinstance(obj, np.generic):
+        return {b"__npgeneric__": True, b"data": obj.item(), b"dtype": obj.dtype.str}
+    return obj
+
+
+def _decode(obj):
+    if b"__ndarray__" in obj:
+        return np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=obj[b"shape"])
+    if b"__npgeneric__" in obj:
+        return np.dtype(obj[b"dtype"]).type(obj[b"data"])
+    return obj
+
+
+def pack(obj) -> bytes:
+    return msgpack.Packer(default=_encode).pack(obj)
+
+
+def unpack(data: bytes):
+    return msgpack.unpackb(data, object_hook=_decode)
+
+
+class ScriptedPolicy:
+    """A stand-in for a VLA behind the server (NOT a model): an (H, 7) chunk of delta-EE
+    actions toward a fixed Cartesian goal from ``observation/state`` (eef position first),
+    the gripper command constant. Each chunk row k carries the same step, so a client that
+    executes the rows in order moves straight to the goal."""
+
+    def __init__(self, goal=(0.25, 0.05, 0.12), horizon: int = 10, scale: float = 0.05, max_step: float = 0.4,
+                 gripper: float = 1.0, state_key: str = "observation/state"):
+        self.goal, self.horizon, self.scale, self.max_step = np.asarray(goal, float), horizon, scale, max_step
+        self.gripper, self.state_key = gripper, state_key
+
+    def __call__(self, obs: dict) -> dict:
+        p = np.asarray(obs[self.state_key], float)[:3]
+        step = np.clip((self.goal - p) / self.scale / self.horizon, -self.max_step, self.max_step)
+        chunk = np.zeros((self.horizon, 7))
+        chunk[:, :3] = step
+        chunk[:, 6] = self.gripper
+        return {"actions": chunk}
+
+
+class PolicyServer:
+    """The server on a background thread (see the module docstring)."""
+
+    def __init__(self, policy: Callable[[dict], dict], metadata: Optional[dict] = None):
+        self.policy = policy
+        self.metadata = metadata if metadata is not None else {"policy": "scripted test policy", "action_horizon": 10}
+        self.latency = 0.0
+        self.stall = threading.Event()
+        self.fail = False
+        self.refuse = False
+        self.observations: list = []  # what each inference received, decoded
+        self.received_at: list = []  # and when [s, wall clock]
+        self.connections = 0
+        self.answers = 0
+        self._lock = threading.Lock()
+        self._stopped = threading.Event()
+        self._server = serve(self._handler, "127.0.0.1", 0, compression=None, max_size=None)
+        self.port = self._server.socket.getsockname()[1]
+        self.uri = f"ws://127.0.0.1:{self.port}"
+        self._thread = threading.Thread(target=self._server.serve_forever, name="policy_server", daemon=True)
+        self._thread.start()
+
+    def _handler(self, ws) -> None:
+        with self._lock:
+            self.connections += 1
+        if self.refuse:
+            ws.close()
+            return
+        ws.send(pack(self.metadata))
+        prev_total = None
+        while not self._stopped.is_set():
+            try:
+                data = ws.recv()
+            except Exception:
+                return  # the client went away
+            t0 = time.monotonic()
+            try:
+                obs = unpack(data)
+                with self._lock:
+                    self.observations.append(obs)
+                    self.received_at.append(time.time())
+                if self.fail:
+                    raise RuntimeError("scripted policy failure (test)")
+                action = dict(self.policy(obs))
+                infer_ms = (time.monotonic() - t0) * 1e3
+                while self.stall.is_set() and not self._stopped.is_set():
+                    time.sleep(0.01)  # a server that hangs (GPU stuck, deadlock): no answer
+                if self.latency:
+                    time.sleep(self.latency)
+                action["server_timing"] = {"infer_ms": infer_ms}
+                if prev_total is not None:
+                    action["server_timing"]["prev_total_ms"] = prev_total * 1e3
+                with self._lock:
+                    self.answers += 1  # before the send: a client may look as soon as it has the answer
+                ws.send(pack(action))
+                prev_total = time.monotonic() - t0
+            except Exception:
+                try:
+                    ws.send(traceback.format_exc())
+                    ws.close(code=1011, reason="Internal server error. Traceback included in previous frame.")
+                except Exception:
+                    pass
+                return
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self.stall.clear()
+        self._server.shutdown()
+        self._thread.join(timeout=5.0)

@@ -1,0 +1,339 @@
+"""policy_client and the openpi protocol: the encoding against openpi-client's layout, the
+connection against a real websocket server speaking the protocol (test/policy_server.py),
+and the node over real DDS: observations in, stamped chunks out, a stalled, failing or dead
+server -> no new chunks, counted and on /diagnostics."""
+
+import math
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+pytest.importorskip("websockets")
+
+from actionground_ros.remote_policy import (PolicyServerClient, PolicyServerError, action_chunk, axis_angle,  # noqa: E402
+                                            packb, parse_state_layout, resize_with_pad, unpackb)
+from policy_server import PolicyServer, ScriptedPolicy, pack, unpack  # noqa: E402
+from waiting import wait_until  # noqa: E402
+
+
+# ---------------------------------------------------------------------- encoding
+def test_arrays_are_packed_as_openpi_clients_tagged_maps_byte_for_byte():
+    a = np.arange(6, dtype=np.float32).reshape(2, 3)
+    expected = msgpack.packb({"x": {b"__ndarray__": True, b"data": a.tobytes(), b"dtype": "<f4", b"shape": [2, 3]}})
+    assert packb({"x": a}) == expected
+    s = np.int64(7)
+    assert packb(s) == msgpack.packb({b"__npgeneric__": True, b"data": 7, b"dtype": "<i8"})
+    # and both ways with the server's independent implementation
+    obs = {"observation/image": np.random.default_rng(0).integers(0, 255, (4, 5, 3), dtype=np.uint8),
+           "observation/state": np.linspace(0, 1, 8, dtype=np.float32), "prompt": "pick", "n": np.float64(0.5)}
+    back = unpack(packb(obs))
+    for k, v in obs.items():
+        assert np.array_equal(back[k], v) and getattr(back[k], "dtype", None) == getattr(v, "dtype", None), k
+    mine = unpackb(pack({"actions": np.ones((10, 7))}))
+    assert mine["actions"].shape == (10, 7) and mine["actions"].dtype == np.float64
+
+
+def test_object_arrays_are_refused_not_pickled():
+    with pytest.raises(ValueError, match="Unsupported dtype"):
+        packb({"x": np.array([object()], dtype=object)})
+
+
+def test_resize_with_pad_keeps_the_aspect_ratio_and_centres_on_zeros():
+    img = np.full((100, 200, 3), 200, dtype=np.uint8)
+    out = resize_with_pad(img, 224, 224)
+    assert out.shape == (224, 224, 3) and out.dtype == np.uint8
+    # 200 x 100 -> 224 x 112, padded by 56 rows above and below (tf.image.resize_with_pad's rule)
+    rows = np.flatnonzero(out[:, 112, 0] > 0)
+    assert (rows[0], rows[-1]) == (56, 167)
+    assert np.all(out[:56] == 0) and np.all(out[168:] == 0)
+    assert resize_with_pad(out, 224, 224) is out  # already the size: untouched
+
+
+def test_axis_angle_and_state_layout():
+    import pinocchio as pin
+
+    v = np.array([0.3, -1.2, 0.5])
+    assert np.allclose(axis_angle(pin.exp3(v)), v)
+    assert np.allclose(axis_angle(pin.exp3(np.array([0, math.pi, 0]))), [0, math.pi, 0])
+    assert parse_state_layout("eef_pos, eef_axis_angle,gripper_qpos") == ("eef_pos", "eef_axis_angle", "gripper_qpos")
+    with pytest.raises(ValueError, match="choose from"):
+        parse_state_layout("eef_pos,velocity")
+
+
+def test_action_chunk_checks_the_answer():
+    assert action_chunk({"actions": np.zeros((10, 32))}).shape == (10, 7)  # padded model width: first 7
+    assert action_chunk({"actions": np.zeros(7)}).shape == (1, 7)
+    for bad in ({"action": np.zeros((2, 7))}, {"actions": np.zeros((2, 6))}, {"actions": np.full((2, 7), np.nan)},
+                {"actions": "x"}):
+        with pytest.raises(PolicyServerError) as e:
+            action_chunk(bad)
+        assert e.value.reason == "bad_response"
+
+
+# ---------------------------------------------------------------------- the connection
+@pytest.fixture
+def server():
+    s = PolicyServer(ScriptedPolicy())
+    yield s
+    s.stop()
+
+
+def test_client_reads_the_metadata_then_gets_a_chunk_per_observation(server):
+    c = PolicyServerClient(server.uri, open_timeout=5.0)
+    assert c.connect() == server.metadata
+    for _ in range(3):
+        out = c.infer({"observation/state": np.zeros(8, dtype=np.float32), "prompt": "x"}, timeout=5.0)
+        assert out["actions"].shape == (10, 7) and "infer_ms" in out["server_timing"]
+    assert server.answers == 3 and server.connections == 1
+    c.close()
+
+
+def test_client_turns_a_server_error_and_a_stall_into_errors_and_drops_the_connection(server):
+    c = PolicyServerClient(server.uri)
+    c.connect()
+    server.fail = True
+    with pytest.raises(PolicyServerError) as e:
+        c.infer({"observation/state": np.zeros(8)}, timeout=5.0)
+    assert e.value.reason == "server_error" and "scripted policy failure" in str(e.value)
+    assert not c.connected
+    server.fail = False
+    c.connect()
+    server.stall.set()
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError):
+        c.infer({"observation/state": np.zeros(8)}, timeout=0.3)
+    assert time.monotonic() - t0 < 3.0 and not c.connected
+    with pytest.raises(ValueError, match="ws://"):
+        PolicyServerClient("http://127.0.0.1:1")
+
+
+# ---------------------------------------------------------------------- the node over DDS
+pytest.importorskip("rclpy")
+
+
+class ClientRig:
+    """policy_client on a private context, a peer publishing joint_states and images."""
+
+    def __init__(self, uri, **params):
+        import threading
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        from actionground_ros.nodes.policy_client import PolicyClient
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        overrides = [Parameter("server_uri", value=uri), Parameter("inference_timeout", value=0.5),
+                     Parameter("reconnect_backoff_min", value=0.05), Parameter("reconnect_backoff_max", value=0.2),
+                     Parameter("diagnostics_period", value=0.1)]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.node = PolicyClient(context=self.ctx, parameter_overrides=overrides)
+        self.peer = rclpy.create_node("test_peer", context=self.ctx)
+        self.executors = []
+        for n in (self.node, self.peer):
+            ex = SingleThreadedExecutor(context=self.ctx)
+            ex.add_node(n)
+            threading.Thread(target=ex.spin, daemon=True).start()
+            self.executors.append(ex)
+
+    def record(self, cls, topic, qos=10):
+        out = []
+        self.peer.create_subscription(cls, topic, out.append, qos)
+        return out
+
+    def close(self):
+        import rclpy
+
+        self.node.shutdown()
+        for ex in self.executors:
+            ex.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+Q = np.array([0.1, 1.2, -0.9, 0.0, 1.0, 0.05])
+FINGERS = [0.02, -0.02]
+
+
+def _feed(rig, stop, image_lag=0.0):
+    """joint_states at ~200 Hz and two cameras at ~20 Hz, stamped with the node's clock
+    (the images `image_lag` [s] older), until `stop` is set."""
+    from sensor_msgs.msg import Image, JointState
+    from std_msgs.msg import Header
+
+    from msg_adapters import image_rgb8, time_from_sec
+
+    js = rig.peer.create_publisher(JointState, "joint_states_single", 10)
+    cams = {c: rig.peer.create_publisher(Image, f"camera/{c}/image_raw", 10) for c in ("front", "wrist")}
+    front = np.zeros((96, 128, 3), np.uint8)
+    front[:, :64] = 255  # left half white: the resized image must keep it on the left
+    k = 0
+    while not stop.is_set():
+        now = rig.node.get_clock().now().nanoseconds * 1e-9
+        js.publish(JointState(header=Header(stamp=time_from_sec(now)),
+                              name=[f"joint{i}" for i in range(1, 9)], position=Q.tolist() + FINGERS))
+        if k % 10 == 0:
+            for c, pub in cams.items():
+                pub.publish(image_rgb8(front if c == "front" else front[:, ::-1].copy(), f"{c}_camera_optical_frame",
+                                       time_from_sec(now - image_lag)))
+        k += 1
+        time.sleep(0.005)  # paces the feed only; nothing asserts on its rate
+
+
+@pytest.fixture
+def fed():
+    import threading
+
+    server = PolicyServer(ScriptedPolicy(horizon=10))
+    rigs = []
+    stop = threading.Event()
+
+    def make(image_lag=0.0, **params):
+        rig = ClientRig(server.uri, **params)
+        rigs.append(rig)
+        threading.Thread(target=_feed, args=(rig, stop, image_lag), daemon=True).start()
+        return rig
+
+    yield server, make
+    stop.set()
+    for r in rigs:
+        r.close()
+    server.stop()
+
+
+def _diag(msgs):
+    from msg_adapters import status_values
+
+    st = [s for m in msgs for s in m.status if s.name == "policy_client"]
+    return (st[-1].level, st[-1].message, status_values(st[-1])) if st else (None, "", {})
+
+
+def test_node_sends_the_libero_observation_and_publishes_the_chunk_stamped_with_it(fed):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from trajectory_msgs.msg import JointTrajectory
+
+    from actionground_ros.core import DynamicsOracle, RobotModel
+    from msg_adapters import ACTION_NAMES, action_chunk_from_trajectory
+
+    server, make = fed
+    rig = make(image_lag=0.02)
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    diags = rig.record(DiagnosticArray, "/diagnostics")
+    assert wait_until(lambda: len(chunks) >= 3, 20.0), rig.node.counters
+    obs = server.observations[0]
+    assert set(obs) == {"observation/image", "observation/wrist_image", "observation/state", "prompt"}
+    for key in ("observation/image", "observation/wrist_image"):
+        assert obs[key].shape == (224, 224, 3) and obs[key].dtype == np.uint8
+    img = obs["observation/image"]
+    # 128 x 96 -> 224 x 168, 28 rows of padding above and below; white stays on the left
+    assert np.all(img[:28] == 0) and np.all(img[196:] == 0)
+    assert img[112, 50].min() > 200 and img[112, 170].max() < 30
+    assert obs["prompt"] == "put the red cube on the plate"
+    robot = RobotModel.builtin("piper")
+    q_full = robot.neutral_q()
+    q_full[robot.arm_q_index] = Q
+    pose = DynamicsOracle(robot).fk(q_full)
+    state = obs["observation/state"]
+    assert state.dtype == np.float32 and state.shape == (8,)
+    np.testing.assert_allclose(state[:3], pose.translation, atol=1e-6)
+    np.testing.assert_allclose(state[3:6], axis_angle(pose.rotation), atol=1e-5)
+    np.testing.assert_allclose(state[6:], FINGERS, atol=1e-7)
+
+    stamp, frame, actions, offsets = action_chunk_from_trajectory(chunks[0])
+    assert tuple(chunks[0].joint_names) == ACTION_NAMES and frame == "base_link"
+    np.testing.assert_allclose(actions, ScriptedPolicy(horizon=10)(obs)["actions"], atol=1e-12)
+    np.testing.assert_allclose(offsets, 0.05 * np.arange(10), atol=1e-9)
+    # stamped with the observation: its oldest input, the images 20 ms before the joint state
+    now = rig.node.get_clock().now().nanoseconds * 1e-9
+    assert now - 5.0 < stamp < now
+    # a new inference only once replan_steps (5) steps of the last chunk have come due: step 4
+    # at stamp + 4 periods (the node's clock is the wall clock here)
+    stamps = [action_chunk_from_trajectory(c)[0] for c in chunks]
+    asked = server.received_at[1: len(stamps)]
+    assert np.all(np.array(asked) - stamps[: len(asked)] >= 4 * 0.05 - 1e-3), (asked, stamps)
+    assert np.all(np.diff(stamps) > 0)
+    assert server.connections == 1 and rig.node.counters["chunks_published"] >= 3
+    assert wait_until(lambda: _diag(diags)[0] == DiagnosticStatus.OK, 5.0), _diag(diags)
+
+
+def test_node_stops_publishing_on_a_stalled_server_and_resumes_after(fed):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from trajectory_msgs.msg import JointTrajectory
+
+    server, make = fed
+    rig = make()
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    diags = rig.record(DiagnosticArray, "/diagnostics")
+    assert wait_until(lambda: len(chunks) >= 2, 20.0)
+    server.stall.set()
+    assert wait_until(lambda: rig.node.counters["timeouts"] >= 1, 10.0)
+    n = len(chunks)
+    assert wait_until(lambda: rig.node.counters["timeouts"] >= 2, 10.0)  # still stalled, reconnected, timed out again
+    assert len(chunks) == n  # nothing new while the server hangs
+    level, text, values = _diag(diags)
+    assert wait_until(lambda: _diag(diags)[0] == DiagnosticStatus.ERROR, 5.0), _diag(diags)
+    assert "stalled" in _diag(diags)[1] or "connect" in _diag(diags)[1]
+    server.stall.clear()
+    assert wait_until(lambda: len(chunks) >= n + 2, 20.0), rig.node.counters
+    assert rig.node.counters["connects"] >= 2
+    assert wait_until(lambda: _diag(diags)[0] == DiagnosticStatus.OK, 5.0), _diag(diags)
+
+
+def test_node_counts_server_errors_and_a_dead_server_as_unreachable(fed):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from trajectory_msgs.msg import JointTrajectory
+
+    server, make = fed
+    rig = make()
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    diags = rig.record(DiagnosticArray, "/diagnostics")
+    assert wait_until(lambda: len(chunks) >= 1, 20.0)
+    server.fail = True
+    assert wait_until(lambda: rig.node.counters["server_error"] >= 1, 10.0)
+    server.refuse = True  # and then it accepts nobody
+    server.fail = False
+    n = len(chunks)
+    server.stop()
+    assert wait_until(lambda: rig.node.counters["connect_failures"] >= 2, 10.0), rig.node.counters
+    assert len(chunks) == n
+    assert wait_until(lambda: _diag(diags)[0] == DiagnosticStatus.ERROR and "unreachable" in _diag(diags)[1], 5.0), \
+        _diag(diags)
+
+
+def test_node_waits_for_missing_images_and_stops_on_stop(fed):
+    from std_srvs.srv import Trigger
+    from trajectory_msgs.msg import JointTrajectory
+
+    server, make = fed
+    rig = make(image_topic="camera/nowhere/image_raw")
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    assert wait_until(lambda: rig.node.waiting.get("observation/image", 0) >= 3, 10.0), rig.node.waiting
+    assert chunks == [] and server.observations == []
+    cli = rig.peer.create_client(Trigger, "policy_client/stop")
+    assert cli.wait_for_service(timeout_sec=5.0)
+    fut = cli.call_async(Trigger.Request())
+    assert wait_until(fut.done, 5.0) and not rig.node.running
+
+
+def test_node_refuses_bad_parameters_with_the_name():
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from actionground_ros.nodes.policy_client import PolicyClient
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        for name, value, match in (("state_layout", "eef_pos,speed", "state_layout"),
+                                   ("server_uri", "127.0.0.1:8000", "server_uri")):
+            with pytest.raises(ValueError, match=match):
+                PolicyClient(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+    finally:
+        rclpy.shutdown(context=ctx)
