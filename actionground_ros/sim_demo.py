@@ -18,6 +18,14 @@ of every mode into ``--out``.
     python -m actionground_ros.sim_demo                       # Piper, 4 modes, 3 episodes each
     python -m actionground_ros.sim_demo --modes baseline,actionground_el --episodes 3 --failures noise=0.3
     python -m actionground_ros.sim_demo --fast                # the same episodes in-process (no DDS)
+    python -m actionground_ros.sim_demo --policy ws://HOST:8000 --modes baseline,actionground_el
+
+``--policy ws://HOST:PORT`` puts a policy server in the loop instead of the stand-in: any
+server speaking openpi's websocket protocol (openpi's LIBERO pi0 / pi0-FAST, or your own).
+The bridge then renders its front and wrist cameras (``--camera-rate``) and ``policy_client``
+sends them with the end-effector state and ``--prompt``; its chunks reach actionground_node
+on ``policy/action_stamped``, stamped with the observation. The scene poses still flow (the
+bridge is the scene's perception), so every mode has the inputs it needs.
 
 DDS stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
 unless the environment says otherwise.
@@ -46,7 +54,8 @@ from .sim.episode import EpisodeLog, EpisodeRecorder
 from .sim.harness import EpisodeJudge, EpisodeSpec, Harness, completed_step, episode_metrics, parse_range
 from .sim.policies import FailureModes
 
-#: Topics recorded in the MCAP bag of one episode per mode: name -> type.
+#: Topics recorded in the MCAP bag of one episode per mode: name -> type (with --policy also
+#: :data:`RECORDED_POLICY_SERVER`).
 RECORDED = {
     "policy/action": "std_msgs/msg/Float64MultiArray",
     "actionground/refined_action": "std_msgs/msg/Float64MultiArray",
@@ -56,6 +65,12 @@ RECORDED = {
     "scene/target_pose": "geometry_msgs/msg/PoseStamped",
     "/clock": "rosgraph_msgs/msg/Clock",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+#: What a policy-server run records besides: the chunks and the images the policy saw.
+RECORDED_POLICY_SERVER = {
+    "policy/action_stamped": "trajectory_msgs/msg/JointTrajectory",
+    **{f"camera/{c}/{t}": f"sensor_msgs/msg/{m}" for c in ("front", "wrist")
+       for t, m in (("image_raw", "Image"), ("camera_info", "CameraInfo"))},
 }
 
 
@@ -127,7 +142,8 @@ class RosRunner:
     """Drives episodes over DDS (see the module docstring)."""
 
     def __init__(self, robot_name: str, params_file: str, out: Path, failures: FailureModes,
-                 record: bool = True, real_time_factor: float = 1.0, extra_args: Optional[dict] = None):
+                 record: bool = True, real_time_factor: float = 1.0, extra_args: Optional[dict] = None,
+                 policy_uri: Optional[str] = None, prompt: Optional[str] = None, camera_rate: float = 20.0):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -138,6 +154,10 @@ class RosRunner:
         self.out = out
         self.failures = failures
         self.record = record
+        # A policy server (policy_client) instead of the stand-in: it sees camera images.
+        self.policy_uri, self.prompt, self.camera_rate = policy_uri, prompt, float(camera_rate)
+        self.policy_node = "policy_client" if policy_uri else "stand_in_policy"
+        self.recorded = {**RECORDED, **(RECORDED_POLICY_SERVER if policy_uri else {})}
         self.real_time_factor = real_time_factor
         self.extra_args = dict(extra_args or {})  # process name -> more --ros-args (e.g. ["-p", "x:=1"])
         robot, config, _ = build_from_params(load_params(params_file))
@@ -188,16 +208,24 @@ class RosRunner:
         self.base_frame = ROBOT_DEFAULTS[self.robot_name]["base_frame"]
         sim_time = ["-p", "use_sim_time:=true"]
         more = self.extra_args
+        cameras = ["-p", f"camera_rate:={self.camera_rate}"] if self.policy_uri else []
         self.procs.start("mujoco_bridge", "actionground_ros.nodes.mujoco_bridge",
                          ["-p", f"robot:={self.robot_name}", "-p", f"real_time_factor:={self.real_time_factor}",
-                          *more.get("mujoco_bridge", ())])
+                          *cameras, *more.get("mujoco_bridge", ())])
         self.procs.start("actionground_node", "actionground_ros.nodes.actionground_node",
                          ["--params-file", self.params_file, *sim_time, *more.get("actionground_node", ())])
         scale, period = self.config.action.position_scale, self.config.action.policy_period
-        self.procs.start("stand_in_policy", "actionground_ros.nodes.stand_in_policy",
-                         ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self.failures.spec}",
-                          "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}", *sim_time,
-                          *more.get("stand_in_policy", ())])
+        if self.policy_uri:
+            prompt = ["-p", f"prompt:={self.prompt}"] if self.prompt else []
+            self.procs.start("policy_client", "actionground_ros.nodes.policy_client",
+                             ["-p", f"robot:={self.robot_name}", "-p", f"server_uri:={self.policy_uri}",
+                              "-p", f"policy_period:={period}", "-p", "autostart:=false", *prompt, *sim_time,
+                              *more.get("policy_client", ())])
+        else:
+            self.procs.start("stand_in_policy", "actionground_ros.nodes.stand_in_policy",
+                             ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self.failures.spec}",
+                              "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}", *sim_time,
+                              *more.get("stand_in_policy", ())])
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
         n.create_subscription(JointState, js_topic, self._on_js, qos_profile_sensor_data)
@@ -205,19 +233,24 @@ class RosRunner:
         n.create_subscription(Float64MultiArray, "policy/action", self._on_raw, reliable)
         n.create_subscription(DiagnosticStatus, "actionground/debug", self._on_debug, reliable)
         n.create_subscription(DiagnosticStatus, "stand_in_policy/status", self._on_policy_status, reliable)
+        from trajectory_msgs.msg import JointTrajectory
+
+        n.create_subscription(JointTrajectory, "policy/action_stamped", self._on_chunk, reliable)
         n.create_subscription(DiagnosticStatus, "mujoco_bridge/episode_result", self._on_result,
                               QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         if self.record:
             from rosgraph_msgs.msg import Clock
+            from sensor_msgs.msg import CameraInfo, Image
 
             classes = {c.__name__: c for c in (Float64MultiArray, JointState, DiagnosticStatus, PoseStamped, Clock,
-                                               DiagnosticArray)}
-            for topic, msgtype in RECORDED.items():
+                                               DiagnosticArray, JointTrajectory, Image, CameraInfo)}
+            for topic, msgtype in self.recorded.items():
                 cls = classes[msgtype.rsplit("/", 1)[1]]
+                best_effort = topic.startswith(("scene", "camera"))
                 n.create_subscription(cls, topic, lambda data, t=topic: self._on_raw_bytes(t, data),
-                                      qos_profile_sensor_data if topic.startswith("scene") else reliable, raw=True)
+                                      qos_profile_sensor_data if best_effort else reliable, raw=True)
         self._spin.start()
         self._wait_services()
 
@@ -256,7 +289,7 @@ class RosRunner:
         from std_srvs.srv import Trigger
 
         deadline = time.monotonic() + 60.0
-        for name in ("mujoco_bridge/reset", "stand_in_policy/reset"):
+        for name in ("mujoco_bridge/reset", f"{self.policy_node}/reset"):
             self._wait_for_service(Trigger, name, deadline, 60.0)
         deadline = time.monotonic() + 60.0
         while True:  # actionground_node configures and activates itself once joint_states flow
@@ -326,6 +359,18 @@ class RosRunner:
         if self.ep.joint_states and self._object is not None:  # the TCP is found from them in _log
             self.ep.raw.append((self._time, action, self._object.copy()))
 
+    def _on_chunk(self, msg) -> None:
+        """A policy server's chunk (policy_client): each step with the sim time it is due at."""
+        from msg_adapters import AdapterError, action_chunk_from_trajectory
+
+        try:
+            stamp, _, actions, offsets = action_chunk_from_trajectory(msg)
+        except AdapterError:
+            return
+        if self.ep.joint_states and self._object is not None:
+            for action, dt in zip(actions, offsets):
+                self.ep.raw.append((stamp + float(dt), action, self._object.copy()))
+
     def _on_debug(self, msg) -> None:
         from msg_adapters import status_values
 
@@ -372,7 +417,7 @@ class RosRunner:
         from std_srvs.srv import Trigger
 
         self.procs.check()
-        self._call(Trigger, "stand_in_policy/stop")
+        self._call(Trigger, f"{self.policy_node}/stop")
         self._transition(Transition.TRANSITION_DEACTIVATE)  # smooth halt, then nothing commands the arm
         self._set_params("mujoco_bridge", layout=spec.layout, seed=spec.seed)
         reset = self._call(Trigger, "mujoco_bridge/reset")
@@ -380,8 +425,9 @@ class RosRunner:
             raise RuntimeError(f"mujoco_bridge refused the reset: {reset.message}")
         self._episode_no = int(json.loads(reset.message)["episode"])
         self._set_params("actionground_node", mode=spec.mode)
-        self._set_params("stand_in_policy", seed=spec.seed)
-        self._call(Trigger, "stand_in_policy/reset")
+        if not self.policy_uri:
+            self._set_params("stand_in_policy", seed=spec.seed)
+        self._call(Trigger, f"{self.policy_node}/reset")
         time.sleep(0.1)  # joint_states of the new start pose reach the node
         self._transition(Transition.TRANSITION_ACTIVATE)  # first command = the measured start pose
         self._call(Trigger, "actionground_node/reset")
@@ -397,12 +443,12 @@ class RosRunner:
                 shutil.rmtree(bag_path)
             writer = BagWriter(bag_path)
             writer.__enter__()
-            for topic, msgtype in RECORDED.items():
+            for topic, msgtype in self.recorded.items():
                 writer.add_topic(topic, msgtype)
             with self._bag_lock:
                 self._bag = writer
         self.ep = _Episode()
-        self._call(Trigger, "stand_in_policy/start")
+        self._call(Trigger, f"{self.policy_node}/start")
         return bag_path
 
     def run(self, spec: EpisodeSpec, record: bool) -> EpisodeLog:
@@ -425,9 +471,11 @@ class RosRunner:
             while seen_done < len(self.ep.done):
                 seen_done += 1
                 judge.policy_step(seen_done, self.ep.done[seen_done - 1])
+            if self.policy_uri:  # a policy server says nothing of being done: steps the node executed
+                judge.policy_step(len(self.ep.debug), False)
             if time.monotonic() > deadline:
                 judge.end(False, "wall_clock_timeout")
-        self._call(Trigger, "stand_in_policy/stop")
+        self._call(Trigger, f"{self.policy_node}/stop")
         wall = time.monotonic() - wall0
         time.sleep(0.1)  # the last debug messages arrive
         status = json.loads(self._call(Trigger, "mujoco_bridge/status").message)
@@ -451,7 +499,8 @@ class RosRunner:
         ep = self.ep
         scale = self.config.action.position_scale
         rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
-                              policy=self.failures.label, policy_period=self.policy_period)
+                              policy=f"policy server {self.policy_uri}" if self.policy_uri else self.failures.label,
+                              policy_period=self.policy_period)
         # The TCP of step k from the bridge's joint_states at sim time t0 + k * policy_period
         # (the policy acts on a sim-time timer, one action per period), not at the moment this
         # runner happened to receive the action: on a loaded machine that moment jitters, and
@@ -462,17 +511,23 @@ class RosRunner:
         t0 = ep.raw[0][0] if ep.raw else 0.0
 
         def tcp_at(k: int) -> np.ndarray:
-            n = max(0, int(np.searchsorted(js_t, t0 + k * self.policy_period + 1e-9, side="right")) - 1)
+            # A server's chunk steps carry the sim time they are due at (their chunk's stamp +
+            # offset); a chunk replaced part-way leaves steps never executed, so k is no count.
+            t_k = ep.raw[k][0] if self.policy_uri else t0 + k * self.policy_period
+            n = max(0, int(np.searchsorted(js_t, t_k + 1e-9, side="right")) - 1)
             self._q_full[self.robot.arm_q_index] = joint_states[n][1]
             return self.oracle.fk(self._q_full).translation.copy()
 
         i, unmatched_debug, step_times = 0, 0, []
+        # A server's chunks overlap (the rest of each is replaced by the next): the executed step
+        # may lie a chunk further on than the last one matched.
+        window = 40 if self.policy_uri else 10
         for dbg in ep.debug:
             raw_seen = dbg.get("raw_action")
             if not isinstance(raw_seen, np.ndarray) or raw_seen.shape != (7,):
                 unmatched_debug += 1
                 continue
-            for j in range(i, min(i + 10, len(ep.raw))):
+            for j in range(i, min(i + window, len(ep.raw))):
                 if np.allclose(ep.raw[j][1], raw_seen, rtol=1e-5, atol=1e-6):  # 6 digits in the record
                     break
             else:
@@ -556,6 +611,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--real-time-factor", type=float, default=1.0,
                     help="simulated seconds per wall second of the bridge (the nodes must keep up)")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's, else a random 1..100)")
+    ap.add_argument("--policy", metavar="ws://HOST:PORT",
+                    help="a policy server (openpi's websocket protocol) instead of the stand-in: policy_client "
+                         "sends it the bridge's camera images and the end-effector state")
+    ap.add_argument("--prompt", default=None, help="with --policy: the language instruction (default: policy_client's)")
+    ap.add_argument("--camera-rate", type=float, default=20.0,
+                    help="with --policy: camera images per simulated second (default 20 = the policy rate)")
     ap.add_argument("--network", action="store_true",
                     help="keep the environment's ROS_AUTOMATIC_DISCOVERY_RANGE (default: LOCALHOST, nothing leaves the machine)")
     args = ap.parse_args(argv)
@@ -570,6 +631,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
     if not 0 < args.real_time_factor <= 10:
         ap.error("--real-time-factor must be in (0, 10]")
+    if args.policy and not args.policy.startswith(("ws://", "wss://")):
+        ap.error(f"--policy {args.policy!r}: give the server as ws://HOST:PORT")
+    if args.policy and args.fast:
+        ap.error("--policy runs over DDS (policy_client); it cannot be combined with --fast")
+    if not 0 < args.camera_rate <= 60:
+        ap.error("--camera-rate must be in (0, 60]")
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]
     if bad:
@@ -587,8 +654,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     path = ("in-process harness (no DDS)" if args.fast else
             f"3 ROS 2 nodes over DDS (bridge, actionground_node, policy; domain {os.environ['ROS_DOMAIN_ID']}, "
             f"discovery {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')})")
-    print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; stand-in policy (NOT a VLA): scripted expert "
-          f"[{failures.label}]; {len(modes)} mode(s) x {args.episodes} episode(s); output {out}", flush=True)
+    who = (f"policy server {args.policy} through policy_client (camera images at {args.camera_rate:g} Hz)"
+           if args.policy else f"stand-in policy (NOT a VLA): scripted expert [{failures.label}]")
+    print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; {who}; {len(modes)} mode(s) x {args.episodes} "
+          f"episode(s); output {out}", flush=True)
     logs: list[EpisodeLog] = []
     t0 = time.perf_counter()
     runner = None
@@ -602,8 +671,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 _progress(logs[-1], i, len(specs), time.perf_counter() - t)
         else:
             runner = RosRunner(args.robot, params_file, out, failures, record=not args.no_record,
-                               real_time_factor=args.real_time_factor)
-            print("  starting mujoco_bridge, actionground_node, stand_in_policy ...", flush=True)
+                               real_time_factor=args.real_time_factor, policy_uri=args.policy,
+                               prompt=args.prompt, camera_rate=args.camera_rate)
+            print(f"  starting mujoco_bridge, actionground_node, {runner.policy_node} ...", flush=True)
             runner.start()
             recorded: set[str] = set()
             for i, spec in enumerate(specs, 1):
