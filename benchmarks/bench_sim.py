@@ -8,6 +8,9 @@
   factor this runs one episode per mode and reports the achieved factor (simulated
   seconds per wall second while the policy ran) and whether the episodes still
   succeeded, i.e. how far the nodes keep up on this machine.
+* Cameras: CPU time of one rendered frame per camera (front, wrist) and image size,
+  offscreen (``MUJOCO_GL=egl``, Mesa llvmpipe), against one robot period of physics;
+  what ``mujoco_bridge camera_rate:=R`` costs: R x frames x that per simulated second.
 
 Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a random
 ``ROS_DOMAIN_ID`` (1..100) unless one is set.
@@ -34,6 +37,10 @@ sys.path.insert(0, str(ROOT))
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
+
+from actionground_ros.sim.cameras import ensure_gl_backend  # noqa: E402
+
+ensure_gl_backend()  # before mujoco is imported (the harness imports it)
 
 from actionground_ros.core import MODES  # noqa: E402
 from actionground_ros.core.params import build_from_params, load_params  # noqa: E402
@@ -73,6 +80,36 @@ def bench_ros(robot_name: str, factor: float, failures: str) -> dict:
                 success=[e["success"] for e in eps])
 
 
+def bench_cameras(robot_name: str, sizes=((128, 96), (224, 224), (640, 480)), frames: int = 30) -> list[dict]:
+    """Mean wall and CPU time [ms] of one frame per camera and size (the arm moving between
+    frames, so nothing is cached), and of one robot period of physics for comparison."""
+    from actionground_ros.core import RobotModel
+    from actionground_ros.sim.cameras import CameraRig
+    from actionground_ros.sim.scene import PickPlaceSim
+
+    sim = PickPlaceSim(RobotModel.builtin(robot_name))
+    sim.reset(2, 0)
+    period = 1.0 / sim.robot.control_rate_hz
+    t0 = time.process_time()
+    for _ in range(200):
+        sim.step(period)
+    physics_ms = (time.process_time() - t0) / 200 * 1e3
+    rows = []
+    for w, h in sizes:
+        rig = CameraRig(sim, ("front", "wrist"), w, h)
+        q = rig.snapshot(sim)
+        for cam in ("front", "wrist"):
+            rig.render(q, [cam])  # warm-up (context, textures)
+            wall0, cpu0 = time.perf_counter(), time.process_time()
+            for k in range(frames):
+                q[0] = 0.3 * np.sin(0.2 * k)
+                rig.render(q, [cam])
+            rows.append(dict(camera=cam, size=f"{w}x{h}", wall_ms=(time.perf_counter() - wall0) / frames * 1e3,
+                             cpu_ms=(time.process_time() - cpu0) / frames * 1e3, physics_period_ms=physics_ms))
+        rig.close()
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robot", default="piper", choices=("piper", "panda"))
@@ -80,6 +117,7 @@ def main(argv=None) -> int:
     ap.add_argument("--failures", default="noise=0.2")
     ap.add_argument("--factors", default="1,2,4", help="real-time factors to try on the ROS path")
     ap.add_argument("--skip-ros", action="store_true")
+    ap.add_argument("--skip-cameras", action="store_true")
     args = ap.parse_args(argv)
     failures = FailureModes.parse(args.failures)
     print(f"fast harness, {args.robot}, layouts {args.layouts}, policy [{failures.label}] (one process, one core):")
@@ -87,6 +125,13 @@ def main(argv=None) -> int:
     for mode, r in bench_harness(args.robot, parse_range(args.layouts), failures).items():
         print(f"  {mode:<16}{r['episodes']:>9}{r['sim_s']:>9.1f}{r['cpu_s']:>9.2f}{r['rtf_per_core']:>10.1f}"
               f"{100 * r['corrector_share']:>10.0f}%{r['success']:>9.2f}")
+    if not args.skip_cameras:
+        rows = bench_cameras(args.robot)
+        print(f"camera rendering, {args.robot}, MUJOCO_GL={os.environ['MUJOCO_GL']} (CPU); one robot period of physics "
+              f"{rows[0]['physics_period_ms']:.2f} ms CPU:")
+        print(f"  {'camera':<8}{'size':>10}{'wall [ms]':>11}{'cpu [ms]':>10}")
+        for r in rows:
+            print(f"  {r['camera']:<8}{r['size']:>10}{r['wall_ms']:>11.2f}{r['cpu_ms']:>10.2f}")
     if not args.skip_ros:
         print(f"ROS path (3 node processes over DDS + this runner, {os.cpu_count()} cores), one episode per mode:")
         for f in (float(x) for x in args.factors.split(",")):
