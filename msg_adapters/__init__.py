@@ -14,6 +14,7 @@ from .convert import (ACTION_NAMES, AdapterError, JointStateSample, action_chunk
                       measured_joint_state, point_from_pose, pose_stamped, stamp_to_sec, status_values,
                       time_from_sec, debug_status)
 from .convert import action_trajectory, camera_info, image_rgb8, rgb_from_image
+from .convert import joint_trajectory_command
 
 __all__ = [
     "ACTION_NAMES", "AdapterError", "JointStateSample", "action_chunk_from_array",
@@ -21,4 +22,5 @@ __all__ = [
     "joint_command_array", "joint_command_state", "joint_state_sample", "measured_joint_state",
     "point_from_pose", "pose_stamped", "stamp_to_sec", "status_values", "time_from_sec",
     "action_trajectory", "camera_info", "image_rgb8", "rgb_from_image",
+    "joint_trajectory_command",
 ]

@@ -209,12 +209,18 @@ class JointStateSample:
 
 
 @_typed("joint_states")
-def joint_state_sample(msg: JointState, required: Sequence[str], optional: Sequence[str] = ()) -> JointStateSample:
+def joint_state_sample(msg: JointState, required: Sequence[str], optional: Sequence[str] = (),
+                       partial_fields: bool = False) -> JointStateSample:
     """Map a ``sensor_msgs/JointState`` by name.
 
     Unknown names are ignored; a missing required name is an error; optional
     names (gripper joints) are used only when all are present. ``velocity``
     and ``effort`` may be empty (not measured) or must match ``name``.
+
+    Args:
+        partial_fields: Also accept a ``velocity`` / ``effort`` shorter than ``name`` that
+            covers every required joint (piper_ros publishes 6 velocities for its 7 names,
+            the gripper last); it then holds the required joints only.
 
     Raises:
         AdapterError: ``length_mismatch``, ``duplicate_names``, ``missing_joint``,
@@ -224,21 +230,33 @@ def joint_state_sample(msg: JointState, required: Sequence[str], optional: Seque
     n = len(names)
     if len(set(names)) != n:
         raise AdapterError("joint_states.name", "duplicate_names", f"duplicate joint names in {names}")
+    index = {name: i for i, name in enumerate(names)}
+    missing = [j for j in required if j not in index]
+    req_idx = [index[j] for j in required if j in index]
+    short_ok = partial_fields and not missing
+    short = {}
     for field in ("position", "velocity", "effort"):
         size = len(getattr(msg, field))
         if (field == "position" and size != n) or (field != "position" and size not in (0, n)):
+            if field != "position" and short_ok and 0 < size < n and max(req_idx) < size:
+                short[field] = True
+                continue
             raise AdapterError(f"joint_states.{field}", "length_mismatch",
                                f"{size} values for {n} names")
-    index = {name: i for i, name in enumerate(names)}
-    missing = [j for j in required if j not in index]
     if missing:
         raise AdapterError("joint_states.name", "missing_joint", f"missing joint(s) {missing}; got {names}")
     has_optional = bool(optional) and all(j in index for j in optional)
     wanted = list(required) + (list(optional) if has_optional else [])
     idx = np.array([index[j] for j in wanted], dtype=np.intp)
     pos = _as_float_array(msg.position, "joint_states.position")[idx]
-    vel = _as_float_array(msg.velocity, "joint_states.velocity")[idx] if len(msg.velocity) else None
-    eff = _as_float_array(msg.effort, "joint_states.effort")[idx] if len(msg.effort) else None
+
+    def field_values(field):
+        if not len(getattr(msg, field)):
+            return None
+        return _as_float_array(getattr(msg, field), f"joint_states.{field}")[np.array(req_idx, dtype=np.intp)
+                                                                             if field in short else idx]
+
+    vel, eff = field_values("velocity"), field_values("effort")
     for field, values in (("position", pos), ("velocity", vel), ("effort", eff)):
         if values is not None:
             _finite(values, f"joint_states.{field}")
@@ -346,6 +364,31 @@ def joint_command_state(names: Sequence[str], positions: Iterable[float], stamp:
     msg.header.stamp = stamp
     msg.name = _names(names, "command.name")
     msg.position = _values(positions, "command.position", len(msg.name), "length_mismatch")
+    return msg
+
+
+def joint_trajectory_command(names: Sequence[str], positions: Iterable[float], velocities: Iterable[float],
+                             time_from_start: float, stamp: Time) -> JointTrajectory:
+    """A joint position command as a one-point ``trajectory_msgs/JointTrajectory`` for
+    ros2_control's joint_trajectory_controller: reach ``positions`` [rad] with
+    ``velocities`` [rad/s] ``time_from_start`` [s] after ``stamp`` (zero: on receipt).
+
+    Raises:
+        AdapterError: ``duplicate_names``, ``length_mismatch``, ``bad_timing``, ``non_finite``,
+            ``wrong_type``.
+    """
+    msg = JointTrajectory()
+    msg.header.stamp = stamp
+    msg.joint_names = _names(names, "trajectory.joint_names")
+    n = len(msg.joint_names)
+    if not (math.isfinite(time_from_start) and time_from_start > 0):
+        raise AdapterError("trajectory.time_from_start", "bad_timing", f"{time_from_start} s must be > 0")
+    pt = JointTrajectoryPoint()
+    pt.positions = _values(positions, "trajectory.positions", n, "length_mismatch")
+    pt.velocities = _values(velocities, "trajectory.velocities", n, "length_mismatch")
+    sec, nanosec = divmod(round(time_from_start * 1e9), 1_000_000_000)
+    pt.time_from_start.sec, pt.time_from_start.nanosec = int(sec), int(nanosec)
+    msg.points = [pt]
     return msg
 
 

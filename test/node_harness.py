@@ -95,6 +95,7 @@ class Harness:
         self.velocity: Optional[list] = [0.0] * 8
         self.effort: Optional[list] = [0.0] * 8
         self.stamp_offset = 0.0
+        self.scene = True  # the feeder publishes scene poses (False: no object perception)
         self._feeding = False
         self._feeder: Optional[threading.Thread] = None
 
@@ -136,7 +137,7 @@ class Harness:
                     return  # the node under test shut the context down (a test of that)
                 try:
                     self.publish_state()
-                    if k % 10 == 0:
+                    if k % 10 == 0 and self.scene:
                         self.publish_scene()
                 except RCLError:
                     if self.ctx.ok():
@@ -196,7 +197,7 @@ class Harness:
         assert self.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         self.wait_matched()
         self.start_feeding()
-        assert self.wait_for(lambda: self.node._object is not None and self.node._js is not None)
+        assert self.wait_for(lambda: (self.node._object is not None or not self.scene) and self.node._js is not None)
         assert self.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
 
     def snapshot(self, store):

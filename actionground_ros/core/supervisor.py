@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
+import pinocchio as pin
 
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
@@ -909,6 +910,18 @@ class ExecutionSupervisor:
         if code == "fault":
             message = f"{message}: {self.fault}"
         return code, level, message
+
+    def ee_pose(self, q_arm: np.ndarray, finger0: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector pose of the arm at ``q_arm`` [rad] (n_arm,): (position [m] (3,),
+        unit quaternion (w, x, y, z)) in the base frame. ``finger0``: gripper coordinate [m]
+        (only a frame on a finger depends on it)."""
+        q = self.robot.neutral_q()
+        q[self.robot.arm_q_index] = q_arm
+        if finger0 is not None:
+            self.robot.gripper_opening_to_q(finger0, q)
+        placement = self.corrector.oracle.fk(q)
+        quat = pin.Quaternion(placement.rotation)
+        return np.array(placement.translation), np.array([quat.w, quat.x, quat.y, quat.z])
 
     def values(self) -> dict[str, object]:
         """Counters and figures for diagnostics (a consistent snapshot under the caller's lock)."""

@@ -16,6 +16,7 @@ node configures and activates itself, so ``ros2 run`` alone is enough.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 import traceback
@@ -25,6 +26,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock as ClockMsg
 from rclpy.clock import Clock, ClockType
@@ -44,7 +46,8 @@ from actionground_ros.core.supervisor import STATUS  # noqa: F401  (re-exported:
 from actionground_ros.core.params import build_from_params
 from msg_adapters import (AdapterError, action_chunk_from_array, action_chunk_from_trajectory, array_from_action,
                           debug_status, diagnostic_status, joint_command_array, joint_command_state,
-                          joint_state_sample, point_from_pose)
+                          joint_state_sample, joint_trajectory_command, point_from_pose, pose_stamped,
+                          time_from_sec)
 
 from .parameters import ENVELOPE_PARAMS, NODE_PARAMS, declare_all
 from .runtime import AutostartMixin, run
@@ -134,6 +137,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                                       params["robot_description"][:80] or params["robot"], str(exc)))
         watchdog = WatchdogConfig.from_params(self._params)
         issues.extend(watchdog.issues(config.action.policy_period if config is not None else None))
+        if params["gripper_interface"] not in ("fingers", "stroke"):
+            issues.append(ConfigIssue("gripper_interface", params["gripper_interface"], "must be fingers or stroke"))
+        elif params["gripper_interface"] == "stroke" and robot is not None and not robot.gripper_joint_names:
+            issues.append(ConfigIssue("gripper_interface", "stroke",
+                                      f"robot {robot.name} has no gripper joints: use fingers"))
         corrector = None
         if robot is not None and config is not None and not issues:
             try:
@@ -153,7 +161,12 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         with self._lock:
             self.sup = ExecutionSupervisor(corrector, self.command_period, watchdog)
             self.sup.hold, self.sup.shadow = bool(self._p("hold")), bool(self._p("shadow"))
-        self.command_names = list(robot.arm_joint_names) + list(robot.gripper_joint_names)
+        # The gripper as the robot's driver takes it: its finger joints, or one stroke joint
+        # (piper_ros: 'gripper' in metres of stroke, half of it on each Piper finger).
+        self._stroke = params["gripper_interface"] == "stroke"
+        self._gripper_in = ((params["gripper_stroke_joint"],) if self._stroke else tuple(robot.gripper_joint_names))
+        self.command_names = list(robot.arm_joint_names) + list(self._gripper_in)
+        self._ee_js = None  # the joint state whose end-effector pose was published last
         self._make_entities(params)
         self.get_logger().info(f"configured: robot {robot.name}, mode {config.mode}, commands at {rate:g} Hz "
                                f"on {params['joint_command_topic']}, feedback from {params['joint_states_topic']}")
@@ -209,6 +222,12 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self.pub_refined = self.create_lifecycle_publisher(Float64MultiArray, p["refined_action_topic"], _RELIABLE)
         self.pub_command = self.create_lifecycle_publisher(JointState, p["joint_command_topic"], _OUT)
         self.pub_command_array = self.create_lifecycle_publisher(Float64MultiArray, p["joint_command_array_topic"], _OUT)
+        # Outputs for the peers' controllers; each is built only while someone listens.
+        self.pub_arm_command = self.create_lifecycle_publisher(Float64MultiArray, p["arm_command_topic"], _OUT)
+        self.pub_gripper_command = self.create_lifecycle_publisher(Float64MultiArray, p["gripper_command_topic"], _OUT)
+        self.pub_trajectory = self.create_lifecycle_publisher(JointTrajectory, p["joint_trajectory_topic"], _OUT)
+        self.pub_ee_pose = self.create_lifecycle_publisher(PoseStamped, p["ee_pose_topic"], _OUT)
+        self.pub_ee_pose_command = self.create_lifecycle_publisher(PoseStamped, p["ee_pose_command_topic"], _OUT)
         self.pub_debug = self.create_lifecycle_publisher(DiagnosticStatus, p["debug_topic"], _OUT)
         self.pub_diag = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", _OUT)
         # Diagnostics in wall time: a timer on simulated time wakes the executor at every
@@ -348,7 +367,8 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self.destroy_service(srv)
         for timer in getattr(self, "_timers_own", []):
             self.destroy_timer(timer)
-        for name in ("pub_refined", "pub_command", "pub_command_array", "pub_debug", "pub_diag"):
+        for name in ("pub_refined", "pub_command", "pub_command_array", "pub_arm_command", "pub_gripper_command",
+                     "pub_trajectory", "pub_ee_pose", "pub_ee_pose_command", "pub_debug", "pub_diag"):
             pub = getattr(self, name, None)
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
@@ -482,11 +502,27 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             if self.sup is None:
                 return
             try:
-                sample = joint_state_sample(msg, self.robot.arm_joint_names, self.robot.gripper_joint_names)
+                sample = joint_state_sample(msg, self.robot.arm_joint_names, self._gripper_in,
+                                            partial_fields=self._p("joint_states_partial_fields"))
             except AdapterError as exc:
                 self.sup.counters.state_rejected[exc.reason] += 1
                 return
+            if self._stroke and sample.has_optional:
+                sample = self._fingers_from_stroke(sample)
             self.sup.take_joint_state(sample, self._now(), clock_follows_stamps=self._clock_taken)
+
+    def _fingers_from_stroke(self, sample):
+        """A sample with one stroke joint [m] as the robot's finger joints (the model's layout)."""
+        r, n = self.robot, self.robot.n_arm
+        signs = r.gripper_signs
+        finger0 = r.finger_from_stroke(float(sample.position[n]))
+        position = np.concatenate([sample.position[:n], signs * finger0])
+        velocity, effort = sample.velocity, sample.effort
+        if velocity is not None and len(velocity) > n:
+            velocity = np.concatenate([velocity[:n], signs * (float(velocity[n]) / len(signs))])
+        if effort is not None and len(effort) > n:
+            effort = np.concatenate([effort[:n], np.full(len(signs), float(effort[n]))])
+        return dataclasses.replace(sample, position=position, velocity=velocity, effort=effort)
 
     def _prepare_state(self) -> None:
         """The part of the next refinement that depends on the state alone (kinematics, M(q),
@@ -553,6 +589,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             if self.sup is None or not self.sup.active:
                 return
             self._emit(self.sup.tick(self._now()))
+            self._publish_ee_pose()
             code = self.sup.status_code()
             if code != self._logged_status:
                 self._log_status(code)
@@ -584,11 +621,16 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             self._publish_command(out.command, out.gripper)
 
     def _publish_command(self, arm: np.ndarray, gripper: Optional[float]) -> None:
+        """One limited command (the streamer's), in every form the peers' drivers take."""
         positions = list(arm.tolist())
         n = self.robot.n_arm
+        g = None
         if self.robot.gripper_joint_names:
             g = gripper if gripper is not None else self.robot.gripper_range[1]
-            positions += [float(s) * g for s in self.robot.gripper_signs]
+            if self._stroke:
+                positions.append(self.robot.gripper_stroke(g))
+            else:
+                positions += [float(s) * g for s in self.robot.gripper_signs]
         stamp = self.get_clock().now().to_msg()
         # Gripper neither measured nor commanded yet: left out of the JointState (drivers map by
         # name) rather than commanded open, which could drop what it holds. The array form has
@@ -597,6 +639,31 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self.pub_command.publish(joint_command_state(names, positions[: len(names)], stamp))
         if self.pub_command_array.get_subscription_count() > 0:
             self.pub_command_array.publish(joint_command_array(positions))
+        if self.pub_arm_command.get_subscription_count() > 0:
+            self.pub_arm_command.publish(joint_command_array(positions[:n]))
+        if gripper is not None and self.pub_gripper_command.get_subscription_count() > 0:
+            self.pub_gripper_command.publish(joint_command_array(positions[n:n + 1]))
+        if self.pub_trajectory.get_subscription_count() > 0:
+            # Stamp zero: "start on receipt" (a stamp of this clock could be in the controller's
+            # past on another machine, and a trajectory entirely in the past is dropped).
+            self.pub_trajectory.publish(joint_trajectory_command(
+                self.robot.arm_joint_names, positions[:n], self.sup.streamer.velocity.tolist(),
+                self._p("trajectory_time_from_start"), Time()))
+        if self.pub_ee_pose_command.get_subscription_count() > 0:
+            p, quat = self.sup.ee_pose(arm, gripper)
+            self.pub_ee_pose_command.publish(pose_stamped(self._p("base_frame"), p, quat, stamp))
+
+    def _publish_ee_pose(self) -> None:
+        """The measured end-effector pose, once per new joint state, stamped as it (under the lock)."""
+        js = self.sup.js
+        if js is None or js is self._ee_js or self.pub_ee_pose.get_subscription_count() == 0:
+            return
+        self._ee_js = js
+        sample = js[0]
+        n = self.robot.n_arm
+        finger0 = float(sample.position[n]) if sample.has_optional and self.robot.gripper_joint_names else None
+        p, quat = self.sup.ee_pose(sample.position[:n], finger0)
+        self.pub_ee_pose.publish(pose_stamped(self._p("base_frame"), p, quat, time_from_sec(sample.stamp)))
 
     # ------------------------------------------------------------------ services
     def _srv_reset(self, request, response):
