@@ -76,11 +76,11 @@ GRIPPER_FB = 0x2A8  #: stroke int32 0.001 mm, effort int16 0.001 N m, status bit
 HIGH_SPEED_FB = tuple(range(0x251, 0x257))  #: J1..J6: speed, current, position
 LOW_SPEED_FB = tuple(range(0x261, 0x267))  #: J1..J6: voltage, temperatures, status, bus current
 LIMITS_ANGLE_SPEED_FB = 0x473  #: reply to 0x472 content 0x01
-SET_INSTRUCTION_RESPONSE = 0x476
+SET_INSTRUCTION_RESPONSE = 0x476  #: B0 low byte of the answered set instruction's ID (0x71 for 0x471), B1 zero point set 0x01/0x00
 END_VEL_ACC_FB = 0x478
 COLLISION_LEVEL_FB = 0x47B
 LIMITS_ACC_FB = 0x47C  #: reply to 0x472 content 0x02
-FIRMWARE_VERSION = 0x4AF
+FIRMWARE_VERSION = 0x4AF  #: query {0x01, 0, ...}; answered on the same ID with ASCII text containing "S-V..." (8 bytes read)
 
 JOINT_FB_IDS = (JOINT_FB_12, JOINT_FB_34, JOINT_FB_56)
 END_POSE_FB_IDS = (END_POSE_FB_1, END_POSE_FB_2, END_POSE_FB_3)
