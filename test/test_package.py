@@ -89,6 +89,7 @@ def test_readme_node_parameter_table_is_generated_from_the_declarations():
 @pytest.mark.parametrize("marker, module, name", [
     ("bridge-parameters", "actionground_ros.nodes.mujoco_bridge", "BRIDGE_PARAMS"),
     ("policy-parameters", "actionground_ros.nodes.stand_in_policy", "POLICY_PARAMS"),
+    ("client-parameters", "actionground_ros.nodes.policy_client", "CLIENT_PARAMS"),
 ])
 def test_readme_sim_node_parameter_tables_are_generated_from_the_declarations(marker, module, name):
     import importlib
