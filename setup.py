@@ -11,8 +11,11 @@ install_requires = ["numpy>=1.24", "pin>=3.0", "python-can>=4.3", "pyyaml>=5.4"]
 extras_require = {
     # ROS 2 Jazzy from PyPI wheels; on a ROS install these come from apt instead.
     "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-    # MuJoCo scene; report plots (matplotlib, Agg) and rosbag2/MCAP recordings (rosbags, pure Python).
-    "sim": ["mujoco>=3.2", "matplotlib>=3.6", "rosbags>=0.11"],
+    # MuJoCo scene; report plots (matplotlib, Agg) and rosbag2/MCAP recordings (rosbags, pure Python);
+    # the evaluation's intervals (scipy: Wilson, t, bootstrap, Pearson).
+    "sim": ["mujoco>=3.2", "matplotlib>=3.6", "rosbags>=0.11", "scipy>=1.10"],
+    # scripts/evaluate --ray ADDRESS: the same sweep on a Ray cluster.
+    "ray": ["ray>=2.9"],
     "panda": ["example-robot-data"],
     # policy_client: openpi's websocket protocol (msgpack-numpy) and its image resizing (PIL).
     # Not PyPI's openpi-client itself: it pins numpy<2, which Pinocchio's cmeel-boost (numpy>=2) excludes.
@@ -29,7 +32,9 @@ extras_require = {
              # sim report / recording tests; mcap + mcap-ros2-support read the bags as a second tool
              "matplotlib>=3.6", "rosbags>=0.11", "mcap>=1.1", "mcap-ros2-support>=0.5",
              # policy_client against a websocket policy server started in the tests
-             "websockets>=13", "msgpack>=1.0.5", "pillow>=9"],
+             "websockets>=13", "msgpack>=1.0.5", "pillow>=9",
+             # the evaluation's statistics, and its Ray backend against a local ray.init()
+             "scipy>=1.10", "ray>=2.9"],
 }
 extras_require["all"] = sorted({d for k in ("ros", "sim", "panda", "policy") for d in extras_require[k]})
 

@@ -199,11 +199,15 @@ class Harness:
         self.policy_period = config.action.policy_period
         self.ticks = max(1, round(self.policy_period / self.period))
 
-    def run(self, spec: EpisodeSpec, policy=None) -> EpisodeLog:
-        """Run one episode and return its log (metrics included)."""
+    def run(self, spec: EpisodeSpec, policy=None, config: Optional[CorrectorConfig] = None) -> EpisodeLog:
+        """Run one episode and return its log (metrics included).
+
+        ``config`` replaces the harness's corrector configuration for this episode (the
+        evaluation's variants); its mode is then ``spec.mode``.
+        """
         if spec.mode not in MODES:
             raise ValueError(f"mode {spec.mode!r} unknown; choose from {list(MODES)}")
-        config = self.config.replace(mode=spec.mode)
+        config = (config or self.config).replace(mode=spec.mode)
         corrector = ActionGroundCorrector(self.robot, config)
         streamer = JointCommandStreamer(corrector.envelope, self.period)
         policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size)

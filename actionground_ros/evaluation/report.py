@@ -1,0 +1,293 @@
+"""The evaluation's report: ``report.md``, PNG plots, ``episodes.csv`` and ``summary.json``.
+
+Every number comes from the result rows of this results folder (never from the paper).
+Intervals are 95 %: Wilson for success rates, Student t for means and paired differences
+(same sim, robot, layout, seed and failure draw across variants), percentile bootstrap
+for growth ratios (``stats``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from . import stats
+from .protocols import Episode, Plan, Protocol
+
+_PHASES = ("approach", "grasp", "transport", "place")
+
+
+def _cell(row: dict) -> tuple:
+    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"])
+
+
+class Results:
+    """Rows indexed by episode key (the plan decides which rows a protocol reads)."""
+
+    def __init__(self, rows: list[dict]):
+        self.by_key = {r["key"]: r for r in rows}
+
+    def rows(self, episodes: list[Episode]) -> list[dict]:
+        return [self.by_key[e.key] for e in episodes if e.key in self.by_key]
+
+
+def _group(rows: list[dict], *fields: str) -> dict:
+    out: dict = defaultdict(list)
+    for r in rows:
+        out[tuple(r[f] for f in fields)].append(r)
+    return out
+
+
+def _by_cell(rows: list[dict], metric: str) -> dict:
+    return {_cell(r): r[metric] for r in rows}
+
+
+def _fmt_p(iv: stats.Interval) -> str:
+    return iv.fmt(2) if iv.n else "n/a"
+
+
+def _table(header: list[str], lines: list[list[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(str(c) for c in line) + " |" for line in lines]
+    return "\n".join(out)
+
+
+def variant_table(rows: list[dict], variants: list[str], baseline: str) -> str:
+    """Per variant: success, paired success difference to baseline, precision, mean jerk,
+    its paired difference, grasp success, phase accuracy, episodes."""
+    by_v = _group(rows, "variant")
+    base = by_v.get((baseline,), [])
+    lines = []
+    for v in variants:
+        g = by_v.get((v,), [])
+        if not g:
+            continue
+        s = stats.wilson([r["success"] for r in g])
+        d_s = stats.paired_difference(_by_cell(g, "success"), _by_cell(base, "success")) if v != baseline else None
+        prec = stats.mean_t([r["precision"] for r in g])
+        jerk = stats.mean_t([r["mean_jerk"] for r in g])
+        d_j = stats.paired_difference(_by_cell(g, "mean_jerk"), _by_cell(base, "mean_jerk")) if v != baseline else None
+        grasp = stats.wilson([r["grasped"] for r in g])
+        acc = stats.mean_t([r["phase_accuracy"] for r in g])
+        lines.append([f"`{v}`", s.fmt(2), d_s.fmt(2) if d_s else "-", prec.fmt(2), jerk.fmt(1),
+                      d_j.fmt(1) if d_j else "-", grasp.fmt(2), acc.fmt(2), str(len(g))])
+    return _table(["variant", "success", "Δ success vs " + baseline + " (paired)", "precision",
+                   "mean jerk [m/s³]", "Δ jerk (paired)", "grasp success", "phase accuracy", "episodes"], lines)
+
+
+def layout_table(rows: list[dict], variants: list[str]) -> str:
+    """Success per layout (task) and variant: k/n."""
+    layouts = sorted({r["layout"] for r in rows})
+    by = _group(rows, "variant", "layout")
+    lines = []
+    for v in variants:
+        cells = []
+        for lay in layouts:
+            g = by.get((v, lay), [])
+            cells.append(f"{int(sum(r['success'] for r in g))}/{len(g)}" if g else "-")
+        if any(c != "-" for c in cells):
+            lines.append([f"`{v}`"] + cells)
+    return _table(["variant"] + [f"T{lay}" for lay in layouts], lines)
+
+
+def _sigma(row: dict) -> float:
+    from ..sim.policies import FailureModes
+    return FailureModes.parse(row["failures"]).noise
+
+
+def noise_section(proto: Protocol, rows: list[dict], out: Path, plots: list) -> list[str]:
+    lines = []
+    for (sim, robot), g in sorted(_group(rows, "sim", "robot").items()):
+        levels = sorted({_sigma(r) for r in g})
+        lo, hi = levels[0], levels[-1]
+        lines.append(f"\n#### {sim} / {robot}\n")
+        header = ["variant"] + [f"σ={s:g}" for s in levels]
+        jt, st = [], []
+        by = _group(g, "variant")
+        for v in proto.variants:
+            gv = by.get((v,), [])
+            if not gv:
+                continue
+            per = {s: [r for r in gv if _sigma(r) == s] for s in levels}
+            jt.append([f"`{v}`"] + [stats.mean_t([r["mean_jerk"] for r in per[s]]).fmt(1) for s in levels])
+            st.append([f"`{v}`"] + [stats.wilson([r["success"] for r in per[s]]).fmt(2) for s in levels])
+        lines += ["Mean end-effector jerk [m/s³], mean [95 % t interval]:\n", _table(header, jt),
+                  "\nSuccess [Wilson 95 %]:\n", _table(header, st)]
+        # Growth from the lowest to the highest level, per variant, and relative to baseline's.
+        base = by.get((proto.baseline,), [])
+        b0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == lo}
+        b1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == hi}
+        gl = []
+        for v in proto.variants:
+            gv = by.get((v,), [])
+            if not gv:
+                continue
+            m0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == lo}
+            m1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == hi}
+            growth = stats.growth(m0, m1)
+            ratio = stats.growth_ratio(m0, m1, b0, b1) if v != proto.baseline else None
+            s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
+                                           {k: r["success"] for k, r in _kv(base, hi)}) if v != proto.baseline else None
+            gl.append([f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if ratio else "-",
+                       s_hi.fmt(2) if s_hi else "-"])
+        lines += [f"\nJerk growth from σ={lo:g} to σ={hi:g} (bootstrap 95 %, cells resampled whole) and its "
+                  f"ratio to `{proto.baseline}`'s growth (< 0.2 is the issue's bar, 0.1 its goal):\n",
+                  _table(["variant", "jerk growth", f"growth / {proto.baseline}'s", f"Δ success at σ={hi:g} (paired)"], gl)]
+        plots.append(_plot_noise(proto, sim, robot, g, levels, out))
+        lines.append(f"\n![{sim} {robot} noise sweep]({plots[-1].name})\n")
+    return lines
+
+
+def _kv(rows: list[dict], sigma: float):
+    return [((r["layout"], r["seed"]), r) for r in rows if _sigma(r) == sigma]
+
+
+def _plot_noise(proto: Protocol, sim: str, robot: str, rows: list[dict], levels: list, out: Path) -> Path:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4))
+    ax_j, ax_s = fig.subplots(1, 2)
+    by = _group(rows, "variant")
+    for v in proto.variants:
+        gv = by.get((v,), [])
+        if not gv:
+            continue
+        js = [stats.mean_t([r["mean_jerk"] for r in gv if _sigma(r) == s]) for s in levels]
+        ss = [stats.wilson([r["success"] for r in gv if _sigma(r) == s]) for s in levels]
+        ax_j.errorbar(levels, [j.value for j in js], yerr=_yerr(js), label=v, capsize=3, marker="o", ms=3)
+        ax_s.errorbar(levels, [s.value for s in ss], yerr=_yerr(ss), label=v, capsize=3, marker="o", ms=3)
+    ax_j.set(xlabel="XY action noise σ [action units]", ylabel="mean EE jerk [m/s³]", title=f"{sim}/{robot}: jerk")
+    ax_s.set(xlabel="XY action noise σ [action units]", ylabel="success", ylim=(-0.05, 1.05), title="success")
+    ax_j.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / f"noise_{sim}_{robot}.png"
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _yerr(ivs: list) -> np.ndarray:
+    lo = [max(0.0, i.value - i.low) if math.isfinite(i.low) else 0.0 for i in ivs]
+    hi = [max(0.0, i.high - i.value) if math.isfinite(i.high) else 0.0 for i in ivs]
+    return np.array([lo, hi])
+
+
+def residual_rows(rows: list[dict]) -> str:
+    """Per robot and variant with Branch B: mean ||r_EL||, and its point-biserial correlation
+    with failure (per episode)."""
+    lines = []
+    for (sim, robot, v), g in sorted(_group(rows, "sim", "robot", "variant").items()):
+        res = [r["residual_mean"] for r in g]
+        if not np.any(np.isfinite(res)):
+            continue
+        corr = stats.point_biserial(res, [1.0 - r["success"] for r in g])
+        lines.append([sim, robot, f"`{v}`", stats.mean_t(res).fmt(2), corr.fmt(2)])
+    return _table(["sim", "robot", "variant", "mean ||r_EL|| per episode [N m]", "corr(residual, failure)"], lines)
+
+
+def confusion_text(rows: list[dict]) -> str:
+    """The summed phase confusion (rows true, columns detected) of ``rows``."""
+    total = np.zeros((4, 4), dtype=int)
+    for r in rows:
+        c = r.get("phase_confusion")
+        if c:
+            total += np.asarray(c, dtype=int)
+    lines = [[f"true {_PHASES[i]}"] + [str(int(x)) for x in total[i]] for i in range(4)]
+    return _table(["steps"] + [f"detected {p}" for p in _PHASES], lines)
+
+
+def speed_text(out: Path) -> str:
+    p = Path(out) / "runs.jsonl"
+    if not p.exists():
+        return "No speed record (runs.jsonl missing)."
+    runs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
+    lines = []
+    for r in runs:
+        lines.append([r["backend"], str(r["episodes"]), f"{r['wall_s']:.0f}", f"{r['worker_s']:.0f}",
+                      f"{r['episodes_per_worker_s']:.3f}", f"{r['speedup']:.2f}", str(r.get("cpus"))])
+    return _table(["backend", "episodes", "wall [s]", "summed episode time [s]", "episodes/s per core",
+                   "speed-up over one core", "cpus"], lines)
+
+
+def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str = "") -> Path:
+    """Write report.md, plots, episodes.csv and summary.json into ``out``; returns report.md."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = Results(rows)
+    plots: list[Path] = []
+    md = ["# ActionGround evaluation report", ""]
+    if command:
+        md += [f"Produced by `{command}`" + (f" ({note})" if note else "") + ".", ""]
+    md += [f"{len(res.by_key)} episodes in this folder; protocol file `{plan.path}`. Intervals are 95 %: "
+           "Wilson for success rates, Student t for means and for paired differences (same sim, robot, "
+           "layout, seed and noise draw across variants), percentile bootstrap for growth ratios. "
+           "Mean jerk is the cumulative end-effector jerk (third difference of the TCP at the policy "
+           "rate) divided by the episode's duration.", ""]
+    summary: dict = {"protocols": {}}
+    for proto in plan.protocols:
+        prow = res.rows(proto.episodes)
+        md += [f"## {proto.title}", ""]
+        if proto.description:
+            md += [proto.description.strip(), ""]
+        missing = len(proto.episodes) - len(prow)
+        if missing:
+            md += [f"*{missing} of {len(proto.episodes)} episodes not run yet (resume with the same command).*", ""]
+        if not prow:
+            continue
+        summary["protocols"][proto.name] = _summary(proto, prow)
+        if proto.kind == "noise_sweep":
+            md += noise_section(proto, prow, out, plots)
+            continue
+        for (sim, robot, failures), g in sorted(_group(prow, "sim", "robot", "failures").items()):
+            md += [f"\n#### {sim} / {robot} / failures `{failures}`\n", variant_table(g, proto.variants, proto.baseline)]
+            if proto.kind == "modes":
+                md += ["\nSuccess per layout (k/n):\n", layout_table(g, proto.variants)]
+        if proto.kind == "variants":
+            md += ["\nResidual and failure (per episode):\n", residual_rows(prow)]
+        if proto.kind == "modes":
+            for (sim, robot), g in sorted(_group(prow, "sim", "robot").items()):
+                el = [r for r in g if r["variant"] == "actionground_el"]
+                if el:
+                    md += [f"\nPhase detector vs the sim's true phase, {sim}/{robot}, `actionground_el`, all "
+                           f"failure cells (steps):\n", confusion_text(el)]
+    md += ["", "## Speed of the evaluation", "", speed_text(out), ""]
+    report = out / "report.md"
+    report.write_text("\n".join(md) + "\n")
+    _write_csv(rows, out / "episodes.csv")
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    return report
+
+
+def _summary(proto: Protocol, rows: list[dict]) -> dict:
+    out = {}
+    for (sim, robot, failures, v), g in _group(rows, "sim", "robot", "failures", "variant").items():
+        out[f"{sim}/{robot}/{failures}/{v}"] = {
+            "success": stats.wilson([r["success"] for r in g]).as_dict(),
+            "precision": stats.mean_t([r["precision"] for r in g]).as_dict(),
+            "mean_jerk": stats.mean_t([r["mean_jerk"] for r in g]).as_dict(),
+            "phase_accuracy": stats.mean_t([r["phase_accuracy"] for r in g]).as_dict()}
+    return out
+
+
+def _json_default(o):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)
+
+
+_CSV_FIELDS = ("key", "sim", "robot", "variant", "layout", "seed", "failures", "max_steps", "success", "grasped",
+               "stability", "precision", "efficiency", "cumulative_jerk", "mean_jerk", "phase_accuracy",
+               "placement_error", "end", "steps", "residual_mean", "residual_p95", "overhead_p50_us", "wall_s")
+
+
+def _write_csv(rows: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for r in sorted(rows, key=lambda r: r["key"]):
+            w.writerow(r)

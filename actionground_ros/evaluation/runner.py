@@ -1,0 +1,265 @@
+"""Running an evaluation plan: local process pool or a Ray cluster, resumable, with progress.
+
+Each finished episode is appended as one JSON line to ``<out>/episodes-<sim>.jsonl`` the
+moment it returns, so an interrupted evaluation loses only the episodes in flight; a rerun
+skips every key already there (``--fresh`` starts over). The same function
+(:func:`run_episode`) runs in a local worker process and in a Ray task.
+
+Each run of :func:`run` appends its own speed record to ``<out>/runs.jsonl``: episodes,
+wall time, the workers' summed episode time (CPU-bound, one core each), so the report can
+state episodes per second per core and the speed-up the workers gave.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Callable, Iterable, Optional
+
+import numpy as np
+
+from .protocols import Episode, Plan
+
+#: Per-process cache of built harnesses: building the MuJoCo scene and Pinocchio model costs
+#: ~0.1-1 s, an episode ~0.5-2 s.
+_HARNESSES: dict = {}
+
+
+def _harness(sim: str, robot: str, robot_overrides: tuple):
+    key = (sim, robot, robot_overrides)
+    if key not in _HARNESSES:
+        from ..core.params import build_from_params, load_params
+        from ..paths import config_path
+
+        params = {**load_params(config_path(f"{robot}.yaml")), **dict(robot_overrides)}
+        robot_model, base, _ = build_from_params(params)
+        if sim == "scene":
+            from ..sim.harness import Harness
+            _HARNESSES[key] = (Harness(robot_model, base), base, params)
+        elif sim == "libero":
+            try:
+                from ..libero import LiberoHarness
+            except ImportError as e:
+                raise RuntimeError("sim 'libero' needs the LIBERO extra: run scripts/install_libero and "
+                                   f"evaluate with .venv-libero ({e})") from None
+            _HARNESSES[key] = (LiberoHarness(base), base, params)
+        else:
+            raise ValueError(f"sim {sim!r}: choose 'scene' or 'libero'")
+    return _HARNESSES[key]
+
+
+#: Parameters that change the robot model (its M(q)); a variant that sets them gets its own
+#: harness (the scene's plant then uses the same armature, as it must).
+_ROBOT_KEYS = ("dynamics.armature",)
+
+
+def run_episode(episode: dict) -> dict:
+    """Run one episode (an :meth:`Episode.as_dict`) and return its result row (JSON-safe)."""
+    from ..sim.harness import EpisodeSpec
+    from ..sim.policies import FailureModes
+
+    ep = Episode.from_dict(episode)
+    robot_over = tuple(p for p in ep.overrides if p[0] in _ROBOT_KEYS)
+    harness, base, params = _harness(ep.sim, ep.robot, robot_over)
+    config = base.replace(**{k: (list(v) if isinstance(v, tuple) else v) for k, v in ep.overrides})
+    spec = EpisodeSpec(config.mode, ep.layout, ep.seed, FailureModes.parse(ep.failures), ep.max_steps)
+    t0, c0 = time.perf_counter(), time.process_time()
+    log = harness.run(spec, config=config)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return episode_row(ep, log, wall, cpu)
+
+
+def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
+    """The result row of one episode: its identity, the paper's metrics and ours."""
+    m = log.metrics or {}
+    steps = int(log.steps)
+    duration = steps * float(log.policy_period)
+    cj = float(m.get("cumulative_jerk", math.nan))
+    true_phase = np.asarray(log.true_phase, dtype=int)
+    residual = np.asarray(log.residual_norm, dtype=float)
+    residual = residual[np.isfinite(residual)]
+    overhead = np.asarray(log.overhead_us, dtype=float)
+    row = ep.as_dict()
+    row.update(
+        success=float(log.success),
+        stability=_f(m.get("stability")),
+        precision=_f(m.get("precision")),
+        efficiency=_f(m.get("efficiency")),
+        cumulative_jerk=cj,
+        # Cumulative jerk grows with episode length; its time average does not, so modes that
+        # finish at different times compare on it (the report's jerk).
+        mean_jerk=cj / duration if duration > 0 else math.nan,
+        phase_accuracy=_f(m.get("phase_accuracy")),
+        phase_confusion=m.get("phase_confusion"),
+        placement_error=_f(m.get("placement_error")),
+        end=str(m.get("end", "")),
+        steps=steps,
+        # The object was lifted and carried at some point (true phase transport): grasp success,
+        # the first half of the task.
+        grasped=float(bool(true_phase.size and np.any(true_phase == 2))),
+        residual_mean=float(residual.mean()) if residual.size else math.nan,
+        residual_p95=float(np.percentile(residual, 95)) if residual.size else math.nan,
+        overhead_p50_us=float(np.median(overhead)) if overhead.size else math.nan,
+        wall_s=float(wall_s),
+        cpu_s=float(cpu_s),
+        host=os.uname().nodename,
+        pid=os.getpid(),
+    )
+    return row
+
+
+def _f(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def results_path(out: Path, sim: str) -> Path:
+    return Path(out) / f"episodes-{sim}.jsonl"
+
+
+def load_rows(out: Path) -> list[dict]:
+    """Every result row in ``out`` (all sims); a torn last line (an interrupted write) is skipped."""
+    rows = []
+    for p in sorted(Path(out).glob("episodes-*.jsonl")):
+        for line in p.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return rows
+
+
+class Progress:
+    """Episodes done, rate and time left, on stderr (one line, rewritten on a terminal;
+    every 10 % otherwise)."""
+
+    def __init__(self, total: int, label: str = "evaluate", stream=None, clock: Callable[[], float] = time.monotonic):
+        self.total, self.label, self.stream, self.clock = total, label, stream or sys.stderr, clock
+        self.done = 0
+        self.t0 = clock()
+        self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last_decile = -1
+
+    def update(self, n: int = 1) -> str:
+        self.done += n
+        elapsed = self.clock() - self.t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else math.inf
+        eta = "?" if not math.isfinite(left) else f"{int(left // 60)}m{int(left % 60):02d}s"
+        line = (f"[{self.label}] {self.done}/{self.total} episodes  {rate:.2f} ep/s  "
+                f"elapsed {int(elapsed // 60)}m{int(elapsed % 60):02d}s  left {eta}")
+        decile = int(10 * self.done / max(1, self.total))
+        if self._tty:
+            self.stream.write("\r" + line + ("\n" if self.done >= self.total else ""))
+            self.stream.flush()
+        elif decile != self._last_decile or self.done >= self.total:
+            self._last_decile = decile
+            self.stream.write(line + "\n")
+            self.stream.flush()
+        return line
+
+
+def pending(plan: Plan, out: Path, sims: Optional[Iterable[str]] = None) -> list[Episode]:
+    """Episodes of the plan not yet in the results (resume), optionally of some sims only."""
+    done = {r.get("key") for r in load_rows(out)}
+    keep = set(sims) if sims else None
+    return [e for e in plan.episodes if e.key not in done and (keep is None or e.sim in keep)]
+
+
+def run(episodes: list[Episode], out: Path, workers: int = 1, ray_address: Optional[str] = None,
+        progress: bool = True) -> dict:
+    """Run ``episodes`` and append their rows to the results in ``out``.
+
+    Args:
+        episodes: What to run (typically :func:`pending`).
+        out: Results folder (created).
+        workers: Local worker processes (1 = in this process, no pool).
+        ray_address: Run on Ray instead: an address for ``ray.init(address=...)``, or "local"
+            to start a local Ray instance.
+        progress: Show the progress line.
+
+    Returns:
+        The speed record appended to ``runs.jsonl``.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
+    bar = Progress(len(episodes)) if progress and episodes else None
+    worker_time = 0.0
+    t0 = time.perf_counter()
+
+    def write(row: dict) -> None:
+        nonlocal worker_time
+        f = files.get(row["sim"])
+        if f is None:
+            path = results_path(out, row["sim"])
+            torn = path.exists() and path.stat().st_size > 0 and not path.read_bytes().endswith(b"\n")
+            f = files[row["sim"]] = open(path, "a")
+            if torn:  # an interrupted write left half a line: end it, so this row stays whole
+                f.write("\n")
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+        worker_time += row["wall_s"]
+        if bar:
+            bar.update()
+
+    tasks = [e.as_dict() for e in episodes]
+    backend = "serial"
+    try:
+        if not tasks:
+            pass
+        elif ray_address:
+            backend = f"ray:{ray_address}"
+            _run_ray(tasks, ray_address, write)
+        elif workers > 1:
+            backend = f"processes:{workers}"
+            import multiprocessing as mp
+            # spawn: a clean interpreter per worker (MuJoCo and Pinocchio state never forked).
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+                futures = [pool.submit(run_episode, t) for t in tasks]
+                for fut in as_completed(futures):
+                    write(fut.result())
+        else:
+            for t in tasks:
+                write(run_episode(t))
+    finally:
+        for f in files.values():
+            f.close()
+    wall = time.perf_counter() - t0
+    record = {"time": time.time(), "backend": backend, "workers": workers if not ray_address else None,
+              "episodes": len(tasks), "wall_s": wall, "worker_s": worker_time,
+              "episodes_per_worker_s": len(tasks) / worker_time if worker_time > 0 else math.nan,
+              "speedup": worker_time / wall if wall > 0 and tasks else math.nan,
+              "cpus": os.cpu_count()}
+    if tasks:
+        with open(out / "runs.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+    return record
+
+
+def _run_ray(tasks: list[dict], address: str, write: Callable[[dict], None]) -> None:
+    """The same episodes as Ray tasks (one CPU each); rows are written as they arrive."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--ray needs Ray: pip install 'actionground_ros[ray]' (or ray[default])") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=None if address == "local" else address, include_dashboard=False,
+                 log_to_driver=False, ignore_reinit_error=True)
+    try:
+        remote = ray.remote(num_cpus=1)(run_episode)
+        waiting = [remote.remote(t) for t in tasks]
+        while waiting:
+            done, waiting = ray.wait(waiting, num_returns=1)
+            write(ray.get(done[0]))
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,69 @@
+# The default evaluation (issue 10): scripts/evaluate [this file] writes docs/results/.
+# Variants are corrector parameters over config/<robot>.yaml; protocols say what runs.
+# Episodes shared by protocols (same key) run once. README "Evaluation".
+output: docs/results
+defaults:
+  sims: [scene]
+  robots: [piper, panda]
+  layouts: "0-9"
+  seeds: "0-4"
+  max_steps: 300
+  baseline: baseline
+variants:
+  baseline: {mode: baseline}
+  temporal: {mode: temporal}
+  actionground: {mode: actionground}
+  actionground_el: {mode: actionground_el}
+  actionground_adaptive: {mode: actionground_adaptive}
+  # Ablation of the new mode: the smoothing alone, no Branch A/B.
+  smoothing_only: {mode: baseline, smoothing.enabled: true}
+  # The paper's future work (its section V)
+  el_constant: {mode: actionground_el, blend.weighting: constant}
+  el_lambda: {mode: actionground_el, blend.weighting: lambda}
+  # Gate at the measured clean mean residual (Piper ~5.7 N m, Panda ~34.6 N m; the paper's
+  # 0.05 N m is below every step's residual here, so its gate always fires).
+  el_gated:
+    mode: actionground_el
+    blend.gated: true
+    per_robot: {piper: {blend.residual_eps: 5.7}, panda: {blend.residual_eps: 34.6}}
+  el_phase_memory: {mode: actionground_el, phase.phase_memory: true}
+  el_cap_0.1: {mode: actionground_el, blend.cap: 0.1}
+  el_cap_0.2: {mode: actionground_el, blend.cap: 0.2}
+  el_cap_0.5: {mode: actionground_el, blend.cap: 0.5}
+  el_cap_1.0: {mode: actionground_el, blend.cap: 1.0}
+protocols:
+  modes:
+    kind: modes
+    title: "1. Modes per layout and aggregate (clean expert and XY noise 0.2)"
+    description: >
+      The paper's per-task and gain tables: every mode on the 10 layouts x 5 seeds of each robot,
+      paired by layout, seed and noise draw.
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive, smoothing_only]
+    failures: [none, noise=0.2]
+  noise_sweep:
+    kind: noise_sweep
+    title: "2. Gaussian XY action-noise sweep (paper: baseline jerk +175 %, ActionGround +17 % from 0 to 0.4)"
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    noise: [0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4]
+    seeds: "0"
+  placement_bias:
+    kind: placement_bias
+    title: "3. Injected placement-phase bias (paper: 35 % -> 95 %)"
+    description: >
+      The policy places the object 6.5 cm beside the plate centre (plate radius 6 cm): 10 layouts x 2 seeds.
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    failures: ["placement_bias=0.065:0"]
+    seeds: "0-1"
+  future_work:
+    kind: variants
+    title: "4. The paper's future work: weights, gate, phase memory (XY noise 0.2)"
+    variants: [actionground_el, el_constant, el_lambda, el_gated, el_phase_memory]
+    baseline: actionground_el
+    failures: [noise=0.2]
+    seeds: "0-1"
+  cap:
+    kind: variants
+    title: "5. Sensitivity to the blend cap c (XY noise 0.2)"
+    variants: [baseline, actionground_el, el_cap_0.1, el_cap_0.2, el_cap_0.5, el_cap_1.0]
+    failures: [noise=0.2]
+    seeds: "0-1"

@@ -1,0 +1,168 @@
+"""The evaluation (actionground_ros.evaluation): statistics, protocol files, the runner
+(process pool, resume, Ray) and the report, on real episodes of the MuJoCo scene."""
+
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from actionground_ros.evaluation import protocols, report, runner, stats
+from actionground_ros.evaluation.__main__ import main as evaluate_main
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "config" / "evaluation_smoke.yaml"
+
+
+# ------------------------------------------------------------------ statistics
+def test_wilson_matches_the_closed_form():
+    iv = stats.wilson([1] * 8 + [0] * 2)
+    z = 1.959963984540054
+    n, p = 10, 0.8
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert iv.value == 0.8 and iv.n == 10
+    assert iv.low == pytest.approx(centre - half, abs=1e-9) and iv.high == pytest.approx(centre + half, abs=1e-9)
+    # 3 of 3 is not certainty: the interval reaches well below 1.
+    assert stats.wilson([1, 1, 1]).low < 0.45
+
+
+def test_t_interval_and_empty_inputs():
+    iv = stats.mean_t([1.0, 2.0, 3.0, float("nan")])
+    assert iv.n == 3 and iv.value == 2.0
+    assert iv.high - iv.value == pytest.approx(4.302653 * 1.0 / math.sqrt(3), rel=1e-5)
+    assert math.isnan(stats.mean_t([]).value) and stats.mean_t([]).n == 0
+    assert math.isnan(stats.mean_t([5.0]).low)
+    assert stats.wilson([]).n == 0
+
+
+def test_paired_difference_uses_only_shared_cells():
+    a = {("c", 1): 1.0, ("c", 2): 1.0, ("c", 3): 0.0, ("c", 9): 5.0}
+    b = {("c", 1): 0.0, ("c", 2): 1.0, ("c", 3): 0.0}
+    d = stats.paired_difference(a, b)
+    assert d.n == 3 and d.value == pytest.approx(1.0 / 3.0)
+
+
+def test_growth_ratio_recovers_a_known_ratio():
+    rng = np.random.default_rng(0)
+    cells = range(40)
+    b0 = {c: 10.0 + rng.normal(0, 0.5) for c in cells}
+    b1 = {c: 30.0 + rng.normal(0, 0.5) for c in cells}   # +200 %
+    m0 = {c: 10.0 + rng.normal(0, 0.5) for c in cells}
+    m1 = {c: 12.0 + rng.normal(0, 0.5) for c in cells}   # +20 %
+    g = stats.growth(b0, b1)
+    r = stats.growth_ratio(m0, m1, b0, b1)
+    assert g.value == pytest.approx(2.0, abs=0.1) and g.low < g.value < g.high
+    assert r.value == pytest.approx(0.1, abs=0.03) and r.low < 0.1 < r.high
+
+
+def test_point_biserial_sign():
+    x = np.r_[np.ones(20), np.zeros(20)] + np.random.default_rng(1).normal(0, 0.3, 40)
+    y = np.r_[np.ones(20), np.zeros(20)]
+    c = stats.point_biserial(x, y)
+    assert c.value > 0.7 and c.low > 0.4
+
+
+# ------------------------------------------------------------------ protocol files
+def test_smoke_file_expands_and_shares_episodes():
+    plan = protocols.load(SMOKE)
+    keys = [e.key for e in plan.episodes]
+    assert len(keys) == len(set(keys))
+    noise = plan.protocol("noise_sweep")
+    modes = plan.protocol("modes")
+    assert noise.failures == ["none", "noise=0.4"]
+    # The sweep's clean baseline cells are the modes protocol's: run once.
+    shared = {e.key for e in noise.episodes} & {e.key for e in modes.episodes}
+    assert shared and len(plan.episodes) == len({e.key for e in noise.episodes} | {e.key for e in modes.episodes})
+
+
+def test_protocol_errors_are_all_reported_and_named():
+    doc = {"variants": {"a": {"mode": "baseline"}, "b": {}},
+           "protocols": {"p": {"kind": "bogus", "variants": ["a", "zzz"], "colour": 1},
+                         "q": {"kind": "noise_sweep", "variants": ["a"]}}}
+    with pytest.raises(protocols.ProtocolError) as e:
+        protocols.expand(doc)
+    msg = str(e.value)
+    for part in ("variants.b", "kind='bogus'", "'zzz'", "colour", "noise_sweep needs"):
+        assert part in msg
+
+
+def test_per_robot_overrides():
+    doc = {"variants": {"g": {"mode": "actionground_el", "blend.gated": True,
+                              "per_robot": {"piper": {"blend.residual_eps": 5.7}}}},
+           "protocols": {"p": {"variants": ["g"], "robots": ["piper", "panda"], "layouts": "0", "seeds": "0"}}}
+    plan = protocols.expand(doc)
+    over = {e.robot: dict(e.overrides) for e in plan.episodes}
+    assert over["piper"]["blend.residual_eps"] == 5.7 and "blend.residual_eps" not in over["panda"]
+
+
+# ------------------------------------------------------------------ runner and report
+def test_run_episode_row_is_complete_and_json_safe():
+    ep = protocols.Episode("scene", "piper", "adaptive", (("mode", "actionground_adaptive"),), 0, 0, "noise=0.2", 40)
+    row = runner.run_episode(ep.as_dict())
+    json.dumps(row)
+    assert row["key"] == ep.key and row["steps"] == 40
+    for k in ("success", "precision", "mean_jerk", "cumulative_jerk", "phase_accuracy", "grasped", "wall_s"):
+        assert k in row and isinstance(row[k], float)
+    assert row["mean_jerk"] == pytest.approx(row["cumulative_jerk"] / (40 * 0.05))
+    assert np.isfinite(row["residual_mean"])  # Branch B ran
+
+
+def test_evaluate_pool_resume_and_report(tmp_path):
+    out = tmp_path / "res"
+    assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    rows = runner.load_rows(out)
+    plan = protocols.load(SMOKE)
+    assert sorted(r["key"] for r in rows) == sorted(e.key for e in plan.episodes)
+    assert len({r["pid"] for r in rows}) == 2  # both workers ran episodes
+    text = (out / "report.md").read_text()
+    for part in ("Modes (smoke)", "Noise sweep (smoke)", "Jerk growth", "Speed of the evaluation", "processes:2"):
+        assert part in text
+    assert (out / "noise_scene_piper.png").stat().st_size > 10_000
+    csv_lines = (out / "episodes.csv").read_text().splitlines()
+    assert len(csv_lines) == 1 + len(plan.episodes)
+    summary = json.loads((out / "summary.json").read_text())
+    assert "modes" in summary["protocols"]
+    # Resume: an interrupted run (one row lost, a torn line) redoes only what is missing.
+    path = runner.results_path(out, "scene")
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
+    assert len(runner.pending(plan, out)) == 1
+    assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert len(runner.pending(plan, out)) == 0
+    runs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert [r["episodes"] for r in runs] == [len(plan.episodes), 1]
+    # Same episode, same result: the rerun of the lost one reproduces it.
+    redone = [r for r in runner.load_rows(out) if r["key"] == json.loads(lines[-1])["key"]]
+    assert redone[-1]["success"] == json.loads(lines[-1])["success"]
+    assert redone[-1]["mean_jerk"] == pytest.approx(json.loads(lines[-1])["mean_jerk"], rel=1e-9)
+
+
+def test_bad_protocol_file_exits_with_the_problem(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("variants: {a: {mode: baseline}}\nprotocols: {p: {variants: [nope]}}\n")
+    assert evaluate_main([str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "'nope' is not defined" in capsys.readouterr().err
+
+
+def test_progress_reports_rate_and_time_left():
+    t = [0.0]
+    buf = io.StringIO()
+    p = runner.Progress(4, stream=buf, clock=lambda: t[0])
+    t[0] = 2.0
+    line = p.update()
+    assert "1/4 episodes" in line and "0.50 ep/s" in line and "left 0m06s" in line
+
+
+def test_ray_backend_runs_the_same_episodes(tmp_path):
+    pytest.importorskip("ray")
+    plan = protocols.load(SMOKE, only=["modes"])
+    eps = plan.episodes[:2]
+    rec = runner.run(eps, tmp_path, ray_address="local", progress=False)
+    rows = runner.load_rows(tmp_path)
+    assert rec["backend"] == "ray:local" and sorted(r["key"] for r in rows) == sorted(e.key for e in eps)
+    local = runner.run_episode(eps[0].as_dict())
+    ray_row = next(r for r in rows if r["key"] == eps[0].key)
+    assert ray_row["success"] == local["success"] and ray_row["mean_jerk"] == pytest.approx(local["mean_jerk"], rel=1e-9)
