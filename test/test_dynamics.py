@@ -252,7 +252,9 @@ def test_operational_space_inertia(robot, oracle, samples):
         qd = np.linalg.solve(M, J.T @ (L @ x))
         np.testing.assert_allclose(J @ qd, x, rtol=0, atol=1e-8)
         assert 0.5 * qd @ M @ qd == pytest.approx(0.5 * x @ L @ x, rel=1e-8)
-    assert used >= 50, used
+    # Guards against the singularity filter skipping nearly everything: the Piper has 42 of 100
+    # away from singularities since its J3 range is the vendor's full [-170, 0] deg (issue 13).
+    assert used >= 40, used
 
 
 def test_operational_space_inertia_finite_at_rank_loss(robot, oracle, samples):
