@@ -41,3 +41,15 @@ AG_PY="$AG_VENV/bin/python"
 # DDS stays on this machine unless the user opens it up (README, "Networking").
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+
+# Offscreen rendering of the sim's cameras (MUJOCO_GL=egl, Mesa's llvmpipe on the CPU): Mesa's
+# EGL from Debian when it is missing and apt can be used (root); otherwise the camera tests skip
+# and say what to install (README, "mujoco_bridge").
+if ! ldconfig -p 2>/dev/null | grep -q "libEGL_mesa.so"; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        echo "[actionground] installing Mesa EGL for offscreen rendering (log: $AG_VENV.apt.log)" >&2
+        { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+              libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1; } > "$AG_VENV.apt.log" 2>&1 \
+            || echo "[actionground] Mesa EGL not installed (see $AG_VENV.apt.log): no camera images" >&2
+    fi
+fi

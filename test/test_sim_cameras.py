@@ -10,8 +10,11 @@ import pytest
 pytest.importorskip("mujoco")
 
 from actionground_ros.core import RobotModel  # noqa: E402
-from actionground_ros.sim.cameras import CameraRig, intrinsics  # noqa: E402
+from actionground_ros.sim.cameras import CameraRig, intrinsics, offscreen_gl_error  # noqa: E402
 from actionground_ros.sim.scene import CAMERAS, PickPlaceSim  # noqa: E402
+
+if offscreen_gl_error():  # scripts/env.sh installs Mesa's EGL where apt can be used
+    pytest.skip(f"no offscreen rendering: {offscreen_gl_error()}", allow_module_level=True)
 
 
 @pytest.fixture(scope="module")

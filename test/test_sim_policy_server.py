@@ -13,6 +13,10 @@ pytest.importorskip("websockets")
 from actionground_ros import sim_demo  # noqa: E402
 from policy_server import PolicyServer, ScriptedPolicy  # noqa: E402
 from test_sim_e2e import lenient_config  # noqa: E402
+from actionground_ros.sim.cameras import offscreen_gl_error  # noqa: E402
+
+if offscreen_gl_error():  # scripts/env.sh installs Mesa's EGL where apt can be used
+    pytest.skip(f"no offscreen rendering: {offscreen_gl_error()}", allow_module_level=True)
 
 GOAL = np.array([0.25, 0.06, 0.12])  # [m] 6 cm below and 6 cm beside the Piper's start TCP
 

@@ -150,3 +150,19 @@ class CameraRig:
 
     def close(self) -> None:
         self._renderer.close()
+
+
+def offscreen_gl_error() -> Optional[str]:
+    """None when MuJoCo can render offscreen in this process, else why not and what to install."""
+    try:
+        import mujoco
+
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+        r = mujoco.Renderer(m, height=8, width=8)
+        r.update_scene(mujoco.MjData(m))
+        r.render()
+        r.close()
+    except Exception as exc:
+        return (f"{type(exc).__name__}: {exc} (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}; install Mesa's EGL: "
+                f"apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri)")
+    return None
