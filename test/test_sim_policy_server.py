@@ -54,3 +54,38 @@ def test_demo_runs_an_episode_against_a_policy_server_with_images(tmp_path, caps
     assert len(bag["camera/front/image_raw"]) >= 10 and len(bag["camera/wrist/camera_info"]) >= 10
     img = bag["camera/front/image_raw"][0][1]
     assert (img.encoding, img.width, img.height) == ("rgb8", 224, 224)
+
+
+def test_a_server_that_stalls_mid_episode_leaves_the_arm_halted_smoothly(tmp_path, capsys):
+    """After two answers the server hangs: policy_client times out and publishes nothing
+    more, actionground_node halts on its action timeout and holds; the bridge's limit monitor
+    sees no violation and the commands end at rest."""
+    from actionground_ros.sim.recording import read_bag
+
+    policy = ScriptedPolicy(goal=GOAL, horizon=10)
+    server = PolicyServer(lambda obs: (server.stall.set() if server.answers >= 2 else None) or policy(obs))
+    out = tmp_path / "run"
+    try:
+        code = sim_demo.main(["--policy", server.uri, "--modes", "baseline", "--episodes", "1", "--layouts", "0",
+                              "--max-steps", "20", "--out", str(out), "--config", lenient_config(tmp_path)])
+    finally:
+        answered, asked = server.answers, len(server.observations)
+        server.stop()  # (releases the stalled handlers)
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert answered == 2 and asked >= 3, (answered, asked)  # the third and later never came back
+    client_log = (out / "logs" / "policy_client.log").read_text()
+    assert "stalled" in client_log, client_log
+    node_log = (out / "logs" / "actionground_node.log").read_text()
+    assert "-> action_timeout" in node_log, node_log
+    bag = read_bag(out / "bags" / "baseline_T0_seed0")
+    cmds = bag["actionground/joint_command"]
+    q = np.array([list(m.position[:6]) for _, m in cmds])
+    t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in cmds])
+    assert len(q) > 100
+    moved = np.abs(q - q[0]).max()
+    assert moved > 0.01, moved  # the answered chunks moved the arm
+    # the bridge's limit monitor (velocity over each stamp gap, a stream restarting away from the
+    # arm) faults the simulated arm, loudly, on any violation: there was none
+    assert "violates the limits" not in (out / "logs" / "mujoco_bridge.log").read_text()
+    assert np.abs(q[-20:] - q[-1]).max() < 1e-9  # held at the end
