@@ -161,7 +161,12 @@ class _Link(threading.Thread):
                 backoff = self.backoff_min
                 self.latency_ms = (time.monotonic() - t0) * 1e3
                 c["inferences"] += 1
-                self.node.on_result(generation, stamp, result)
+                try:
+                    self.node.on_result(generation, stamp, result)
+                except Exception as exc:  # this thread must outlive one bad answer
+                    c["bad_response"] += 1
+                    self.node.get_logger().error(f"policy server answer not published: {type(exc).__name__}: {exc}",
+                                                 throttle_duration_sec=1.0)
             finally:
                 with self._cv:
                     self.busy = False
