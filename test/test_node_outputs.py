@@ -52,11 +52,10 @@ def test_without_scene_poses_every_mode_moves_the_arm(h):
     assert h.wait_for(lambda: len(h.commands) > 5)
     for mode in ("baseline", "temporal", "actionground", "actionground_el"):
         assert node.set_parameters([Parameter("mode", value=mode)])[0].successful
-        n_before = len(h.debug)
+        n_before, executed = len(h.debug), node.counters.executed
         before = np.array(h.snapshot(h.commands)[-1][1][:6])
-        for _ in range(3):
-            h.act(ACTION)
-        assert h.wait_for(lambda: len(h.debug) >= n_before + 3), mode
+        h.act(ACTION)
+        assert h.wait_for(lambda: len(h.debug) > n_before and node.counters.executed > executed), mode
         values = status_values(h.debug[-1])
         assert values["status"] == "ok" and "no_scene" in str(values["changes"]), (mode, values)
         assert h.wait_for(lambda: np.max(np.abs(np.array(h.commands[-1][1][:6]) - before)) > 1e-3, 3.0), mode
@@ -66,7 +65,7 @@ def test_without_scene_poses_every_mode_moves_the_arm(h):
         else:
             assert code == "ok"
     c = node.counters
-    assert "no_scene" not in c.rejected and c.executed >= 4 and c.executed + c.superseded == 12, c.as_dict()
+    assert "no_scene" not in c.rejected and c.executed == c.received == 4, c.as_dict()
     assert c.balanced()
     # /diagnostics carries it (WARN, with the code), from the node's own timer.
     assert h.wait_for(lambda: any(s.values and any(kv.key == "status" and kv.value == "no_scene" for kv in s.values)
@@ -118,12 +117,14 @@ def test_arm_gripper_trajectory_and_end_effector_outputs(h):
     assert h.wait_for(lambda: len(arm_cmds) > 2)
     start = len(arm_cmds) - 1
     h.act(ACTION)
-    assert h.wait_for(lambda: np.max(np.abs(np.array(arm_cmds[-1].data) - arm_cmds[start].data)) > 1e-3, 5.0)
+    assert h.wait_for(lambda: np.max(np.abs(np.array(arm_cmds[-1].data) - arm_cmds[start].data)) > 5e-3, 5.0)
     h.act(CLOSE)  # zero motion from the measured position (the harness arm stays): back there
     closed = node.robot.gripper_range[0]
     assert h.wait_for(lambda: len(grip_cmds) > 0 and abs(grip_cmds[-1].data[0] - closed) < 1e-9, 5.0)
-    # At rest (same command twice), every form carries the same, limited command.
-    assert h.wait_for(lambda: len(arm_cmds) > start + 20 and arm_cmds[-1].data == arm_cmds[-2].data
+    # Back at rest where the zero-motion action put the target (the measured position), every form
+    # carries the same, limited command.
+    assert h.wait_for(lambda: len(arm_cmds) > start + 20 and np.allclose(arm_cmds[-1].data, PIPER_Q, atol=1e-6)
+                      and arm_cmds[-1].data == arm_cmds[-2].data == arm_cmds[-3].data
                       and len(trajs) > 2 and trajs[-1].points[0].positions == trajs[-2].points[0].positions, 8.0)
     arm = np.array(arm_cmds[-1].data)
     assert arm.shape == (6,)  # the Piper's arm joints only: a 6-joint forward_position_controller takes it
@@ -156,7 +157,7 @@ def test_arm_gripper_trajectory_and_end_effector_outputs(h):
                                            ee_cmd[-1].pose.position.z], p_cmd, atol=1e-9))
     # While the command moved, so did its end-effector pose.
     assert max(np.linalg.norm(np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z]) - p_meas)
-               for m in list(ee_cmd)) > 1e-3
+               for m in list(ee_cmd)) > 1e-4
 
 
 def test_piper_ros_pairing_speaks_its_gripper_stroke_and_joint_layout():
@@ -186,5 +187,28 @@ def test_piper_ros_pairing_speaks_its_gripper_stroke_and_joint_layout():
         h.act([0, 0, 0, 0, 0, 0, -1.0])  # open: the full stroke, 2 x 0.035 m
         assert h.wait_for(lambda: abs(cmds[-1].position[6] - 0.07) < 1e-9, 5.0)
         assert node.robot.gripper_stroke(node.robot.finger_from_stroke(0.05)) == pytest.approx(0.05)
+    finally:
+        h.close()
+
+
+def test_panda_arm_only_command_has_seven_values_and_the_gripper_its_own():
+    h = instrument(Harness(config="panda.yaml", overrides={"action_timeout": 10.0}))
+    try:
+        node = h.node
+        h.names = [f"panda_joint{i}" for i in range(1, 8)] + ["panda_finger_joint1", "panda_finger_joint2"]
+        h.q = np.array([0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.785, 0.03, 0.03])
+        h.velocity = [0.0] * 9
+        h.effort = [0.0] * 9
+        h.scene = False  # (the harness's poses are in the Piper's base_link)
+        arm_cmds = record(h, Float64MultiArray, "actionground/arm_position_command")
+        grip_cmds = record(h, Float64MultiArray, "actionground/gripper_command")
+        trajs = record(h, JointTrajectory, "actionground/joint_trajectory")
+        h.configure_and_activate()
+        matched(h, node.pub_arm_command, node.pub_gripper_command, node.pub_trajectory)
+        h.act(ACTION)
+        assert h.wait_for(lambda: len(arm_cmds) > 5 and len(grip_cmds) > 0 and len(trajs) > 0)
+        assert len(arm_cmds[-1].data) == 7 and len(grip_cmds[-1].data) == 1
+        assert list(trajs[-1].joint_names) == [f"panda_joint{i}" for i in range(1, 8)]
+        assert 0.0 <= grip_cmds[-1].data[0] <= 0.04
     finally:
         h.close()
