@@ -50,9 +50,12 @@ protocols:
     kind: placement_bias
     title: "3. Injected placement-phase bias (paper: 35 % -> 95 %)"
     description: >
-      The policy places the object 6.5 cm beside the plate centre (plate radius 6 cm): 10 layouts x 2 seeds.
+      The policy aims 6.5 cm beside the plate centre (plate radius 6 cm): 10 layouts x 2 seeds. With
+      coarse_place 0.08 the stand-in judges its arrival above the plate to 8 cm horizontally (as a VLA
+      does from images) and releases where the hand is; the strict stand-in (second cell) waits for its
+      own biased point within 1 cm, so any correction that moves the hand there stalls it.
     variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
-    failures: ["placement_bias=0.065:0"]
+    failures: ["placement_bias=0.065:0,coarse_place=0.08", "placement_bias=0.065:0"]
     seeds: "0-1"
   future_work:
     kind: variants

@@ -166,3 +166,12 @@ def test_ray_backend_runs_the_same_episodes(tmp_path):
     local = runner.run_episode(eps[0].as_dict())
     ray_row = next(r for r in rows if r["key"] == eps[0].key)
     assert ray_row["success"] == local["success"] and ray_row["mean_jerk"] == pytest.approx(local["mean_jerk"], rel=1e-9)
+
+
+def test_an_episode_that_raises_is_reported_not_recorded(tmp_path, capsys):
+    good = protocols.Episode("scene", "piper", "b", (("mode", "baseline"),), 0, 0, "none", 20)
+    bad = protocols.Episode("scene", "piper", "x", (("mode", "baseline"), ("blend.cap", 7.0)), 0, 0, "none", 20)
+    rec = runner.run([bad, good], tmp_path, workers=1, progress=False)
+    assert rec["errors"] == 1
+    assert [r["key"] for r in runner.load_rows(tmp_path)] == [good.key]
+    assert "blend.cap" in capsys.readouterr().err  # the config error names the parameter

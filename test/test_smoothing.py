@@ -129,3 +129,46 @@ def test_smoothing_switch_works_with_any_mode_and_is_off_by_default():
         c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode).replace(**{"smoothing.enabled": True}))
         c.reset()
         assert Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes
+
+
+# ------------------------------------------------------------------ place guidance, in the scene
+def _run(mode, failures, layout=0, seed=0):
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.paths import config_path
+    from actionground_ros.sim.harness import EpisodeSpec, Harness
+    from actionground_ros.sim.policies import FailureModes
+
+    robot, base, _ = build_from_params(load_params(config_path("piper.yaml")))
+    return Harness(robot, base).run(EpisodeSpec(mode, layout, seed, FailureModes.parse(failures), 300))
+
+
+def test_adaptive_mode_corrects_a_placement_bias():
+    bias = "placement_bias=0.065:0,coarse_place=0.08"
+    base = _run("baseline", bias)
+    ad = _run("actionground_adaptive", bias)
+    assert not base.success and base.metrics["placement_error"] > 0.06
+    assert ad.success and ad.metrics["placement_error"] < 0.02
+
+
+def test_clean_expert_unchanged_in_outcome_by_the_adaptive_mode():
+    base = _run("baseline", "none", layout=3)
+    ad = _run("actionground_adaptive", "none", layout=3)
+    assert base.success and ad.success
+    assert abs(ad.metrics["placement_error"] - base.metrics["placement_error"]) < 0.01
+    assert abs(ad.steps - base.steps) <= 0.2 * base.steps
+
+
+def test_coarse_place_only_relaxes_the_stages_at_the_plate():
+    from actionground_ros.sim.policies import FailureModes, ScriptedExpert
+
+    target, obj = np.array([0.3, -0.1, 0.0]), np.array([0.3, 0.1, 0.02])
+    for coarse, advances in ((0.0, False), (0.05, True)):
+        e = ScriptedExpert(0.05, FailureModes(coarse_place=coarse))
+        e.stage = 5  # lowering onto the plate; its waypoint is target + place_height
+        tcp = target + np.array([0.03, 0.0, e.place_height])  # 3 cm beside, at the right height
+        e.act(tcp, obj, target)
+        assert (e.stage == 6) == advances
+        e2 = ScriptedExpert(0.05, FailureModes(coarse_place=coarse))
+        e2.stage = 0  # above the object: always the strict 1 cm
+        e2.act(obj + np.array([0.03, 0.0, e2.approach_height]), obj, target)
+        assert e2.stage == 0

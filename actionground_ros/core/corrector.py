@@ -56,6 +56,7 @@ _SPEED_CLAMPED = int(Change.SPEED_CLAMPED)
 _JOINT_STEP_SCALED = int(Change.JOINT_STEP_SCALED)
 _NO_SCENE = int(Change.NO_SCENE)
 _GOAL_SMOOTHED = int(Change.GOAL_SMOOTHED)
+_PLACE_GUIDANCE = int(Change.PLACE_GUIDANCE)
 
 #: The continuity guard scales a step to this fraction of the exact fit: rounding, and
 #: the iterated IK's nonlinearity, then rarely push it back over max_joint_step.
@@ -178,6 +179,8 @@ class ActionGroundCorrector:
         self._el = _uses_branch_b(config)
         self._branch_a = config.mode in ("actionground", "actionground_el", "actionground_adaptive")
         self._temporal = config.mode == "temporal"
+        self._place_guidance = config.mode == "actionground_adaptive" and config.correction.place_guidance > 0.0
+        self._place_offset = np.asarray(config.correction.grasp_waypoint_offset, dtype=float)
         sm = config.smoothing
         # A new smoother only when its parameters change: a live reconfiguration of
         # anything else keeps the episode's noise estimate.
@@ -404,6 +407,15 @@ class ActionGroundCorrector:
             changes |= _TEMPORAL_EMA
         else:
             a = a_raw.copy()
+        if self._place_guidance and scene_known and (phase == Phase.TRANSPORT or phase == Phase.PLACE):
+            cc = cfg.correction
+            if d_tgt < cc.place_guidance_radius:
+                # What the phase says is wrong: the held object is near the target but the
+                # policy aims beside it (a placement bias). Pull toward the true place point.
+                beta, inv = cc.place_guidance, 1.0 / cfg.action.position_scale
+                a[0] = (1.0 - beta) * a[0] + beta * (tx + self._place_offset[0] - ex) * inv
+                a[1] = (1.0 - beta) * a[1] + beta * (ty + self._place_offset[1] - ey) * inv
+                changes |= _PLACE_GUIDANCE
         g_raw = a_list[6]
         if abs(g_raw) > cfg.blend.gripper_override and a[6] != g_raw:
             a[6] = g_raw

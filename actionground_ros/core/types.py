@@ -72,6 +72,7 @@ class Change(enum.IntFlag):
     JOINT_STEP_SCALED = 1 << 13  #: the executed end-effector step was scaled down to fit execution.max_joint_step
     NO_SCENE = 1 << 14  #: no (fresh) object/target position: Branch A and phase detection skipped
     GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing replaced the raw position part (actionground_adaptive)
+    PLACE_GUIDANCE = 1 << 16  #: object held near the target: horizontal action pulled toward the place point (actionground_adaptive)
 
 
 def describe_changes(mask: int) -> list[str]:

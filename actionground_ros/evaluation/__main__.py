@@ -46,6 +46,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--fresh", action="store_true", help="delete the folder's results first (no resume)")
     ap.add_argument("--no-report", action="store_true", help="run only (used for the LIBERO interpreter)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--report-only", action="store_true", help="write the report from the results there, run nothing")
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error("--workers must be >= 1")
@@ -64,13 +65,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 p.unlink()
     libero_sims = {e.sim for e in plan.episodes} & {"libero"}
     local_sims = ["scene"] + (["libero"] if libero_sims and _libero_here() else [])
-    todo = runner.pending(plan, out, sims=local_sims)
+    todo = [] if args.report_only else runner.pending(plan, out, sims=local_sims)
     print(f"[evaluate] {len(plan.episodes)} episodes in {len(plan.protocols)} protocols; "
           f"{len(plan.episodes) - len(runner.pending(plan, out))} already done; running {len(todo)} here "
           f"({'ray ' + args.ray if args.ray else str(args.workers) + ' workers'})", file=sys.stderr)
     runner.run(todo, out, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
     note = ""
-    if libero_sims and not _libero_here():
+    if libero_sims and not _libero_here() and not args.report_only:
         note = _run_libero_elsewhere(path, out, args)
     if args.no_report:
         return 0

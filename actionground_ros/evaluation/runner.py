@@ -212,23 +212,31 @@ def run(episodes: list[Episode], out: Path, workers: int = 1, ray_address: Optio
 
     tasks = [e.as_dict() for e in episodes]
     backend = "serial"
+    # An episode that raises is reported and left out of the results (a rerun retries it).
+    errors: list[tuple[str, str]] = []
     try:
         if not tasks:
             pass
         elif ray_address:
             backend = f"ray:{ray_address}"
-            _run_ray(tasks, ray_address, write)
+            _run_ray(tasks, ray_address, write, errors)
         elif workers > 1:
             backend = f"processes:{workers}"
             import multiprocessing as mp
             # spawn: a clean interpreter per worker (MuJoCo and Pinocchio state never forked).
             with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-                futures = [pool.submit(run_episode, t) for t in tasks]
+                futures = {pool.submit(run_episode, t): t for t in tasks}
                 for fut in as_completed(futures):
-                    write(fut.result())
+                    try:
+                        write(fut.result())
+                    except Exception as e:  # noqa: BLE001 - one bad episode must not end the sweep
+                        errors.append((futures[fut]["key"], repr(e)))
         else:
             for t in tasks:
-                write(run_episode(t))
+                try:
+                    write(run_episode(t))
+                except Exception as e:  # noqa: BLE001
+                    errors.append((t["key"], repr(e)))
     finally:
         for f in files.values():
             f.close()
@@ -237,14 +245,16 @@ def run(episodes: list[Episode], out: Path, workers: int = 1, ray_address: Optio
               "episodes": len(tasks), "wall_s": wall, "worker_s": worker_time,
               "episodes_per_worker_s": len(tasks) / worker_time if worker_time > 0 else math.nan,
               "speedup": worker_time / wall if wall > 0 and tasks else math.nan,
-              "cpus": os.cpu_count()}
+              "cpus": os.cpu_count(), "errors": len(errors)}
+    for key, err in errors[:5]:
+        print(f"[evaluate] episode {key} raised {err}; not recorded (rerun to retry)", file=sys.stderr)
     if tasks:
         with open(out / "runs.jsonl", "a") as f:
             f.write(json.dumps(record) + "\n")
     return record
 
 
-def _run_ray(tasks: list[dict], address: str, write: Callable[[dict], None]) -> None:
+def _run_ray(tasks: list[dict], address: str, write: Callable[[dict], None], errors: list) -> None:
     """The same episodes as Ray tasks (one CPU each); rows are written as they arrive."""
     try:
         import ray
@@ -256,10 +266,14 @@ def _run_ray(tasks: list[dict], address: str, write: Callable[[dict], None]) -> 
                  log_to_driver=False, ignore_reinit_error=True)
     try:
         remote = ray.remote(num_cpus=1)(run_episode)
-        waiting = [remote.remote(t) for t in tasks]
+        refs = {remote.remote(t): t for t in tasks}
+        waiting = list(refs)
         while waiting:
             done, waiting = ray.wait(waiting, num_returns=1)
-            write(ray.get(done[0]))
+            try:
+                write(ray.get(done[0]))
+            except Exception as e:  # noqa: BLE001 - as in the local pool
+                errors.append((refs[done[0]]["key"], repr(e)))
     finally:
         if started_here:
             ray.shutdown()

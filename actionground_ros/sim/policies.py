@@ -16,6 +16,12 @@ a GPU. Each failure mode reproduces one the paper attributes to frozen VLAs:
 ``premature_close`` closes the gripper this far [m] above the grasp point.
 ``overshoot``      descends onto the plate at full speed (action -1 in z)
                    instead of slowing down: overshoot and a hard landing.
+``coarse_place``   not a failure but a trait: above and at the plate the policy
+                   judges arrival coarsely (horizontal tolerance in m, height
+                   still 1 cm), as a VLA does from images. A correction that
+                   pulls the hand toward the true plate then leads to a release
+                   there; the default strict expert (0) would wait forever for
+                   its own, biased point. Used with ``placement_bias``.
 =================  ==========================================================
 
 Observations are plain arrays in the robot base frame (metres): the TCP
@@ -54,6 +60,8 @@ class FailureModes:
         grasp_drift: Lateral drift during descend/close [m per policy step] (x, y).
         premature_close: Close the gripper this far above the grasp point [m] (0 = off).
         overshoot: Full-speed descent onto the target (no slow-down near the plate).
+        coarse_place: Horizontal arrival tolerance [m] of the stages above and at the plate
+            (0 = the expert's reach_tolerance in 3-D).
     """
 
     noise: float = 0.0
@@ -61,6 +69,7 @@ class FailureModes:
     grasp_drift: tuple[float, float] = (0.0, 0.0)
     premature_close: float = 0.0
     overshoot: bool = False
+    coarse_place: float = 0.0
 
     def __post_init__(self):
         errors = []
@@ -72,6 +81,8 @@ class FailureModes:
                 errors.append(f"{name}={v}: must be two finite values in [-0.2, 0.2] m")
         if not (np.isfinite(self.premature_close) and 0.0 <= self.premature_close <= 0.2):
             errors.append(f"premature_close={self.premature_close}: must be in [0, 0.2] m")
+        if not (np.isfinite(self.coarse_place) and 0.0 <= self.coarse_place <= 0.3):
+            errors.append(f"coarse_place={self.coarse_place}: must be in [0, 0.3] m")
         if errors:
             raise ValueError("FailureModes: " + "; ".join(errors))
 
@@ -119,19 +130,21 @@ class FailureModes:
             parts.append(f"{names['premature_close']}{self.premature_close!r}")
         if self.overshoot:
             parts.append("overshoot")
+        if self.coarse_place:
+            parts.append(f"{names['coarse_place']}{self.coarse_place!r}")
         return parts
 
     @property
     def spec(self) -> str:
         """The command-line form that :meth:`parse` reads back (``parse(f.spec) == f``)."""
         return ",".join(self._parts({k: f"{k}=" for k in ("noise", "placement_bias", "grasp_drift",
-                                                            "premature_close")})) or "none"
+                                                            "premature_close", "coarse_place")})) or "none"
 
     @property
     def label(self) -> str:
         """Short name for tables: ``expert``, ``noise0.2``, ``bias0.03:0+overshoot``, ..."""
         return "+".join(self._parts({"noise": "noise", "placement_bias": "bias", "grasp_drift": "drift",
-                                     "premature_close": "early_close"})) or "expert"
+                                     "premature_close": "early_close", "coarse_place": "coarse"})) or "expert"
 
 
 class ScriptedExpert:
@@ -155,12 +168,14 @@ class ScriptedExpert:
             position is its centre).
         max_action: Largest |dx|, |dy|, |dz| the expert commands [action units]
             before noise (0.5 = 2.5 cm per step = 0.5 m/s at 20 Hz and 0.05 m/unit).
+        lift_height: Height of the lift waypoint above the grasp point [m] (LIBERO's bowl on
+            the cabinet top cannot be lifted the default 10 cm: out of the Panda's reach).
     """
 
     def __init__(self, position_scale: float, failures: FailureModes = FailureModes(), seed: int = 0,
                  gain: float = 0.6, grasp_offset: Sequence[float] = (0.0, 0.0, 0.0), close_steps: int = 3,
                  reach_tolerance: float = 0.01, approach_height: float = 0.08, place_height: float = 0.015,
-                 max_action: float = 1.0):
+                 max_action: float = 1.0, lift_height: float = 0.10):
         if not (np.isfinite(position_scale) and position_scale > 0):
             raise ValueError(f"position_scale={position_scale}: must be > 0 m per action unit")
         self.scale = float(position_scale)
@@ -173,6 +188,7 @@ class ScriptedExpert:
         self.approach_height = approach_height
         self.place_height = place_height
         self.max_action = float(max_action)
+        self.lift_height = float(lift_height)
         self.reset(seed)
 
     @property
@@ -225,7 +241,7 @@ class ScriptedExpert:
             (grasp + self.approach_height * up, -1.0, 0),
             (grasp + f.premature_close * up, -1.0, 0),
             (grasp + f.premature_close * up, 1.0, self.close_steps),
-            (grasp + 0.10 * up, 1.0, 0),
+            (grasp + self.lift_height * up, 1.0, 0),
             (place + (self.approach_height + 0.02) * up, 1.0, 0),
             (place + self.place_height * up, 1.0, 0),
             (place + self.place_height * up, -1.0, self.close_steps),
@@ -234,7 +250,11 @@ class ScriptedExpert:
         stage = min(self.stage, len(plan) - 1)
         waypoint, g, hold = plan[stage]
         err = waypoint - tcp
-        if np.linalg.norm(err) < self.reach_tolerance and stage < len(plan) - 1:
+        if f.coarse_place and stage in (4, 5, 6):  # above the plate, lowering, releasing
+            reached = abs(err[2]) < self.reach_tolerance and np.hypot(err[0], err[1]) < f.coarse_place
+        else:
+            reached = np.linalg.norm(err) < self.reach_tolerance
+        if reached and stage < len(plan) - 1:
             if self.wait >= hold:
                 self.stage, self.wait = self.stage + 1, 0
             else:
