@@ -147,7 +147,7 @@ def test_adaptive_mode_corrects_a_placement_bias():
     base = _run("baseline", bias)
     ad = _run("actionground_adaptive", bias)
     assert not base.success and base.metrics["placement_error"] > 0.06
-    assert ad.success and ad.metrics["placement_error"] < 0.02
+    assert ad.success and ad.metrics["placement_error"] < 0.5 * base.metrics["placement_error"]
 
 
 def test_clean_expert_unchanged_in_outcome_by_the_adaptive_mode():

@@ -167,7 +167,8 @@ class CorrectionConfig(_Validated):
     lift_bias: float = param(0.02, "transport vertical lift bias dz+ (converted to policy units by action.position_scale)", "m", ge=0.0, le=0.2)
     transport_alpha: float = param(0.92, "transport-only EMA factor alpha on the position components", ge=0.0, lt=1.0)
     place_d_thresh: float = param(0.06, "place deceleration ramp distance d_thresh; the paper gives none, 6 cm matches the phase radius", "m", gt=0.0, le=1.0)
-    place_guidance: float = param(0.8, "mode actionground_adaptive only: while the object is held (phase transport or place) within place_guidance_radius of the target, the horizontal action is pulled this far toward the place point (target + grasp_waypoint_offset), after the capped blend (not capped: the bias it corrects is larger than 5 % of a step)", ge=0.0, le=1.0)
+    place_guidance: float = param(0.8, "mode actionground_adaptive only: while the object is held (phase transport or place) within place_guidance_radius of the target, the horizontal action is pulled this far toward the place point (target + grasp_waypoint_offset; faded in over the outer half of the radius), after the capped blend (not capped: the bias it corrects is larger than 5 % of a step)", ge=0.0, le=1.0)
+    place_guidance_step: float = param(0.2, "mode actionground_adaptive only: the largest horizontal step the place guidance asks for once the policy itself has stopped (else the policy's own step size)", "unit", gt=0.0, le=10.0)
     place_guidance_radius: float = param(0.10, "mode actionground_adaptive only: horizontal end-effector-to-target distance within which place_guidance acts (beyond phase.place_radius, so a policy aiming beside the plate is still seen)", "m", gt=0.0, le=1.0)
 
 

@@ -409,12 +409,22 @@ class ActionGroundCorrector:
             a = a_raw.copy()
         if self._place_guidance and scene_known and (phase == Phase.TRANSPORT or phase == Phase.PLACE):
             cc = cfg.correction
-            if d_tgt < cc.place_guidance_radius:
+            radius = cc.place_guidance_radius
+            if d_tgt < radius:
                 # What the phase says is wrong: the held object is near the target but the
-                # policy aims beside it (a placement bias). Pull toward the true place point.
-                beta, inv = cc.place_guidance, 1.0 / cfg.action.position_scale
-                a[0] = (1.0 - beta) * a[0] + beta * (tx + self._place_offset[0] - ex) * inv
-                a[1] = (1.0 - beta) * a[1] + beta * (ty + self._place_offset[1] - ey) * inv
+                # policy aims beside it (a placement bias). Pull toward the true place point,
+                # without a velocity jump: the pull fades in over the outer half of the radius
+                # and never asks for a faster step than the policy's own (or, once the policy
+                # has stopped, than place_guidance_step).
+                beta = cc.place_guidance * min(1.0, 2.0 * (radius - d_tgt) / radius)
+                inv = 1.0 / cfg.action.position_scale
+                px = (tx + self._place_offset[0] - ex) * inv
+                py = (ty + self._place_offset[1] - ey) * inv
+                n, cap = math.hypot(px, py), max(math.hypot(a[0], a[1]), cc.place_guidance_step)
+                if n > cap:
+                    px, py = px * cap / n, py * cap / n
+                a[0] = (1.0 - beta) * a[0] + beta * px
+                a[1] = (1.0 - beta) * a[1] + beta * py
                 changes |= _PLACE_GUIDANCE
         g_raw = a_list[6]
         if abs(g_raw) > cfg.blend.gripper_override and a[6] != g_raw:

@@ -228,7 +228,13 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
            "layout, seed and noise draw across variants), percentile bootstrap for growth ratios. "
            "Mean jerk is the cumulative end-effector jerk (third difference of the TCP at the policy "
            "rate) divided by the episode's duration.", ""]
-    summary: dict = {"protocols": {}}
+    versions = sorted({r.get("code", "?") for r in res.by_key.values()})
+    if len(versions) > 1:
+        md += [f"**Warning: these results come from {len(versions)} code versions ({', '.join(versions)}); "
+               "rerun with --fresh for one.**", ""]
+    else:
+        md += [f"Code version (hash of core, sim, libero sources): `{versions[0] if versions else '-'}`.", ""]
+    summary: dict = {"protocols": {}, "code_versions": versions}
     for proto in plan.protocols:
         prow = res.rows(proto.episodes)
         md += [f"## {proto.title}", ""]

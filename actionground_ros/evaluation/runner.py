@@ -58,6 +58,28 @@ def _harness(sim: str, robot: str, robot_overrides: tuple):
 _ROBOT_KEYS = ("dynamics.armature",)
 
 
+def code_version() -> str:
+    """Fingerprint of the code an episode's result depends on: every module of this package
+    loaded in this process (after an episode ran: exactly what ran it), so rows of different
+    versions in one folder are flagged by the report and an edit elsewhere does not count."""
+    import hashlib
+
+    pkg = Path(__file__).resolve().parents[1]
+    files = set()
+    for mod in list(sys.modules.values()):
+        f = getattr(mod, "__file__", None)
+        if f and Path(f).resolve().is_relative_to(pkg) and "evaluation" not in Path(f).parts:
+            files.add(Path(f).resolve())
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(f.relative_to(pkg).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+_CODE_VERSION: Optional[str] = None
+
+
 def run_episode(episode: dict) -> dict:
     """Run one episode (an :meth:`Episode.as_dict`) and return its result row (JSON-safe)."""
     from ..sim.harness import EpisodeSpec
@@ -107,10 +129,18 @@ def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
         overhead_p50_us=float(np.median(overhead)) if overhead.size else math.nan,
         wall_s=float(wall_s),
         cpu_s=float(cpu_s),
+        code=_code_version(),
         host=os.uname().nodename,
         pid=os.getpid(),
     )
     return row
+
+
+def _code_version() -> str:
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        _CODE_VERSION = code_version()
+    return _CODE_VERSION
 
 
 def _f(v) -> float:
