@@ -6,6 +6,10 @@
 * :mod:`.harness`  :class:`~.harness.LiberoHarness` (same ``EpisodeLog`` as ``sim.harness``)
                    and the command line ``python -m actionground_ros.libero``.
 
-Nothing is imported here: ``libero`` and ``robosuite`` load only when a scene is built, in
-the venv ``.venv-libero`` (MuJoCo 3.3.7; the main venv's MuJoCo 4 lets a bowl slide off).
+``libero`` and ``robosuite`` load only when a scene is built (in the venv ``.venv-libero``:
+MuJoCo 3.3.7; the main venv's MuJoCo 4 lets a bowl slide off), so this imports anywhere.
 """
+
+from .harness import LiberoHarness
+
+__all__ = ["LiberoHarness"]

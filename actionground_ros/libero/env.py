@@ -244,6 +244,19 @@ class LiberoScene:
         return {name: self.data.xpos[self.model.body(inner.obj_body_id[name]).id].copy()
                 for name in inner.objects_dict}
 
+    def obstacle_boxes(self) -> np.ndarray:
+        """World-aligned bounding boxes [m] of every colliding geom that is not the bowl, the
+        robot or the table (boxes whose top is at the table top), shape (n, 2, 3): lower and
+        upper corners. For the policy's choice of a grasp side."""
+        m, d = self.model, self.data
+        collide = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        idx = np.nonzero(collide & ~self._is_bowl & ~self._is_robot)[0]
+        rot = d.geom_xmat[idx].reshape(-1, 3, 3)
+        centre = d.geom_xpos[idx] + np.einsum("nij,nj->ni", rot, m.geom_aabb[idx, :3])
+        half = np.einsum("nij,nj->ni", np.abs(rot), m.geom_aabb[idx, 3:])
+        boxes = np.stack([centre - half, centre + half], axis=1)
+        return boxes[boxes[:, 1, 2] > TABLE_TOP_Z + 1e-3]
+
     def _contacts(self) -> tuple[bool, bool, bool]:
         """(both finger pads touch the bowl, any robot geom touches it, a support touches it)."""
         d = self.data

@@ -36,8 +36,8 @@ from ..core import MODES, ActionGroundCorrector, CorrectorConfig, RobotModel, Sc
 from ..sim.episode import EpisodeLog, EpisodeRecorder
 from ..sim.harness import EpisodeJudge, EpisodeSpec, completed_step, episode_metrics, parse_range
 from ..sim.policies import FailureModes
-from .env import BASE_POSITION, BOWL, PLATE, TABLE_TOP_Z, LiberoScene
-from .policy import LiberoExpert, rim_side
+from .env import BASE_POSITION, BOWL, TABLE_TOP_Z, LiberoScene
+from .policy import RIM_HEIGHT, LiberoExpert, lift_height, rim_side
 
 #: Height of the bowl's body origin above the plate's when it rests on the plate [m]
 #: (measured: the origin is near the bowl's bottom, the plate's near its base).
@@ -94,13 +94,13 @@ class LiberoHarness:
             if self._scene is not None:
                 self._scene.close()
             self._scene = LiberoScene(task, cameras=self.cameras)
-            self._check_config(self._scene)
             if self.robot is None:
                 self.robot = libero_panda(self._scene.arm_armature())
         return self._scene
 
-    def _check_config(self, scene: LiberoScene) -> None:
-        act = self.config.action
+    @staticmethod
+    def _check_config(scene: LiberoScene, config: CorrectorConfig) -> None:
+        act = config.action
         ctrl = scene.robot.controller
         want = {"action.position_scale": float(ctrl.output_max[0]), "action.rotation_scale": float(ctrl.output_max[3]),
                 "action.policy_period": scene.control_period}
@@ -110,28 +110,36 @@ class LiberoHarness:
         if bad:
             raise ValueError("LiberoHarness: " + "; ".join(bad) + ": set them in the params file")
 
-    def make_policy(self, spec: EpisodeSpec, scene: LiberoScene) -> LiberoExpert:
+    def make_policy(self, spec: EpisodeSpec, scene: LiberoScene,
+                    config: Optional[CorrectorConfig] = None) -> LiberoExpert:
         """The stand-in expert of an episode: its rim side from the settled scene."""
         objects = scene.object_positions_world()
         bowl = objects.pop(BOWL)
-        act = self.config.action
-        return LiberoExpert(spec.failures, seed=spec.seed, side=rim_side(bowl, objects),
-                            position_scale=act.position_scale, rotation_scale=act.rotation_scale)
+        act = (config or self.config).action
+        side = rim_side(bowl, scene.obstacle_boxes(), np.array(list(objects.values())))
+        return LiberoExpert(spec.failures, seed=spec.seed, side=side,
+                            position_scale=act.position_scale, rotation_scale=act.rotation_scale,
+                            lift=lift_height(bowl[2] - BASE_POSITION[2] + RIM_HEIGHT))
 
-    def run(self, spec: EpisodeSpec, policy=None) -> EpisodeLog:
+    def run(self, spec: EpisodeSpec, policy=None, config: Optional[CorrectorConfig] = None) -> EpisodeLog:
         """Run one episode and return its log (metrics included).
 
         Args:
             spec: ``layout`` = task 0-9, ``seed`` = init state index (and noise seed).
             policy: A policy with ``reset(seed)``, ``act(tcp, object, target)`` and ``done``
                 (default :class:`LiberoExpert`).
+            config: Replaces the harness's corrector configuration for this episode (as
+                ``sim.harness.Harness.run``); its mode is then ``spec.mode``. The robot model
+                (its armature) stays the harness's.
         """
         if spec.mode not in MODES:
             raise ValueError(f"mode {spec.mode!r} unknown; choose from {list(MODES)}")
         scene = self.scene(spec.layout)
+        base_config = config or self.config
+        self._check_config(scene, base_config)
         obs = scene.reset(spec.seed)
         self.first_observation = obs
-        policy = policy or self.make_policy(spec, scene)
+        policy = policy or self.make_policy(spec, scene, base_config)
         policy.reset(spec.seed)
         robot = self.robot
         q, qd, tau, g, gv = scene.joint_state()
@@ -155,7 +163,7 @@ class LiberoHarness:
                                f"{MAX_TCP_OFFSET} m): the robot model or the joint mapping does not match LIBERO's Panda")
         self.tcp_offset = offset
         grasp_offset = getattr(policy, "grasp_offset", np.zeros(3))
-        config = self.config.replace(mode=spec.mode,
+        config = base_config.replace(mode=spec.mode,
                                      **{"correction.grasp_waypoint_offset": tuple(float(v) for v in grasp_offset - offset)})
         corrector = ActionGroundCorrector(robot, config)
         corrector.reset()
