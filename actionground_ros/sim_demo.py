@@ -202,10 +202,10 @@ class RosRunner:
         from std_msgs.msg import Float64MultiArray
         from geometry_msgs.msg import PoseStamped
 
-        from .nodes.mujoco_bridge import ROBOT_DEFAULTS
+        from .robot_defaults import robot_defaults
 
-        js_topic = ROBOT_DEFAULTS[self.robot_name]["joint_states_topic"]
-        self.base_frame = ROBOT_DEFAULTS[self.robot_name]["base_frame"]
+        js_topic = robot_defaults(self.robot_name).joint_states_topic
+        self.base_frame = robot_defaults(self.robot_name).base_frame
         sim_time = ["-p", "use_sim_time:=true"]
         more = self.extra_args
         cameras = ["-p", f"camera_rate:={self.camera_rate}"] if self.policy_uri else []

@@ -83,7 +83,7 @@ class _Probe:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
-        from actionground_ros.nodes.mujoco_bridge import ROBOT_DEFAULTS
+        from actionground_ros.robot_defaults import robot_defaults
 
         self.arm = list(runner.robot.arm_joint_names)
         self.gripper = (list(runner.robot.gripper_joint_names) or [None])[0]
@@ -94,7 +94,7 @@ class _Probe:
         self.js: list = []  # (wall, stamp [s], arm q) of the bridge's joint_states
         self.actions: list = []  # (wall, sim time at receipt [s]) of policy/action
         self.last_js_msg = None
-        self.js_topic = ROBOT_DEFAULTS[runner.robot_name]["joint_states_topic"]
+        self.js_topic = robot_defaults(runner.robot_name).joint_states_topic
         # joint_states (the robot rate) and the actions reach the runner's own subscriptions:
         # taken from there (made in runner.start(), after this) rather than by a second one each.
         on_js, on_raw = runner._on_js, runner._on_raw

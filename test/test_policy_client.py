@@ -335,5 +335,11 @@ def test_node_refuses_bad_parameters_with_the_name():
                                    ("server_uri", "127.0.0.1:8000", "server_uri")):
             with pytest.raises(ValueError, match=match):
                 PolicyClient(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+        # several at once: one error names them all (a range, a cross-check, the robot's choice)
+        with pytest.raises(ValueError) as err:
+            PolicyClient(context=ctx, parameter_overrides=[
+                Parameter("robot", value="ur5"), Parameter("server_uri", value="127.0.0.1:8000"),
+                Parameter("reconnect_backoff_min", value=1000.0)])
+        assert [i.parameter for i in err.value.issues] == ["reconnect_backoff_min", "robot", "server_uri"]
     finally:
         rclpy.shutdown(context=ctx)

@@ -194,10 +194,27 @@ def test_bridge_refuses_a_physics_step_that_does_not_divide_the_period():
     ctx = Context()
     rclpy.init(context=ctx)
     try:
-        with pytest.raises(ValueError, match="physics_dt=0.0015.*must divide the robot period"):
+        with pytest.raises(ValueError, match="physics_dt = 0.0015: must divide the robot period"):
             MujocoBridge(context=ctx, parameter_overrides=[Parameter("physics_dt", value=0.0015)])
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_bridge_reports_every_bad_parameter_at_once():
+    # One ConfigError naming each parameter (a choice, a range, a type, a typo), not the first only.
+    from actionground_ros.core import ConfigError
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(ConfigError) as err:
+            MujocoBridge(context=ctx, parameter_overrides=[
+                Parameter("actuator", value="velocity"), Parameter("layout", value=12),
+                Parameter("seed", value="one"), Parameter("pose_decimaton", value=2)])
+    finally:
+        rclpy.shutdown(context=ctx)
+    assert [i.parameter for i in err.value.issues] == ["layout", "seed", "pose_decimaton", "actuator"]
+    assert "choose one of position, torque" in str(err.value) and "unknown parameter" in str(err.value)
 
 
 @pytest.fixture

@@ -52,25 +52,22 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import CommandMonitor, RobotModel
+from actionground_ros.core import CommandMonitor, ConfigIssue, RobotModel
+from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from msg_adapters import (AdapterError, camera_info, diagnostic_status, image_rgb8, joint_state_sample,
                           measured_joint_state, pose_stamped, stamp_to_sec, time_from_sec)
 
 from .parameters import NodeParam, declare_params
 from .runtime import run
 
-#: Base frame and feedback topic of each built-in robot, matching config/<robot>.yaml.
-ROBOT_DEFAULTS = {
-    "piper": dict(base_frame="base_link", joint_states_topic="joint_states_single"),
-    "panda": dict(base_frame="panda_link0", joint_states_topic="joint_states"),
-}
-
 BRIDGE_PARAMS = (
-    NodeParam("robot", "piper", "built-in robot: piper or panda (the corrector's own description)", read_only=True),
+    NodeParam("robot", "piper", "built-in robot: piper or panda (the corrector's own description)", read_only=True,
+              choices=BUILTIN_ROBOTS),
     NodeParam("layout", 0, "layout of the next ~/reset (LIBERO-Spatial-like T0..T9)", "", 0, 9),
     NodeParam("seed", 0, "seed of the next ~/reset (object and plate jitter)", "", 0, 2 ** 31 - 1),
     NodeParam("physics_dt", 0.0, "physics time step; must divide the robot period (0: 0.001)", "s", 0.0, 0.002, read_only=True),
-    NodeParam("actuator", "position", "position (position actuators) or torque (joint impedance law in the sim)", read_only=True),
+    NodeParam("actuator", "position", "position (position actuators) or torque (joint impedance law in the sim)", read_only=True,
+              choices=("position", "torque")),
     NodeParam("real_time_factor", 1.0, "simulated seconds per wall second (DDS and the nodes must keep up)", "", 0.05, 10.0, read_only=True),
     NodeParam("joint_command_topic", "actionground/joint_command", "joint position commands in: sensor_msgs/JointState by name", read_only=True),
     NodeParam("joint_states_topic", "", "joint_states out (empty: the robot config's, joint_states_single for the Piper)", read_only=True),
@@ -93,14 +90,24 @@ class MujocoBridge(Node):
 
     def __init__(self, node_name: str = "mujoco_bridge", **kwargs):
         super().__init__(node_name, **kwargs)
-        self.p = declare_params(self, BRIDGE_PARAMS)
-        robot_name = self.p["robot"]
-        if robot_name not in ROBOT_DEFAULTS:
-            raise ValueError(f"parameter robot={robot_name!r}: choose piper or panda")
-        if self.p["actuator"] not in ("position", "torque"):
-            raise ValueError(f"parameter actuator={self.p['actuator']!r}: choose position or torque")
-        defaults = ROBOT_DEFAULTS[robot_name]
         from actionground_ros.sim.harness import PHYSICS_DT
+
+        def check(p: dict) -> list:
+            # The robot period is known only with a valid robot; every other problem is
+            # reported with this one (declare_params raises once, listing all).
+            if p["robot"] not in BUILTIN_ROBOTS:
+                return []
+            period = 1.0 / RobotModel.builtin(p["robot"]).control_rate_hz
+            dt = float(p["physics_dt"]) or PHYSICS_DT
+            ratio = period / dt
+            if abs(ratio - round(ratio)) > 1e-6:
+                return [ConfigIssue("physics_dt", dt, f"must divide the robot period {period} s (e.g. 0.001), "
+                                                      "or sim time would stall on some command periods")]
+            return []
+
+        self.p = declare_params(self, BRIDGE_PARAMS, check)
+        robot_name = self.p["robot"]
+        defaults = robot_defaults(robot_name)
         if self.p["camera_rate"] > 0:
             from actionground_ros.sim.cameras import ensure_gl_backend
 
@@ -110,12 +117,8 @@ class MujocoBridge(Node):
         self.robot = RobotModel.builtin(robot_name)
         self.period = 1.0 / self.robot.control_rate_hz
         physics_dt = float(self.p["physics_dt"]) or PHYSICS_DT
-        ratio = self.period / physics_dt
-        if abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"parameter physics_dt={physics_dt}: must divide the robot period {self.period} s "
-                             f"(e.g. 0.001), or sim time would stall on some command periods")
         self.sim = PickPlaceSim(self.robot, SimConfig(physics_dt=physics_dt, actuator=self.p["actuator"]))
-        self.base_frame = self.p["base_frame"] or defaults["base_frame"]
+        self.base_frame = self.p["base_frame"] or defaults.base_frame
         self.names = list(self.sim.joint_names)
         self._lock = threading.Lock()
         self._command: Optional[np.ndarray] = None
@@ -138,7 +141,7 @@ class MujocoBridge(Node):
         self.rejected: dict[str, int] = {}
 
         sensor_reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_js = self.create_publisher(JointState, self.p["joint_states_topic"] or defaults["joint_states_topic"],
+        self.pub_js = self.create_publisher(JointState, self.p["joint_states_topic"] or defaults.joint_states_topic,
                                             sensor_reliable)
         self.pub_object = self.create_publisher(PoseStamped, self.p["object_pose_topic"], 10)
         self.pub_target = self.create_publisher(PoseStamped, self.p["target_pose_topic"], 10)

@@ -1,28 +1,33 @@
-"""ROS parameter declarations of actionground_node, each declared once.
+"""ROS parameter declarations of every node: one mechanism, each parameter declared once.
 
-The corrector's parameters come from the core's config metadata
-(:func:`actionground_ros.core.parameter_table`); the node's own (robot,
-topics, rates, watchdogs) are listed here. Declaration never raises: a value
-from a params file with the wrong type or out of range is recorded as an
-issue and the default is kept, so that ``configure`` can report every problem
-at once.
+A :class:`NodeParam` carries type (its default's), unit, bounds, choices and a
+description. actionground_node's corrector parameters come from the core's config
+metadata (:func:`actionground_ros.core.parameter_table`), its own (robot, topics,
+rates, watchdogs) are listed here; the other nodes list theirs beside their code.
+Declaration never stops at the first problem: a value from a params file with the
+wrong type, out of range or not one of the choices, and an override of a parameter
+the node does not have (a typo), are each recorded as a :class:`ConfigIssue` and the
+default is kept. actionground_node reports them all at ``configure``
+(:func:`declare_all`); the other nodes raise one :class:`ConfigError` listing them
+all, with the node's own cross-checks (:func:`declare_params`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable, Iterable, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from actionground_ros.core import ConfigIssue, parameter_table
+from actionground_ros.core import ConfigError, ConfigIssue, parameter_table
 
 
 @dataclass(frozen=True)
 class NodeParam:
-    """One node parameter: default, unit, bounds, description, read-only; ``live=False``:
-    a safety figure that cannot change while the node is active (applies at activation)."""
+    """One node parameter: default (its type is the parameter's), unit, bounds, description,
+    read-only; ``live=False``: a safety figure that cannot change while the node is active
+    (applies at activation); ``choices``: the only values a string parameter may take."""
 
     name: str
     default: Any
@@ -32,6 +37,7 @@ class NodeParam:
     high: float | None = None
     read_only: bool = False
     live: bool = True
+    choices: tuple = ()
 
 
 #: Node-level parameters (not corrector ones). Topic names are relative: remap or set them.
@@ -139,6 +145,20 @@ def declare_all(node) -> tuple[list[ConfigIssue], list[str]]:
         live = row["name"] not in ENVELOPE_PARAMS
         specs.append((row["name"], default, _descriptor(desc, row["unit"], low, high, default, False, live)))
         corrector_names.append(row["name"])
+    issues.extend(_declare(node, specs))
+    issues.extend(_unknown_overrides(node, {name for name, _, _ in specs}, "README 'Parameters'"))
+    return issues, corrector_names
+
+
+#: Parameters rclpy declares on every node itself: a params file may set them.
+_RCLPY_PARAMS = frozenset({"use_sim_time", "qos_overrides", "start_type_description_service"})
+
+
+def _declare(node, specs: Iterable[tuple[str, Any, ParameterDescriptor]]) -> list[ConfigIssue]:
+    """Declare ``(name, default, descriptor)`` on ``node``; a rejected override becomes an
+    issue (the default is declared instead), so every one is found in one pass."""
+    issues: list[ConfigIssue] = []
+    overrides = dict(getattr(node, "_parameter_overrides", {}))
     for name, default, desc in specs:
         try:
             node.declare_parameter(name, default, desc)
@@ -150,11 +170,14 @@ def declare_all(node) -> tuple[list[ConfigIssue], list[str]]:
                     else f"out of range: {desc.description}")
             issues.append(ConfigIssue(name, value, rule))
             node.declare_parameter(name, default, desc, ignore_override=True)
-    known = {name for name, _, _ in specs} | {"use_sim_time", "qos_overrides"}
-    for name in overrides:
-        if name not in known and not name.startswith("qos_overrides."):
-            issues.append(ConfigIssue(name, overrides[name].value, "unknown parameter (typo?); see README 'Parameters'"))
-    return issues, corrector_names
+    return issues
+
+
+def _unknown_overrides(node, known: set, where: str) -> list[ConfigIssue]:
+    overrides = dict(getattr(node, "_parameter_overrides", {}))
+    return [ConfigIssue(name, overrides[name].value, f"unknown parameter (typo?); see {where}")
+            for name in overrides
+            if name not in known and name not in _RCLPY_PARAMS and not name.startswith("qos_overrides.")]
 
 
 def descriptor(p: NodeParam) -> ParameterDescriptor:
@@ -162,12 +185,29 @@ def descriptor(p: NodeParam) -> ParameterDescriptor:
     return _descriptor(p.description, p.unit, p.low, p.high, p.default, p.read_only, p.live)
 
 
-def declare_params(node, params) -> dict:
-    """Declare each :class:`NodeParam` on ``node`` (rclpy checks type and range of the
-    overrides); returns ``{name: value}``."""
+def declare_params(node, params, check: Optional[Callable[[dict], Iterable[ConfigIssue]]] = None,
+                   where: str = "README 'Node parameters'") -> dict:
+    """Declare each :class:`NodeParam` on ``node``; returns ``{name: value}``.
+
+    Every problem is collected before anything is raised: an override of the wrong type,
+    out of range or not one of ``choices``, an override of an unknown parameter, and what
+    ``check(values)`` (the node's cross-checks, e.g. one value must divide another) finds.
+
+    Raises:
+        ConfigError: listing every problem, each naming its parameter and the fix.
+    """
+    issues = _declare(node, [(p.name, p.default, descriptor(p)) for p in params])
+    issues.extend(_unknown_overrides(node, {p.name for p in params}, where))
+    values = {p.name: node.get_parameter(p.name).value for p in params}
+    bad = {i.parameter for i in issues}
     for p in params:
-        node.declare_parameter(p.name, p.default, descriptor(p))
-    return {p.name: node.get_parameter(p.name).value for p in params}
+        if p.choices and p.name not in bad and values[p.name] not in p.choices:
+            issues.append(ConfigIssue(p.name, values[p.name], f"choose one of {', '.join(map(str, p.choices))}"))
+    if check is not None:
+        issues.extend(check(values))
+    if issues:
+        raise ConfigError(issues, where=f"parameters of {node.get_name()}")
+    return values
 
 
 def node_parameter_markdown(params=None) -> str:

@@ -51,18 +51,19 @@ from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from actionground_ros.core import DynamicsOracle, RobotModel
+from actionground_ros.core import ConfigIssue, DynamicsOracle, RobotModel
+from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from actionground_ros.remote_policy import (LIBERO_KEYS, PolicyServerClient, PolicyServerError, action_chunk,
                                             parse_state_layout, protocol_available, resize_with_pad, state_vector)
 from msg_adapters import (AdapterError, action_trajectory, diagnostic_status, joint_state_sample, rgb_from_image,
                           stamp_to_sec, time_from_sec)
 
-from .mujoco_bridge import ROBOT_DEFAULTS
 from .parameters import NodeParam, declare_params
 from .runtime import run
 
 CLIENT_PARAMS = (
-    NodeParam("robot", "piper", "built-in robot: piper or panda (end-effector pose by forward kinematics)", read_only=True),
+    NodeParam("robot", "piper", "built-in robot: piper or panda (end-effector pose by forward kinematics)", read_only=True,
+              choices=BUILTIN_ROBOTS),
     NodeParam("server_uri", "ws://127.0.0.1:8000", "policy server (openpi websocket protocol): ws://host:port", read_only=True),
     NodeParam("api_key", "", "sent as 'Authorization: Api-Key <key>' when set", read_only=True),
     NodeParam("prompt", "put the red cube on the plate", "language instruction sent with every observation"),
@@ -189,30 +190,36 @@ class _Link(threading.Thread):
         self.client.close()
 
 
+def _check_params(p: dict) -> list:
+    """The client's cross-checks, all reported with the declaration's problems."""
+    issues = []
+    try:
+        parse_state_layout(p["state_layout"])
+    except ValueError as exc:
+        issues.append(ConfigIssue("state_layout", p["state_layout"], str(exc)))
+    if not str(p["server_uri"]).startswith(("ws://", "wss://")):
+        issues.append(ConfigIssue("server_uri", p["server_uri"], "must be ws://host:port or wss://host:port"))
+    if p["reconnect_backoff_max"] < p["reconnect_backoff_min"]:
+        issues.append(ConfigIssue("reconnect_backoff_max", p["reconnect_backoff_max"],
+                                  f"must be >= reconnect_backoff_min = {p['reconnect_backoff_min']}"))
+    return issues
+
+
 class PolicyClient(Node):
     """Observations in, a policy server's chunks out (see the module docstring)."""
 
     def __init__(self, node_name: str = "policy_client", **kwargs):
         super().__init__(node_name, **kwargs)
-        self.p = declare_params(self, CLIENT_PARAMS)
         missing = protocol_available()
         if missing:
             raise RuntimeError(f"policy_client needs websockets, msgpack and pillow: {missing}")
-        if self.p["robot"] not in ROBOT_DEFAULTS:
-            raise ValueError(f"parameter robot={self.p['robot']!r}: choose piper or panda")
-        try:
-            self.layout = parse_state_layout(self.p["state_layout"])
-        except ValueError as exc:
-            raise ValueError(f"parameter state_layout: {exc}") from None
-        if not str(self.p["server_uri"]).startswith(("ws://", "wss://")):
-            raise ValueError(f"parameter server_uri={self.p['server_uri']!r}: must be ws://host:port or wss://host:port")
-        if self.p["reconnect_backoff_max"] < self.p["reconnect_backoff_min"]:
-            raise ValueError("parameter reconnect_backoff_max must be >= reconnect_backoff_min")
-        defaults = ROBOT_DEFAULTS[self.p["robot"]]
+        self.p = declare_params(self, CLIENT_PARAMS, _check_params)
+        self.layout = parse_state_layout(self.p["state_layout"])
+        defaults = robot_defaults(self.p["robot"])
         self.robot = RobotModel.builtin(self.p["robot"])
         self.oracle = DynamicsOracle(self.robot)
         self._q_full = self.robot.neutral_q()
-        self.base_frame = self.p["base_frame"] or defaults["base_frame"]
+        self.base_frame = self.p["base_frame"] or defaults.base_frame
         self.period = float(self.p["policy_period"])
         self.counters = {"connects": 0, "connect_failures": 0, "inferences": 0, "chunks_published": 0,
                          "timeouts": 0, "disconnects": 0, "server_error": 0, "bad_response": 0}
@@ -230,7 +237,7 @@ class PolicyClient(Node):
         self.pub_chunk = self.create_publisher(JointTrajectory, self.p["action_stamped_topic"],
                                                QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, self.p["joint_states_topic"] or defaults["joint_states_topic"],
+        self.create_subscription(JointState, self.p["joint_states_topic"] or defaults.joint_states_topic,
                                  self._on_joint_state, qos_profile_sensor_data)
         self.image_sources = {}  # observation key -> topic
         for key_param, topic_param in (("image_key", "image_topic"), ("wrist_image_key", "wrist_image_topic")):

@@ -12,6 +12,8 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
+from actionground_ros.core import ConfigError
+
 
 class AutostartMixin:
     """Configure at startup, then try to activate once a second until it succeeds.
@@ -73,6 +75,7 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
     signal.signal(signal.SIGINT, on_sigint)
     rclpy.init(args=args)
     node, executor = None, None
+    config_error = None
     try:
         # Inside the try: Ctrl-C while a node is still being built (a MuJoCo scene takes about
         # a second) is a shutdown too, not a traceback.
@@ -82,6 +85,9 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ConfigError as exc:
+        # Bad parameters: every problem in one message, no traceback (nothing to debug).
+        config_error = exc
     except (RCLError, RuntimeError):
         # Ctrl-C shuts the context down between two waits of the executor (or under a node's
         # constructor): rclpy then fails the next take or publish (RCLError, or a pybind11
@@ -96,3 +102,6 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if config_error is not None:
+        print(f"error: {config_error}", file=sys.stderr)
+        sys.exit(2)

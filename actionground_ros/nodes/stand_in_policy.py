@@ -30,18 +30,19 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import DynamicsOracle, RobotModel
+from actionground_ros.core import ConfigIssue, DynamicsOracle, RobotModel
+from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
 from msg_adapters import AdapterError, array_from_action, diagnostic_status, joint_state_sample, point_from_pose
 
 from actionground_ros.sim.harness import CLOSE_STEPS, MAX_ACTION
 
-from .mujoco_bridge import ROBOT_DEFAULTS
 from .parameters import NodeParam, declare_params
 from .runtime import run
 
 POLICY_PARAMS = (
-    NodeParam("robot", "piper", "built-in robot: piper or panda (for the TCP by forward kinematics)", read_only=True),
+    NodeParam("robot", "piper", "built-in robot: piper or panda (for the TCP by forward kinematics)", read_only=True,
+              choices=BUILTIN_ROBOTS),
     NodeParam("failures", "none", 'injected failure modes, e.g. "noise=0.2" or "placement_bias=0.03:0,overshoot" (applies at ~/reset)'),
     NodeParam("seed", 0, "seed of the next ~/reset (noise)", "", 0, 2 ** 31 - 1),
     NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7) instead of the expert", read_only=True),
@@ -60,18 +61,25 @@ POLICY_PARAMS = (
 )
 
 
+def _check_params(p: dict) -> list:
+    """The failure-mode text, checked with the declaration's problems."""
+    try:
+        FailureModes.parse(p["failures"])
+    except ValueError as exc:
+        return [ConfigIssue("failures", p["failures"], str(exc))]
+    return []
+
+
 class StandInPolicy(Node):
     """Scripted expert or replay behind ROS topics (see the module docstring)."""
 
     def __init__(self, node_name: str = "stand_in_policy", **kwargs):
         super().__init__(node_name, **kwargs)
-        self.p = declare_params(self, POLICY_PARAMS)
-        if self.p["robot"] not in ROBOT_DEFAULTS:
-            raise ValueError(f"parameter robot={self.p['robot']!r}: choose piper or panda")
-        defaults = ROBOT_DEFAULTS[self.p["robot"]]
+        self.p = declare_params(self, POLICY_PARAMS, _check_params)
+        defaults = robot_defaults(self.p["robot"])
         self.robot = RobotModel.builtin(self.p["robot"])
         self.oracle = DynamicsOracle(self.robot)
-        self.base_frame = self.p["base_frame"] or defaults["base_frame"]
+        self.base_frame = self.p["base_frame"] or defaults.base_frame
         self.policy = self._make_policy(self.p["failures"])
         self._q_full = self.robot.neutral_q()
         self._q: Optional[np.ndarray] = None
@@ -84,7 +92,7 @@ class StandInPolicy(Node):
         self.pub_action = self.create_publisher(Float64MultiArray, self.p["action_topic"],
                                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", 10)
-        self.create_subscription(JointState, self.p["joint_states_topic"] or defaults["joint_states_topic"],
+        self.create_subscription(JointState, self.p["joint_states_topic"] or defaults.joint_states_topic,
                                  self._on_joint_state, qos_profile_sensor_data)
         self.create_subscription(PoseStamped, self.p["object_pose_topic"], self._on_object, 10)
         self.create_subscription(PoseStamped, self.p["target_pose_topic"], self._on_target, 10)
