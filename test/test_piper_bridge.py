@@ -302,3 +302,27 @@ def test_activate_refuses_when_the_arm_limits_narrowed_since_configure():
         assert not any(r.bridge.sim.state().enabled)  # never enabled
     finally:
         r.close()
+
+
+def test_gripper_finger_in_stroke_to_the_arm_fingers_back(rig):
+    # One conversion (RobotModel): finger joint7 [m] in -> stroke = 2 x finger on 0x159 ->
+    # joint_states back with joint7 = +finger, joint8 = -finger. A finger beyond closed
+    # commands closed (stroke 0), never a mirrored opening.
+    q = (0.0, 1.3, -0.9, 0.0, 1.0, 0.0)
+    finger = [0.03]
+    stop = threading.Event()
+
+    def run():  # the commands at 200 Hz, the finger as set now
+        while not stop.is_set():
+            rig.command(q, finger=finger[0])
+            stop.wait(0.005)
+
+    threading.Thread(target=run, daemon=True).start()
+    try:
+        for finger[0], stroke in ((0.03, 0.06), (-0.01, 0.0), (0.015, 0.03)):
+            assert wait(lambda: abs(rig.bridge.sim.state().gripper_target - stroke) < 1e-6, 5.0), (
+                finger, rig.bridge.sim.state().gripper_target)
+            assert wait(lambda: abs(rig.states[-1][6] - stroke / 2) < 1e-4, 5.0), rig.states[-1][6:]
+            assert rig.states[-1][7] == pytest.approx(-rig.states[-1][6])
+    finally:
+        stop.set()

@@ -52,7 +52,7 @@ from actionground_ros.core.safety import MotionLimitChecker
 from actionground_ros.piper.codec import CodecError
 from actionground_ros.piper.driver import (POSITION_TOLERANCE, PiperConnectionError, PiperDriver, PiperFault,
                                            arm_limit_source)
-from msg_adapters import AdapterError, diagnostic_status, joint_state_sample
+from msg_adapters import AdapterError, diagnostic_status, joint_state_sample, measured_joint_state
 
 from .parameters import NodeParam, declare_params
 from .runtime import AutostartMixin, run
@@ -96,6 +96,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         super().__init__(node_name, **kwargs)
         self.p = declare_params(self, BRIDGE_PARAMS)
         self.driver: Optional[PiperDriver] = None
+        self.robot: Optional[RobotModel] = None  # the gripper's finger <-> stroke conversion (configure)
         self.sim = None
         self.streamer: Optional[JointCommandStreamer] = None
         self.monitor: Optional[MotionLimitChecker] = None
@@ -108,7 +109,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._active = False
         self._published_stamp: Optional[float] = None
         self.counters = {"commands": 0, "rejected": 0, "sent_sets": 0, "tx_failures": 0, "holds": 0, "estops": 0,
-                         "limit_violations": 0}
+                         "limit_violations": 0, "unpublished_states": 0}
         # What configure creates and cleanup destroys. Own names: Node keeps its entities in
         # _services, _timers, ... (overwriting one hides rclpy's lifecycle and parameter services).
         self._bridge_timers: list = []
@@ -131,7 +132,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 f"command_hold_timeout = {p['command_hold_timeout']} s (the hold comes before the e-stop): "
                 "raise command_estop_timeout")
             return TransitionCallbackReturn.FAILURE
-        robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
+        robot = self.robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
         # Until the arm has answered its limit query, the envelope of the other sources judges
         # the feedback; configure then intersects the arm's own limits too (_limits_from_arm).
         known = (piper_vendor_limit_source("vendor"), dataclasses.replace(robot.urdf_limit_source(), name="urdf"))
@@ -422,7 +423,10 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             return
         self.counters["commands"] += 1
         self._fresh_since_hold = True
-        grip = 2.0 * float(sample.position[6]) if sample.has_optional else None  # finger -> stroke
+        grip = None
+        if sample.has_optional:  # finger -> stroke; beyond the fingers' range is closed or open, never mirrored
+            closed, opened = self.robot.gripper_range
+            grip = self.robot.gripper_stroke(float(np.clip(sample.position[6], min(closed, opened), max(closed, opened))))
         self._command = (sample.position[:6].copy(), grip, time.monotonic())
 
     # ------------------------------------------------------------------ cycle
@@ -486,15 +490,16 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             return
         self._published_stamp = s.stamp
         age = max(0.0, self.driver.now() - s.stamp)
-        msg = JointState()
-        msg.header.stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
-        finger = (s.gripper or 0.0) / 2.0
-        msg.name = list(ARM) + list(GRIPPER)
-        msg.position = list(s.q) + [finger, -finger]
-        if s.qd is not None:
-            msg.velocity = list(s.qd) + [0.0, 0.0]
-        if s.effort is not None:
-            msg.effort = list(s.effort) + [0.0, 0.0]
+        stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+        fingers = self.robot.gripper_signs * self.robot.finger_from_stroke(s.gripper or 0.0)
+        still = [0.0] * len(fingers)
+        try:
+            msg = measured_joint_state(list(ARM) + list(GRIPPER), [*s.q, *fingers],
+                                       [*s.qd, *still] if s.qd is not None else [],
+                                       [*s.effort, *still] if s.effort is not None else [], stamp)
+        except AdapterError:  # the driver passes only plausible states: not expected, but never published
+            self.counters["unpublished_states"] += 1
+            return
         self._pub_js.publish(msg)
 
     def _publish_diagnostics(self) -> None:
