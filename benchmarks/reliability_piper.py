@@ -7,7 +7,7 @@ adds its rows to that table. Alone (same table, this section only)::
 
 The set-up, end to end: piper_can_bridge (its own defaults: command_hold_timeout 0.1 s,
 command_estop_timeout 0.5 s, fault_timeout 0.1 s, monitor_limits on) over real DDS, the
-simulated Piper (``actionground_ros/piper/sim.py``, the real protocol) on python-can's virtual
+simulated Piper (``actionground_ros/piper/sim/``, the real protocol) on python-can's virtual
 bus, and where the case needs it actionground_node with its config/piper.yaml watchdogs. The
 arm and the bridge sit on two virtual channels joined by a relay (:class:`LossyRelay`) that
 forwards every frame both ways, keeping the sender's bus timestamp, and drops 200 Hz feedback
