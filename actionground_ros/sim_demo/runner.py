@@ -1,77 +1,28 @@
-"""The sim-in-the-loop demo (the README's main command).
+"""The demo's ROS client: a fourth node that drives the three node processes episode by episode.
 
-Three separate ROS 2 processes talk over real DDS, exactly as on a robot:
-
-    stand_in_policy --policy/action--> actionground_node --actionground/joint_command--> mujoco_bridge
-          ^                                   ^                                              |
-          +------ joint_states, scene/object_pose, scene/target_pose, /clock ----------------+
-
-This runner is a fourth node: per episode it resets the scene (layout, seed),
-re-activates actionground_node in the episode's mode, starts the stand-in
-policy (NOT a VLA: a scripted expert with the paper's failure modes), and
-watches the topics until the bridge reports success, the policy gives up, or
-the step budget is spent. It prints progress, then a table (success,
-stability, precision, efficiency with 95% CIs, per-step overhead), and writes
-PNG plots, a JSON summary and a rosbag2 (MCAP) recording of the first episode
-of every mode into ``--out``.
-
-    python -m actionground_ros.sim_demo                       # Piper, 4 modes, 3 episodes each
-    python -m actionground_ros.sim_demo --modes baseline,actionground_el --episodes 3 --failures noise=0.3
-    python -m actionground_ros.sim_demo --fast                # the same episodes in-process (no DDS)
-    python -m actionground_ros.sim_demo --policy ws://HOST:8000 --modes baseline,actionground_el
-
-``--policy ws://HOST:PORT`` puts a policy server in the loop instead of the stand-in: any
-server speaking openpi's websocket protocol (openpi's LIBERO pi0 / pi0-FAST, or your own).
-The bridge then renders its front and wrist cameras (``--camera-rate``) and ``policy_client``
-sends them with the end-effector state and ``--prompt``; its chunks reach actionground_node
-on ``policy/action_stamped``, stamped with the observation. The scene poses still flow (the
-bridge is the scene's perception), so every mode has the inputs it needs.
-
-DDS stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
-unless the environment says otherwise.
+Per episode it resets the scene (layout, seed), re-activates actionground_node in the
+episode's mode, starts the policy and watches the topics until the bridge reports its
+verdict, the policy gives up, or the step budget is spent (:class:`EpisodeJudge`'s rule).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 
-from .core import MODES, Phase
-from .core.params import build_from_params, load_params
-from .paths import config_path
-from .sim.episode import EpisodeLog, EpisodeRecorder
-from .sim.harness import EpisodeJudge, EpisodeSpec, Harness, completed_step, episode_metrics, parse_range
-from .sim.policies import FailureModes
-
-#: Topics recorded in the MCAP bag of one episode per mode: name -> type (with --policy also
-#: :data:`RECORDED_POLICY_SERVER`).
-RECORDED = {
-    "policy/action": "std_msgs/msg/Float64MultiArray",
-    "actionground/refined_action": "std_msgs/msg/Float64MultiArray",
-    "actionground/joint_command": "sensor_msgs/msg/JointState",
-    "actionground/debug": "diagnostic_msgs/msg/DiagnosticStatus",
-    "scene/object_pose": "geometry_msgs/msg/PoseStamped",
-    "scene/target_pose": "geometry_msgs/msg/PoseStamped",
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
-#: What a policy-server run records besides: the chunks and the images the policy saw.
-RECORDED_POLICY_SERVER = {
-    "policy/action_stamped": "trajectory_msgs/msg/JointTrajectory",
-    **{f"camera/{c}/{t}": f"sensor_msgs/msg/{m}" for c in ("front", "wrist")
-       for t, m in (("image_raw", "Image"), ("camera_info", "CameraInfo"))},
-}
+from ..core import Phase
+from ..core.params import build_from_params, load_params
+from ..sim.episode import EpisodeLog, EpisodeRecorder
+from ..sim.harness import EpisodeJudge, EpisodeSpec, completed_step, episode_metrics
+from ..sim.policies import FailureModes
+from .processes import NodeProcesses
+from .recorder import RECORDED, RECORDED_POLICY_SERVER, EpisodeBag
 
 
 @dataclass
@@ -84,62 +35,8 @@ class _Episode:
     joint_states: list = field(default_factory=list)  # (stamp [s], arm q) of every joint_states sample
 
 
-class _Processes:
-    """The three node processes, their logs, and a clean SIGINT shutdown."""
-
-    def __init__(self, log_dir: Path):
-        self.log_dir = log_dir
-        self.procs: list[tuple[str, subprocess.Popen]] = []
-        self.logs: list = []
-        self._specs: dict[str, tuple[str, list]] = {}  # name -> (module, ros_args): restart()
-
-    def start(self, name: str, module: str, ros_args: Sequence[str], append: bool = False) -> None:
-        log = open(self.log_dir / f"{name}.log", "a" if append else "w")
-        self.logs.append(log)
-        self._specs[name] = (module, list(ros_args))
-        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
-        self.procs.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())))
-
-    def popen(self, name: str) -> subprocess.Popen:
-        return next(p for n, p in self.procs if n == name)
-
-    def kill(self, name: str) -> int:
-        """SIGKILL one process (fault injection) and forget it (check() no longer reports it);
-        returns its exit code. :meth:`restart` starts it again with the same arguments."""
-        p = self.popen(name)
-        p.kill()
-        code = p.wait(timeout=10)
-        self.procs = [(n, q) for n, q in self.procs if q is not p]
-        return code
-
-    def restart(self, name: str) -> None:
-        """Start a process that :meth:`kill` ended again, its log appended to."""
-        module, ros_args = self._specs[name]
-        self.start(name, module, ros_args, append=True)
-
-    def check(self) -> None:
-        for name, p in self.procs:
-            if p.poll() is not None:
-                tail = (self.log_dir / f"{name}.log").read_text().splitlines()[-15:]
-                raise RuntimeError(f"{name} exited with {p.returncode}:\n  " + "\n  ".join(tail))
-
-    def stop(self) -> None:
-        for _, p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGCONT)  # a stopped process (fault injection) cannot take SIGINT
-                p.send_signal(signal.SIGINT)
-        for _, p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
-        for log in self.logs:
-            log.close()
-
-
 class RosRunner:
-    """Drives episodes over DDS (see the module docstring)."""
+    """Drives episodes over DDS (see :mod:`actionground_ros.sim_demo`)."""
 
     def __init__(self, robot_name: str, params_file: str, out: Path, failures: FailureModes,
                  record: bool = True, real_time_factor: float = 1.0, extra_args: Optional[dict] = None,
@@ -147,7 +44,7 @@ class RosRunner:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from .core import DynamicsOracle
+        from ..core import DynamicsOracle
 
         self.robot_name = robot_name
         self.params_file = params_file
@@ -166,7 +63,7 @@ class RosRunner:
         self._q_full = robot.neutral_q()
         self.policy_period = config.action.policy_period
         (out / "logs").mkdir(parents=True, exist_ok=True)
-        self.procs = _Processes(out / "logs")
+        self.procs = NodeProcesses(out / "logs")
         self._rclpy = rclpy
         if not rclpy.ok():
             rclpy.init()
@@ -180,9 +77,7 @@ class RosRunner:
         self.ep = _Episode()
         self._time: Optional[float] = None  # stamp of the newest joint_states [s]
         self._object = None
-        self._bag = None
-        self._bag_lock = threading.Lock()
-        self._bag_errors = 0
+        self.bag = EpisodeBag()
         self._spin_error: Optional[BaseException] = None
         self._episode_no = 0
         self._diag: dict = {}
@@ -202,7 +97,7 @@ class RosRunner:
         from std_msgs.msg import Float64MultiArray
         from geometry_msgs.msg import PoseStamped
 
-        from .robot_defaults import robot_defaults
+        from ..robot_defaults import robot_defaults
 
         js_topic = robot_defaults(self.robot_name).joint_states_topic
         self.base_frame = robot_defaults(self.robot_name).base_frame
@@ -400,13 +295,7 @@ class RosRunner:
             self._diag[st.name] = (time.monotonic(), status_values(st))
 
     def _on_raw_bytes(self, topic: str, data: bytes) -> None:
-        with self._bag_lock:  # the main thread closes the bag between episodes
-            if self._bag is None:
-                return
-            try:
-                self._bag.write(topic, data, time.time_ns())
-            except (RuntimeError, ValueError):
-                self._bag_errors += 1
+        self.bag.write(topic, data)
 
     # ------------------------------------------------------------------ episodes
     def start_episode(self, spec: EpisodeSpec, record: bool = False) -> Optional[Path]:
@@ -433,20 +322,8 @@ class RosRunner:
         self._call(Trigger, "actionground_node/reset")
         bag_path = None
         if record:
-            from .sim.recording import BagWriter
-
             bag_path = self.out / "bags" / f"{spec.mode}_T{spec.layout}_seed{spec.seed}"
-            bag_path.parent.mkdir(parents=True, exist_ok=True)
-            if bag_path.exists():
-                import shutil
-
-                shutil.rmtree(bag_path)
-            writer = BagWriter(bag_path)
-            writer.__enter__()
-            for topic, msgtype in self.recorded.items():
-                writer.add_topic(topic, msgtype)
-            with self._bag_lock:
-                self._bag = writer
+            self.bag.open(bag_path, self.recorded)
         self.ep = _Episode()
         self._call(Trigger, f"{self.policy_node}/start")
         return bag_path
@@ -479,10 +356,7 @@ class RosRunner:
         wall = time.monotonic() - wall0
         time.sleep(0.1)  # the last debug messages arrive
         status = json.loads(self._call(Trigger, "mujoco_bridge/status").message)
-        with self._bag_lock:
-            bag, self._bag = self._bag, None
-        if bag is not None:
-            bag.__exit__(None, None, None)
+        self.bag.close()
         log = self._log(spec, status, judge, bag_path)
         if log.steps > 1:  # simulated seconds per wall second while the policy ran
             log.metrics["real_time_factor"] = float((log.t[-1] - log.t[0]) / max(wall, 1e-9))
@@ -559,7 +433,7 @@ class RosRunner:
         log.metrics["end"] = judge.reason
         if bag_path is not None:
             log.metrics["bag"] = str(bag_path)
-            log.metrics["bag_write_errors"] = float(self._bag_errors)
+            log.metrics["bag_write_errors"] = float(self.bag.errors)
         return log
 
     def node_counters(self, timeout: float = 3.0) -> dict:
@@ -584,136 +458,3 @@ class RosRunner:
             self._spin.join(timeout=5.0)
         self.node.destroy_node()
         self._rclpy.try_shutdown()
-
-
-def _progress(log: EpisodeLog, i: int, n: int, wall: float) -> None:
-    m = log.metrics
-    print(f"  [{i:2d}/{n}] {log.mode:<16} T{log.layout} seed {log.seed}  "
-          f"{'success' if log.success else 'FAIL   '}  steps {log.steps:3d}  "
-          f"stability {m['stability']:.3f}  precision {m['precision']:.3f}  ({wall:.1f} s)", flush=True)
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--robot", default="piper", choices=("piper", "panda"))
-    ap.add_argument("--config", help="params file of actionground_node (default: config/<robot>.yaml)")
-    ap.add_argument("--modes", default=",".join(MODES), help="comma-separated subset of " + ",".join(MODES))
-    ap.add_argument("--episodes", type=int, default=3, help="episodes per mode (layout and seed vary)")
-    ap.add_argument("--layouts", default="0,4,9", help='layouts cycled through, e.g. "0-9"')
-    ap.add_argument("--failures", default="noise=0.2",
-                    help='stand-in policy failure modes: "none", "noise=0.3", "placement_bias=0.03:0", '
-                         '"grasp_drift=0.002:0", "premature_close=0.03", "overshoot", comma-separated')
-    ap.add_argument("--seed", type=int, default=0, help="first seed (episode i uses seed + i)")
-    ap.add_argument("--max-steps", type=int, default=300, help="policy steps per episode at most")
-    ap.add_argument("--out", default="sim_demo_results", help="output folder (plots, bags, summary.json, logs)")
-    ap.add_argument("--fast", action="store_true", help="run the in-process harness (no DDS) instead")
-    ap.add_argument("--no-record", action="store_true", help="do not write the MCAP recordings")
-    ap.add_argument("--real-time-factor", type=float, default=1.0,
-                    help="simulated seconds per wall second of the bridge (the nodes must keep up)")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's, else a random 1..100)")
-    ap.add_argument("--policy", metavar="ws://HOST:PORT",
-                    help="a policy server (openpi's websocket protocol) instead of the stand-in: policy_client "
-                         "sends it the bridge's camera images and the end-effector state")
-    ap.add_argument("--prompt", default=None, help="with --policy: the language instruction (default: policy_client's)")
-    ap.add_argument("--camera-rate", type=float, default=20.0,
-                    help="with --policy: camera images per simulated second (default 20 = the policy rate)")
-    ap.add_argument("--network", action="store_true",
-                    help="keep the environment's ROS_AUTOMATIC_DISCOVERY_RANGE (default: LOCALHOST, nothing leaves the machine)")
-    args = ap.parse_args(argv)
-    if not args.network:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    if args.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    elif not os.environ.get("ROS_DOMAIN_ID"):
-        import random
-
-        # A domain of its own, so the demo never talks to a robot on the default domain 0.
-        os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
-    if not 0 < args.real_time_factor <= 10:
-        ap.error("--real-time-factor must be in (0, 10]")
-    if args.policy and not args.policy.startswith(("ws://", "wss://")):
-        ap.error(f"--policy {args.policy!r}: give the server as ws://HOST:PORT")
-    if args.policy and args.fast:
-        ap.error("--policy runs over DDS (policy_client); it cannot be combined with --fast")
-    if not 0 < args.camera_rate <= 60:
-        ap.error("--camera-rate must be in (0, 60]")
-    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
-    bad = [m for m in modes if m not in MODES]
-    if bad:
-        ap.error(f"--modes: unknown {bad}; choose from {list(MODES)}")
-    try:
-        failures = FailureModes.parse(args.failures)
-    except ValueError as exc:
-        ap.error(f"--failures: {exc}")
-    layouts = parse_range(args.layouts)
-    params_file = args.config or str(config_path(f"{args.robot}.yaml"))
-    out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps)
-             for mode in modes for i in range(args.episodes)]
-    path = ("in-process harness (no DDS)" if args.fast else
-            f"3 ROS 2 nodes over DDS (bridge, actionground_node, policy; domain {os.environ['ROS_DOMAIN_ID']}, "
-            f"discovery {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')})")
-    who = (f"policy server {args.policy} through policy_client (camera images at {args.camera_rate:g} Hz)"
-           if args.policy else f"stand-in policy (NOT a VLA): scripted expert [{failures.label}]")
-    print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; {who}; {len(modes)} mode(s) x {args.episodes} "
-          f"episode(s); output {out}", flush=True)
-    logs: list[EpisodeLog] = []
-    t0 = time.perf_counter()
-    runner = None
-    try:
-        if args.fast:
-            robot, base, _ = build_from_params(load_params(params_file))
-            h = Harness(robot, base)
-            for i, spec in enumerate(specs, 1):
-                t = time.perf_counter()
-                logs.append(h.run(spec))
-                _progress(logs[-1], i, len(specs), time.perf_counter() - t)
-        else:
-            runner = RosRunner(args.robot, params_file, out, failures, record=not args.no_record,
-                               real_time_factor=args.real_time_factor, policy_uri=args.policy,
-                               prompt=args.prompt, camera_rate=args.camera_rate)
-            print(f"  starting mujoco_bridge, actionground_node, {runner.policy_node} ...", flush=True)
-            runner.start()
-            recorded: set[str] = set()
-            for i, spec in enumerate(specs, 1):
-                t = time.perf_counter()
-                logs.append(runner.run(spec, record=not args.no_record and spec.mode not in recorded))
-                recorded.add(spec.mode)
-                _progress(logs[-1], i, len(specs), time.perf_counter() - t)
-    except KeyboardInterrupt:
-        print("interrupted: reporting the episodes run so far", file=sys.stderr)
-    finally:
-        counters = runner.node_counters() if runner is not None else {}
-        if runner is not None:
-            runner.close()
-    if not logs:
-        print("no episode completed", file=sys.stderr)
-        return 1
-    from .sim import report
-
-    rows = report.summarize(logs)
-    print()
-    print(report.format_table(rows))
-    wall = time.perf_counter() - t0
-    sim_time = sum(g.steps for g in logs) * logs[0].policy_period
-    print(f"\n{len(logs)} episodes, {sim_time:.1f} s simulated in {wall:.1f} s wall")
-    if counters:
-        keys = ("actions_received", "actions_executed", "actions_superseded", "actions_rejected", "actions_pending")
-        print("actionground_node counters: " + ", ".join(f"{k.replace('actions_', '')} {int(counters[k])}"
-                                                        for k in keys if isinstance(counters.get(k), float)))
-        reasons = {k: int(v) for k, v in counters.items() if k.startswith("rejected.") and isinstance(v, float) and v}
-        if reasons:
-            print("  rejected by reason: " + ", ".join(f"{k[9:]} {v}" for k, v in sorted(reasons.items())))
-    plots = report.write_plots(logs, out)
-    report.write_summary_json(rows, logs, out / "summary.json")
-    bags = sorted({g.metrics["bag"] for g in logs if "bag" in g.metrics})
-    print(f"plots: {', '.join(str(p.relative_to(out)) for p in plots)}  (in {out})")
-    if bags:
-        print(f"recordings (rosbag2, MCAP): {', '.join(str(Path(b).relative_to(out)) for b in bags)}")
-    print(f"summary: {out / 'summary.json'}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
