@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 from .core.errors import ConfigError, ConfigIssue
 from .core.params import load_params
+from .core.robot import BUILTIN_ROBOTS  # the robots with a description, a params file and a scene
 from .paths import config_path
 
-#: The robots with a description, a params file and a MuJoCo scene in this package.
-BUILTIN_ROBOTS = ("piper", "panda")
+__all__ = ["BUILTIN_ROBOTS", "RobotDefaults", "robot_defaults"]
 
 
 @dataclass(frozen=True)

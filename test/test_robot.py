@@ -185,12 +185,14 @@ def test_long_unparsable_text_raises_robot_model_error():
 
 
 def test_urdf_text_with_byte_order_mark():
-    text = "\ufeff" + piper_desc.piper_urdf()
-    try:
-        r = RobotModel.from_urdf(text, ee_frame="tcp", gripper_joints=piper_desc.JOINT_NAMES_GRIPPER)
-    except RobotModelError:
-        return  # refusing it with a clear message is acceptable too
+    # A URDF saved by an editor that writes a UTF-8 BOM is the same robot: it loads, and its
+    # kinematics are those of the text without the BOM (it used to accept raising as a pass).
+    text = piper_desc.piper_urdf()
+    r = RobotModel.from_urdf("\ufeff" + text, ee_frame="tcp", gripper_joints=piper_desc.JOINT_NAMES_GRIPPER)
+    plain = RobotModel.from_urdf(text, ee_frame="tcp", gripper_joints=piper_desc.JOINT_NAMES_GRIPPER)
     assert r.arm_joint_names == piper_desc.JOINT_NAMES_ARM
+    q = plain.neutral_q()
+    np.testing.assert_allclose(DynamicsOracle(r).fk(q).translation, DynamicsOracle(plain).fk(q).translation)
 
 
 def test_unknown_builtin_name():
