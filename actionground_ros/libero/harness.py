@@ -291,6 +291,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     wall = time.perf_counter() - t0
     steps = sum(g.steps for g in logs)
     print(report.format_table(report.summarize(logs)))
+    for mode in dict.fromkeys(g.mode for g in logs):
+        mean, half, n = report.mean_ci95([g.metrics["cumulative_jerk"] for g in logs if g.mode == mode])
+        print(f"  {mode:<22} cumulative end-effector jerk {mean:.4g} ±{half:.2g} (n={n})")
     print()
     print("success per task (episodes):")
     print(per_task_table(logs))
