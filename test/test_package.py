@@ -100,3 +100,15 @@ def test_readme_sim_node_parameter_tables_are_generated_from_the_declarations(ma
     text = (ROOT / "README.md").read_text()
     block = text.split(f"<!-- {marker}:start -->\n")[1].split(f"\n<!-- {marker}:end -->")[0]
     assert block == node_parameter_markdown(params), f"regenerate README's table from node_parameter_markdown({name})"
+
+
+def test_every_test_file_has_one_layer():
+    # conftest.LAYERS gives each file its pytest marker (core, adapters, node, system): a new
+    # test file must be placed there, or `pytest -m <layer>` would silently leave it out.
+    from conftest import LAYERS
+
+    files = sorted(p.stem for p in (ROOT / "test").glob("test_*.py"))
+    placed = [name for names in LAYERS.values() for name in names]
+    assert sorted(placed) == sorted(set(placed)), "a test file is in two layers"
+    assert sorted(set(files) - set(placed)) == [], "add these test files to conftest.LAYERS"
+    assert sorted(set(placed) - set(files)) == [], "conftest.LAYERS names test files that do not exist"
