@@ -70,3 +70,38 @@ protocols:
     variants: [baseline, actionground_el, el_cap_0.1, el_cap_0.2, el_cap_0.5, el_cap_1.0]
     failures: [noise=0.2]
     seeds: "0-1"
+  # LIBERO-Spatial (Panda, its 10 tasks; seeds are official init-state indices), the paper's own
+  # benchmark: the same protocols, run in .venv-libero (scripts/install_libero) by the same code.
+  libero_noise_endpoints:
+    kind: noise_sweep
+    title: "6. LIBERO-Spatial: jerk growth from sigma 0 to 0.4"
+    sims: [libero]
+    robots: [panda]
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    noise: [0, 0.4]
+    seeds: "0"
+  libero_placement_bias:
+    kind: placement_bias
+    title: "7. LIBERO-Spatial: injected placement bias"
+    description: >
+      The policy aims 8 cm beside the plate (LIBERO's plate is larger than our scene's); coarse_place 0.12.
+    sims: [libero]
+    robots: [panda]
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    failures: ["placement_bias=0.08:0,coarse_place=0.12"]
+    seeds: "0-1"
+  libero_noise_sweep:
+    kind: noise_sweep
+    title: "8. LIBERO-Spatial: the full XY action-noise sweep"
+    sims: [libero]
+    robots: [panda]
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    noise: [0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4]
+    seeds: "0"
+  libero_modes:
+    kind: modes
+    title: "9. LIBERO-Spatial: modes per task and aggregate"
+    sims: [libero]
+    robots: [panda]
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    failures: [none, noise=0.2]

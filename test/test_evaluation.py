@@ -175,3 +175,10 @@ def test_an_episode_that_raises_is_reported_not_recorded(tmp_path, capsys):
     assert rec["errors"] == 1
     assert [r["key"] for r in runner.load_rows(tmp_path)] == [good.key]
     assert "blend.cap" in capsys.readouterr().err  # the config error names the parameter
+
+
+def test_intervals_are_clipped_to_the_metric_range():
+    iv = stats.mean_t([1.0, 1.0, 0.0, 1.0], bounds=(0.0, 1.0))
+    assert 0.0 <= iv.low and iv.high == 1.0
+    d = stats.paired_difference({1: 1.0, 2: 1.0, 3: 0.0}, {1: 0.0, 2: 0.0, 3: 0.0}, bounds=(-1.0, 1.0))
+    assert d.high <= 1.0 and d.low >= -1.0

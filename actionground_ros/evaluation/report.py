@@ -21,6 +21,8 @@ from . import stats
 from .protocols import Episode, Plan, Protocol
 
 _PHASES = ("approach", "grasp", "transport", "place")
+#: Ranges the t intervals are clipped to: metrics in [0, 1], differences of 0/1 outcomes.
+_UNIT, _PM1 = (0.0, 1.0), (-1.0, 1.0)
 
 
 def _cell(row: dict) -> tuple:
@@ -69,12 +71,12 @@ def variant_table(rows: list[dict], variants: list[str], baseline: str) -> str:
         if not g:
             continue
         s = stats.wilson([r["success"] for r in g])
-        d_s = stats.paired_difference(_by_cell(g, "success"), _by_cell(base, "success")) if v != baseline else None
-        prec = stats.mean_t([r["precision"] for r in g])
+        d_s = stats.paired_difference(_by_cell(g, "success"), _by_cell(base, "success"), bounds=_PM1) if v != baseline else None
+        prec = stats.mean_t([r["precision"] for r in g], bounds=_UNIT)
         jerk = stats.mean_t([r["mean_jerk"] for r in g])
         d_j = stats.paired_difference(_by_cell(g, "mean_jerk"), _by_cell(base, "mean_jerk")) if v != baseline else None
         grasp = stats.wilson([r["grasped"] for r in g])
-        acc = stats.mean_t([r["phase_accuracy"] for r in g])
+        acc = stats.mean_t([r["phase_accuracy"] for r in g], bounds=_UNIT)
         lines.append([f"`{v}`", s.fmt(2), d_s.fmt(2) if d_s else "-", prec.fmt(2), jerk.fmt(1),
                       d_j.fmt(1) if d_j else "-", grasp.fmt(2), acc.fmt(2), str(len(g))])
     return _table(["variant", "success", "Δ success vs " + baseline + " (paired)", "precision",
@@ -133,7 +135,7 @@ def noise_section(proto: Protocol, rows: list[dict], out: Path, plots: list) -> 
             growth = stats.growth(m0, m1)
             ratio = stats.growth_ratio(m0, m1, b0, b1) if v != proto.baseline else None
             s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
-                                           {k: r["success"] for k, r in _kv(base, hi)}) if v != proto.baseline else None
+                                           {k: r["success"] for k, r in _kv(base, hi)}, bounds=_PM1) if v != proto.baseline else None
             gl.append([f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if ratio else "-",
                        s_hi.fmt(2) if s_hi else "-"])
         lines += [f"\nJerk growth from σ={lo:g} to σ={hi:g} (bootstrap 95 %, cells resampled whole) and its "

@@ -68,8 +68,11 @@ def wilson(successes: Sequence[float], confidence: float = CONFIDENCE) -> Interv
     return Interval(k / n, float(ci.low), float(ci.high), n)
 
 
-def mean_t(values: Sequence[float], confidence: float = CONFIDENCE) -> Interval:
-    """Mean with the Student t interval over the finite values (NaN bounds below two)."""
+def mean_t(values: Sequence[float], confidence: float = CONFIDENCE, bounds: tuple = (-math.inf, math.inf)) -> Interval:
+    """Mean with the Student t interval over the finite values (NaN bounds below two).
+
+    ``bounds`` clips the interval to the metric's range (e.g. (0, 1) for precision, (-1, 1)
+    for a difference of 0/1 outcomes): the t interval itself does not know it."""
     from scipy.stats import t
 
     v = _finite(values)
@@ -80,10 +83,12 @@ def mean_t(values: Sequence[float], confidence: float = CONFIDENCE) -> Interval:
     if n < 2:
         return Interval(m, _NAN, _NAN, n)
     half = float(t.ppf(0.5 + confidence / 2.0, n - 1)) * float(v.std(ddof=1)) / math.sqrt(n)
-    return Interval(m, m - half, m + half, n)
+    lo, hi = bounds
+    return Interval(m, max(lo, m - half), min(hi, m + half), n)
 
 
-def paired_difference(a: Mapping, b: Mapping, confidence: float = CONFIDENCE) -> Interval:
+def paired_difference(a: Mapping, b: Mapping, confidence: float = CONFIDENCE,
+                      bounds: tuple = (-math.inf, math.inf)) -> Interval:
     """Mean of ``a[cell] - b[cell]`` over the cells both have (finite values), t interval.
 
     ``a`` and ``b`` map a pairing key (e.g. (robot, layout, seed, failures)) to a value.
@@ -91,7 +96,7 @@ def paired_difference(a: Mapping, b: Mapping, confidence: float = CONFIDENCE) ->
     """
     keys = [k for k in a if k in b]
     d = np.asarray([float(a[k]) - float(b[k]) for k in keys], dtype=float)
-    return mean_t(d, confidence)
+    return mean_t(d, confidence, bounds)
 
 
 def bootstrap(data: Sequence, statistic: Callable[[np.ndarray], float], confidence: float = CONFIDENCE,
