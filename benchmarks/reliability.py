@@ -126,7 +126,7 @@ def dds_section(trials: int) -> None:
             assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
             h.wait_matched()
             h.start_feeding()
-            assert h.wait_for(lambda: h.node._js is not None and h.node._object is not None)
+            assert h.wait_for(lambda: h.node.joint_state is not None and h.node.object_position is not None)
             assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
             # Policy stops: halt start measured from the last action published.
             for _ in range(5):
@@ -190,13 +190,13 @@ def soak_section(seconds: float) -> None:
             if out is not None and out.command is not None:
                 if out.first:
                     checker.restart()
-                checker.check(np.array(out.command), measured=h.q[:6], stamp=h.node._now())
+                checker.check(np.array(out.command), measured=h.q[:6], stamp=h.node.now())
             return emit(out)
 
         h.node._emit = checked
         h.wait_matched()
         h.start_feeding(period=0.001)
-        assert h.wait_for(lambda: h.node._js is not None and h.node._object is not None)
+        assert h.wait_for(lambda: h.node.joint_state is not None and h.node.object_position is not None)
         assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         rss = []
         compute = []

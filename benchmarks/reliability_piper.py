@@ -802,7 +802,7 @@ def _node_bench() -> Bench:
     threading.Thread(target=inputs, daemon=True).start()
     assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
     deadline = time.monotonic() + 10.0
-    while not (node._js is not None and node._object is not None and node._target is not None):
+    while not (node.joint_state is not None and node.object_position is not None and node.target_position is not None):
         assert time.monotonic() < deadline, "actionground_node got no joint states / scene"
         bench.cycles(2)
     assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS

@@ -197,7 +197,7 @@ class Harness:
         assert self.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         self.wait_matched()
         self.start_feeding()
-        assert self.wait_for(lambda: (self.node._object is not None or not self.scene) and self.node._js is not None)
+        assert self.wait_for(lambda: (self.node.object_position is not None or not self.scene) and self.node.joint_state is not None)
         assert self.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
 
     def snapshot(self, store):

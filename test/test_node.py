@@ -127,10 +127,10 @@ class SimClock:
         ticks = h.ticks[0]
         self._publish()
         # The jump from 0 to t0 makes one (idle) tick due: it runs before the activation.
-        assert h.wait_for(lambda: abs(node._now() - self.t) < 1e-9 and h.ticks[0] > ticks)
+        assert h.wait_for(lambda: abs(node.now() - self.t) < 1e-9 and h.ticks[0] > ticks)
         h.publish_state()
         h.publish_scene()
-        assert h.wait_for(lambda: node._js is not None and node._object is not None and node._target is not None)
+        assert h.wait_for(lambda: node.joint_state is not None and node.object_position is not None and node.target_position is not None)
         outputs_matched(h)
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         return self
@@ -145,7 +145,7 @@ class SimClock:
             arrived(h)
             if feed:
                 h.publish_state()  # stamped with the node's clock: now self.t
-                assert h.wait_for(lambda: node._js is not None and abs(node._js[0].stamp - self.t) < 1e-9), self.t
+                assert h.wait_for(lambda: node.joint_state is not None and abs(node.joint_state[0].stamp - self.t) < 1e-9), self.t
 
     def ticks_per(self, duration: float) -> int:
         return int(round(duration / self.period))
@@ -439,7 +439,7 @@ def test_case_15_stale_joint_states_hold_then_fault():
         h.act(ACTION)
         assert h.wait_for(lambda: len(h.refined) == 1)
         clk.step()  # the last joint state: taken at clk.t
-        t_last = h.node._js[1]
+        t_last = h.node.joint_state[1]
         assert t_last == pytest.approx(clk.t, abs=1e-9)
         wd = h.node.sup.watchdog
         hold_at = fault_at = None
@@ -463,7 +463,7 @@ def test_case_15_stale_joint_states_hold_then_fault():
         clk.step(20, feed=False)
         assert h.sent[0] == n and len(h.commands) == n  # a fault emits no commands
         h.publish_state()  # joint states back
-        assert h.wait_for(lambda: abs(h.node._js[0].stamp - clk.t) < 1e-9)
+        assert h.wait_for(lambda: abs(h.node.joint_state[0].stamp - clk.t) < 1e-9)
         assert h.node._fresh_state()
         from std_srvs.srv import Trigger
         resp = h.node._srv_reset(Trigger.Request(), Trigger.Response())
@@ -486,7 +486,7 @@ def test_case_16_17_18_joint_state_mapping_and_bad_samples(active):
     shifted = h.q.copy()
     shifted[0] += 0.01
     h.publish_state(q=np.append(shifted[perm], 0.5), names=names)
-    assert h.wait_for(lambda: np.allclose(h.node._js[0].position, shifted, atol=1e-12)), rejected
+    assert h.wait_for(lambda: np.allclose(h.node.joint_state[0].position, shifted, atol=1e-12)), rejected
     h.publish_state(q=h.q[:5], names=h.names[:5])  # missing joints
     h.publish_state(q=h.q[:7], names=h.names)  # length mismatch
     bad = h.q.copy()
@@ -494,7 +494,7 @@ def test_case_16_17_18_joint_state_mapping_and_bad_samples(active):
     h.publish_state(q=bad)
     assert h.wait_for(lambda: rejected["missing_joint"] == 1 and rejected["length_mismatch"] == 1
                       and rejected["non_finite"] == 1), rejected
-    np.testing.assert_allclose(h.node._js[0].position, shifted)  # none of them was stored
+    np.testing.assert_allclose(h.node.joint_state[0].position, shifted)  # none of them was stored
     h.velocity, h.effort = [0.0] * 8, [0.0] * 8
     h.start_feeding()
 
@@ -526,7 +526,7 @@ def test_case_20_sensor_jump_rejected_then_persistent_fault(active):
     spike[1] += 1.0
     h.publish_state(q=spike)
     assert h.wait_for(lambda: h.node.counters.state_rejected["jump"] == 1)
-    np.testing.assert_allclose(h.node._js[0].position[:6], PIPER_Q)  # the spike was not stored
+    np.testing.assert_allclose(h.node.joint_state[0].position[:6], PIPER_Q)  # the spike was not stored
     for _ in range(5):
         h.publish_state(q=spike)
         time.sleep(0.01)  # paces the samples (distinct stamps); nothing depends on its length
@@ -538,7 +538,7 @@ def test_case_20_sensor_jump_rejected_then_persistent_fault(active):
 def test_case_22_missing_velocity_is_estimated(active):
     h = active
     h.velocity = None
-    assert h.wait_for(lambda: h.node._js[0].velocity is None)  # a sample without velocities is in use
+    assert h.wait_for(lambda: h.node.joint_state[0].velocity is None)  # a sample without velocities is in use
     h.act(ACTION)
     assert h.wait_for(lambda: len(h.refined) == 1)
     assert h.wait_for(lambda: len(h.debug) == 1)  # its own topic: may come after the refined action
@@ -680,25 +680,25 @@ def test_sim_time_clock_moves_to_the_control_loop_and_back_on_cleanup():
         assert ts._clock_sub is None and h.node._clock_taken
         assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0 and h.pub_js.get_subscription_count() > 0)
         set_clock(5.0)
-        assert h.wait_for(lambda: abs(h.node._now() - 5.0) < 1e-9)
+        assert h.wait_for(lambda: abs(h.node.now() - 5.0) < 1e-9)
         h.stamp_offset = 0.004  # stamped 4 ms ahead of the node's clock
         h.publish_state()
-        assert h.wait_for(lambda: h.node._js is not None and abs(h.node._js[0].stamp - 5.004) < 1e-9)
-        assert abs(h.node._js[1] - 5.004) < 1e-9
+        assert h.wait_for(lambda: h.node.joint_state is not None and abs(h.node.joint_state[0].stamp - 5.004) < 1e-9)
+        assert abs(h.node.joint_state[1] - 5.004) < 1e-9
         h.stamp_offset = 0.5  # ahead of a lagging /clock: taken, credited one hold window only
         h.publish_state()
         window = h.node._p("joint_state_period") * h.node._p("joint_state_hold_periods")
-        assert h.wait_for(lambda: abs(h.node._js[0].stamp - 5.5) < 1e-9)
-        assert abs(h.node._js[1] - (5.0 + window)) < 1e-9
+        assert h.wait_for(lambda: abs(h.node.joint_state[0].stamp - 5.5) < 1e-9)
+        assert abs(h.node.joint_state[1] - (5.0 + window)) < 1e-9
         h.stamp_offset = 2.0  # further ahead than clock_tolerance: a broken stamp, rejected
         h.publish_state()
         assert h.wait_for(lambda: h.node.counters.state_rejected["future_stamp"] == 1)
-        assert abs(h.node._js[0].stamp - 5.5) < 1e-9
+        assert abs(h.node.joint_state[0].stamp - 5.5) < 1e-9
         assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         assert ts._clock_sub is not None and not h.node._clock_taken
         assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0)
         set_clock(6.0)
-        assert h.wait_for(lambda: abs(h.node._now() - 6.0) < 1e-9)
+        assert h.wait_for(lambda: abs(h.node.now() - 6.0) < 1e-9)
     finally:
         h.close()
 
@@ -729,7 +729,7 @@ def test_lifecycle_cycles_while_streaming_leave_the_node_alive(h):
         assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         assert h.node._control is None
         assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        assert h.wait_for(lambda: h.node._js is not None)
+        assert h.wait_for(lambda: h.node.joint_state is not None)
         with h._lock:
             h.commands.clear()
         assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
@@ -776,6 +776,6 @@ def test_a_remapped_clock_topic_still_paces_the_node():
         assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0)
         pub_clock.publish(Clock(clock=Time(sec=42, nanosec=500_000_000)))
-        assert h.wait_for(lambda: abs(h.node._now() - 42.5) < 1e-9)
+        assert h.wait_for(lambda: abs(h.node.now() - 42.5) < 1e-9)
     finally:
         h.close()

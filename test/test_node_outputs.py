@@ -48,7 +48,7 @@ def test_without_scene_poses_every_mode_moves_the_arm(h):
     h.configure_and_activate()
     outputs_matched(h)
     node = h.node
-    assert node._object is None
+    assert node.object_position is None
     assert h.wait_for(lambda: len(h.commands) > 5)
     for mode in ("baseline", "temporal", "actionground", "actionground_el"):
         assert node.set_parameters([Parameter("mode", value=mode)])[0].successful

@@ -31,13 +31,13 @@ def start(h: Harness, q0=None):
 
     def recording(arm, *args, **kwargs):
         rec.append((time.monotonic(), np.array(arm, dtype=float)[:6].copy()))
-        stamps[id(rec[-1])] = h.node._now()  # the node's clock: a stall's gap is judged as a hold
+        stamps[id(rec[-1])] = h.node.now()  # the node's clock: a stall's gap is judged as a hold
         return publish(arm, *args, **kwargs)
 
     h.node._publish_command = recording
     h.wait_matched()
     h.start_feeding()
-    assert h.wait_for(lambda: h.node._object is not None and h.node._js is not None)
+    assert h.wait_for(lambda: h.node.object_position is not None and h.node.joint_state is not None)
     assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
     assert h.wait_for(lambda: len(rec) > 3)
     return rec
@@ -219,8 +219,8 @@ def test_item11_one_sample_from_the_future_does_not_fault_the_node(h):
     h.stamp_offset = 0.0
     h.start_feeding()
     assert h.wait_for(lambda: h.node.counters.state_rejected["future_stamp"] == 1)
-    n = h.node._js[0].stamp
-    assert h.wait_for(lambda: h.node._js[0].stamp > n + 0.2), "later samples are taken"
+    n = h.node.joint_state[0].stamp
+    assert h.wait_for(lambda: h.node.joint_state[0].stamp > n + 0.2), "later samples are taken"
     assert h.node.status_code() != "fault" and h.node.counters.state_rejected["out_of_order"] == 0
 
 
@@ -255,19 +255,19 @@ def test_item13_stale_state_detected_within_one_period_of_the_figures_on_sim_tim
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0 and h.pub_js.get_subscription_count() > 0)
         pub_clock.publish(Clock(clock=Time(sec=int(t))))
-        assert h.wait_for(lambda: abs(node._now() - t) < 1e-9)
+        assert h.wait_for(lambda: abs(node.now() - t) < 1e-9)
         h.publish_state()
         h.publish_scene()
-        assert h.wait_for(lambda: node._js is not None and node._object is not None and node._target is not None)
+        assert h.wait_for(lambda: node.joint_state is not None and node.object_position is not None and node.target_position is not None)
         h.start_feeding(period=0.002)  # during activation (the clock stands still meanwhile)
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         h.stop_feeding()
         for k in range(1, 5):  # streaming with fresh states
             t = 100.0 + k * period
             pub_clock.publish(Clock(clock=Time(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))))
-            assert h.wait_for(lambda: abs(node._now() - t) < 1e-9)
+            assert h.wait_for(lambda: abs(node.now() - t) < 1e-9)
             h.publish_state()
-            assert h.wait_for(lambda: abs(node._js[0].stamp - t) < 1e-9)
+            assert h.wait_for(lambda: abs(node.joint_state[0].stamp - t) < 1e-9)
         t_last = t
         hold_at = fault_at = None
         for k in range(1, 20):

@@ -80,7 +80,7 @@ def test_end_to_end_the_arm_follows_actionground_node():
         scene_thread = threading.Thread(target=scene, daemon=True)
         scene_thread.start()
         assert r.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        assert wait(lambda: r.node._object is not None and r.node._target is not None)
+        assert wait(lambda: r.node.object_position is not None and r.node.target_position is not None)
         assert r.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         assert wait(lambda: act.get_subscription_count() > 0, 5.0)
         c = r.node.counters

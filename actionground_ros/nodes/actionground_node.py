@@ -98,19 +98,23 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         return self.sup.executor_stalls if self.sup is not None else 0
 
     @property
-    def _js(self):
+    def joint_state(self):
+        """(JointStateSample, receive time [s]) of the newest accepted joint state, or None."""
         return self.sup.js if self.sup is not None else None
 
     @property
-    def _object(self):
+    def object_position(self):
+        """The object's position [m] (3,) in the base frame that the node holds, or None."""
         return self.sup.object_position if self.sup is not None else None
 
     @property
-    def _target(self):
+    def target_position(self):
+        """The placement target's position [m] (3,) that the node holds, or None."""
         return self.sup.target_position if self.sup is not None else None
 
     # ------------------------------------------------------------------ helpers
-    def _now(self) -> float:
+    def now(self) -> float:
+        """The node's clock [s] (sim time with use_sim_time): what every stamp is judged by."""
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _p(self, name: str):
@@ -384,7 +388,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return TransitionCallbackReturn.FAILURE  # shutting down
             time.sleep(0.002)
         with self._lock:
-            out, why = self.sup.activate(self._now())
+            out, why = self.sup.activate(self.now())
             if why is not None:
                 self.get_logger().error(f"activate refused: {why} (joint_states on {self._p('joint_states_topic')}, "
                                         f"activation_timeout {self._p('activation_timeout')} s)")
@@ -398,7 +402,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     def _start_blocked(self) -> Optional[str]:
         with self._lock:
-            return "not configured" if self.sup is None else self.sup.start_ready(self._now())
+            return "not configured" if self.sup is None else self.sup.start_ready(self.now())
 
     def _brake_to_rest(self, why: str) -> None:
         """Smooth halt, streamed to the end by the control loop's ticks (the one path every
@@ -495,7 +499,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
     # ------------------------------------------------------------------ state in
     def _fresh_state(self) -> bool:
         with self._lock:
-            return self.sup is not None and self.sup.fresh_state(self._now())
+            return self.sup is not None and self.sup.fresh_state(self.now())
 
     def _on_joint_state(self, msg: JointState) -> None:
         with self._lock:  # against activation, ~/reset and parameter changes from the executor
@@ -509,7 +513,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return
             if self._stroke and sample.has_optional:
                 sample = self._fingers_from_stroke(sample)
-            self.sup.take_joint_state(sample, self._now(), clock_follows_stamps=self._clock_taken)
+            self.sup.take_joint_state(sample, self.now(), clock_follows_stamps=self._clock_taken)
 
     def _fingers_from_stroke(self, sample):
         """A sample with one stroke joint [m] as the robot's finger joints (the model's layout)."""
@@ -555,14 +559,14 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 self.sup.counters.state_rejected[f"{what}_{exc.reason}"] += 1
                 return
             # Aged by its stamp (scene_timeout): a perception that stops is noticed.
-            self.sup.take_scene(**{f"{what}_position": xyz}, stamp=stamp, now=self._now())
+            self.sup.take_scene(**{f"{what}_position": xyz}, stamp=stamp, now=self.now())
 
     # ------------------------------------------------------------------ actions in
     def _on_action(self, msg: Float64MultiArray) -> None:
         with self._lock:
             if self.sup is None:
                 return
-            now = self._now()
+            now = self.now()
             try:
                 actions = action_chunk_from_array(msg)
             except AdapterError as exc:
@@ -574,7 +578,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         with self._lock:
             if self.sup is None:
                 return
-            now = self._now()
+            now = self.now()
             try:
                 stamp, frame, actions, offsets = action_chunk_from_trajectory(msg)
             except AdapterError as exc:
@@ -588,7 +592,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         with self._lock:
             if self.sup is None or not self.sup.active:
                 return
-            self._emit(self.sup.tick(self._now()))
+            self._emit(self.sup.tick(self.now()))
             self._publish_ee_pose()
             code = self.sup.status_code()
             if code != self._logged_status:
@@ -671,7 +675,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             if self.sup is None:
                 response.success, response.message = False, "not configured"
                 return response
-            response.success, response.message = self.sup.reset(self._now())
+            response.success, response.message = self.sup.reset(self.now())
         if not response.success:
             self.get_logger().error(response.message)
         return response
