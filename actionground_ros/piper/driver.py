@@ -40,10 +40,7 @@ from . import protocol as P
 from .codec import (AccLimitFeedback, AngleSpeedLimitFeedback, ArmStatus, CodecError, GripperFeedback,
                     HighSpeedFeedback, JointFeedback, LowSpeedFeedback)
 
-#: python-can error-frame class bit for bus-off (linux/can/error.h CAN_ERR_BUSOFF).
-CAN_ERR_BUSOFF = 0x00000040
-#: Controller problems (error passive / warning levels in data[1]).
-CAN_ERR_CRTL = 0x00000004
+CAN_ERR_BUSOFF, CAN_ERR_CRTL = P.CAN_ERR_BUSOFF, P.CAN_ERR_CRTL  # (protocol's; importable from here too)
 
 
 #: ros2_control's out-of-bounds tolerance on a measured joint [rad] (OUT_OF_BOUNDS_EXCEPTION_TOLERANCE).

@@ -36,6 +36,10 @@ FEEDBACK_RATE_HZ = 200.0
 LOW_SPEED_FEEDBACK_RATE_HZ = 40.0
 #: Command rate of the vendor demos (``time.sleep(0.005)``); do not go much above [Hz].
 COMMAND_RATE_HZ = 200.0
+#: python-can error-frame class bits (linux/can/error.h), the arbitration_id of an error frame:
+#: bus-off, and controller problems (error passive / warning levels in data[1]).
+CAN_ERR_BUSOFF = 0x00000040
+CAN_ERR_CRTL = 0x00000004
 
 # ---------------------------------------------------------------------------------------------
 # Frame IDs: commands (host -> arm)

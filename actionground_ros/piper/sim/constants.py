@@ -5,8 +5,7 @@ from __future__ import annotations
 from .. import protocol as P
 
 #: Error-class bits (linux/can/error.h) used as the arbitration_id of injected error frames.
-CAN_ERR_CRTL = 0x004
-CAN_ERR_BUSOFF = 0x040
+CAN_ERR_CRTL, CAN_ERR_BUSOFF = P.CAN_ERR_CRTL, P.CAN_ERR_BUSOFF
 
 #: Every ID the simulator sends as periodic feedback.
 SIM_FEEDBACK_IDS = frozenset(P.FEEDBACK_200HZ_IDS) | frozenset(P.LOW_SPEED_FB)
