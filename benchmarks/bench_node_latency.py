@@ -44,6 +44,7 @@ import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 SEQ_SCALE = 1e-6  # droll = id * SEQ_SCALE
@@ -101,34 +102,14 @@ def relay_main() -> None:
 
 
 # ---------------------------------------------------------------------- children
-class Child:
-    """A child process with its log in a temp file; stopped with SIGINT, then killed."""
+def child(name: str, argv: list[str], env: dict):
+    """A child process with its log in a temp file (the package's launcher); stopped with
+    SIGINT, then killed."""
+    from actionground_ros.processes import NodeProcess
 
-    def __init__(self, name: str, argv: list[str], env: dict):
-        self.name = name
-        self.log = tempfile.NamedTemporaryFile(prefix=f"bench_{name}_", suffix=".log", delete=False)
-        self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def tail(self, n: int = 15) -> str:
-        try:
-            with open(self.log.name, errors="replace") as f:
-                return "".join(f.readlines()[-n:])
-        except OSError:
-            return ""
-
-    def stop(self, timeout: float = 5.0) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(2.0)
-        self.log.close()
+    log = tempfile.NamedTemporaryFile(prefix=f"bench_{name}_", suffix=".log", delete=False)
+    log.close()
+    return NodeProcess(name, argv, Path(log.name), env=env, cwd=ROOT)
 
 
 # ---------------------------------------------------------------------- machine load
@@ -499,17 +480,17 @@ def main() -> int:
     if load_start[0] > 0.5 * (os.cpu_count() or 1):
         print("warning: the machine is already busy; latencies and drops reflect that load too", flush=True)
 
-    children: list[Child] = []
+    children: list = []
     driver = None
     results = []
     next_id = 1
     interrupted = False
     try:
-        relay = Child("relay", [sys.executable, os.path.abspath(__file__), "--relay"], env)
+        relay = child("relay", [sys.executable, os.path.abspath(__file__), "--relay"], env)
         children.append(relay)
         driver = Driver(args)
         for mode in modes:
-            node = Child(f"node_{mode}", [sys.executable, "-m", "actionground_ros.nodes.actionground_node",
+            node = child(f"node_{mode}", [sys.executable, "-m", "actionground_ros.nodes.actionground_node",
                                           "--ros-args", "--params-file", params_file,
                                           # Watchdogs relaxed: this measures latency, and a stall of this
                                           # (Python) driver's 200 Hz joint states must not turn into holds
@@ -521,7 +502,7 @@ def main() -> int:
             driver.command_seen.clear()
             if not driver.command_seen.wait(30.0) or not node.alive():
                 print(f"[{mode}] actionground_node did not start commanding within 30 s; log "
-                      f"{node.log.name}:\n{node.tail()}", flush=True)
+                      f"{node.log_path}:\n{node.tail()}", flush=True)
                 node.stop()
                 continue
             for target in ("relay", "node"):
@@ -543,7 +524,7 @@ def main() -> int:
                         nw = max(1, int(args.warmup * rate / blocks))
                         driver.run_phase(target, rate, nw, next_id)
                         next_id += nw
-                        pids = [os.getpid(), relay.proc.pid, node.proc.pid]
+                        pids = [os.getpid(), relay.pid, node.pid]
                         c0 = _cpu_sample(pids)
                         phases[target].append(driver.run_phase(target, rate, size, next_id))
                         cpu[target].append(_foreign_load(c0, _cpu_sample(pids)))
@@ -571,7 +552,7 @@ def main() -> int:
                 print(f"  [{mode} @ {rate:g} Hz] relay p50 {r['p50_us']:.0f} us, node p50 {m['p50_us']:.0f} us, "
                       f"dropped {m['dropped']}/{m['sent']} ({time.perf_counter() - t_start:.0f} s)", flush=True)
             if not node.alive():
-                print(f"[{mode}] actionground_node exited; log {node.log.name}:\n{node.tail()}", flush=True)
+                print(f"[{mode}] actionground_node exited; log {node.log_path}:\n{node.tail()}", flush=True)
             node.stop()
     except KeyboardInterrupt:
         interrupted = True

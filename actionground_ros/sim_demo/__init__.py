@@ -31,12 +31,13 @@ DDS stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
 unless the environment says otherwise.
 
 Layout: :mod:`.cli` (the command line and the report), :mod:`.runner` (:class:`RosRunner`,
-the ROS client that drives the episodes), :mod:`.processes` (:class:`NodeProcesses`, one
-process per node), :mod:`.recorder` (the recorded topics and the episode's bag).
+the ROS client that drives the episodes), :mod:`.recorder` (the recorded topics and the
+episode's bag); the processes are started by :class:`actionground_ros.processes.NodeProcesses`,
+the launcher the benchmarks share.
 """
 
 from .cli import main
-from .processes import NodeProcesses
+from ..processes import NodeProcesses
 from .recorder import RECORDED, RECORDED_POLICY_SERVER
 from .runner import RosRunner
 

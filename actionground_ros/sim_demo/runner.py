@@ -21,7 +21,7 @@ from ..core.params import build_from_params, load_params
 from ..sim.episode import EpisodeLog, EpisodeRecorder
 from ..sim.harness import EpisodeJudge, EpisodeSpec, completed_step, episode_metrics
 from ..sim.policies import FailureModes
-from .processes import NodeProcesses
+from ..processes import NodeProcesses
 from .recorder import RECORDED, RECORDED_POLICY_SERVER, EpisodeBag
 
 
