@@ -341,6 +341,8 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import Trigger
 
+    from actionground_ros.processes import NodeProcess as Launched
+
     lib = installed["prefix"] / "lib" / PKG
     procs = []
     server = PolicyServer(ScriptedPolicy())
@@ -354,9 +356,7 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
                           ("policy_client", ["-p", f"server_uri:={server.uri}", "-p", "use_sim_time:=true"])):
             path = lib / exe
             assert path.is_file() and os.access(path, os.X_OK), path
-            out = open(installed["ws"] / f"{exe}.log", "w")
-            procs.append((exe, out, subprocess.Popen([str(path), "--ros-args", *args], env=installed["env"],
-                                                     stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)))
+            procs.append(Launched(exe, [str(path), "--ros-args", *args], installed["ws"], env=installed["env"]))
         clocks = []
         peer.create_subscription(Clock, "/clock", clocks.append, 10)
         cli = peer.create_client(Trigger, "stand_in_policy/start")
@@ -364,22 +364,15 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
         while ((len(clocks) < 20 or not cli.service_is_ready() or server.connections < 1)
                and time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.05)
-        logs = {exe: (installed["ws"] / f"{exe}.log").read_text() for exe, _, _ in procs}
+        logs = {p.name: p.log_path.read_text() for p in procs}
         assert len(clocks) >= 20, logs
         assert cli.service_is_ready(), logs
         assert "STAND-IN policy (not a VLA)" in logs["stand_in_policy"]
         assert server.connections >= 1, logs["policy_client"]
     finally:
-        for exe, out, p in procs:
-            p.send_signal(signal.SIGINT)
-        codes = {}
-        for exe, out, p in procs:
-            try:
-                codes[exe] = p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                codes[exe] = None
-            out.close()
+        for p in procs:  # the package's launcher: Ctrl-C to all, then each waited for (killed after 10 s)
+            p.interrupt()
+        codes = {p.name: p.wait(10.0) for p in procs}
         executor.shutdown()
         peer.destroy_node()
         rclpy.shutdown(context=ctx)
