@@ -43,7 +43,7 @@ from trajectory_msgs.msg import JointTrajectory
 from actionground_ros.core import (ActionCounters, ActionGroundCorrector, ConfigError, ConfigIssue,
                                    ExecutionSupervisor, RobotModelError, StepStatus, TickOutput, WatchdogConfig)
 from actionground_ros.core.supervisor import STATUS  # noqa: F401  (re-exported: the status table)
-from actionground_ros.core.params import build_from_params
+from actionground_ros.core.params import ROBOT_KEYS, build_from_params
 from msg_adapters import (AdapterError, action_chunk_from_array, action_chunk_from_trajectory, array_from_action,
                           debug_status, diagnostic_status, joint_command_array, joint_command_state,
                           joint_state_sample, joint_trajectory_command, point_from_pose, pose_stamped,
@@ -129,9 +129,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self._params = {name: params[name] for name in _NODE_PARAM_NAMES}
         issues: list[ConfigIssue] = list(self._param_issues)
         robot = config = None
-        core_params = {k: v for k, v in params.items() if k in self._corrector_param_names
-                       or k in ("robot", "dh_is_offset", "robot_description", "ee_frame", "arm_joints",
-                                "gripper_joints")}
+        core_params = {k: v for k, v in params.items() if k in self._corrector_param_names or k in ROBOT_KEYS}
         try:
             robot, config, _ = build_from_params(core_params)
         except ConfigError as exc:
