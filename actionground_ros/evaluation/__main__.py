@@ -75,7 +75,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         note = _run_libero_elsewhere(path, out, args)
     if args.no_report:
         return 0
-    command = "scripts/evaluate" + (f" {shlex.quote(str(args.config))}" if args.config else "") + \
+    default = Path(config_path("evaluation.yaml")).resolve()
+    named = args.config and Path(args.config).resolve() != default
+    command = "scripts/evaluate" + (f" {shlex.quote(str(args.config))}" if named else "") + \
         "".join(f" --{k} {shlex.quote(str(v))}" for k, v in (("only", args.only), ("robots", args.robots),
                                                               ("sims", args.sims)) if v)
     rep = report.write(plan, runner.load_rows(out), out, command=command, note=note)

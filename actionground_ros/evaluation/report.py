@@ -225,17 +225,30 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
     md = ["# ActionGround evaluation report", ""]
     if command:
         md += [f"Produced by `{command}`" + (f" ({note})" if note else "") + ".", ""]
-    md += [f"{len(res.by_key)} episodes in this folder; protocol file `{plan.path}`. Intervals are 95 %: "
+    where = plan.path
+    try:
+        where = Path(plan.path).resolve().relative_to(Path(__file__).resolve().parents[2])
+    except (TypeError, ValueError):
+        pass
+    md += [f"{len(res.by_key)} episodes in this folder; protocol file `{where}`. Intervals are 95 %: "
            "Wilson for success rates, Student t for means and for paired differences (same sim, robot, "
            "layout, seed and noise draw across variants), percentile bootstrap for growth ratios. "
            "Mean jerk is the cumulative end-effector jerk (third difference of the TCP at the policy "
            "rate) divided by the episode's duration.", ""]
-    versions = sorted({r.get("code", "?") for r in res.by_key.values()})
-    if len(versions) > 1:
-        md += [f"**Warning: these results come from {len(versions)} code versions ({', '.join(versions)}); "
+    # The fingerprint covers the modules an episode loaded, which differ per sim and robot (each
+    # robot's description): one version per (sim, robot) is one code.
+    by_group: dict = defaultdict(set)
+    for r in res.by_key.values():
+        by_group[(r["sim"], r["robot"])].add(r.get("code", "?"))
+    mixed = {g: v for g, v in by_group.items() if len(v) > 1}
+    versions = {f"{s}/{rb}": sorted(v) for (s, rb), v in sorted(by_group.items())}
+    if mixed:
+        md += ["**Warning: results of one sim and robot come from more than one code version "
+               f"({'; '.join(f'{s}/{rb}: ' + ', '.join(sorted(v)) for (s, rb), v in sorted(mixed.items()))}): "
                "rerun with --fresh for one.**", ""]
     else:
-        md += [f"Code version (hash of core, sim, libero sources): `{versions[0] if versions else '-'}`.", ""]
+        md += ["Code version per sim/robot (hash of the package modules an episode loaded): "
+               + ", ".join(f"{k} `{v[0]}`" for k, v in versions.items()) + ".", ""]
     summary: dict = {"protocols": {}, "code_versions": versions}
     for proto in plan.protocols:
         prow = res.rows(proto.episodes)
