@@ -75,14 +75,19 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
     sent = [0]
     done = threading.Event()
 
-    def flood():  # 10^4 random 8-byte payloads on the joint feedback IDs, ~8000 frames/s
+    def flood():  # 10^4 random 8-byte payloads on the joint feedback IDs
+        # Paced by the arm's own cycle (10 per 5 ms cycle, 2000 frames/s beside its 1600 valid
+        # ones), not by wall time: on a loaded machine a wall-paced flood outran the bridge's
+        # receive thread, and the valid frames queued behind it for over a second (a real
+        # feedback loss, correctly faulted, but not what this test is about).
         try:
             while sent[0] < 10_000:
-                for _ in range(20):
+                for _ in range(10):
                     inject.send(can.Message(arbitration_id=int(rng.choice(P.JOINT_FB_IDS)), data=rng.bytes(8),
                                             is_extended_id=False))
                     sent[0] += 1
-                time.sleep(0.0025)
+                if not r.bridge.sim.wait_cycles(1):
+                    break
         finally:
             done.set()
 
