@@ -27,6 +27,17 @@ variants:
     blend.gated: true
     per_robot: {piper: {blend.residual_eps: 5.7}, panda: {blend.residual_eps: 34.6}}
   el_phase_memory: {mode: actionground_el, phase.phase_memory: true}
+  # Armature (reflected rotor inertia on diag M; the scene's plant takes the same): Menagerie is the
+  # configs' default; none and robosuite's 5.0/(i+1) (the paper's simulator) for item 3.
+  el_armature_none: {mode: actionground_el, dynamics.armature: none}
+  el_armature_robosuite: {mode: actionground_el, dynamics.armature: robosuite}
+  baseline_armature_robosuite: {mode: baseline, dynamics.armature: robosuite}
+  # Sensitivity of actionground_adaptive to its own parameters (defaults: q 0.01, 2 stages, guidance 0.8)
+  adaptive_q_0.003: {mode: actionground_adaptive, smoothing.process_noise: 0.003}
+  adaptive_q_0.03: {mode: actionground_adaptive, smoothing.process_noise: 0.03}
+  adaptive_q_0.1: {mode: actionground_adaptive, smoothing.process_noise: 0.1}
+  adaptive_1_stage: {mode: actionground_adaptive, smoothing.stages: 1}
+  adaptive_no_guidance: {mode: actionground_adaptive, correction.place_guidance: 0.0}
   el_cap_0.1: {mode: actionground_el, blend.cap: 0.1}
   el_cap_0.2: {mode: actionground_el, blend.cap: 0.2}
   el_cap_0.5: {mode: actionground_el, blend.cap: 0.5}
@@ -64,6 +75,22 @@ protocols:
     baseline: actionground_el
     failures: [noise=0.2]
     seeds: "0-1"
+  armature:
+    kind: variants
+    title: "5a. Branch B as a function of armature (XY noise 0.2)"
+    description: >
+      What Branch B's weights do depends on the armature on diag M (benchmarks/branch_b_weights.py prints
+      the weights): none, Menagerie (the configs' default) and robosuite's. The plant of the scene takes the
+      same armature, so each armature has its own baseline.
+    variants: [baseline, el_armature_none, actionground_el, baseline_armature_robosuite, el_armature_robosuite]
+    failures: [noise=0.2]
+    seeds: "0-1"
+  adaptive_sensitivity:
+    kind: noise_sweep
+    title: "5b. actionground_adaptive: sensitivity to its process noise q, its stages, its place guidance"
+    variants: [baseline, actionground_adaptive, adaptive_q_0.003, adaptive_q_0.03, adaptive_q_0.1, adaptive_1_stage, adaptive_no_guidance]
+    noise: [0, 0.05, 0.2, 0.4]
+    seeds: "0"
   cap:
     kind: variants
     title: "5. Sensitivity to the blend cap c (XY noise 0.2)"
