@@ -34,7 +34,8 @@ import pinocchio as pin
 
 from ..core import MODES, ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState, StepStatus
 from ..sim.episode import EpisodeLog, EpisodeRecorder
-from ..sim.harness import EpisodeJudge, EpisodeSpec, completed_step, episode_metrics, parse_range
+from ..sim.episode import EpisodeJudge
+from ..sim.harness import EpisodeSpec, completed_step, episode_metrics, parse_range
 from ..sim.policies import FailureModes
 from .env import BASE_POSITION, BOWL, TABLE_TOP_Z, LiberoScene
 from .policy import RIM_HEIGHT, LiberoExpert, lift_height, rim_side

@@ -12,7 +12,7 @@ by the physics thread.
 Episodes: set ``layout`` and ``seed`` (parameters), call ``~/reset``
 (std_srvs/Trigger): the arm, object and plate are placed, velocities zero,
 the held command = the start position. The verdict follows
-:class:`~actionground_ros.sim.harness.EpisodeJudge` (the fast harness's rule):
+:class:`~actionground_ros.sim.episode.EpisodeJudge` (the fast harness's rule):
 success once the object has rested on the plate, released, for
 ``success_hold_time``; failure when it drops off the table. It is published
 once per episode on ``~/episode_result`` (diagnostic_msgs/DiagnosticStatus,
@@ -90,7 +90,7 @@ class MujocoBridge(Node):
 
     def __init__(self, node_name: str = "mujoco_bridge", **kwargs):
         super().__init__(node_name, **kwargs)
-        from actionground_ros.sim.harness import PHYSICS_DT
+        from actionground_ros.sim.episode import PHYSICS_DT
 
         def check(p: dict) -> list:
             # The robot period is known only with a valid robot; every other problem is
@@ -224,7 +224,7 @@ class MujocoBridge(Node):
 
     # ------------------------------------------------------------------ episodes
     def _reset(self, layout: int, seed: int) -> None:
-        from actionground_ros.sim.harness import EpisodeJudge
+        from actionground_ros.sim.episode import EpisodeJudge
 
         with self._lock:
             if self._episode:

@@ -35,7 +35,7 @@ from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
 from msg_adapters import AdapterError, array_from_action, diagnostic_status, joint_state_sample, point_from_pose
 
-from actionground_ros.sim.harness import CLOSE_STEPS, MAX_ACTION
+from actionground_ros.sim.episode import CLOSE_STEPS, MAX_ACTION
 
 from .parameters import NodeParam, declare_params
 from .runtime import run

@@ -31,70 +31,9 @@ import numpy as np
 
 from ..core import MODES, ActionGroundCorrector, CorrectorConfig, JointCommandStreamer, RobotModel, StepStatus
 from ..core import metrics as M
-from .episode import EpisodeLog, EpisodeRecorder
+from .episode import (CLOSE_STEPS, MAX_ACTION, PHYSICS_DT, SETTLE_STEPS, SUCCESS_HOLD_TIME,  # noqa: F401
+                      EpisodeJudge, EpisodeLog, EpisodeRecorder)
 from .policies import GRASP_OFFSET, FailureModes, ScriptedExpert
-
-#: Success must hold this long (object resting on the plate, released) to count [s].
-SUCCESS_HOLD_TIME = 0.3
-#: Policy steps the policy may report "done" without a success before the episode ends.
-SETTLE_STEPS = 20
-
-
-class EpisodeJudge:
-    """When an episode ends and how it is judged: the one rule of the harness, the bridge
-    (``mujoco_bridge`` publishes its verdict) and the ROS runner.
-
-    An episode ends with success once the scene's success condition has held for
-    ``hold_time``; with failure when the object drops off the table, when the policy has
-    reported done for ``settle_steps`` steps without success, or after ``max_steps``.
-
-    Attributes:
-        over: The episode has ended.
-        success: It ended with success.
-        success_since: Time the final success began [s] (its onset), else None.
-        reason: "success", "object_dropped", "policy_done", "max_steps" or "" while running.
-    """
-
-    def __init__(self, max_steps: Optional[int] = None, hold_time: float = SUCCESS_HOLD_TIME,
-                 settle_steps: int = SETTLE_STEPS):
-        self.max_steps, self.hold_time, self.settle_steps = max_steps, hold_time, settle_steps
-        self.over = self.success = False
-        self.success_since: Optional[float] = None
-        self.reason = ""
-        self._done_steps = 0
-
-    def scene(self, t: float, success_now: bool, dropped: bool) -> bool:
-        """Feed the scene's state at time t [s] (any rate); True once the episode is over."""
-        if self.over:
-            return True
-        if success_now:
-            if self.success_since is None:
-                self.success_since = t
-            if t - self.success_since >= self.hold_time - 1e-9:
-                self.over, self.success, self.reason = True, True, "success"
-        else:
-            self.success_since = None
-            if dropped:
-                self.over, self.reason = True, "object_dropped"
-        return self.over
-
-    def end(self, success: bool, reason: str, success_since: Optional[float] = None) -> None:
-        """End by a verdict reached elsewhere (the bridge judges the scene for the ROS runner)
-        or by a limit of the runner's own (a wall-clock timeout)."""
-        if not self.over:
-            self.over, self.success, self.reason = True, bool(success), reason
-            self.success_since = success_since if success else None
-
-    def policy_step(self, steps_done: int, policy_done: bool) -> bool:
-        """Feed the policy's progress after ``steps_done`` steps; True once the episode is over."""
-        if self.over:
-            return True
-        self._done_steps = self._done_steps + 1 if policy_done else 0
-        if self._done_steps > self.settle_steps:
-            self.over, self.reason = True, "policy_done"
-        elif self.max_steps is not None and steps_done >= self.max_steps:
-            self.over, self.reason = True, "max_steps"
-        return self.over
 
 
 @dataclass(frozen=True)
@@ -152,23 +91,6 @@ def phase_metrics(phase: np.ndarray, true_phase: np.ndarray) -> dict:
     count = int(known.sum())
     return {"phase_accuracy": float(np.trace(confusion) / count) if count else float("nan"),
             "phase_confusion": confusion.tolist()}
-
-
-#: The expert's speed cap [action units]: 0.5 m/s at 0.05 m/unit and 20 Hz. Faster
-#: Cartesian steps with a fixed tool orientation ask the Piper's wrist for more than
-#: execution.max_joint_step (0.5 rad) per step near the inner workspace; the continuity
-#: guard then executes them scaled down to fit (it used to hold, and the expert asked
-#: again: a livelock in layouts 0, 6 and 7 at 1.0; all ten layouts now succeed at 1.0).
-MAX_ACTION = 0.5
-
-#: Steps the expert waits while the gripper closes or opens (the sim's fingers slew at 0.1 m/s).
-CLOSE_STEPS = 8
-
-
-#: Physics step [s] of the harness and the bridge: 1 ms (1 kHz), a whole number of steps
-#: per command period of both robots (Piper 5 ms, Panda 1 ms), so that sim time (and every
-#: joint_states stamp) advances by exactly one command period per cycle.
-PHYSICS_DT = 0.001
 
 
 def make_policy(robot: RobotModel, config: CorrectorConfig, failures: FailureModes, seed: int,

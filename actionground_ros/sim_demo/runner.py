@@ -18,8 +18,8 @@ import numpy as np
 
 from ..core import Phase
 from ..core.params import build_from_params, load_params
-from ..sim.episode import EpisodeLog, EpisodeRecorder
-from ..sim.harness import EpisodeJudge, EpisodeSpec, completed_step, episode_metrics
+from ..sim.episode import EpisodeJudge, EpisodeLog, EpisodeRecorder
+from ..sim.harness import EpisodeSpec, completed_step, episode_metrics
 from ..sim.policies import FailureModes
 from ..processes import NodeProcesses
 from .recorder import RECORDED, RECORDED_POLICY_SERVER, EpisodeBag
