@@ -325,3 +325,14 @@ def test_type_hashes_match_the_installed_jazzy_interfaces(episode_bag):
         checked += 1
     if not checked:
         pytest.skip("no ROS 2 interface descriptions installed in this environment")
+
+
+def test_episode_debug_values_are_formatted_as_the_live_node_formats_them():
+    # sim.recording stays below msg_adapters (the 'sim' extra has no ROS messages), so it keeps a
+    # copy of the debug record's number format; this keeps the copy equal to msg_adapters' own.
+    convert = pytest.importorskip("msg_adapters.convert")
+    from actionground_ros.sim import recording
+
+    for v in (0.1, 1e-7, -123456.789, float("nan"), float("inf"), 3, "ok", "",
+              np.array([0.1, -2.5e-9, 1e6]), np.zeros(0)):
+        assert recording._fmt(v) == convert._fmt(v), v
