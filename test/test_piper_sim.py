@@ -810,3 +810,27 @@ def test_context_manager():
         assert not sim.running
     finally:
         host.shutdown()
+
+
+def test_plant_kinematics_and_gravity_agree_with_pinocchio():
+    # The simulator's own numpy model (no Pinocchio in its 200 Hz loop) is the corrector's
+    # description: the flange pose it reports in 0x2A2-0x2A4 equals Pinocchio's link6 exactly;
+    # its gravity (fingers lumped at their frame) is within 0.05 N m of Pinocchio's G(q).
+    import pinocchio as pin
+
+    from actionground_ros.core import DynamicsOracle, RobotModel
+    from actionground_ros.piper.sim.plant import _PiperModel
+
+    plant, robot = _PiperModel(), RobotModel.piper()
+    oracle = DynamicsOracle(robot)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = robot.neutral_q()
+        q[:6] = rng.uniform(robot.model.lowerPositionLimit[:6], robot.model.upperPositionLimit[:6])
+        q[6:] = 0.0
+        xyz, rpy = plant.flange_pose(q[:6])
+        pose = oracle.fk(q, frame="link6")
+        np.testing.assert_allclose(xyz, pose.translation, atol=1e-12)
+        np.testing.assert_allclose(pin.rpy.rpyToMatrix(*rpy), pose.rotation, atol=1e-9)
+        g = pin.computeGeneralizedGravity(oracle.model, oracle.data, q)[:6]
+        np.testing.assert_allclose(plant.gravity_torque(q[:6]), -g, atol=0.05)
