@@ -31,8 +31,10 @@ def test_the_isolation_check_can_fail():
 
 # ---------------------------------------------------------------------- who imports whom
 # A node may import the core, msg_adapters, sim/piper pieces and the shared node modules
-# (parameters, runtime); never another node or a runner (the harness, the demo, the evaluation).
-_NODE_SHARED = {"actionground_ros.nodes.parameters", "actionground_ros.nodes.runtime"}
+# (parameters, runtime, control_loop); never another node or a runner (the harness, the demo,
+# the evaluation).
+_SHARED_STEMS = ("parameters", "runtime", "control_loop")
+_NODE_SHARED = {f"actionground_ros.nodes.{m}" for m in _SHARED_STEMS}
 _RUNNERS = ("actionground_ros.sim.harness", "actionground_ros.sim_demo", "actionground_ros.evaluation",
             "actionground_ros.libero", "actionground_ros.demo")
 
@@ -71,7 +73,7 @@ def test_no_node_imports_another_node_or_a_runner():
     from pathlib import Path
 
     nodes = sorted(p for p in (Path(__file__).resolve().parents[1] / "actionground_ros" / "nodes").glob("*.py")
-                   if p.stem not in ("__init__", "parameters", "runtime"))
+                   if p.stem not in ("__init__", *_SHARED_STEMS))
     assert len(nodes) >= 5
     found = {p.stem: _bad_imports(p) for p in nodes}
     assert not any(found.values()), found

@@ -30,9 +30,7 @@ from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock as ClockMsg
 from rclpy.clock import Clock, ClockType
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data, qos_policy_name_from_kind
 from sensor_msgs.msg import JointState
@@ -49,6 +47,7 @@ from msg_adapters import (AdapterError, action_chunk_from_array, action_chunk_fr
                           joint_state_sample, joint_trajectory_command, point_from_pose, pose_stamped,
                           time_from_sec)
 
+from . import control_loop
 from .parameters import ENVELOPE_PARAMS, NODE_PARAMS, declare_all
 from .runtime import AutostartMixin, run
 
@@ -56,7 +55,7 @@ _RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 _OUT = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 _NODE_PARAM_NAMES = {p.name for p in NODE_PARAMS}
 _NOT_LIVE = {p.name for p in NODE_PARAMS if not p.live}
-_DRAIN_MAX = _RELIABLE.depth  # messages taken per subscription per wake-up of the control loop
+control_loop.DRAIN_MAX = _RELIABLE.depth  # messages taken per subscription per wake-up of the control loop
 
 class ActionGroundNode(AutostartMixin, LifecycleNode):
     """Managed node over :class:`~actionground_ros.core.ExecutionSupervisor`.
@@ -269,72 +268,8 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         self._clock_taken = True
 
     def _control_loop(self) -> None:
-        sigint = SignalHandlerGuardCondition(context=self.context)
-        timer = self._control_timer
-        subs = self._control_subs
-        actions = (self._on_action, self._on_action_stamped)
-        states = [(sub, cb) for sub, cb in subs if cb not in actions and cb not in (self._on_object, self._on_target)]
-        try:
-            events = self._control_events
-            wait_set = _rclpy.WaitSet(len(subs), 2, 1, 0, 0, len(events), self.context.handle)
-            while not self._control_stop.is_set() and self.context.ok():
-                wait_set.clear_entities()
-                for sub, _ in subs:
-                    wait_set.add_subscription(sub.handle)
-                wait_set.add_timer(timer.handle)
-                wait_set.add_guard_condition(self._control_wake.handle)
-                wait_set.add_guard_condition(sigint.handle)
-                for handler in events:
-                    handler.add_to_wait_set(wait_set)
-                wait_set.wait(int(0.1e9))
-                if self._control_stop.is_set():
-                    break
-                for handler in events:  # rare: a QoS event (taken, so the wait does not wake again)
-                    if handler.is_ready(wait_set):
-                        data = handler.take_data()
-                        if data is not None:
-                            handler.callback(data)
-                ready = wait_set.get_ready_entities("subscription")
-                # Inputs first, so that a tick due at the same wake-up uses them.
-                for sub, callback in subs:
-                    if sub.handle.pointer not in ready:
-                        continue
-                    # Drain what is queued (at most a queue's depth: a publisher faster than
-                    # this loop must not starve the tick, which also runs the watchdogs).
-                    for _ in range(_DRAIN_MAX):
-                        if self._control_stop.is_set():
-                            break
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                        if taken is None:
-                            break
-                        if callback in actions:
-                            # A burst of actions takes a while to refine: states (and /clock)
-                            # that arrived meanwhile are taken before each, so the last one of
-                            # the burst is not refined from a state the burst itself made old.
-                            self._take_queued(states)
-                        callback(taken[0])
-                if self._control_stop.is_set():
-                    break
-                if timer.handle.pointer in wait_set.get_ready_entities("timer") and timer.handle.is_timer_ready():
-                    timer.handle.call_timer()
-                    self._on_tick()
-                self._prepare_state()
-        except Exception as exc:
-            # Stopping (cleanup, Ctrl-C): entities may go away under the last wake-up. Otherwise
-            # a control loop that stops must not look alive: end the process with the reason.
-            if self.context.ok() and not self._control_stop.is_set():
-                self._die(f"{type(exc).__name__}: {exc}")
-        finally:
-            sigint.destroy()
-
-    def _take_queued(self, subs) -> None:
-        """Take what is queued on ``subs`` now (non-blocking; at most a queue's depth each)."""
-        for sub, callback in subs:
-            for _ in range(_DRAIN_MAX):
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
-                    break
-                callback(taken[0])
+        # The loop on rclpy's wait set (private API: see control_loop's docstring).
+        control_loop.run(self)
 
     def _die(self, why: str) -> None:
         self.fatal = why

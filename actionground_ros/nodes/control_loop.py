@@ -1,0 +1,107 @@
+"""actionground_node's control loop: its inputs and its command timer on a wait set of their own.
+
+Every topic input of the node (actions, joint states, scene poses, and ``/clock`` with
+``use_sim_time``) and the command timer are handled here, on a thread of their own that waits on
+just those entities and drains what is queued at each wake-up, as ros2_control and MoveIt Servo
+keep their loops off the executor. rclpy's executor rebuilds a wait set of every entity in
+Python at each wake-up (about 1 ms of CPU on the 2-core test machine), which at the robot rate
+cost more than the refinement and made an action wait for the GIL.
+
+Private rclpy API (checked against rclpy 7.1.x of ROS 2 Jazzy: the PyPI wheels ros-jazzy-rclpy
+7.1.6 / rclpy 7.1.5 this package installs):
+
+* ``rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`` (its constructor's entity
+  counts, ``clear_entities``, ``add_subscription`` / ``add_timer`` / ``add_guard_condition``,
+  ``wait`` [ns], ``get_ready_entities``);
+* ``Subscription.handle.take_message(msg_type, raw)`` and ``.handle.pointer``;
+  ``Timer.handle.is_timer_ready`` / ``call_timer`` / ``pointer``;
+* QoS event handlers' ``add_to_wait_set`` / ``is_ready`` / ``take_data`` / ``callback``;
+* ``rclpy.signals.SignalHandlerGuardCondition`` (Ctrl-C wakes the wait);
+* in the node: ``TimeSource._clock_sub`` / ``_subscribe_to_clock_topic`` (``/clock`` moved here).
+
+The public-API fallback, should these change: spin the helper node that owns these entities
+(``actionground_node_control``) with a ``SingleThreadedExecutor`` in this thread
+(``spin_once(timeout_sec=0.1)`` until stopped), the same callbacks and the tick as its timer
+callback. It behaves the same and costs the executor's ~1 ms per wake-up.
+"""
+
+from __future__ import annotations
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerGuardCondition
+
+#: Messages taken per subscription per wake-up (the node sets it to its input queues' depth): a
+#: publisher faster than the loop must not starve the tick, which also runs the watchdogs.
+DRAIN_MAX = 100
+
+
+def run(node) -> None:
+    """The control loop of ``node`` (an ActionGroundNode), in its control thread, until
+    ``node._control_stop`` is set or the context shuts down."""
+    sigint = SignalHandlerGuardCondition(context=node.context)
+    timer = node._control_timer
+    subs = node._control_subs
+    actions = (node._on_action, node._on_action_stamped)
+    states = [(sub, cb) for sub, cb in subs if cb not in actions and cb not in (node._on_object, node._on_target)]
+    try:
+        events = node._control_events
+        wait_set = _rclpy.WaitSet(len(subs), 2, 1, 0, 0, len(events), node.context.handle)
+        while not node._control_stop.is_set() and node.context.ok():
+            wait_set.clear_entities()
+            for sub, _ in subs:
+                wait_set.add_subscription(sub.handle)
+            wait_set.add_timer(timer.handle)
+            wait_set.add_guard_condition(node._control_wake.handle)
+            wait_set.add_guard_condition(sigint.handle)
+            for handler in events:
+                handler.add_to_wait_set(wait_set)
+            wait_set.wait(int(0.1e9))
+            if node._control_stop.is_set():
+                break
+            for handler in events:  # rare: a QoS event (taken, so the wait does not wake again)
+                if handler.is_ready(wait_set):
+                    data = handler.take_data()
+                    if data is not None:
+                        handler.callback(data)
+            ready = wait_set.get_ready_entities("subscription")
+            # Inputs first, so that a tick due at the same wake-up uses them.
+            for sub, callback in subs:
+                if sub.handle.pointer not in ready:
+                    continue
+                # Drain what is queued (at most a queue's depth: a publisher faster than
+                # this loop must not starve the tick, which also runs the watchdogs).
+                for _ in range(DRAIN_MAX):
+                    if node._control_stop.is_set():
+                        break
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    if callback in actions:
+                        # A burst of actions takes a while to refine: states (and /clock)
+                        # that arrived meanwhile are taken before each, so the last one of
+                        # the burst is not refined from a state the burst itself made old.
+                        take_queued(states)
+                    callback(taken[0])
+            if node._control_stop.is_set():
+                break
+            if timer.handle.pointer in wait_set.get_ready_entities("timer") and timer.handle.is_timer_ready():
+                timer.handle.call_timer()
+                node._on_tick()
+            node._prepare_state()
+    except Exception as exc:
+        # Stopping (cleanup, Ctrl-C): entities may go away under the last wake-up. Otherwise
+        # a control loop that stops must not look alive: end the process with the reason.
+        if node.context.ok() and not node._control_stop.is_set():
+            node._die(f"{type(exc).__name__}: {exc}")
+    finally:
+        sigint.destroy()
+
+
+def take_queued(subs) -> None:
+    """Take what is queued on ``subs`` now (non-blocking; at most a queue's depth each)."""
+    for sub, callback in subs:
+        for _ in range(DRAIN_MAX):
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                break
+            callback(taken[0])
