@@ -16,7 +16,7 @@ last gripper command.
 Episode spec: ``layout`` = task index 0-9, ``seed`` = index of the benchmark's official init
 state (also the seed of the fixture placement and of the policy noise). Success: LIBERO's goal
 ``(On akita_black_bowl_1 plate_1)`` with the bowl released, held for
-``sim.harness.SUCCESS_HOLD_TIME`` (LIBERO's own check also fires while the bowl is still in
+``sim.episode.SUCCESS_HOLD_TIME`` (LIBERO's own check also fires while the bowl is still in
 the hand; it is kept as the metric ``libero_success``).
 
     python -m actionground_ros.libero --tasks 0-9 --seeds 0-2 --modes baseline,actionground_el --failures noise=0.2
