@@ -93,7 +93,9 @@ def test_end_to_end_the_arm_follows_actionground_node():
         assert wait(lambda: np.abs(np.array(r.bridge.sim.state().q) - target()).max() < 2e-3, 10.0), (
             f"sim q {r.bridge.sim.state().q}, node target {target()}, node {r.node.status_code()} "
             f"{r.node.counters.as_dict()}, bridge fault {r.bridge.fault} estop {r.bridge.estopped} {r.bridge.counters}")
-        assert np.abs(np.array(r.states[-1][:6]) - target()).max() < 5e-3  # joint_states back
+        # joint_states back: the published feedback follows the arm (waited for: on a loaded
+        # machine the last recorded message can trail the arm's state by a few periods)
+        assert wait(lambda: np.abs(np.array(r.states[-1][:6]) - target()).max() < 5e-3, 5.0), r.states[-1]
         assert r.node.counters.executed >= 9 and r.bridge.fault is None
     finally:
         stop.set()

@@ -75,19 +75,20 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
     sent = [0]
     done = threading.Event()
 
-    def flood():  # 10^4 random 8-byte payloads on the joint feedback IDs
-        # Paced by the arm's own cycle (10 per 5 ms cycle, 2000 frames/s beside its 1600 valid
-        # ones), not by wall time: on a loaded machine a wall-paced flood outran the bridge's
-        # receive thread, and the valid frames queued behind it for over a second (a real
-        # feedback loss, correctly faulted, but not what this test is about).
+    def flood():  # 10^4 random 8-byte payloads on the joint feedback IDs, at most ~1600 frames/s
+        # (as many as the arm's own joint feedback). 8000 frames/s passed on a quiet machine but
+        # not on a loaded one: the arm's three joint frames of a cycle are sent as a burst, and
+        # a garbage frame landing inside the burst spoils that cycle's state (it completes with
+        # the garbage and is rejected); with the burst stretched by preemption that happened
+        # for 0.5 s on end and the bridge (rightly) faulted on lost feedback. Pacing by the
+        # arm's cycle was worse: it woke the flood exactly when the arm sent its burst.
         try:
             while sent[0] < 10_000:
-                for _ in range(10):
+                for _ in range(4):
                     inject.send(can.Message(arbitration_id=int(rng.choice(P.JOINT_FB_IDS)), data=rng.bytes(8),
                                             is_extended_id=False))
                     sent[0] += 1
-                if not r.bridge.sim.wait_cycles(1):
-                    break
+                time.sleep(0.0025)
         finally:
             done.set()
 
