@@ -47,6 +47,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--no-report", action="store_true", help="run only (used for the LIBERO interpreter)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--report-only", action="store_true", help="write the report from the results there, run nothing")
+    ap.add_argument("--provenance", default="", help="text printed beside a mixed-code-version warning (what is known)")
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error("--workers must be >= 1")
@@ -80,7 +81,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     command = "scripts/evaluate" + (f" {shlex.quote(str(args.config))}" if named else "") + \
         "".join(f" --{k} {shlex.quote(str(v))}" for k, v in (("only", args.only), ("robots", args.robots),
                                                               ("sims", args.sims)) if v)
-    rep = report.write(plan, runner.load_rows(out), out, command=command, note=note)
+    rep = report.write(plan, runner.load_rows(out), out, command=command, note=note, provenance=args.provenance)
     print(f"[evaluate] report: {rep}", file=sys.stderr)
     return 0
 

@@ -216,8 +216,10 @@ def speed_text(out: Path) -> str:
                    "speed-up over one core", "cpus"], lines)
 
 
-def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str = "") -> Path:
-    """Write report.md, plots, episodes.csv and summary.json into ``out``; returns report.md."""
+def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str = "", provenance: str = "") -> Path:
+    """Write report.md, plots, episodes.csv and summary.json into ``out``; returns report.md.
+
+    ``provenance`` is printed beside a mixed-version warning (what is known about the versions)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     res = Results(rows)
@@ -235,8 +237,8 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
            "layout, seed and noise draw across variants), percentile bootstrap for growth ratios. "
            "Mean jerk is the cumulative end-effector jerk (third difference of the TCP at the policy "
            "rate) divided by the episode's duration.", ""]
-    # The fingerprint covers the modules an episode loaded, which differ per sim and robot (each
-    # robot's description): one version per (sim, robot) is one code.
+    # One version per (sim, robot) is one code (rows written before the fingerprint became a
+    # fixed file set hashed the modules a process had loaded, which differed per robot).
     by_group: dict = defaultdict(set)
     for r in res.by_key.values():
         by_group[(r["sim"], r["robot"])].add(r.get("code", "?"))
@@ -245,7 +247,7 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
     if mixed:
         md += ["**Warning: results of one sim and robot come from more than one code version "
                f"({'; '.join(f'{s}/{rb}: ' + ', '.join(sorted(v)) for (s, rb), v in sorted(mixed.items()))}): "
-               "rerun with --fresh for one.**", ""]
+               "rerun with --fresh for one.**" + (f" {provenance}" if provenance else ""), ""]
     else:
         md += ["Code version per sim/robot (hash of the package modules an episode loaded): "
                + ", ".join(f"{k} `{v[0]}`" for k, v in versions.items()) + ".", ""]

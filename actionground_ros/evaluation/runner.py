@@ -59,21 +59,18 @@ _ROBOT_KEYS = ("dynamics.armature",)
 
 
 def code_version() -> str:
-    """Fingerprint of the code an episode's result depends on: every module of this package
-    loaded in this process (after an episode ran: exactly what ran it), so rows of different
-    versions in one folder are flagged by the report and an edit elsewhere does not count."""
+    """Fingerprint of the code an episode's result depends on: every source file of the
+    core, the sims and the LIBERO adapter (a fixed set, so it does not depend on what a
+    process happened to import first; an edit there that changes nothing still counts,
+    which errs on the safe side). Rows of different versions are flagged by the report."""
     import hashlib
 
     pkg = Path(__file__).resolve().parents[1]
-    files = set()
-    for mod in list(sys.modules.values()):
-        f = getattr(mod, "__file__", None)
-        if f and Path(f).resolve().is_relative_to(pkg) and "evaluation" not in Path(f).parts:
-            files.add(Path(f).resolve())
     h = hashlib.sha256()
-    for f in sorted(files):
-        h.update(f.relative_to(pkg).as_posix().encode())
-        h.update(f.read_bytes())
+    for sub in ("core", "sim", "libero"):
+        for f in sorted((pkg / sub).rglob("*.py")):
+            h.update(f.relative_to(pkg).as_posix().encode())
+            h.update(f.read_bytes())
     return h.hexdigest()[:12]
 
 
