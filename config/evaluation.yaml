@@ -1,6 +1,6 @@
 # The default evaluation (issue 10): scripts/evaluate [this file] writes docs/results/.
 # Variants are corrector parameters over config/<robot>.yaml; protocols say what runs.
-# Episodes shared by protocols (same key) run once. README "Evaluation".
+# Episodes shared by protocols (same key) run once. docs/evaluation.md.
 output: docs/results
 defaults:
   sims: [scene]

@@ -21,7 +21,7 @@ actionground_node:
       # measured opening stopped on the object, object risen 1 cm above where it was when
       # the gripper closed); a resting object never reads as lifted, on the table, a box or the plate.
       # 'table' is the paper's literal rule (z_lift = table top + 1 cm), which reads the
-      # resting cube's centre (17.5 mm up) as lifted. README "The method, and where we decided".
+      # resting cube's centre (17.5 mm up) as lifted. docs/method.md.
       lift_reference: grasp
     correction:
       grasp_waypoint_offset: [0.0, 0.0, 0.01]   # [m] TCP at the grasp relative to the object position (its centre)

@@ -38,13 +38,13 @@ fi
 export PATH="$AG_VENV/bin:$PATH"
 AG_PY="$AG_VENV/bin/python"
 
-# DDS stays on this machine unless the user opens it up (README, "Networking").
+# DDS stays on this machine unless the user opens it up (docs/nodes.md, "DDS").
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 
 # Offscreen rendering of the sim's cameras (MUJOCO_GL=egl, Mesa's llvmpipe on the CPU): Mesa's
 # EGL from Debian when it is missing and apt can be used (root); otherwise the camera tests skip
-# and say what to install (README, "mujoco_bridge").
+# and say what to install (docs/nodes.md, "mujoco_bridge").
 if ! ldconfig -p 2>/dev/null | grep -q "libEGL_mesa.so"; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
         echo "[actionground] installing Mesa EGL for offscreen rendering (log: $AG_VENV.apt.log)" >&2

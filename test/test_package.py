@@ -66,11 +66,11 @@ def test_params_errors_name_the_parameter(tmp_path):
     assert load_params(wildcard)["mode"] == "baseline"
 
 
-def test_readme_parameter_table_is_generated_from_the_config():
+def test_docs_parameter_table_is_generated_from_the_config():
     from actionground_ros.core.config import parameter_markdown
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "parameters.md").read_text()
     block = text.split("<!-- parameters:start -->\n")[1].split("\n<!-- parameters:end -->")[0]
-    assert block == parameter_markdown(), "regenerate README's table from parameter_markdown()"
+    assert block == parameter_markdown(), "regenerate docs/parameters.md's table from parameter_markdown()"
 
 
 def test_readme_gives_the_two_commands_and_ci_runs_the_test_one():
@@ -79,11 +79,11 @@ def test_readme_gives_the_two_commands_and_ci_runs_the_test_one():
     assert "scripts/test" in (ROOT / ".ci" / "run").read_text()
 
 
-def test_readme_node_parameter_table_is_generated_from_the_declarations():
+def test_docs_node_parameter_table_is_generated_from_the_declarations():
     from actionground_ros.nodes.parameters import node_parameter_markdown
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "parameters.md").read_text()
     block = text.split("<!-- node-parameters:start -->\n")[1].split("\n<!-- node-parameters:end -->")[0]
-    assert block == node_parameter_markdown(), "regenerate README's table from node_parameter_markdown()"
+    assert block == node_parameter_markdown(), "regenerate docs/parameters.md's table from node_parameter_markdown()"
 
 
 @pytest.mark.parametrize("marker, module, name", [
@@ -91,15 +91,15 @@ def test_readme_node_parameter_table_is_generated_from_the_declarations():
     ("policy-parameters", "actionground_ros.nodes.stand_in_policy", "POLICY_PARAMS"),
     ("client-parameters", "actionground_ros.nodes.policy_client", "CLIENT_PARAMS"),
 ])
-def test_readme_sim_node_parameter_tables_are_generated_from_the_declarations(marker, module, name):
+def test_docs_sim_node_parameter_tables_are_generated_from_the_declarations(marker, module, name):
     import importlib
 
     from actionground_ros.nodes.parameters import node_parameter_markdown
     pytest.importorskip("mujoco")
     params = getattr(importlib.import_module(module), name)
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "nodes.md").read_text()
     block = text.split(f"<!-- {marker}:start -->\n")[1].split(f"\n<!-- {marker}:end -->")[0]
-    assert block == node_parameter_markdown(params), f"regenerate README's table from node_parameter_markdown({name})"
+    assert block == node_parameter_markdown(params), f"regenerate docs/nodes.md's table from node_parameter_markdown({name})"
 
 
 def test_every_test_file_has_one_layer():

@@ -202,14 +202,14 @@ def test_case_49_corrupt_firmware_limits_refuse_activation():
         r.close()
 
 
-def test_readme_parameter_table_is_generated_from_the_declarations():
+def test_docs_parameter_table_is_generated_from_the_declarations():
     from actionground_ros.nodes.parameters import node_parameter_markdown
     from actionground_ros.nodes.piper_can_bridge import BRIDGE_PARAMS
     from node_harness import ROOT
 
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "piper_hardware.md").read_text()
     block = text.split("<!-- piper-bridge-parameters:start -->\n")[1].split("\n<!-- piper-bridge-parameters:end -->")[0]
-    assert block == node_parameter_markdown(BRIDGE_PARAMS), "regenerate README's table from node_parameter_markdown(BRIDGE_PARAMS)"
+    assert block == node_parameter_markdown(BRIDGE_PARAMS), "regenerate docs/piper_hardware.md's table from node_parameter_markdown(BRIDGE_PARAMS)"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -328,3 +328,15 @@ def test_gripper_finger_in_stroke_to_the_arm_fingers_back(rig):
             assert rig.states[-1][7] == pytest.approx(-rig.states[-1][6])
     finally:
         stop.set()
+
+
+def test_envelope_margin_and_fractions_are_parameters():
+    # The bridge's own envelope can match actionground_node's execution.* (defaults: the same 0.05 / 0.9).
+    r = Rig(position_margin=0.1, velocity_fraction=0.5, acceleration_fraction=0.5).start()
+    try:
+        env = r.bridge.envelope
+        np.testing.assert_allclose(env.lower, env.hard_lower + 0.1)
+        np.testing.assert_allclose(env.upper, env.hard_upper - 0.1)
+        np.testing.assert_allclose(env.velocity, 0.5 * env.hard_velocity)
+    finally:
+        r.close()

@@ -1,5 +1,5 @@
-"""README "Put your policy in front of a robot": its example policy process, taken from the
-README as it stands, drives actionground_node over DDS (issue 11, item 7: true on a fresh clone)."""
+"""docs/policy.md "Put your policy in front of a robot": its example policy process, taken from
+the page as it stands, drives actionground_node over DDS (issue 11, item 7: true on a fresh clone)."""
 
 import numpy as np
 
@@ -7,7 +7,7 @@ from node_harness import ROOT, Harness
 
 
 def readme_example() -> str:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "policy.md").read_text()
     block = text.split("<!-- policy-example:start -->\n")[1].split("\n<!-- policy-example:end -->")[0]
     assert block.startswith("```python\n") and block.endswith("\n```")
     return block[len("```python\n"):-len("\n```")]
@@ -17,7 +17,7 @@ def test_the_readme_policy_process_drives_the_node_over_dds():
     code = readme_example()
     assert len(code.splitlines()) <= 45
     namespace = {"__name__": "readme_example"}  # not __main__: the test spins it
-    exec(compile(code, "README.md:policy-example", "exec"), namespace)
+    exec(compile(code, "docs/policy.md:policy-example", "exec"), namespace)
     h = Harness(overrides={"action_timeout": 1.0})
     policy = None
     try:

@@ -212,7 +212,7 @@ class DynamicsConfig(_Validated):
         "joint armature is the same; kg for prismatic fingers): 'menagerie' the robot's MuJoCo Menagerie values "
         "(Piper 0.005, Panda 0.1 on every joint; a robot_description URDF has none and keeps 0), 'robosuite' "
         "robosuite's default 5.0/(i+1) on arm joint i (0-based; the paper's simulator, LIBERO), 'none' 0. It "
-        "alone decides how spread Branch B's weights are (README 'The method, and where we decided')",
+        "alone decides how spread Branch B's weights are (docs/method.md)",
         "kg m^2", choices=ARMATURES)
 
 
@@ -344,7 +344,7 @@ def parameter_table(cfg: CorrectorConfig | None = None) -> list[dict[str, Any]]:
 
 
 def parameter_markdown(cfg: CorrectorConfig | None = None) -> str:
-    """The parameter table as Markdown (README "Parameters" is this text; a test keeps it so)."""
+    """The parameter table as Markdown (docs/parameters.md is this text; a test keeps it so)."""
 
     def bounds(row: Mapping[str, Any]) -> str:
         parts = [f"{sym} {row[key]:g}" for key, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"))

@@ -1,6 +1,6 @@
 """Exceptions of the ActionGround core.
 
-Two error channels (see README, "Errors"): exceptions for configuration and
+Two error channels (docs/python_api.md, "Errors, two channels"): exceptions for configuration and
 programming errors (this module), and per-step status codes for expected
 degraded conditions at run time (:class:`actionground_ros.core.types.StepStatus`).
 """

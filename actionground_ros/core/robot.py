@@ -28,7 +28,7 @@ BUILTIN_ROBOTS = ("piper", "panda")
 
 #: Named armature sources (the config parameter ``dynamics.armature`` has the same choices).
 ARMATURE_SOURCES = ("none", "menagerie", "robosuite")
-#: What the built-in robots get by default (see README "The method, and where we decided").
+#: What the built-in robots get by default (see docs/method.md).
 DEFAULT_ARMATURE = "menagerie"
 
 

@@ -146,7 +146,7 @@ def declare_all(node) -> tuple[list[ConfigIssue], list[str]]:
         specs.append((row["name"], default, _descriptor(desc, row["unit"], low, high, default, False, live)))
         corrector_names.append(row["name"])
     issues.extend(_declare(node, specs))
-    issues.extend(_unknown_overrides(node, {name for name, _, _ in specs}, "README 'Parameters'"))
+    issues.extend(_unknown_overrides(node, {name for name, _, _ in specs}, "docs/parameters.md"))
     return issues, corrector_names
 
 
@@ -186,7 +186,7 @@ def descriptor(p: NodeParam) -> ParameterDescriptor:
 
 
 def declare_params(node, params, check: Optional[Callable[[dict], Iterable[ConfigIssue]]] = None,
-                   where: str = "README 'Node parameters'") -> dict:
+                   where: str = "docs/parameters.md") -> dict:
     """Declare each :class:`NodeParam` on ``node``; returns ``{name: value}``.
 
     Every problem is collected before anything is raised: an override of the wrong type,
@@ -211,7 +211,7 @@ def declare_params(node, params, check: Optional[Callable[[dict], Iterable[Confi
 
 
 def node_parameter_markdown(params=None) -> str:
-    """Node parameters as Markdown (README "Node parameters"; a test keeps it so).
+    """Node parameters as Markdown (docs/parameters.md, docs/nodes.md; a test keeps them so).
 
     Args:
         params: the :class:`NodeParam` list (default: actionground_node's own).

@@ -75,6 +75,9 @@ BRIDGE_PARAMS = (
     NodeParam("enable_timeout", 5.0, "all six drivers must report enabled within this", "s", 0.01, 60.0, read_only=True),
     NodeParam("monitor_limits", True, "check every command set against the envelope and the per-cycle limits (core.safety.MotionLimitChecker) before sending it; a violation is a fault (nothing more is sent)", read_only=True),
     NodeParam("limit_exclusions", "", "limit sources left out of the envelope on purpose, 'source[.joint]: reason; ...' (a reason is required); sources: vendor (piper_sdk joint table, 0x474/0x475 ranges), urdf (the built-in description), arm (what the arm reports in 0x473/0x47C at configure)", read_only=True),
+    NodeParam("position_margin", 0.05, "envelope: margin inside the intersected position limits (actionground_node's execution.position_margin; set the same)", "rad", 0.0, 0.5, read_only=True),
+    NodeParam("velocity_fraction", 0.9, "envelope: fraction of the intersected velocity limit used (the node's execution.velocity_fraction)", "", 0.01, 1.0, read_only=True),
+    NodeParam("acceleration_fraction", 0.9, "envelope: fraction of the intersected acceleration limit used (the node's execution.acceleration_fraction)", "", 0.01, 1.0, read_only=True),
     NodeParam("autostart", True, "configure and activate at startup", read_only=True),
 )
 
@@ -85,8 +88,8 @@ REST_SPEED = 0.05
 HEALTHY_AFTER_ENABLE = 0.2
 #: The envelope's limit sources (``limit_exclusions`` names them): intersected, minus the margin.
 LIMIT_SOURCES = ("vendor", "urdf", "arm")
-#: Margin and fractions of the envelope (RobotModel.envelope's defaults).
-ENVELOPE_MARGINS = dict(position_margin=0.05, velocity_fraction=0.9, acceleration_fraction=0.9)
+#: The parameters that shape the envelope (defaults: RobotModel.envelope's, config/piper.yaml's).
+ENVELOPE_KEYS = ("position_margin", "velocity_fraction", "acceleration_fraction")
 
 
 class PiperCanBridge(AutostartMixin, LifecycleNode):
@@ -123,6 +126,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         if self.p["autostart"]:
             self._start_autostart()
 
+    def _margins(self) -> dict:
+        return {k: float(self.p[k]) for k in ENVELOPE_KEYS}
+
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         p = self.p
@@ -139,7 +145,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         try:
             self.limit_exclusions = parse_exclusions(p["limit_exclusions"], LIMIT_SOURCES, ARM)
             # (the acceleration default only stands in for the arm's: the driver judges no acceleration)
-            self.envelope = LimitEnvelope.intersect(ARM, exclude(known, self.limit_exclusions), **ENVELOPE_MARGINS,
+            self.envelope = LimitEnvelope.intersect(ARM, exclude(known, self.limit_exclusions), **self._margins(),
                                                     default_acceleration=FIRMWARE_MAX_JOINT_ACC)
         except (ValueError, RobotModelError) as exc:
             self.get_logger().error(f"configure refused: {exc} (parameter limit_exclusions)")
@@ -272,7 +278,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._arm_source = arm_limit_source(reported, "arm", ARM)
         sources = (*known, self._arm_source)
         try:
-            env = LimitEnvelope.intersect(ARM, exclude(sources, self.limit_exclusions), **ENVELOPE_MARGINS)
+            env = LimitEnvelope.intersect(ARM, exclude(sources, self.limit_exclusions), **self._margins())
         except RobotModelError as exc:
             return f"{exc} (parameter limit_exclusions)"
         self.envelope = env
@@ -282,7 +288,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._limit_values["limits.excluded"] = "; ".join(map(str, self.limit_exclusions)) or "none"
         lines = [f"  {r.joint} {r.quantity}: {r.text()}" for r in self.limit_provenance]
         self.get_logger().info("limit envelope = intersection of vendor, urdf and arm minus the margin "
-                               f"({ENVELOPE_MARGINS}); excluded: {self._limit_values['limits.excluded']}\n"
+                               f"({self._margins()}); excluded: {self._limit_values['limits.excluded']}\n"
                                + "\n".join(lines))
         return None
 
