@@ -29,7 +29,6 @@ failure mode here perturbs it).
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Optional
 
 import numpy as np
@@ -70,20 +69,32 @@ class AdaptiveGoalSmoother:
 
     def reset(self) -> None:
         """Forget the episode (history, filter state)."""
-        self._history: deque = deque(maxlen=self.window)
+        # |second differences| of the last ``window`` raw actions, a ring: their median does not
+        # depend on their order, so nothing is shifted or rebuilt per step (the per-step path).
+        self._d2 = np.zeros((self.window - 2, 3))
+        self._n_d2 = 0
+        self._prev: Optional[np.ndarray] = None  # the last raw position action
+        self._prev_d1: Optional[np.ndarray] = None  # its first difference
         self._x: Optional[np.ndarray] = None  # stage 1 goal estimate (action units)
         self._y: Optional[np.ndarray] = None  # stage 2 goal estimate
         self._p = np.zeros(3)
-        self.gain = np.ones(3)
-        self.noise = np.zeros(3)
+
+    def _observe(self, a3: np.ndarray) -> None:
+        if self._prev is not None:
+            d1 = a3 - self._prev
+            if self._prev_d1 is not None:
+                # (a_k - a_{k-1}) - (a_{k-1} - a_{k-2}): np.diff(n=2)'s own arithmetic
+                self._d2[self._n_d2 % len(self._d2)] = np.abs(d1 - self._prev_d1)
+                self._n_d2 += 1
+            self._prev_d1 = d1
+        self._prev = a3
 
     def noise_variance(self) -> np.ndarray:
         """Estimated white-noise variance r per position axis [action units^2], (3,)."""
-        if len(self._history) < 4:
+        n = min(self._n_d2, len(self._d2))
+        if n < 2:
             return np.full(3, self.min_noise)
-        h = np.asarray(self._history)
-        d2 = np.diff(h, n=2, axis=0)
-        sigma = np.median(np.abs(d2), axis=0) * _MAD_TO_SIGMA
+        sigma = np.median(self._d2[:n], axis=0) * _MAD_TO_SIGMA
         return np.maximum(sigma * sigma / 6.0, self.min_noise)
 
     def filter(self, a: np.ndarray, p_eef_units: np.ndarray) -> np.ndarray:
@@ -94,7 +105,7 @@ class AdaptiveGoalSmoother:
         scaled step) is caught up at the policy's speed, not faster. Non-finite inputs are
         the caller's to reject (the corrector does before this).
         """
-        self._history.append(np.array(a[:3], dtype=float))
+        self._observe(np.array(a[:3], dtype=float))
         goal = np.asarray(p_eef_units, dtype=float) + a[:3]
         out = np.array(a, dtype=float)
         if self._x is None:
@@ -110,7 +121,6 @@ class AdaptiveGoalSmoother:
             smoothed = self._y
         else:
             smoothed = self._x
-        self.gain, self.noise = k, r
         bound = max(1.0, float(np.max(np.abs(a[:3]))))
         out[:3] = np.clip(smoothed - p_eef_units, -bound, bound)
         return out

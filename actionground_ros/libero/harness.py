@@ -35,7 +35,7 @@ import pinocchio as pin
 from ..core import MODES, ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState, StepStatus
 from ..sim.episode import EpisodeLog, EpisodeRecorder
 from ..sim.episode import EpisodeJudge
-from ..sim.harness import EpisodeSpec, completed_step, episode_metrics, parse_range
+from ..sim.harness import EpisodeSpec, finish_log, parse_range, sweep
 from ..sim.policies import FailureModes
 from .env import BASE_POSITION, BOWL, TABLE_TOP_Z, LiberoScene
 from .policy import RIM_HEIGHT, LiberoExpert, lift_height, rim_side
@@ -220,12 +220,8 @@ class LiberoHarness:
                 break
         target = scene.plate_position_world() - BASE_POSITION
         target[2] += PLATE_REST_DZ
-        completed = completed_step(step_times, judge.success_since) if judge.success else None
-        log = rec.finish(target_position=target, success=judge.success, completed_step=completed)
-        log.metrics = episode_metrics(log, judge.success, spec.max_steps)
-        log.metrics["placement_error"] = float(st.placement_error)
-        log.metrics["sim_warnings"] = float(scene.warnings - scene.warnings_at_reset)
-        log.metrics["end"] = judge.reason or "max_steps"
+        log = finish_log(rec, judge, step_times, spec, target, st.placement_error,
+                         scene.warnings - scene.warnings_at_reset)
         # LIBERO's own rule (an evaluator stops at the first step its goal check fires, held or not).
         log.metrics["libero_success"] = float(libero_step is not None)
         log.metrics["libero_success_step"] = float(libero_step) if libero_step is not None else float("nan")
@@ -234,13 +230,7 @@ class LiberoHarness:
         return log
 
     def sweep(self, specs: Iterable[EpisodeSpec], progress=None) -> list[EpisodeLog]:
-        logs = []
-        for spec in specs:
-            log = self.run(spec)
-            logs.append(log)
-            if progress:
-                progress(log)
-        return logs
+        return sweep(self.run, specs, progress)
 
     def close(self) -> None:
         if self._scene is not None:

@@ -176,23 +176,35 @@ class Harness:
 
     def _finish(self, rec: EpisodeRecorder, judge: "EpisodeJudge", step_times: list, spec: EpisodeSpec) -> EpisodeLog:
         sim = self.sim
-        st = sim.status()
-        completed = completed_step(step_times, judge.success_since) if judge.success else None
-        log = rec.finish(target_position=sim.target_pose()[0], success=judge.success, completed_step=completed)
-        log.metrics = episode_metrics(log, judge.success, spec.max_steps)
-        log.metrics["placement_error"] = float(st.placement_error)
-        log.metrics["sim_warnings"] = float(sim.warnings)
-        log.metrics["end"] = judge.reason or "max_steps"
-        return log
+        return finish_log(rec, judge, step_times, spec, sim.target_pose()[0], sim.status().placement_error,
+                          sim.warnings)
 
     def sweep(self, specs: Iterable[EpisodeSpec], progress=None) -> list[EpisodeLog]:
-        logs = []
-        for spec in specs:
-            log = self.run(spec)
-            logs.append(log)
-            if progress:
-                progress(log)
-        return logs
+        return sweep(self.run, specs, progress)
+
+
+def finish_log(rec: EpisodeRecorder, judge: EpisodeJudge, step_times: Sequence[float], spec: EpisodeSpec,
+               target_position, placement_error: float, sim_warnings: float) -> EpisodeLog:
+    """Freeze an episode's recording into its log with the metrics every sim reports (the
+    paper's four, the phase agreement, placement_error [m], sim_warnings, end)."""
+    completed = completed_step(step_times, judge.success_since) if judge.success else None
+    log = rec.finish(target_position=target_position, success=judge.success, completed_step=completed)
+    log.metrics = episode_metrics(log, judge.success, spec.max_steps)
+    log.metrics["placement_error"] = float(placement_error)
+    log.metrics["sim_warnings"] = float(sim_warnings)
+    log.metrics["end"] = judge.reason or "max_steps"
+    return log
+
+
+def sweep(run, specs: Iterable[EpisodeSpec], progress=None) -> list[EpisodeLog]:
+    """``run(spec)`` for each spec, calling ``progress(log)`` after each; the logs in order."""
+    logs = []
+    for spec in specs:
+        log = run(spec)
+        logs.append(log)
+        if progress:
+            progress(log)
+    return logs
 
 
 def completed_step(step_times: Sequence[float], success_since: Optional[float]) -> Optional[int]:
