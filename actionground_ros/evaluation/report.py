@@ -13,7 +13,6 @@ import json
 import math
 from collections import defaultdict
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -48,10 +47,6 @@ def _group(rows: list[dict], *fields: str) -> dict:
 
 def _by_cell(rows: list[dict], metric: str) -> dict:
     return {_cell(r): r[metric] for r in rows}
-
-
-def _fmt_p(iv: stats.Interval) -> str:
-    return iv.fmt(2) if iv.n else "n/a"
 
 
 def _table(header: list[str], lines: list[list[str]]) -> str:
