@@ -32,10 +32,14 @@ variants:
   el_armature_none: {mode: actionground_el, dynamics.armature: none}
   el_armature_robosuite: {mode: actionground_el, dynamics.armature: robosuite}
   baseline_armature_robosuite: {mode: baseline, dynamics.armature: robosuite}
-  # Sensitivity of actionground_adaptive to its own parameters (defaults: q 0.01, 2 stages, guidance 0.8)
-  adaptive_q_0.003: {mode: actionground_adaptive, smoothing.process_noise: 0.003}
-  adaptive_q_0.03: {mode: actionground_adaptive, smoothing.process_noise: 0.03}
-  adaptive_q_0.1: {mode: actionground_adaptive, smoothing.process_noise: 0.1}
+  # Sensitivity of actionground_adaptive to its own parameters (defaults: q 0.002, q_u 0.0002, 2 stages,
+  # guidance 0.8). adaptive_level is the local-level filter (no slope state) with q 0.01, the default
+  # before the slope state: it smooths a stationary goal more but slows a policy whose goal moves steadily.
+  adaptive_level: {mode: actionground_adaptive, smoothing.slope_noise: 0.0, smoothing.process_noise: 0.01}
+  adaptive_q_0.0005: {mode: actionground_adaptive, smoothing.process_noise: 0.0005}
+  adaptive_q_0.01: {mode: actionground_adaptive, smoothing.process_noise: 0.01}
+  adaptive_slope_0.00005: {mode: actionground_adaptive, smoothing.slope_noise: 0.00005}
+  adaptive_slope_0.001: {mode: actionground_adaptive, smoothing.slope_noise: 0.001}
   adaptive_1_stage: {mode: actionground_adaptive, smoothing.stages: 1}
   adaptive_no_guidance: {mode: actionground_adaptive, correction.place_guidance: 0.0}
   el_cap_0.1: {mode: actionground_el, blend.cap: 0.1}
@@ -87,8 +91,8 @@ protocols:
     seeds: "0-1"
   adaptive_sensitivity:
     kind: noise_sweep
-    title: "5b. actionground_adaptive: sensitivity to its process noise q, its stages, its place guidance"
-    variants: [baseline, actionground_adaptive, adaptive_q_0.003, adaptive_q_0.03, adaptive_q_0.1, adaptive_1_stage, adaptive_no_guidance]
+    title: "5b. actionground_adaptive: sensitivity to its process noises q and q_u, its stages, its place guidance"
+    variants: [baseline, actionground_adaptive, adaptive_level, adaptive_q_0.0005, adaptive_q_0.01, adaptive_slope_0.00005, adaptive_slope_0.001, adaptive_1_stage, adaptive_no_guidance]
     noise: [0, 0.05, 0.2, 0.4]
     seeds: "0"
   cap:
@@ -102,9 +106,12 @@ protocols:
   libero_noise_endpoints:
     kind: noise_sweep
     title: "6. LIBERO-Spatial: jerk growth from sigma 0 to 0.4"
+    description: >
+      adaptive_level is actionground_adaptive without the goal's velocity state (its default before):
+      behind OSC, which follows only part of each step, it lags the steadily moving goal and slows the arm.
     sims: [libero]
     robots: [panda]
-    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
+    variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive, adaptive_level]
     noise: [0, 0.4]
     seeds: "0"
   libero_placement_bias:

@@ -182,3 +182,51 @@ def test_intervals_are_clipped_to_the_metric_range():
     assert 0.0 <= iv.low and iv.high == 1.0
     d = stats.paired_difference({1: 1.0, 2: 1.0, 3: 0.0}, {1: 0.0, 2: 0.0, 3: 0.0}, bounds=(-1.0, 1.0))
     assert d.high <= 1.0 and d.low >= -1.0
+
+
+def _rewrite(out, change):
+    path = runner.results_path(out, "scene")
+    rows = [json.loads(x) for x in path.read_text().splitlines()]
+    for r in rows:
+        change(r)
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def test_verify_keeps_reproduced_rows_and_flags_changed_ones(tmp_path):
+    out = tmp_path / "res"
+    assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "1", "--no-progress", "--only", "modes"]) == 0
+    plan = protocols.load(SMOKE, only=["modes"])
+    n = len(plan.episodes)
+    # As if an older code wrote them: half the rows faithfully, one with a result that differs.
+    _rewrite(out, lambda r: r.update(code="0ld0ld0ld0ld") if r["seed"] == 0 else None)
+    text = report.write(plan, runner.load_rows(out), out).read_text()
+    assert "more than one code version" in text
+    recs = runner.verify(out, ["scene"], per_variant=1)
+    assert len(recs) == 1 and recs[0]["old"] == "0ld0ld0ld0ld"
+    assert recs[0]["checked"] == 3 and recs[0]["identical"] == 3  # one per variant, all reproduced
+    text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out)).read_text()
+    assert "more than one code version" not in text
+    assert "reproduced exactly" in text and "0ld0ld0ld0ld" in text
+    # A row whose stored result is not what the code gives: the check says which field, the warning stays.
+    _rewrite(out, lambda r: r.update(code="0ther0ther00", steps=r["steps"] + 1) if r["seed"] == 1 and
+             r["variant"] == "baseline" else None)
+    recs = runner.verify(out, ["scene"], per_variant=1)
+    bad = [r for r in recs if r["old"] == "0ther0ther00"][0]
+    assert bad["identical"] == 0 and bad["mismatched"][0]["fields"] == ["steps"]
+    text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out)).read_text()
+    assert "more than one code version" in text
+    assert len(runner.pending(plan, out)) == 0 and len(runner.load_rows(out)) == n
+
+
+def test_redo_drops_the_named_variants_and_reruns_them(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "1", "--no-progress", "--only", "modes"]) == 0
+    before = {r["key"]: r for r in runner.load_rows(out)}
+    assert runner.drop_variants(out, ["actionground_*"]) == 2 * 4  # two variants x 2 seeds x 2 failures
+    assert {r["variant"] for r in runner.load_rows(out)} == {"baseline"}
+    assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "1", "--no-progress", "--only", "modes",
+                          "--redo", "actionground_el"]) == 0
+    assert "dropped 0 rows" in capsys.readouterr().err
+    after = {r["key"]: r for r in runner.load_rows(out)}
+    assert sorted(after) == sorted(before)
+    assert all(runner.same_result(before[k], after[k]) == [] for k in before)

@@ -49,17 +49,20 @@ def test_rotation_and_gripper_are_untouched():
         assert out[3:].tolist() == a[3:].tolist()
 
 
+# The local-level filter holds a stationary goal tighter than the default trend filter, whose
+# slope estimate wanders a little (the price of not lagging a moving goal, test below).
 @pytest.mark.parametrize("sigma", [0.2, 0.4])
-def test_noise_jerk_falls_and_goal_is_still_reached(sigma):
+@pytest.mark.parametrize("slope_noise, hold", [(0.0, 0.5), (0.0002, 0.65)])
+def test_noise_jerk_falls_and_goal_is_still_reached(sigma, slope_noise, hold):
     raw = closed_loop(None, sigma)
-    smooth = closed_loop(AdaptiveGoalSmoother(), sigma)
+    smooth = closed_loop(AdaptiveGoalSmoother(slope_noise=slope_noise), sigma)
     clean = closed_loop(None, 0.0)
     # Noise-driven jerk at least 5x smaller than unfiltered.
     assert jerk(smooth) < 0.2 * jerk(raw)
     # The stationary goal is held more precisely, not less (closed loop, no overshoot bias).
     err_raw = np.linalg.norm(raw[200:, :2] - clean[-1, :2], axis=1).mean()
     err_smooth = np.linalg.norm(smooth[200:, :2] - clean[-1, :2], axis=1).mean()
-    assert err_smooth < 0.5 * err_raw
+    assert err_smooth < hold * err_raw
 
 
 def test_noise_estimate_follows_the_noise():
@@ -104,8 +107,8 @@ def test_adaptive_mode_smooths_and_reports_it():
     c_ad = ActionGroundCorrector(robot, CorrectorConfig(mode="actionground_adaptive"))
     c_el = ActionGroundCorrector(robot, CorrectorConfig(mode="actionground_el"))
     c_ad.reset(), c_el.reset()
-    diffs = []
-    for k in range(40):
+    out_ad, out_el = [], []
+    for k in range(100):
         a = np.zeros(7)
         a[:2] = 0.4 * rng.standard_normal(2)
         r_ad, r_el = c_ad.step(a, _scene(robot, q, 0.05 * k)), c_el.step(a, _scene(robot, q, 0.05 * k))
@@ -113,9 +116,11 @@ def test_adaptive_mode_smooths_and_reports_it():
         assert r_ad.diagnostics.raw_action.tolist() == a.tolist()  # diagnostics keep the policy's action
         if k > 5:
             assert Change.GOAL_SMOOTHED & r_ad.diagnostics.changes
-            diffs.append(np.abs(r_ad.action[:2]).mean() / max(1e-9, np.abs(r_el.action[:2]).mean()))
-    # Same state every step (q fixed): pure white noise around a stay: most of it removed.
-    assert np.mean(diffs) < 0.5
+            out_ad.append(r_ad.action[:2]), out_el.append(r_el.action[:2])
+    # Same state every step (q fixed): pure white noise around a stay. What reaches the jerk (the
+    # action's second difference) is cut to under a fifth; the slope estimate's slow wander stays.
+    rough = lambda x: float(np.abs(np.diff(np.asarray(x), n=2, axis=0)).mean())  # noqa: E731
+    assert rough(out_ad) < 0.2 * rough(out_el)
 
 
 def test_smoothing_switch_works_with_any_mode_and_is_off_by_default():
@@ -172,3 +177,71 @@ def test_coarse_place_only_relaxes_the_stages_at_the_plate():
         e2.stage = 0  # above the object: always the strict 1 cm
         e2.act(obj + np.array([0.03, 0.0, e2.approach_height]), obj, target)
         assert e2.stage == 0
+
+
+def velocity_loop(smoother, sigma, steps=200, seed=0, speed=0.5, tracking=0.7):
+    """A policy that commands a steady velocity (``speed`` units per step along x, as a VLA
+    trained on teleoperation does) to an executor that follows only ``tracking`` of each
+    step (LIBERO's OSC does not reach a step's goal within the step); returns the commands."""
+    rng = np.random.default_rng(seed)
+    p = np.zeros(3)
+    out = []
+    for _ in range(steps):
+        a = np.zeros(7)
+        a[0] = speed
+        a[:2] += sigma * rng.standard_normal(2)
+        c = smoother.filter(a, p) if smoother is not None else a
+        p = p + tracking * c[:3]
+        out.append(c[:3].copy())
+    return np.asarray(out)
+
+
+def test_a_steadily_moving_goal_is_not_slowed_down():
+    # The defect the slope state fixes: a local-level filter (slope_noise 0) lags a moving goal,
+    # the command g_hat - p shrinks, the arm slows and the goal with it (closed loop).
+    level = velocity_loop(AdaptiveGoalSmoother(process_noise=0.01, slope_noise=0.0), 0.4)[50:]
+    trend = velocity_loop(AdaptiveGoalSmoother(), 0.4)[50:]
+    raw = velocity_loop(None, 0.4)[50:]
+    assert level[:, 0].mean() < 0.3 * 0.5
+    assert trend[:, 0].mean() > 0.8 * 0.5
+    # ... and the noise across the motion (y) is still cut to less than a fifth.
+    assert trend[:, 1].std() < 0.2 * raw[:, 1].std()
+
+
+def test_clean_steady_velocity_passes_unchanged():
+    out = velocity_loop(AdaptiveGoalSmoother(), 0.0, steps=60)
+    np.testing.assert_allclose(out[:, 0], 0.5, atol=1e-9)
+
+
+def test_zero_slope_noise_is_the_local_level_filter_bit_for_bit():
+    """slope_noise 0 reproduces a plain two-stage local-level Kalman filter written out here."""
+    rng = np.random.default_rng(3)
+    s = AdaptiveGoalSmoother(process_noise=0.01, slope_noise=0.0)
+    x = y = None
+    p_var = np.zeros(3)
+    pos = np.zeros(3)
+    for k in range(120):
+        a = np.r_[0.3 * rng.standard_normal(3), np.zeros(4)]
+        out = s.filter(a, pos)
+        goal = pos + a[:3]
+        if x is None:
+            x, y = goal.copy(), goal.copy()
+            expected = a[:3]
+        else:
+            r = s.noise_variance()
+            p = p_var + 0.01
+            k_gain = p / (p + r)
+            p_var = (1.0 - k_gain) * p
+            x = x + k_gain * (goal - x)
+            y = y + k_gain * (x - y)
+            expected = np.clip(y - pos, -max(1.0, np.max(np.abs(a[:3]))), max(1.0, np.max(np.abs(a[:3]))))
+        np.testing.assert_array_equal(out[:3], expected)
+        pos = pos + 0.5 * out[:3]
+
+
+def test_bad_slope_noise_is_named():
+    with pytest.raises(ValueError, match="slope_noise"):
+        AdaptiveGoalSmoother(slope_noise=-1e-3)
+    from actionground_ros.core.config import ConfigError
+    with pytest.raises(ConfigError, match="smoothing.slope_noise"):
+        CorrectorConfig.from_dict({"smoothing.slope_noise": float("nan")})

@@ -222,7 +222,8 @@ class SmoothingConfig(_Validated):
     ``actionground_adaptive``, optional in any other mode (``smoothing.enabled``)."""
 
     enabled: bool = param(False, "apply the noise-adaptive goal smoothing before the mode's refinement (mode actionground_adaptive always does)")
-    process_noise: float = param(0.01, "q: variance of the policy's intended goal change per step; larger follows the policy more closely, smaller smooths more", "unit^2", gt=0.0, le=10.0)
+    process_noise: float = param(0.002, "q: variance of the policy's intended goal change per step beyond its steady motion; larger follows the policy more closely, smaller smooths more", "unit^2", gt=0.0, le=10.0)
+    slope_noise: float = param(0.0002, "q_u: variance of the change of the goal's velocity per step; 0 = local-level filter, which lags (slows) a policy that commands a steady velocity", "unit^2/step^2", ge=0.0, le=10.0)
     window: int = param(20, "raw actions the online noise estimate looks back over", ge=4, le=1000)
     stages: int = param(2, "first-order Kalman stages in cascade (2 removes the high-frequency residue the jerk metric weighs)", ge=1, le=2)
     min_noise: float = param(0.0, "floor of the estimated action-noise variance (0: clean actions pass unchanged)", "unit^2", ge=0.0, le=10.0)

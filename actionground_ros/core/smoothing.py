@@ -15,12 +15,23 @@ precision drops). This filter is built around three observations:
   the second differences of the raw actions over a window (robust: median absolute
   value, ``Var(d2 n) = 6 sigma^2`` for white noise, while a smooth intent contributes
   little). The filter is the steady Kalman filter of a local-level model with that
-  measurement noise ``r`` and a fixed process noise ``q`` (how much the policy's intent
-  may move per step, squared, action units): with clean actions r ~ 0, the gain is 1 and
-  the action passes unchanged; the noisier the policy, the stronger the smoothing.
+  measurement noise ``r`` and fixed process noises (how much the policy's intent may
+  change per step): with clean actions r ~ 0, the gain is 1 and the action passes
+  unchanged; the noisier the policy, the stronger the smoothing.
+* **Let the goal move.** A goal that only jumps (a unity-gain position policy) fits a
+  local-level model, but a policy that commands a steady velocity (a VLA trained on
+  teleoperation, LIBERO's policies, any policy behind an executor that tracks only part
+  of each step) moves its goal steadily, and a local-level filter lags it: the command
+  ``g_hat - p_eef / s`` shrinks, the arm slows, the goal slows with it. In closed loop
+  that cut a steady 0.5-unit command to 0.075 under noise 0.4 (synthetic, 70 % tracking)
+  and timed LIBERO-Spatial episodes out. The filter therefore estimates the goal's
+  velocity too (a local linear trend: level noise ``q``, slope noise ``q_u``), which
+  tracks a steady motion without lag; ``q_u`` small keeps the slope slow, so a jump (a
+  waypoint switch) overshoots little. ``q_u = 0`` is the local-level filter exactly.
 * **Two stages.** The jerk metric is a third difference and weighs the highest
   frequencies; one first-order stage feeds ``K * noise`` straight through every step.
-  A second identical stage on the first one's output removes most of that.
+  A second stage on the first one's output, with the same gain and the first stage's
+  slope as its prediction (so it adds no lag to a steady motion), removes most of that.
 
 The filter acts on the three position components only (rotation and gripper pass
 unchanged: rotating the goal of a rotation vector needs its own treatment and no
@@ -41,18 +52,23 @@ class AdaptiveGoalSmoother:
     """Two-stage, noise-adaptive Kalman smoothing of the position goal of delta actions.
 
     Args:
-        process_noise: q, variance of the policy's intended goal change per step
-            [action units^2] (> 0). Larger follows the policy more closely, smaller smooths more.
+        process_noise: q, variance of the policy's intended goal change per step beyond its
+            steady motion [action units^2] (> 0). Larger follows the policy more closely,
+            smaller smooths more.
         window: Raw actions the noise estimate looks back over (>= 4).
         stages: 1 or 2 first-order stages (2 removes the high-frequency residue).
         min_noise: Floor of the estimated measurement variance r [action units^2] (>= 0);
             0 lets clean actions through exactly.
+        slope_noise: q_u, variance of the change of the goal's velocity per step
+            [action units^2 / step^2] (>= 0). 0: a local-level filter (no velocity state),
+            which lags a steadily moving goal.
 
     Shapes and units: ``a`` is the (7,) action in policy units, ``p_eef_units`` the
     measured end-effector position divided by ``action.position_scale`` (3,).
     """
 
-    def __init__(self, process_noise: float = 0.01, window: int = 20, stages: int = 2, min_noise: float = 0.0):
+    def __init__(self, process_noise: float = 0.002, window: int = 20, stages: int = 2, min_noise: float = 0.0,
+                 slope_noise: float = 0.0002):
         if not (np.isfinite(process_noise) and process_noise > 0.0):
             raise ValueError(f"process_noise={process_noise}: must be > 0 (action units^2)")
         if int(window) < 4:
@@ -61,10 +77,13 @@ class AdaptiveGoalSmoother:
             raise ValueError(f"stages={stages}: must be 1 or 2")
         if not (np.isfinite(min_noise) and min_noise >= 0.0):
             raise ValueError(f"min_noise={min_noise}: must be >= 0")
+        if not (np.isfinite(slope_noise) and slope_noise >= 0.0):
+            raise ValueError(f"slope_noise={slope_noise}: must be >= 0 (action units^2 / step^2)")
         self.q = float(process_noise)
         self.window = int(window)
         self.stages = int(stages)
         self.min_noise = float(min_noise)
+        self.q_u = float(slope_noise)
         self.reset()
 
     def reset(self) -> None:
@@ -77,7 +96,11 @@ class AdaptiveGoalSmoother:
         self._prev_d1: Optional[np.ndarray] = None  # its first difference
         self._x: Optional[np.ndarray] = None  # stage 1 goal estimate (action units)
         self._y: Optional[np.ndarray] = None  # stage 2 goal estimate
+        self._u = np.zeros(3)  # goal velocity estimate [action units / step], shared by both stages
+        # Covariance of (level, slope) per axis: P00, P01, P11.
         self._p = np.zeros(3)
+        self._p01 = np.zeros(3)
+        self._p11 = np.zeros(3)
 
     def _observe(self, a3: np.ndarray) -> None:
         if self._prev is not None:
@@ -112,12 +135,24 @@ class AdaptiveGoalSmoother:
             self._x, self._y = goal.copy(), goal.copy()
             return out
         r = self.noise_variance()
-        p = self._p + self.q
-        k = p / (p + r)
-        self._p = (1.0 - k) * p
-        self._x = self._x + k * (goal - self._x)
+        # Local linear trend, F = [[1, 1], [0, 1]], Q = diag(q, q_u), H = [1, 0]. With q_u = 0 the
+        # slope terms stay exactly 0 and this is the local-level filter, bit for bit.
+        p00 = self._p + 2.0 * self._p01 + self._p11 + self.q
+        p01 = self._p01 + self._p11
+        p11 = self._p11 + self.q_u
+        s = p00 + r
+        k, k_u = p00 / s, p01 / s
+        self._p = (1.0 - k) * p00
+        self._p01 = (1.0 - k) * p01
+        # Round-off when r ~ 0 (gain ~ 1) could leave P11 slightly negative: keep it PSD.
+        self._p11 = np.maximum(p11 - k_u * p01, 0.0)
+        x_pred = self._x + self._u
+        innovation = goal - x_pred
+        self._x = x_pred + k * innovation
+        self._u = self._u + k_u * innovation
         if self.stages == 2:
-            self._y = self._y + k * (self._x - self._y)
+            y_pred = self._y + self._u
+            self._y = y_pred + k * (self._x - y_pred)
             smoothed = self._y
         else:
             smoothed = self._x

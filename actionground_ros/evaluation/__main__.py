@@ -2,6 +2,7 @@
 
     python -m actionground_ros.evaluation [CONFIG] [--out DIR] [--workers N] [--ray ADDRESS]
                                           [--only P1,P2] [--robots piper] [--sims scene] [--fresh]
+                                          [--redo VARIANTS] [--verify N]
 
 CONFIG defaults to config/evaluation.yaml of this package; results go to the file's
 ``output`` (default docs/results). An interrupted run resumes: rerun the same command.
@@ -46,10 +47,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--no-report", action="store_true", help="run only (used for the LIBERO interpreter)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--report-only", action="store_true", help="write the report from the results there, run nothing")
+    ap.add_argument("--redo", metavar="VARIANTS",
+                    help="comma-separated variant names or patterns (adaptive_*) whose rows are deleted and rerun")
+    ap.add_argument("--verify", type=int, default=0, metavar="N",
+                    help="rerun N rows per variant written by an older code version and record whether they "
+                         "reproduce (docs/evaluation.md); the report then counts a reproduced version as this one")
     ap.add_argument("--provenance", default="", help="text printed beside a mixed-code-version warning (what is known)")
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error("--workers must be >= 1")
+    if args.verify < 0:
+        ap.error("--verify must be >= 0")
     path = Path(args.config) if args.config else Path(config_path("evaluation.yaml"))
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
     try:
@@ -65,6 +73,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 p.unlink()
     libero_sims = {e.sim for e in plan.episodes} & {"libero"}
     local_sims = ["scene"] + (["libero"] if libero_sims and _libero_here() else [])
+    if args.redo and not args.report_only:
+        n = runner.drop_variants(out, split(args.redo))
+        print(f"[evaluate] --redo: dropped {n} rows of {args.redo}", file=sys.stderr)
+    if args.verify and not args.report_only:
+        for rec in runner.verify(out, local_sims, args.verify, workers=args.workers, ray_address=args.ray):
+            print(f"[evaluate] verify {rec['sim']}/{rec['robot']} rows of code {rec['old']}: {rec['identical']} of "
+                  f"{rec['checked']} reproduced exactly under {rec['new']}"
+                  + (f"; differ: {rec['mismatched'][:3]}" if rec["mismatched"] else ""), file=sys.stderr)
     todo = [] if args.report_only else runner.pending(plan, out, sims=local_sims)
     print(f"[evaluate] {len(plan.episodes)} episodes in {len(plan.protocols)} protocols; "
           f"{len(plan.episodes) - len(runner.pending(plan, out))} already done; running {len(todo)} here "
@@ -80,7 +96,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     command = "scripts/evaluate" + (f" {shlex.quote(str(args.config))}" if named else "") + \
         "".join(f" --{k} {shlex.quote(str(v))}" for k, v in (("only", args.only), ("robots", args.robots),
                                                               ("sims", args.sims)) if v)
-    rep = report.write(plan, runner.load_rows(out), out, command=command, note=note, provenance=args.provenance)
+    rep = report.write(plan, runner.load_rows(out), out, command=command, note=note, provenance=args.provenance,
+                       verified=runner.load_verified(out))
     print(f"[evaluate] report: {rep}", file=sys.stderr)
     return 0
 
@@ -97,6 +114,8 @@ def _run_libero_elsewhere(path: Path, out: Path, args) -> str:
     for k in ("only", "robots"):
         if getattr(args, k):
             cmd += [f"--{k}", getattr(args, k)]
+    if args.verify:  # --redo has already dropped the rows of every sim here
+        cmd += ["--verify", str(args.verify)]
     if args.ray:
         cmd += ["--ray", args.ray]
     if args.no_progress:

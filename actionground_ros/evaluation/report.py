@@ -14,6 +14,8 @@ import math
 from collections import defaultdict
 from pathlib import Path
 
+from typing import Optional
+
 import numpy as np
 
 from . import stats
@@ -211,12 +213,14 @@ def speed_text(out: Path) -> str:
                    "speed-up over one core", "cpus"], lines)
 
 
-def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str = "", provenance: str = "") -> Path:
+def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str = "", provenance: str = "",
+          verified: Optional[list] = None) -> Path:
     """Write report.md, plots, episodes.csv and summary.json into ``out``; returns report.md.
 
     ``provenance`` is printed beside a mixed-version warning (what is known about the versions)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    verified = verified or []
     res = Results(rows)
     plots: list[Path] = []
     md = ["# ActionGround evaluation report", ""]
@@ -237,6 +241,19 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
     by_group: dict = defaultdict(set)
     for r in res.by_key.values():
         by_group[(r["sim"], r["robot"])].add(r.get("code", "?"))
+    # A version whose re-run sample (--verify) reproduced exactly under a version also present
+    # counts as that one; the report says so. Any mismatch keeps the warning.
+    verified_lines = []
+    for (sim, rob), codes in sorted(by_group.items()):
+        recs = [v for v in verified if v.get("sim") == sim and v.get("robot") == rob]
+        for old in sorted(codes):
+            mine = [v for v in recs if v.get("old") == old and v.get("new") in codes and v.get("new") != old]
+            if mine and all(v["checked"] > 0 and v["identical"] == v["checked"] for v in mine):
+                n_rows = sum(1 for r in res.by_key.values() if (r["sim"], r["robot"], r.get("code")) == (sim, rob, old))
+                checked = sum(v["checked"] for v in mine)
+                verified_lines.append(f"{sim}/{rob}: the {n_rows} rows of `{old}` reproduced exactly under "
+                                      f"`{mine[-1]['new']}` ({checked} of {checked} re-run, `--verify`)")
+                codes.discard(old)
     mixed = {g: v for g, v in by_group.items() if len(v) > 1}
     versions = {f"{s}/{rb}": sorted(v) for (s, rb), v in sorted(by_group.items())}
     if mixed:
@@ -246,7 +263,10 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
     else:
         md += ["Code version per sim/robot (hash of the package modules an episode loaded): "
                + ", ".join(f"{k} `{v[0]}`" for k, v in versions.items()) + ".", ""]
-    summary: dict = {"protocols": {}, "code_versions": versions}
+    if verified_lines:
+        md += ["Rows of older code versions kept after a re-run sample reproduced them bit for bit: "
+               + "; ".join(verified_lines) + ".", ""]
+    summary: dict = {"protocols": {}, "code_versions": versions, "verified": verified_lines}
     for proto in plan.protocols:
         prow = res.rows(proto.episodes)
         md += [f"## {proto.title}", ""]

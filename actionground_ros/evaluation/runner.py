@@ -238,32 +238,10 @@ def run(episodes: list[Episode], out: Path, workers: int = 1, ray_address: Optio
             bar.update()
 
     tasks = [e.as_dict() for e in episodes]
-    backend = "serial"
     # An episode that raises is reported and left out of the results (a rerun retries it).
     errors: list[tuple[str, str]] = []
     try:
-        if not tasks:
-            pass
-        elif ray_address:
-            backend = f"ray:{ray_address}"
-            _run_ray(tasks, ray_address, write, errors)
-        elif workers > 1:
-            backend = f"processes:{workers}"
-            import multiprocessing as mp
-            # spawn: a clean interpreter per worker (MuJoCo and Pinocchio state never forked).
-            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-                futures = {pool.submit(run_episode, t): t for t in tasks}
-                for fut in as_completed(futures):
-                    try:
-                        write(fut.result())
-                    except Exception as e:  # noqa: BLE001 - one bad episode must not end the sweep
-                        errors.append((futures[fut]["key"], repr(e)))
-        else:
-            for t in tasks:
-                try:
-                    write(run_episode(t))
-                except Exception as e:  # noqa: BLE001
-                    errors.append((t["key"], repr(e)))
+        backend = _execute(tasks, workers, ray_address, write, errors)
     finally:
         for f in files.values():
             f.close()
@@ -279,6 +257,144 @@ def run(episodes: list[Episode], out: Path, workers: int = 1, ray_address: Optio
         with open(out / "runs.jsonl", "a") as f:
             f.write(json.dumps(record) + "\n")
     return record
+
+
+def _execute(tasks: list[dict], workers: int, ray_address: Optional[str], on_row: Callable[[dict], None],
+             errors: list) -> str:
+    """Run ``tasks`` (episode dicts) serially, on a local spawn pool or on Ray; ``on_row`` gets each
+    result row as it arrives, ``errors`` each (key, error) of an episode that raised. Returns the backend."""
+    if not tasks:
+        return "serial"
+    if ray_address:
+        _run_ray(tasks, ray_address, on_row, errors)
+        return f"ray:{ray_address}"
+    if workers > 1:
+        import multiprocessing as mp
+        # spawn: a clean interpreter per worker (MuJoCo and Pinocchio state never forked).
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_episode, t): t for t in tasks}
+            for fut in as_completed(futures):
+                try:
+                    on_row(fut.result())
+                except Exception as e:  # noqa: BLE001 - one bad episode must not end the sweep
+                    errors.append((futures[fut]["key"], repr(e)))
+        return f"processes:{workers}"
+    for t in tasks:
+        try:
+            on_row(run_episode(t))
+        except Exception as e:  # noqa: BLE001
+            errors.append((t["key"], repr(e)))
+    return "serial"
+
+
+def drop_variants(out: Path, patterns: Iterable[str]) -> int:
+    """Delete the rows of every variant matching one of ``patterns`` (fnmatch, e.g.
+    ``actionground_adaptive,adaptive_*``) from the results in ``out``, so the next run redoes
+    them (after a change that alters what those variants do). Returns the rows dropped."""
+    import fnmatch
+
+    pats = [p for p in patterns if p]
+    dropped = 0
+    for path in sorted(Path(out).glob("episodes-*.jsonl")):
+        keep = []
+        for line in path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a torn line: redone anyway
+            if any(fnmatch.fnmatchcase(str(row.get("variant")), p) for p in pats):
+                dropped += 1
+            else:
+                keep.append(line)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text("".join(k + "\n" for k in keep))
+        tmp.replace(path)
+    return dropped
+
+
+#: Row fields that say how an episode ran, not what it gave (never compared by :func:`verify`).
+_RUN_FIELDS = frozenset({"wall_s", "cpu_s", "overhead_p50_us", "code", "host", "pid"})
+
+
+def same_result(a: dict, b: dict) -> list[str]:
+    """The result fields in which rows ``a`` and ``b`` differ (NaN equals NaN); [] if none."""
+    diff = []
+    for k in sorted((set(a) | set(b)) - _RUN_FIELDS):
+        if json.dumps(a.get(k), sort_keys=True) != json.dumps(b.get(k), sort_keys=True):
+            diff.append(k)
+    return diff
+
+
+def verify(out: Path, sims: Iterable[str], per_variant: int, workers: int = 1,
+           ray_address: Optional[str] = None) -> list[dict]:
+    """Re-run a sample of the rows an older code version wrote and compare them with the rows.
+
+    For each (sim, robot, old version, variant), up to ``per_variant`` rows (evenly spread over
+    its sorted keys) run again under the current code. One record per (sim, robot, old version)
+    goes to ``<out>/verified.jsonl``: how many were checked, how many reproduced every result
+    field exactly, the keys (and fields) that did not. The report treats a version whose every
+    check reproduced as the current one (an edit that changes nothing need not redo a sweep),
+    and keeps warning about any other. Returns the records.
+    """
+    from collections import defaultdict
+
+    current = _code_version()
+    keep = set(sims)
+    groups: dict = defaultdict(list)
+    for r in load_rows(out):
+        if r["sim"] in keep and r.get("code") != current:
+            groups[(r["sim"], r["robot"], r.get("code", "?"), r["variant"])].append(r)
+    old_rows: dict = {}
+    for rows in groups.values():
+        rows.sort(key=lambda r: r["key"])
+        n = min(per_variant, len(rows))
+        for i in range(n):
+            r = rows[(i * len(rows)) // n]
+            old_rows[r["key"]] = r
+    fields = ("sim", "robot", "variant", "overrides", "layout", "seed", "failures", "max_steps")
+    episodes = {key: Episode.from_dict({k: r[k] for k in fields}) for key, r in old_rows.items()}
+    tasks = [e.as_dict() for e in episodes.values()]
+    new_rows: dict = {}
+    errors: list = []
+    bar = Progress(len(tasks), label="verify") if tasks else None
+
+    def got(row: dict) -> None:
+        new_rows[row["key"]] = row
+        if bar:
+            bar.update()
+
+    _execute(tasks, workers, ray_address, got, errors)
+    records: dict = {}
+    for key, old in old_rows.items():
+        g = (old["sim"], old["robot"], old.get("code", "?"))
+        rec = records.setdefault(g, {"time": time.time(), "sim": g[0], "robot": g[1], "old": g[2], "new": current,
+                                     "checked": 0, "identical": 0, "mismatched": []})
+        rec["checked"] += 1
+        new = new_rows.get(episodes[key].key)
+        diff = ["(raised)"] if new is None else same_result(old, new)
+        if diff:
+            rec["mismatched"].append({"key": key, "fields": diff})
+        else:
+            rec["identical"] += 1
+    if records:
+        with open(Path(out) / "verified.jsonl", "a") as f:
+            for rec in records.values():
+                f.write(json.dumps(rec) + "\n")
+    return list(records.values())
+
+
+def load_verified(out: Path) -> list[dict]:
+    """The records :func:`verify` wrote (oldest first)."""
+    path = Path(out) / "verified.jsonl"
+    if not path.exists():
+        return []
+    recs = []
+    for line in path.read_text().splitlines():
+        try:
+            recs.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return recs
 
 
 def _run_ray(tasks: list[dict], address: str, write: Callable[[dict], None], errors: list) -> None:
