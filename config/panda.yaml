@@ -29,7 +29,7 @@ actionground_node:
       # Reflected rotor inertia on diag M(q) (corrector) and in the MuJoCo scene: Menagerie's 0.1 on
       # every joint (Franka publishes none). Branch B: 0.78 on joint7 (the gripper channel) at the start
       # pose; 'robosuite' (the paper's simulator and LIBERO, 5.0/(i+1)) spreads it to 0.08..0.26.
-      # README "The method, and where we decided".
+      # docs/method.md, "The method, and where we decided".
       armature: menagerie
     execution:
       ik_damping: 0.02

@@ -32,7 +32,7 @@ actionground_node:
     dynamics:
       # Reflected rotor inertia on diag M(q) (corrector) and in the MuJoCo scene: Menagerie's 0.005
       # on every joint (AgileX publishes none). Branch B stays one-hot on joint6 with it; 'robosuite'
-      # (the paper's simulator, 5.0/(i+1)) makes it one-hot on the gripper channel. README
+      # (the paper's simulator, 5.0/(i+1)) makes it one-hot on the gripper channel. docs/method.md,
       # "The method, and where we decided".
       armature: menagerie
     execution:

@@ -16,6 +16,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from actionground_ros.core import InputError
+from actionground_ros.core.types import format_value
 
 #: Names of the 7 action components, in order (the stamped form's joint_names).
 ACTION_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper")
@@ -420,12 +421,8 @@ def diagnostic_status(name: str, hardware_id: str, level: str, message: str,
     return st
 
 
-def _fmt(v: object) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}" if math.isfinite(v) else str(v)
-    if isinstance(v, np.ndarray):
-        return "[" + ", ".join(f"{x:.6g}" for x in v.tolist()) + "]"
-    return str(v)
+#: One formatting for the live debug topic and the recorded bags (sim/recording.py).
+_fmt = format_value
 
 
 def debug_status(result, raw: np.ndarray, names: Sequence[str] = ()) -> DiagnosticStatus:

@@ -230,3 +230,18 @@ def test_redo_drops_the_named_variants_and_reruns_them(tmp_path, capsys):
     after = {r["key"]: r for r in runner.load_rows(out)}
     assert sorted(after) == sorted(before)
     assert all(runner.same_result(before[k], after[k]) == [] for k in before)
+
+
+def test_rows_say_what_each_mode_changed_and_the_report_tables_it(tmp_path):
+    eps = [protocols.Episode("scene", "piper", v, (("mode", v),), 0, 0, "noise=0.2", 60)
+           for v in ("baseline", "actionground_adaptive")]
+    runner.run(eps, tmp_path, workers=1, progress=False)
+    rows = {r["variant"]: r for r in runner.load_rows(tmp_path)}
+    # baseline changes nothing the method does; the adaptive mode smooths every step after the first.
+    assert not set(rows["baseline"]["change_rates"]) & {"goal_smoothed", "inertia_blend", "grasp_guidance"}
+    assert rows["baseline"]["action_change"] < rows["actionground_adaptive"]["action_change"]
+    assert rows["actionground_adaptive"]["change_rates"]["goal_smoothed"] > 0.95
+    table = report.changes_table(list(rows.values()), ["baseline", "actionground_adaptive"])
+    assert "goal_smoothed" in table and "`actionground_adaptive`" in table
+    assert report.changes_table([{k: v for k, v in r.items() if k != "change_rates"} for r in rows.values()],
+                                ["baseline"]) == ""

@@ -8,6 +8,7 @@ orientations are in the robot base frame.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
@@ -73,6 +74,17 @@ class Change(enum.IntFlag):
     NO_SCENE = 1 << 14  #: no (fresh) object/target position: Branch A and phase detection skipped
     GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing replaced the raw position part (actionground_adaptive)
     PLACE_GUIDANCE = 1 << 16  #: object held near the target: horizontal action pulled toward the place point (actionground_adaptive)
+
+
+def format_value(v: object) -> str:
+    """How a value is written into a text key/value record (the live debug topic's
+    ``DiagnosticStatus`` values and the recorded bags' alike): floats and arrays to 6
+    significant digits, arrays as ``[a, b, ...]``, anything else ``str``."""
+    if isinstance(v, float):
+        return f"{v:.6g}" if math.isfinite(v) else str(v)
+    if isinstance(v, np.ndarray):
+        return "[" + ", ".join(f"{x:.6g}" for x in v.tolist()) + "]"
+    return str(v)
 
 
 def describe_changes(mask: int) -> list[str]:

@@ -74,7 +74,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     libero_sims = {e.sim for e in plan.episodes} & {"libero"}
     local_sims = ["scene"] + (["libero"] if libero_sims and _libero_here() else [])
     if args.redo and not args.report_only:
-        n = runner.drop_variants(out, split(args.redo))
+        n = runner.drop_variants(out, split(args.redo), sims=split(args.sims))
         print(f"[evaluate] --redo: dropped {n} rows of {args.redo}", file=sys.stderr)
     if args.verify and not args.report_only:
         for rec in runner.verify(out, local_sims, args.verify, workers=args.workers, ray_address=args.ray):

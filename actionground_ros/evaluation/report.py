@@ -189,6 +189,31 @@ def residual_rows(rows: list[dict]) -> str:
     return _table(["sim", "robot", "variant", "mean ||r_EL|| per episode [N m]", "corr(residual, failure)"], lines)
 
 
+#: Change bits shown in the "what each mode changes" table, in the method's order (the execution
+#: layer's own bits, e.g. joint_step_scaled, are listed when they fire too).
+_CHANGE_ORDER = ("goal_smoothed", "temporal_ema", "gripper_veto", "grasp_guidance", "lift_bias",
+                 "transport_ema", "place_decel", "inertia_blend", "gated_off", "place_guidance",
+                 "gripper_override", "no_scene")
+
+
+def changes_table(rows: list[dict], variants: list[str]) -> str:
+    """Per variant: the mean fraction of policy steps each Change bit was set, and the mean
+    |refined - raw| of the position action; rows written before these were recorded are left out."""
+    have = [r for r in rows if isinstance(r.get("change_rates"), dict)]
+    if not have:
+        return ""
+    bits = sorted({b for r in have for b in r["change_rates"]},
+                  key=lambda b: (_CHANGE_ORDER.index(b) if b in _CHANGE_ORDER else len(_CHANGE_ORDER), b))
+    lines = []
+    for v in variants:
+        g = [r for r in have if r["variant"] == v]
+        if not g:
+            continue
+        rates = [f"{np.mean([r['change_rates'].get(b, 0.0) for r in g]):.2f}" for b in bits]
+        lines.append([f"`{v}`", stats.mean_t([r["action_change"] for r in g]).fmt(3), *rates, str(len(g))])
+    return _table(["variant", "mean \\|a_refined - a_raw\\| (position, units)", *bits, "episodes"], lines)
+
+
 def confusion_text(rows: list[dict]) -> str:
     """The summed phase confusion (rows true, columns detected) of ``rows``."""
     total = np.zeros((4, 4), dtype=int)
@@ -285,6 +310,10 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
             md += [f"\n#### {sim} / {robot} / failures `{failures}`\n", variant_table(g, proto.variants, proto.baseline)]
             if proto.kind == "modes":
                 md += ["\nSuccess per layout (k/n):\n", layout_table(g, proto.variants)]
+                table = changes_table(g, proto.variants)
+                if table:
+                    md += ["\nWhat each mode changes: fraction of policy steps each change was made "
+                           "(core.Change), and how far the position action moved:\n", table]
         if proto.kind == "variants":
             md += ["\nResidual and failure (per episode):\n", residual_rows(prow)]
         if proto.kind == "modes":

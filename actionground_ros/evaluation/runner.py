@@ -103,6 +103,9 @@ def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
     residual = np.asarray(log.residual_norm, dtype=float)
     residual = residual[np.isfinite(residual)]
     overhead = np.asarray(log.overhead_us, dtype=float)
+    changes = np.asarray(getattr(log, "changes", ()), dtype=np.int64)
+    raw = np.asarray(log.raw_action, dtype=float)
+    refined = np.asarray(log.refined_action, dtype=float)
     row = ep.as_dict()
     row.update(
         success=float(log.success),
@@ -124,6 +127,10 @@ def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
         residual_mean=float(residual.mean()) if residual.size else math.nan,
         residual_p95=float(np.percentile(residual, 95)) if residual.size else math.nan,
         overhead_p50_us=float(np.median(overhead)) if overhead.size else math.nan,
+        # What the refinement did: the fraction of steps each Change bit was set (bits never set
+        # left out), and how far it moved the position action (mean |refined - raw|, units).
+        change_rates=_change_rates(changes),
+        action_change=float(np.linalg.norm(refined[:, :3] - raw[:, :3], axis=1).mean()) if len(raw) else math.nan,
         wall_s=float(wall_s),
         cpu_s=float(cpu_s),
         code=_code_version(),
@@ -131,6 +138,20 @@ def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
         pid=os.getpid(),
     )
     return row
+
+
+def _change_rates(changes: np.ndarray) -> dict:
+    from ..core.types import Change
+
+    if not changes.size:
+        return {}
+    rates = {}
+    for c in Change:
+        if c:
+            n = int(np.count_nonzero(changes & int(c)))
+            if n:
+                rates[c.name.lower()] = n / changes.size
+    return rates
 
 
 def _code_version() -> str:
@@ -287,15 +308,19 @@ def _execute(tasks: list[dict], workers: int, ray_address: Optional[str], on_row
     return "serial"
 
 
-def drop_variants(out: Path, patterns: Iterable[str]) -> int:
+def drop_variants(out: Path, patterns: Iterable[str], sims: Optional[Iterable[str]] = None) -> int:
     """Delete the rows of every variant matching one of ``patterns`` (fnmatch, e.g.
     ``actionground_adaptive,adaptive_*``) from the results in ``out``, so the next run redoes
-    them (after a change that alters what those variants do). Returns the rows dropped."""
+    them (after a change that alters what those variants do); ``sims`` limits it to those sims'
+    results. Returns the rows dropped."""
     import fnmatch
 
     pats = [p for p in patterns if p]
     dropped = 0
+    wanted = set(sims) if sims else None
     for path in sorted(Path(out).glob("episodes-*.jsonl")):
+        if wanted is not None and path.stem[len("episodes-"):] not in wanted:
+            continue
         keep = []
         for line in path.read_text().splitlines():
             try:

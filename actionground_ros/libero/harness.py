@@ -209,6 +209,7 @@ class LiberoHarness:
                     tcp_refined_goal=tcp + scale * np.asarray(a_exec[:3]),
                     phase=int(d.phase) if d is not None else -1,
                     residual_norm=d.residual_norm if d is not None and d.residual_norm is not None else np.nan,
+                    changes=int(d.changes) if d is not None else 0,
                     overhead_us=overhead, object_position=bowl, true_phase=int(st.phase))
             step_times.append(t)
             scene.step(a_exec)

@@ -37,6 +37,8 @@ class EpisodeLog:
         true_phase: The sim's true phase per step (``EpisodeStatus.phase``, the same
             instant as ``phase``), shape (K,), int; -1 where unknown.
         residual_norm: ``||r_EL||`` per step [N m], NaN where not computed, shape (K,).
+        changes: The corrector's ``core.Change`` mask per step (what it did to the action), shape
+            (K,), int; 0 where not recorded.
         overhead_us: Corrector compute time per step [us], shape (K,).
         object_position: Object position per step [m], shape (K, 3).
         target_position: Target (plate top) position [m], shape (3,).
@@ -61,6 +63,7 @@ class EpisodeLog:
     phase: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     true_phase: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     residual_norm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    changes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     overhead_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
     object_position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     target_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -80,7 +83,7 @@ class EpisodeRecorder:
     _FIELDS = ("t", "raw_action", "refined_action", "tcp", "tcp_raw_goal", "tcp_refined_goal", "phase",
                "residual_norm", "overhead_us", "object_position")
     #: Optional per-step fields and their value when a row leaves them out.
-    _OPTIONAL = {"true_phase": -1}
+    _OPTIONAL = {"true_phase": -1, "changes": 0}
 
     def __init__(self, **header):
         self.header = header
@@ -98,7 +101,7 @@ class EpisodeRecorder:
     def finish(self, **result) -> EpisodeLog:
         arrays = {}
         for k, v in self.rows.items():
-            dtype = int if k in ("phase", "true_phase") else float
+            dtype = int if k in ("phase", "true_phase", "changes") else float
             arrays[k] = np.asarray(v, dtype=dtype) if v else getattr(EpisodeLog, "__dataclass_fields__")[k].default_factory()
         return EpisodeLog(**self.header, **arrays, steps=len(self.rows["t"]), **result)
 

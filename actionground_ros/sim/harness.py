@@ -162,6 +162,7 @@ class Harness:
                     tcp_refined_goal=tcp + scale * np.asarray(res.action[:3]),
                     phase=int(d.phase) if d is not None else -1,
                     residual_norm=d.residual_norm if d is not None and d.residual_norm is not None else np.nan,
+                    changes=int(d.changes) if d is not None else 0,
                     overhead_us=overhead, object_position=scene.object_position, true_phase=true_phase)
             step_times.append(scene.time)
             over = False

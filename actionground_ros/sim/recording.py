@@ -34,6 +34,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
+from ..core.types import format_value
 from .episode import EpisodeLog
 from .report import PHASE_NAMES
 
@@ -227,13 +228,8 @@ class BagWriter:
 # ----------------------------------------------------------------------------- episodes
 
 
-def _fmt(v: Any) -> str:
-    """Number formatting of the live debug topic (``msg_adapters.convert._fmt``)."""
-    if isinstance(v, np.ndarray):
-        return "[" + ", ".join(f"{x:.6g}" for x in v.tolist()) + "]"
-    if isinstance(v, float):
-        return f"{v:.6g}" if np.isfinite(v) else str(v)
-    return str(v)
+#: The live debug topic's number formatting (msg_adapters' diagnostic_status uses the same).
+_fmt = format_value
 
 
 class _Msgs:
