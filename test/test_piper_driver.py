@@ -610,3 +610,22 @@ def test_case_21_a_lost_frame_never_pairs_two_cycles(feeder):
         offsets = {round((a - b) / 0.0005) for a, b in zip(s.q, Q)}
         assert len(offsets) == 1, s.q  # all six joints from the same cycle
     assert drv.torn >= 1  # the cycles that gave no state are counted
+
+
+def test_a_garbage_frame_inside_a_cycle_is_dropped_alone_and_the_state_survives(feeder):
+    # Bus noise on a joint feedback ID between the arm's own frames of a cycle: the frame is
+    # rejected by itself (counted), the cycle's genuine frame of that ID stays in its slot, and
+    # the state completes; before, the garbage took the slot and the whole cycle was lost.
+    f, drv = feeder, feeder.drv
+    f.state(100.0, Q)
+    for k, idx in enumerate((0, 1, 2)):
+        q = np.array(Q) + 0.001 * (k + 1)
+        genuine = [codec.to_message(g) for g in codec.encode_joint_feedback(q)]
+        bad = list(codec.encode_joint_feedback(np.array(Q)))[idx]
+        noise = codec.to_message(bad)
+        noise.data = bytearray(b"\x7f\xff\xff\xff\x7f\xff\xff\xff")  # +2147483 deg on both joints
+        frames = genuine[:idx + 1] + [noise] + genuine[idx + 1:]
+        f.batch(100.0 + 0.005 * (k + 1), frames)
+        assert drv.latest().q == pytest.approx(tuple(q), abs=1e-5), idx
+        assert drv.rejected["implausible_position"] == k + 1
+    assert drv.torn == 0

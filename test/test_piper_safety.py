@@ -81,7 +81,9 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
         # a garbage frame landing inside the burst spoils that cycle's state (it completes with
         # the garbage and is rejected); with the burst stretched by preemption that happened
         # for 0.5 s on end and the bridge (rightly) faulted on lost feedback. Pacing by the
-        # arm's cycle was worse: it woke the flood exactly when the arm sent its burst.
+        # arm's cycle was worse: it woke the flood exactly when the arm sent its burst. Since the
+        # driver drops an out-of-bounds frame alone (before it takes its slot), a garbage frame
+        # in the burst no longer costs the cycle (test_piper_driver, garbage_frame_inside_a_cycle).
         try:
             while sent[0] < 10_000:
                 for _ in range(4):

@@ -167,8 +167,9 @@ class PiperDriver:
             so that states taken in a burst after a stall of this process are not jumps.
         on_state: called with every accepted :class:`PiperState`, on the receive thread.
 
-    Plausibility: rejections are counted in ``rejected["implausible_position"]`` /
-    ``rejected["implausible_jump"]``. The first state after connect has no previous one: only
+    Plausibility: rejections are counted in ``rejected["implausible_position"]`` (per joint
+    frame: a frame beyond the bounds is dropped alone, before it can take its slot in a
+    state) / ``rejected["implausible_jump"]`` (per state). The first state after connect has no previous one: only
     its bounds are checked. States rejected without one accepted for longer than
     ``fault_timeout`` are a fault (:meth:`health`), latched until :meth:`recover`; then the
     next state is judged on its bounds alone again, so that a wrong reference cannot reject
@@ -328,6 +329,20 @@ class PiperDriver:
     def _on_feedback(self, fb, now: float, bus_t: Optional[float] = None) -> Optional[PiperState]:
         """Take one decoded frame (under the lock); the state it completed, if accepted."""
         if isinstance(fb, JointFeedback):
+            # A frame's own bounds first: a frame no arm could send (bus noise, a stray node on
+            # the ID) is rejected alone and never enters its slot, so it cannot spoil the valid
+            # frame of the same ID in this cycle (a whole state lost per garbage frame faulted
+            # the bridge on "lost feedback" under a flood on a loaded machine).
+            j = 2 * fb.index
+            seg = slice(j, j + 2)
+            angles = np.asarray(fb.angles, dtype=float)
+            over = np.maximum(self.hard_lower[seg] - angles, angles - self.hard_upper[seg])
+            if np.any(over > self.position_tolerance):
+                k = int(np.argmax(over))
+                self._reject(("implausible_position",
+                              f"J{j + k + 1} = {angles[k]:.4g} rad, beyond its limits [{self.hard_lower[j + k]:.4f}, "
+                              f"{self.hard_upper[j + k]:.4f}] by {over[k]:.4g} rad"), now)
+                return None
             self._joint[fb.index] = (fb.angles, now, now if bus_t is None else bus_t, False)
             slots = self._joint
             # A state is the newest frame of each of the three IDs, none of them used by a state
