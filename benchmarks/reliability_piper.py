@@ -974,7 +974,7 @@ def garbage_section(frames: int) -> None:
         row(SECTION, f"random feedback payloads: {sent} frames on 0x2A5-0x2A7 ({len(js)} joint_states published)",
             "0 implausible states published (beyond the limits + 8.7 mrad, or a jump faster than v_max)",
             f"{beyond} beyond the limits, {jumps} jumps; accepted states: {len(accepted)}, {acc_beyond} beyond, "
-            f"{foreign} with a frame the arm never sent; {rejected} implausible states rejected; fault: {b.fault or 'none'}",
+            f"{foreign} with a frame the arm never sent; {rejected} implausible frames or states rejected; fault: {b.fault or 'none'}",
             beyond == 0 and jumps == 0 and acc_beyond == 0 and foreign == 0)
         row(SECTION, f"random feedback payloads: the {len(sets)} sets sent (with the re-enable from the measured "
             "position)", "0 outside the envelope, 0 MotionLimitChecker violations; re-enable succeeds",
