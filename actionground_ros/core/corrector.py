@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional, Sequence
+from typing import NamedTuple, Optional, Sequence
 
 import eigenpy
 import numpy as np
@@ -43,6 +43,34 @@ from .smoothing import AdaptiveGoalSmoother
 from .types import Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
 
 _N_ACTION = 7
+
+
+class StateTerms(NamedTuple):
+    """What a step needs that depends on the configuration q only (computed by
+    :meth:`ActionGroundCorrector.prepare` ahead of the action, or by the step)."""
+
+    p_eef: tuple  #: end-effector position [m], 3 floats, base frame
+    rot_ref: np.ndarray  #: end-effector rotation (3, 3)
+    jac: np.ndarray  #: arm Jacobian (6, n_arm), base frame
+    llt: object  #: eigenpy LLT of J J^T + lambda^2 I (the damped least-squares factor)
+    weights: Optional[np.ndarray]  #: Branch B weights (7,), None without Branch B
+
+
+class _SceneReading(NamedTuple):
+    """A :class:`SceneState` read into model order (not yet checked for plausibility)."""
+
+    q_arm: np.ndarray  #: (n_arm,) [rad]
+    q_grip: Optional[np.ndarray]  #: gripper coordinates (k,) [m] or None
+    qd_arm: Optional[np.ndarray]  #: (n_arm,) [rad/s] or None (then estimated)
+    qd_grip: Optional[np.ndarray]
+    tau: Optional[np.ndarray]  #: measured arm effort (n_arm,) [N m] or None
+    scene_known: bool  #: object and target positions given
+    ox: float  #: object position [m]
+    oy: float
+    oz: float
+    tx: float  #: target position [m] (x, y)
+    ty: float
+    table: float  #: table height [m]
 _exp = math.exp
 # Plain ints on the hot path (enum.IntFlag arithmetic costs microseconds).
 _VELOCITY_ESTIMATED = int(Change.VELOCITY_ESTIMATED)
@@ -177,7 +205,7 @@ class ActionGroundCorrector:
         # robots), slice instead of fancy-index on the hot path.
         self._arm_slice = slice(0, n) if np.array_equal(robot.arm_q_index, np.arange(n)) else robot.arm_q_index
         self._el = _uses_branch_b(config)
-        self._branch_a = config.mode in ("actionground", "actionground_el", "actionground_adaptive")
+        self._uses_branch_a = config.mode in ("actionground", "actionground_el", "actionground_adaptive")
         self._temporal = config.mode == "temporal"
         self._place_guidance = config.mode == "actionground_adaptive" and config.correction.place_guidance > 0.0
         self._place_offset = np.asarray(config.correction.grasp_waypoint_offset, dtype=float)
@@ -196,7 +224,7 @@ class ActionGroundCorrector:
         self._temporal_ema = None
         # Terms of the last configuration (see prepare); the config they used may have changed.
         self._state_key: Optional[list] = None
-        self._state_terms: Optional[tuple] = None
+        self._state_terms: Optional[StateTerms] = None
 
     def reset(self) -> None:
         """Start a new episode: clear filters, phase memory and the last target."""
@@ -254,6 +282,12 @@ class ActionGroundCorrector:
     def step(self, action, scene: SceneState) -> StepResult:
         """Refine one policy action.
 
+        The paper's stages in order: read the scene (:meth:`_read_scene`), the
+        configuration's terms (:meth:`_compute_state_terms`, shared with :meth:`prepare`),
+        the optional goal smoothing, Branch A (:meth:`_branch_a`), Branch B
+        (:meth:`_branch_b`), the capped blend (:meth:`_blend`) and the execution layer
+        (:meth:`_execute`).
+
         Args:
             action: Raw policy action, shape (7,): [dx, dy, dz, droll, dpitch,
                 dyaw] in policy units (``config.action`` gives the scales; the
@@ -269,11 +303,80 @@ class ActionGroundCorrector:
             InputError: wrong shape, type or joint names (names the field).
         """
         t0 = time.perf_counter()
-        robot = self.robot
-        cfg = self.config
         a_raw = np.array(action, dtype=float)
         if a_raw.shape != (_N_ACTION,):
             raise InputError("action", f"must have shape (7,), got {a_raw.shape}")
+        sc = self._read_scene(scene)
+
+        # -- non-finite values: hold, never propagate -------------------------
+        # Beyond these magnitudes a reading is corrupt, not a state: |q| 4 pi
+        # [rad], |qd| 100 [rad/s], |effort| 1e4 [N m], scene coordinates 100 m.
+        # NaN and inf fail every test.
+        q_arm, q_grip, qd_arm, tau = sc.q_arm, sc.q_grip, sc.qd_arm, sc.tau
+        if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
+            return self._hold(StepStatus.REJECTED_STATE, None)
+        if (qd_arm is not None and not _plausible(qd_arm, _MAX_QD)) or (tau is not None and not _plausible(tau, _MAX_EFFORT)):
+            return self._hold(StepStatus.REJECTED_STATE, None)
+        q_meas = q_arm.copy()
+        a_list = a_raw.tolist()
+        lim = self.config.action.max_abs_action
+        # A NaN or inf makes the sum non-finite; max/min alone would skip a NaN.
+        if not math.isfinite(sum(a_list)) or max(a_list) > lim or min(a_list) < -lim:
+            return self._hold(StepStatus.REJECTED_ACTION, q_meas)
+        ox, oy, oz, tx, ty, table = sc.ox, sc.oy, sc.oz, sc.tx, sc.ty, sc.table
+        if not (math.isfinite(ox + oy + oz + tx + ty + table)
+                and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= _MAX_SCENE):
+            return self._hold(StepStatus.REJECTED_SCENE, q_meas)
+
+        changes = 0
+        q_full = self._q_full
+        q_full[self._arm_slice] = q_arm
+        if q_grip is not None:
+            q_full[self.robot.gripper_q_index] = q_grip
+        if qd_arm is None:
+            if self._prev_q is not None and scene.time > self._prev_t:
+                qd_arm = (q_arm - self._prev_q) / (scene.time - self._prev_t)
+            else:
+                qd_arm = np.zeros(self.robot.n_arm)
+            changes |= _VELOCITY_ESTIMATED
+        self._prev_q, self._prev_t = q_meas, scene.time
+
+        # -- kinematics (and the rest that depends on q only) -----------------------
+        key = q_full.tolist()
+        terms = self._state_terms if self._state_key == key else self._compute_state_terms(q_full, key)
+        ex, ey, ez = terms.p_eef
+        p_eef = np.array((ex, ey, ez))  # the caller's own (Diagnostics keeps it)
+        scene_known = sc.scene_known
+        d_obj = math.hypot(ox - ex, oy - ey) if scene_known else math.nan
+        d_tgt = math.hypot(tx - ex, ty - ey) if scene_known else math.nan
+
+        # -- noise-adaptive goal smoothing (actionground_adaptive, or smoothing.enabled) ----
+        # Everything after it (Branch A, Branch B, the blend) refines the smoothed action;
+        # the diagnostics keep the policy's own.
+        a_policy = a_raw
+        if self._smoother is not None:
+            a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
+            changes |= _GOAL_SMOOTHED
+
+        phase, a_A, ch = self._branch_a(sc, a_raw, a_list, p_eef, d_obj, d_tgt)
+        changes |= ch
+        a_phys, residual, residual_norm, we_residual, ch = self._branch_b(a_raw, a_A, terms, q_full, qd_arm,
+                                                                          sc.qd_grip, tau)
+        changes |= ch
+        a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, tx, ty)
+        changes |= ch
+        target, status, ch = self._execute(a, terms, q_full, q_meas, p_eef)
+        changes |= ch
+        g = float(a[6])
+        self._last_gripper = g
+        diag = Diagnostics(phase, changes, a_policy, a_A, a_phys, terms.weights, residual, residual_norm,
+                           we_residual, d_obj, d_tgt, p_eef, (time.perf_counter() - t0) * 1e6)
+        return StepResult(a, target, self._gripper_target(g), status, diag)
+
+    # ------------------------------------------------------------------ the stages
+    def _read_scene(self, scene: SceneState) -> "_SceneReading":
+        """The scene's vectors in model order and its points as floats (shapes and names
+        checked, values not: the caller holds on implausible ones)."""
         names = scene.joint_names
         layout, n_names = None, 0
         if names is not None:
@@ -292,107 +395,78 @@ class ActionGroundCorrector:
             tx, ty, _ = _point("scene.target_position", scene.target_position)
         else:
             ox = oy = oz = tx = ty = 0.0  # not read below (Branch A off)
-        table = float(scene.table_height)
+        return _SceneReading(q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
+                             float(scene.table_height))
 
-        # -- non-finite values: hold, never propagate -------------------------
-        # Beyond these magnitudes a reading is corrupt, not a state: |q| 4 pi
-        # [rad], |qd| 100 [rad/s], |effort| 1e4 [N m], scene coordinates 100 m.
-        # NaN and inf fail every test.
-        if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
-            return self._hold(StepStatus.REJECTED_STATE, None)
-        if (qd_arm is not None and not _plausible(qd_arm, _MAX_QD)) or (tau is not None and not _plausible(tau, _MAX_EFFORT)):
-            return self._hold(StepStatus.REJECTED_STATE, None)
-        q_meas = q_arm.copy()
-        a_list = a_raw.tolist()
-        lim = cfg.action.max_abs_action
-        # A NaN or inf makes the sum non-finite; max/min alone would skip a NaN.
-        if not math.isfinite(sum(a_list)) or max(a_list) > lim or min(a_list) < -lim:
-            return self._hold(StepStatus.REJECTED_ACTION, q_meas)
-        if not (math.isfinite(ox + oy + oz + tx + ty + table)
-                and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= _MAX_SCENE):
-            return self._hold(StepStatus.REJECTED_SCENE, q_meas)
-
+    def _branch_a(self, sc: "_SceneReading", a_raw: np.ndarray, a_list: list, p_eef: np.ndarray,
+                  d_obj: float, d_tgt: float) -> tuple:
+        """Branch A: the phase and the phase-corrected action a_A (7,); (phase, a_A, changes)."""
         changes = 0
-        arm = self._arm_slice
-        q_full = self._q_full
-        q_full[arm] = q_arm
-        if q_grip is not None:
-            q_full[robot.gripper_q_index] = q_grip
-        if qd_arm is None:
-            if self._prev_q is not None and scene.time > self._prev_t:
-                qd_arm = (q_arm - self._prev_q) / (scene.time - self._prev_t)
-            else:
-                qd_arm = np.zeros(robot.n_arm)
-            changes |= _VELOCITY_ESTIMATED
-        self._prev_q, self._prev_t = q_meas, scene.time
-
-        # -- kinematics (and the rest that depends on q only) -----------------------
-        key = q_full.tolist()
-        terms = self._state_terms if self._state_key == key else self._compute_state_terms(q_full, key)
-        (ex, ey, ez), rot_ref, jac, llt, weights = terms
-        p_eef = np.array((ex, ey, ez))  # the caller's own (Diagnostics keeps it)
-        d_obj = math.hypot(ox - ex, oy - ey) if scene_known else math.nan
-        d_tgt = math.hypot(tx - ex, ty - ey) if scene_known else math.nan
-
-        # -- noise-adaptive goal smoothing (actionground_adaptive, or smoothing.enabled) ----
-        # Everything after it (Branch A, Branch B, the blend) refines the smoothed action;
-        # the diagnostics keep the policy's own.
-        a_policy = a_raw
-        if self._smoother is not None:
-            a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
-            changes |= _GOAL_SMOOTHED
-
-        # -- Branch A ------------------------------------------------------------
-        if not scene_known:
+        if not sc.scene_known:
             # Phase-dependent: nothing to detect from. The last phase is reported, unchanged.
             phase = self.detector.phase if self.detector.phase is not None else Phase.APPROACH
             changes |= _NO_SCENE
         elif self.detector.grasp_mode:
             # What the gripper is executing (the last command sent; this step's raw one first).
-            act = cfg.action
+            act = self.config.action
             g_cmd = self._last_gripper if self._last_gripper is not None else a_list[6]
             closing = (g_cmd - act.gripper_open) / (act.gripper_closed - act.gripper_open) > 0.5
+            q_grip = sc.q_grip
             opening = float(q_grip[0]) if q_grip is not None and len(q_grip) else None
-            phase = self.detector.detect(d_obj, d_tgt, oz, table, closing, opening, math.hypot(ox - tx, oy - ty))
+            phase = self.detector.detect(d_obj, d_tgt, sc.oz, sc.table, closing, opening,
+                                         math.hypot(sc.ox - sc.tx, sc.oy - sc.ty))
         else:
-            phase = self.detector.detect(d_obj, d_tgt, oz, table)
-        if self._branch_a and scene_known:
-            a_A, ch = self.correction.apply(phase, a_raw, p_eef, (ox, oy, oz), d_obj, d_tgt)
+            phase = self.detector.detect(d_obj, d_tgt, sc.oz, sc.table)
+        if self._uses_branch_a and sc.scene_known:
+            a_A, ch = self.correction.apply(phase, a_raw, p_eef, (sc.ox, sc.oy, sc.oz), d_obj, d_tgt)
             changes |= ch
         else:
             a_A = a_raw
+        return phase, a_A, changes
 
-        # -- Branch B ------------------------------------------------------------
+    def _branch_b(self, a_raw: np.ndarray, a_A: np.ndarray, terms: "StateTerms", q_full: np.ndarray,
+                  qd_arm: np.ndarray, qd_grip: Optional[np.ndarray], tau: Optional[np.ndarray]) -> tuple:
+        """Branch B: the Euler-Lagrange residual of the raw action (with measured effort) and
+        the inertia-weighted candidate a_phys (7,); (a_phys, residual (n_arm,) [N m] or None,
+        ||residual||, work-energy residual, changes)."""
+        if not self._el:
+            return a_A, None, None, None, 0
+        cfg = self.config
+        changes = 0
         residual = residual_norm = we_residual = None
-        if self._el:
+        if tau is not None:
+            arm = self._arm_slice
             model, data = self.oracle.model, self.oracle.data
-            if tau is not None:
-                dt = cfg.action.policy_period
-                dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
-                qdd_arm = (dq_vla - qd_arm * dt) * (2.0 / (dt * dt))
-                qdd_full = self._qdd_full
-                qdd_full[arm] = qdd_arm
-                qd_full = self._qd_full
-                qd_full[arm] = qd_arm
-                if qd_grip is not None:
-                    qd_full[robot.gripper_q_index] = qd_grip
-                residual = pin.rnea(model, data, q_full, qd_full, qdd_full)[arm] - tau
-                residual_norm = math.sqrt(residual @ residual)
-                we_residual = work_energy_residual(dq_vla, residual)
-            else:
-                changes |= _NO_EFFORT
-            if cfg.blend.gated and (residual_norm is None or residual_norm <= cfg.blend.residual_eps):
-                changes |= _GATED_OFF
-                a_phys = a_A
-            else:
-                # a_phys = w a_A + (1 - w) a_raw, written as a_raw + w (a_A - a_raw).
-                a_phys = a_raw + weights * (a_A - a_raw)
-                changes |= _INERTIA_BLEND
+            dt = cfg.action.policy_period
+            dq_vla = terms.jac.T @ terms.llt.solve(a_raw[:6] * self._scale)
+            qdd_arm = (dq_vla - qd_arm * dt) * (2.0 / (dt * dt))
+            qdd_full = self._qdd_full
+            qdd_full[arm] = qdd_arm
+            qd_full = self._qd_full
+            qd_full[arm] = qd_arm
+            if qd_grip is not None:
+                qd_full[self.robot.gripper_q_index] = qd_grip
+            residual = pin.rnea(model, data, q_full, qd_full, qdd_full)[arm] - tau
+            residual_norm = math.sqrt(residual @ residual)
+            we_residual = work_energy_residual(dq_vla, residual)
         else:
+            changes |= _NO_EFFORT
+        if cfg.blend.gated and (residual_norm is None or residual_norm <= cfg.blend.residual_eps):
+            changes |= _GATED_OFF
             a_phys = a_A
+        else:
+            # a_phys = w a_A + (1 - w) a_raw, written as a_raw + w (a_A - a_raw).
+            a_phys = a_raw + terms.weights * (a_A - a_raw)
+            changes |= _INERTIA_BLEND
+        return a_phys, residual, residual_norm, we_residual, changes
 
-        # -- capped blend / temporal / baseline ------------------------------------
-        if self._branch_a:
+    def _blend(self, a_raw: np.ndarray, a_phys: np.ndarray, a_list: list, phase: Phase, scene_known: bool,
+               d_tgt: float, ex: float, ey: float, tx: float, ty: float) -> tuple:
+        """The capped blend (or temporal's EMA, or baseline's pass-through), the adaptive
+        mode's place guidance and the gripper override; (refined action (7,), changes)."""
+        cfg = self.config
+        changes = 0
+        if self._uses_branch_a:
             # a = (1 - c) a_raw + c a_phys: every component moves at most c of
             # the way from the raw action toward the physics candidate.
             a = a_raw + cfg.blend.cap * (a_phys - a_raw)
@@ -430,8 +504,15 @@ class ActionGroundCorrector:
         if abs(g_raw) > cfg.blend.gripper_override and a[6] != g_raw:
             a[6] = g_raw
             changes |= _GRIPPER_OVERRIDE
+        return a, changes
 
-        # -- execution: refined delta pose -> joint target -------------------------
+    def _execute(self, a: np.ndarray, terms: "StateTerms", q_full: np.ndarray, q_meas: np.ndarray,
+                 p_eef: np.ndarray) -> tuple:
+        """Execution: the refined delta pose to a joint target inside the envelope (speed
+        limits, DLS IK, continuity guard, position clamp); (target (n_arm,) [rad] or None,
+        status, changes)."""
+        cfg = self.config
+        changes = 0
         dx = a[:6] * self._scale
         # Over-large steps are scaled, direction kept (translation and rotation apart).
         x0, x1, x2, x3, x4, x5 = dx.tolist()
@@ -443,7 +524,8 @@ class ActionGroundCorrector:
         if ang > self._max_ang:
             dx[3:] *= self._max_ang / ang
             changes |= _SPEED_CLAMPED
-        dq_lin = dq = jac.T @ llt.solve(dx)
+        rot_ref = terms.rot_ref
+        dq_lin = dq = terms.jac.T @ terms.llt.solve(dx)
         if cfg.execution.ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
         status = StepStatus.OK
@@ -464,11 +546,7 @@ class ActionGroundCorrector:
             if target.tolist() != raw_target.tolist():
                 changes |= _POSITION_LIMIT
             self._last_target = target
-        g = float(a[6])
-        self._last_gripper = g
-        diag = Diagnostics(phase, changes, a_policy, a_A, a_phys, weights, residual, residual_norm,
-                           we_residual, d_obj, d_tgt, p_eef, (time.perf_counter() - t0) * 1e6)
-        return StepResult(a, target, self._gripper_target(g), status, diag)
+        return target, status, changes
 
     def prepare(self, q, joint_names: Optional[Sequence[str]] = None) -> None:
         """Compute ahead the part of the next :meth:`step` that depends on the
@@ -504,9 +582,8 @@ class ActionGroundCorrector:
             self._compute_state_terms(q_full, key)
 
     # ------------------------------------------------------------------ helpers
-    def _compute_state_terms(self, q_full: np.ndarray, key: list) -> tuple:
-        """(EE position [m] as 3 floats, EE rotation (3, 3), arm Jacobian (6, n_arm),
-        LLT of J J^T + lambda^2 I, Branch B weights (7,) or None), kept under ``key``
+    def _compute_state_terms(self, q_full: np.ndarray, key: list) -> "StateTerms":
+        """The :class:`StateTerms` of configuration ``q_full``, kept under ``key``
         (``q_full.tolist()``)."""
         p_ref, rot_ref, jac_full = self.oracle.kinematics(q_full)
         xyz = tuple(p_ref.tolist())
@@ -519,7 +596,7 @@ class ActionGroundCorrector:
         if self._el:
             weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
         # Copies: the oracle's Data is overwritten by the next Pinocchio call.
-        self._state_terms = (xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
+        self._state_terms = StateTerms(xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
         self._state_key = key
         return self._state_terms
 

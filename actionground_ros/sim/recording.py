@@ -34,7 +34,6 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..core.types import format_value
 from .episode import EpisodeLog
 from .report import PHASE_NAMES
 
@@ -228,8 +227,13 @@ class BagWriter:
 # ----------------------------------------------------------------------------- episodes
 
 
-#: The live debug topic's number formatting (msg_adapters' diagnostic_status uses the same).
-_fmt = format_value
+def _fmt(v: Any) -> str:
+    """The live debug topic's number formatting (``core.types.format_value``, which
+    msg_adapters' diagnostic_status uses too); imported here, on the first bag written, so
+    that importing this module stays cheap (no Pinocchio through ``core``)."""
+    from ..core.types import format_value
+
+    return format_value(v)
 
 
 class _Msgs:
