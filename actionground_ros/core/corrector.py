@@ -56,8 +56,9 @@ class StateTerms(NamedTuple):
     weights: Optional[np.ndarray]  #: Branch B weights (7,), None without Branch B
 
 
-class _SceneReading(NamedTuple):
-    """A :class:`SceneState` read into model order (not yet checked for plausibility)."""
+class SceneReading(NamedTuple):
+    """A :class:`SceneState` read into model order (not yet checked for plausibility): the
+    fields, in order, of what ``ActionGroundCorrector._read_scene`` returns."""
 
     q_arm: np.ndarray  #: (n_arm,) [rad]
     q_grip: Optional[np.ndarray]  #: gripper coordinates (k,) [m] or None
@@ -195,8 +196,17 @@ class ActionGroundCorrector:
         act = config.action
         self._scale = np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
         self._damping2 = ex.ik_damping ** 2
+        self._damping_eye = np.eye(6) * self._damping2  # lambda^2 I, added in place (cheaper than a strided diagonal)
         self._max_lin = ex.max_linear_speed * act.policy_period
         self._max_ang = ex.max_angular_speed * act.policy_period
+        # Scalars of the hot path, read once per configuration (the config is frozen).
+        bl = config.blend
+        self._max_abs_action, self._dt = act.max_abs_action, act.policy_period
+        self._gated, self._residual_eps, self._cap = bl.gated, bl.residual_eps, bl.cap
+        self._gripper_override = bl.gripper_override
+        self._ik_iterations, self._max_joint_step = ex.ik_iterations, ex.max_joint_step
+        rng = robot.gripper_range
+        self._grip = None if rng is None else (act.gripper_open, act.gripper_closed - act.gripper_open, rng[0], rng[1])
         self._eye6 = np.eye(6)
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
@@ -306,24 +316,23 @@ class ActionGroundCorrector:
         a_raw = np.array(action, dtype=float)
         if a_raw.shape != (_N_ACTION,):
             raise InputError("action", f"must have shape (7,), got {a_raw.shape}")
-        sc = self._read_scene(scene)
+        (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
+         table) = self._read_scene(scene)
 
         # -- non-finite values: hold, never propagate -------------------------
         # Beyond these magnitudes a reading is corrupt, not a state: |q| 4 pi
         # [rad], |qd| 100 [rad/s], |effort| 1e4 [N m], scene coordinates 100 m.
         # NaN and inf fail every test.
-        q_arm, q_grip, qd_arm, tau = sc.q_arm, sc.q_grip, sc.qd_arm, sc.tau
         if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
             return self._hold(StepStatus.REJECTED_STATE, None)
         if (qd_arm is not None and not _plausible(qd_arm, _MAX_QD)) or (tau is not None and not _plausible(tau, _MAX_EFFORT)):
             return self._hold(StepStatus.REJECTED_STATE, None)
         q_meas = q_arm.copy()
         a_list = a_raw.tolist()
-        lim = self.config.action.max_abs_action
+        lim = self._max_abs_action
         # A NaN or inf makes the sum non-finite; max/min alone would skip a NaN.
         if not math.isfinite(sum(a_list)) or max(a_list) > lim or min(a_list) < -lim:
             return self._hold(StepStatus.REJECTED_ACTION, q_meas)
-        ox, oy, oz, tx, ty, table = sc.ox, sc.oy, sc.oz, sc.tx, sc.ty, sc.table
         if not (math.isfinite(ox + oy + oz + tx + ty + table)
                 and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= _MAX_SCENE):
             return self._hold(StepStatus.REJECTED_SCENE, q_meas)
@@ -344,9 +353,8 @@ class ActionGroundCorrector:
         # -- kinematics (and the rest that depends on q only) -----------------------
         key = q_full.tolist()
         terms = self._state_terms if self._state_key == key else self._compute_state_terms(q_full, key)
-        ex, ey, ez = terms.p_eef
+        (ex, ey, ez), rot_ref, jac, llt, weights = terms
         p_eef = np.array((ex, ey, ez))  # the caller's own (Diagnostics keeps it)
-        scene_known = sc.scene_known
         d_obj = math.hypot(ox - ex, oy - ey) if scene_known else math.nan
         d_tgt = math.hypot(tx - ex, ty - ey) if scene_known else math.nan
 
@@ -358,25 +366,36 @@ class ActionGroundCorrector:
             a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
             changes |= _GOAL_SMOOTHED
 
-        phase, a_A, ch = self._branch_a(sc, a_raw, a_list, p_eef, d_obj, d_tgt)
+        # The stages return their Change bits; plain tuples in and out (a step is ~30 us, and
+        # building named records per step measurably added to it).
+        if scene_known:
+            phase, a_A, ch = self._branch_a(a_raw, a_list, p_eef, q_grip, ox, oy, oz, tx, ty, table, d_obj, d_tgt)
+        else:
+            # Phase-dependent: nothing to detect from. The last phase is reported, unchanged.
+            phase = self.detector.phase if self.detector.phase is not None else Phase.APPROACH
+            a_A, ch = a_raw, _NO_SCENE
         changes |= ch
-        a_phys, residual, residual_norm, we_residual, ch = self._branch_b(a_raw, a_A, terms, q_full, qd_arm,
-                                                                          sc.qd_grip, tau)
-        changes |= ch
+        if self._el:
+            a_phys, residual, residual_norm, we_residual, ch = self._branch_b(a_raw, a_A, jac, llt, weights, q_full,
+                                                                              qd_arm, qd_grip, tau)
+            changes |= ch
+        else:
+            a_phys, residual, residual_norm, we_residual = a_A, None, None, None
         a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, tx, ty)
         changes |= ch
-        target, status, ch = self._execute(a, terms, q_full, q_meas, p_eef)
+        target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef)
         changes |= ch
         g = float(a[6])
         self._last_gripper = g
-        diag = Diagnostics(phase, changes, a_policy, a_A, a_phys, terms.weights, residual, residual_norm,
+        diag = Diagnostics(phase, changes, a_policy, a_A, a_phys, weights, residual, residual_norm,
                            we_residual, d_obj, d_tgt, p_eef, (time.perf_counter() - t0) * 1e6)
         return StepResult(a, target, self._gripper_target(g), status, diag)
 
     # ------------------------------------------------------------------ the stages
-    def _read_scene(self, scene: SceneState) -> "_SceneReading":
-        """The scene's vectors in model order and its points as floats (shapes and names
-        checked, values not: the caller holds on implausible ones)."""
+    def _read_scene(self, scene: SceneState) -> tuple:
+        """The scene's vectors in model order and its points as floats, the fields of
+        :class:`SceneReading` as a plain tuple (shapes and names checked, values not: the
+        caller holds on implausible ones)."""
         names = scene.joint_names
         layout, n_names = None, 0
         if names is not None:
@@ -395,50 +414,46 @@ class ActionGroundCorrector:
             tx, ty, _ = _point("scene.target_position", scene.target_position)
         else:
             ox = oy = oz = tx = ty = 0.0  # not read below (Branch A off)
-        return _SceneReading(q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
-                             float(scene.table_height))
+        return (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
+                float(scene.table_height))
 
-    def _branch_a(self, sc: "_SceneReading", a_raw: np.ndarray, a_list: list, p_eef: np.ndarray,
+    def _branch_a(self, a_raw: np.ndarray, a_list: list, p_eef: np.ndarray, q_grip: Optional[np.ndarray],
+                  ox: float, oy: float, oz: float, tx: float, ty: float, table: float,
                   d_obj: float, d_tgt: float) -> tuple:
-        """Branch A: the phase and the phase-corrected action a_A (7,); (phase, a_A, changes)."""
+        """Branch A (scene known): the phase from the detector and the phase-corrected action
+        a_A (7,); positions [m] in the base frame, d_obj / d_tgt the horizontal end-effector
+        distances to object and target [m]. Returns (phase, a_A, changes)."""
         changes = 0
-        if not sc.scene_known:
-            # Phase-dependent: nothing to detect from. The last phase is reported, unchanged.
-            phase = self.detector.phase if self.detector.phase is not None else Phase.APPROACH
-            changes |= _NO_SCENE
-        elif self.detector.grasp_mode:
+        if self.detector.grasp_mode:
             # What the gripper is executing (the last command sent; this step's raw one first).
             act = self.config.action
             g_cmd = self._last_gripper if self._last_gripper is not None else a_list[6]
             closing = (g_cmd - act.gripper_open) / (act.gripper_closed - act.gripper_open) > 0.5
-            q_grip = sc.q_grip
             opening = float(q_grip[0]) if q_grip is not None and len(q_grip) else None
-            phase = self.detector.detect(d_obj, d_tgt, sc.oz, sc.table, closing, opening,
-                                         math.hypot(sc.ox - sc.tx, sc.oy - sc.ty))
+            phase = self.detector.detect(d_obj, d_tgt, oz, table, closing, opening, math.hypot(ox - tx, oy - ty))
         else:
-            phase = self.detector.detect(d_obj, d_tgt, sc.oz, sc.table)
-        if self._uses_branch_a and sc.scene_known:
-            a_A, ch = self.correction.apply(phase, a_raw, p_eef, (sc.ox, sc.oy, sc.oz), d_obj, d_tgt)
+            phase = self.detector.detect(d_obj, d_tgt, oz, table)
+        if self._uses_branch_a:
+            a_A, ch = self.correction.apply(phase, a_raw, p_eef, (ox, oy, oz), d_obj, d_tgt)
             changes |= ch
         else:
             a_A = a_raw
         return phase, a_A, changes
 
-    def _branch_b(self, a_raw: np.ndarray, a_A: np.ndarray, terms: "StateTerms", q_full: np.ndarray,
-                  qd_arm: np.ndarray, qd_grip: Optional[np.ndarray], tau: Optional[np.ndarray]) -> tuple:
-        """Branch B: the Euler-Lagrange residual of the raw action (with measured effort) and
-        the inertia-weighted candidate a_phys (7,); (a_phys, residual (n_arm,) [N m] or None,
-        ||residual||, work-energy residual, changes)."""
-        if not self._el:
-            return a_A, None, None, None, 0
-        cfg = self.config
+    def _branch_b(self, a_raw: np.ndarray, a_A: np.ndarray, jac: np.ndarray, llt, weights: np.ndarray,
+                  q_full: np.ndarray, qd_arm: np.ndarray, qd_grip: Optional[np.ndarray],
+                  tau: Optional[np.ndarray]) -> tuple:
+        """Branch B (modes with it): the Euler-Lagrange residual of the raw action (with measured
+        effort) and the inertia-weighted candidate a_phys (7,); jac, llt, weights from
+        :class:`StateTerms`. Returns (a_phys, residual (n_arm,) [N m] or None, ||residual||,
+        work-energy residual, changes)."""
         changes = 0
         residual = residual_norm = we_residual = None
         if tau is not None:
             arm = self._arm_slice
             model, data = self.oracle.model, self.oracle.data
-            dt = cfg.action.policy_period
-            dq_vla = terms.jac.T @ terms.llt.solve(a_raw[:6] * self._scale)
+            dt = self._dt
+            dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
             qdd_arm = (dq_vla - qd_arm * dt) * (2.0 / (dt * dt))
             qdd_full = self._qdd_full
             qdd_full[arm] = qdd_arm
@@ -451,12 +466,12 @@ class ActionGroundCorrector:
             we_residual = work_energy_residual(dq_vla, residual)
         else:
             changes |= _NO_EFFORT
-        if cfg.blend.gated and (residual_norm is None or residual_norm <= cfg.blend.residual_eps):
+        if self._gated and (residual_norm is None or residual_norm <= self._residual_eps):
             changes |= _GATED_OFF
             a_phys = a_A
         else:
             # a_phys = w a_A + (1 - w) a_raw, written as a_raw + w (a_A - a_raw).
-            a_phys = a_raw + terms.weights * (a_A - a_raw)
+            a_phys = a_raw + weights * (a_A - a_raw)
             changes |= _INERTIA_BLEND
         return a_phys, residual, residual_norm, we_residual, changes
 
@@ -469,7 +484,7 @@ class ActionGroundCorrector:
         if self._uses_branch_a:
             # a = (1 - c) a_raw + c a_phys: every component moves at most c of
             # the way from the raw action toward the physics candidate.
-            a = a_raw + cfg.blend.cap * (a_phys - a_raw)
+            a = a_raw + self._cap * (a_phys - a_raw)
         elif self._temporal:
             a = a_raw.copy()
             if self._temporal_ema is None:
@@ -501,17 +516,16 @@ class ActionGroundCorrector:
                 a[1] = (1.0 - beta) * a[1] + beta * py
                 changes |= _PLACE_GUIDANCE
         g_raw = a_list[6]
-        if abs(g_raw) > cfg.blend.gripper_override and a[6] != g_raw:
+        if abs(g_raw) > self._gripper_override and a[6] != g_raw:
             a[6] = g_raw
             changes |= _GRIPPER_OVERRIDE
         return a, changes
 
-    def _execute(self, a: np.ndarray, terms: "StateTerms", q_full: np.ndarray, q_meas: np.ndarray,
-                 p_eef: np.ndarray) -> tuple:
+    def _execute(self, a: np.ndarray, jac: np.ndarray, llt, rot_ref: np.ndarray, q_full: np.ndarray,
+                 q_meas: np.ndarray, p_eef: np.ndarray) -> tuple:
         """Execution: the refined delta pose to a joint target inside the envelope (speed
         limits, DLS IK, continuity guard, position clamp); (target (n_arm,) [rad] or None,
         status, changes)."""
-        cfg = self.config
         changes = 0
         dx = a[:6] * self._scale
         # Over-large steps are scaled, direction kept (translation and rotation apart).
@@ -524,13 +538,12 @@ class ActionGroundCorrector:
         if ang > self._max_ang:
             dx[3:] *= self._max_ang / ang
             changes |= _SPEED_CLAMPED
-        rot_ref = terms.rot_ref
-        dq_lin = dq = terms.jac.T @ terms.llt.solve(dx)
-        if cfg.execution.ik_iterations > 1:
+        dq_lin = dq = jac.T @ llt.solve(dx)
+        if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
         status = StepStatus.OK
         peak = _peak(dq)
-        if not peak <= cfg.execution.max_joint_step:  # (a NaN peak takes this branch too)
+        if not peak <= self._max_joint_step:  # (a NaN peak takes this branch too)
             # The continuity guard: a policy that keeps asking for more than the arm can
             # take in one step must still make progress (holding instead was a livelock:
             # the same state, the same action, the same hold), so the step is scaled.
@@ -591,7 +604,7 @@ class ActionGroundCorrector:
         # One factorisation of J J^T + lambda^2 I serves the implied motion of
         # the raw action (Branch B) and the refined action's IK step.
         jjt = jac @ jac.T
-        jjt.flat[::7] += self._damping2
+        jjt += self._damping_eye
         weights = None
         if self._el:
             weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
@@ -682,13 +695,12 @@ class ActionGroundCorrector:
         return np.minimum(np.maximum(q_meas, self._lo), self._hi)
 
     def _gripper_target(self, g: float) -> Optional[float]:
-        rng = self.robot.gripper_range
-        if rng is None:
+        """Gripper coordinate [m] of command g, or None without a gripper."""
+        if self._grip is None:
             return None
-        act = self.config.action
-        frac = (g - act.gripper_open) / (act.gripper_closed - act.gripper_open)
+        g_open, g_span, closed, opened = self._grip
+        frac = (g - g_open) / g_span
         frac = min(1.0, max(0.0, frac))
-        closed, opened = rng
         return opened + frac * (closed - opened)
 
     def _hold(self, status: StepStatus, q_meas: Optional[np.ndarray]) -> StepResult:
