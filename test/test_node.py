@@ -18,6 +18,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
 
 from actionground_ros.core import ActionGroundCorrector, SceneState
 from actionground_ros.core.params import build_from_params, load_params
@@ -47,9 +48,31 @@ def count_calls(obj, name: str) -> list:
 def instrument(h: Harness) -> Harness:
     """``h.sent``: joint commands the node published; ``h.ticks``: control periods its loop ran
     (the loop calls ``node._on_tick`` by name, and every command goes through _publish_command)."""
+    # White-box: no public interface counts the commands sent or the ticks run (an idle or
+    # faulted tick publishes nothing); "nothing more happened" is proved against these counts.
     h.sent = count_calls(h.node, "_publish_command")
     h.ticks = count_calls(h.node, "_on_tick")
     return h
+
+
+def call(h: Harness, srv_type, name: str, request):
+    """A real service call to the node from the peer, over DDS: its response."""
+    client = h.peer.create_client(srv_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=5.0), f"{name} not available"
+        future = client.call_async(request)
+        assert h.wait_for(future.done), f"{name} did not answer"
+        return future.result()
+    finally:
+        h.peer.destroy_client(client)
+
+
+def subscriber_nodes(h: Harness, topic: str) -> set:
+    """The nodes subscribed to ``topic``, from the ROS graph."""
+    return {i.node_name for i in h.peer.get_subscriptions_info_by_topic(topic)}
+
+
+CONTROL_NODE = "actionground_node_control"  # the control loop's helper node (it owns its inputs)
 
 
 def outputs_matched(h: Harness) -> None:
@@ -464,10 +487,9 @@ def test_case_15_stale_joint_states_hold_then_fault():
         assert h.sent[0] == n and len(h.commands) == n  # a fault emits no commands
         h.publish_state()  # joint states back
         assert h.wait_for(lambda: abs(h.node.joint_state[0].stamp - clk.t) < 1e-9)
-        assert h.node._fresh_state()
-        from std_srvs.srv import Trigger
-        resp = h.node._srv_reset(Trigger.Request(), Trigger.Response())
-        assert resp.success and h.node.status_code() != "fault"
+        assert h.node.sup.fresh_state(h.node.now())
+        resp = call(h, Trigger, "actionground_node/reset", Trigger.Request())
+        assert resp.success and h.node.status_code() != "fault", resp.message
         clk.step()
         assert h.sent[0] == n + 1  # commanding restarted (from the measured position)
     finally:
@@ -576,8 +598,8 @@ def test_case_57_deactivate_mid_motion_halts_smoothly_then_publishers_stop(activ
 
 def test_shadow_computes_everything_but_commands(active):
     h = active
-    from std_srvs.srv import SetBool
-    h.node._srv_shadow(SetBool.Request(data=True), SetBool.Response())
+    resp = call(h, SetBool, "actionground_node/set_shadow", SetBool.Request(data=True))
+    assert resp.success, resp.message
     assert h.wait_for(lambda: not h.node.sup.publishing)  # braked to rest: the stream's last command went out
     n = arrived(h)
     h.act(ACTION)
@@ -588,8 +610,8 @@ def test_shadow_computes_everything_but_commands(active):
 
 def test_hold_switch_rejects_actions_and_holds(active):
     h = active
-    from std_srvs.srv import SetBool
-    h.node._srv_hold(SetBool.Request(data=True), SetBool.Response())
+    resp = call(h, SetBool, "actionground_node/set_hold", SetBool.Request(data=True))
+    assert resp.success, resp.message
     h.act(ACTION)
     assert h.wait_for(lambda: h.node.counters.rejected["hold"] == 1)
     assert h.refined == []
@@ -624,10 +646,13 @@ def test_diagnostics_report_status_and_counters(active):
     h.act(ACTION)
     h.act([math.nan] * 7)
     assert h.wait_for(lambda: h.node.counters.received == 2)
-    h.node._publish_diagnostics()
-    assert h.wait_for(lambda: len(h.diagnostics) > 0)
-    st = h.diagnostics[-1].status[0]
-    values = {kv.key: kv.value for kv in st.values}
+
+    def reports():  # the values of each /diagnostics message, as the node's timer published them
+        return [{kv.key: kv.value for kv in m.status[0].values} for m in list(h.diagnostics)]
+
+    # The first report after both actions were counted (diagnostics_period: 1 s).
+    assert h.wait_for(lambda: any(v["actions_received"] == "2" for v in reports())), reports()
+    values = next(v for v in reports() if v["actions_received"] == "2")
     assert values["actions_received"] == "2" and values["rejected.non_finite"] == "1"
     assert values["mode"] == "actionground_el"
 
@@ -675,9 +700,10 @@ def test_sim_time_clock_moves_to_the_control_loop_and_back_on_cleanup():
         def set_clock(t):
             pub_clock.publish(Clock(clock=Time(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))))
 
+        assert h.wait_for(lambda: subscriber_nodes(h, "/clock") == {"actionground_node"})  # rclpy's TimeSource
         assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        ts = h.node._time_source
-        assert ts._clock_sub is None and h.node._clock_taken
+        # /clock moved: the control loop's helper node is its only subscriber.
+        assert h.wait_for(lambda: subscriber_nodes(h, "/clock") == {CONTROL_NODE}), subscriber_nodes(h, "/clock")
         assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0 and h.pub_js.get_subscription_count() > 0)
         set_clock(5.0)
         assert h.wait_for(lambda: abs(h.node.now() - 5.0) < 1e-9)
@@ -687,7 +713,8 @@ def test_sim_time_clock_moves_to_the_control_loop_and_back_on_cleanup():
         assert abs(h.node.joint_state[1] - 5.004) < 1e-9
         h.stamp_offset = 0.5  # ahead of a lagging /clock: taken, credited one hold window only
         h.publish_state()
-        window = h.node._p("joint_state_period") * h.node._p("joint_state_hold_periods")
+        param = lambda name: h.node.get_parameter(name).value  # noqa: E731
+        window = param("joint_state_period") * param("joint_state_hold_periods")
         assert h.wait_for(lambda: abs(h.node.joint_state[0].stamp - 5.5) < 1e-9)
         assert abs(h.node.joint_state[1] - (5.0 + window)) < 1e-9
         h.stamp_offset = 2.0  # further ahead than clock_tolerance: a broken stamp, rejected
@@ -695,7 +722,8 @@ def test_sim_time_clock_moves_to_the_control_loop_and_back_on_cleanup():
         assert h.wait_for(lambda: h.node.counters.state_rejected["future_stamp"] == 1)
         assert abs(h.node.joint_state[0].stamp - 5.5) < 1e-9
         assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
-        assert ts._clock_sub is not None and not h.node._clock_taken
+        # /clock given back: rclpy's TimeSource (the node's executor) is its only subscriber again.
+        assert h.wait_for(lambda: subscriber_nodes(h, "/clock") == {"actionground_node"}), subscriber_nodes(h, "/clock")
         assert h.wait_for(lambda: pub_clock.get_subscription_count() > 0)
         set_clock(6.0)
         assert h.wait_for(lambda: abs(h.node.now() - 6.0) < 1e-9)
@@ -712,6 +740,7 @@ def test_an_exception_in_the_control_loop_ends_the_node_loudly(h):
     def boom():
         raise RuntimeError("boom")
 
+    # White-box: a failure inside the control loop's tick can only be injected (no input makes one).
     h.node._on_tick = boom
     assert h.wait_for(lambda: h.node.fatal is not None)
     assert "RuntimeError: boom" in h.node.fatal
@@ -723,18 +752,20 @@ def test_lifecycle_cycles_while_streaming_leave_the_node_alive(h):
     control loop is stopped before its entities go (it must never see them destroyed and take
     that for a crash), and each activation streams again from the measured position."""
     h.configure_and_activate()
+    n0 = 0
     for _ in range(4):
-        assert h.wait_for(lambda: len(h.commands) > 3)
+        assert h.wait_for(lambda: len(h.commands) > n0 + 3)
+        assert h.wait_for(lambda: CONTROL_NODE in h.peer.get_node_names())  # its control loop runs
         assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
         assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
-        assert h.node._control is None
+        # The control loop's helper node was destroyed (the node does so only once its loop ended).
+        assert h.wait_for(lambda: CONTROL_NODE not in h.peer.get_node_names()), h.peer.get_node_names()
         assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert h.wait_for(lambda: h.node.joint_state is not None)
-        with h._lock:
-            h.commands.clear()
+        n0 = len(h.snapshot(h.commands))  # the commands of this activation come after these
         assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
-    assert h.wait_for(lambda: len(h.commands) > 3)
-    np.testing.assert_allclose(h.snapshot(h.commands)[0][1][:6], PIPER_Q, atol=1e-6)
+    assert h.wait_for(lambda: len(h.commands) > n0 + 3)
+    np.testing.assert_allclose(h.snapshot(h.commands)[n0][1][:6], PIPER_Q, atol=1e-6)
     assert h.node.fatal is None and h.ctx.ok()
 
 
@@ -745,6 +776,8 @@ def test_cleanup_while_the_control_loop_is_inside_a_callback(h):
 
     h.configure_and_activate()
     assert h.wait_for(lambda: len(h.commands) > 3)
+    # White-box: a callback caught mid-way when cleanup starts can only be staged inside the
+    # control loop (its callback list, stop event, lock and thread); no interface shows it.
     node, entered = h.node, threading.Event()
     original = node._on_joint_state
 
