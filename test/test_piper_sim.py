@@ -812,25 +812,83 @@ def test_context_manager():
         host.shutdown()
 
 
-def test_plant_kinematics_and_gravity_agree_with_pinocchio():
-    # The simulator's own numpy model (no Pinocchio in its 200 Hz loop) is the corrector's
-    # description: the flange pose it reports in 0x2A2-0x2A4 equals Pinocchio's link6 exactly;
-    # its gravity (fingers lumped at their frame) is within 0.05 N m of Pinocchio's G(q).
+def _lumped_finger_gravity(oracle, q):
+    """-G(q) of the arm joints [N m] with each finger's mass moved from its COM to its frame origin
+    (the simulated firmware's lumping), from the full model's G(q) and frame Jacobians:
+    a point mass m at c adds J_c^T (m g), J_c = J_o[:3] - [c - o]x J_o[3:]."""
+    import pinocchio as pin
+
+    model, data = oracle.model, oracle.data
+    tau = -pin.computeGeneralizedGravity(model, data, q)[:6].copy()
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    for finger in ("link7", "link8"):
+        fid = model.getFrameId(finger)
+        inertia = model.inertias[model.frames[fid].parentJoint]
+        oMf = data.oMf[fid]
+        offset = oMf.rotation @ inertia.lever  # COM - frame origin, world axes
+        jac = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        j_com = jac[:3] - pin.skew(offset) @ jac[3:]
+        force = inertia.mass * model.gravity.linear
+        tau += (jac[:3] - j_com)[:, :6].T @ force
+    return tau
+
+
+def test_plant_flange_pose_and_gravity_are_the_corrector_model():
+    # The plant uses the corrector's Pinocchio model (RobotModel.piper(), gripper locked closed):
+    # the pose it reports in 0x2A2-0x2A4 is the flange (link6, not the TCP) and its gravity is
+    # G(q) with the fingers' mass at their frames, both checked here against the full model by an
+    # independent route (frame Jacobians), on the firmware's whole joint range.
     import pinocchio as pin
 
     from actionground_ros.core import DynamicsOracle, RobotModel
+    from actionground_ros.core.descriptions.piper import FLANGE_FRAME
     from actionground_ros.piper.sim.plant import _PiperModel
 
     plant, robot = _PiperModel(), RobotModel.piper()
     oracle = DynamicsOracle(robot)
     rng = np.random.default_rng(3)
-    for _ in range(20):
-        q = robot.neutral_q()
-        q[:6] = rng.uniform(robot.model.lowerPositionLimit[:6], robot.model.upperPositionLimit[:6])
-        q[6:] = 0.0
-        xyz, rpy = plant.flange_pose(q[:6])
-        pose = oracle.fk(q, frame="link6")
-        np.testing.assert_allclose(xyz, pose.translation, atol=1e-12)
-        np.testing.assert_allclose(pin.rpy.rpyToMatrix(*rpy), pose.rotation, atol=1e-9)
-        g = pin.computeGeneralizedGravity(oracle.model, oracle.data, q)[:6]
-        np.testing.assert_allclose(plant.gravity_torque(q[:6]), -g, atol=0.05)
+    full_gap = 0.0
+    for _ in range(300):
+        q = np.zeros(robot.model.nq)  # fingers closed
+        q[:6] = rng.uniform(LOWER, UPPER)
+        xyz, rpy = plant.flange_pose([float(v) for v in q[:6]])
+        pose = oracle.fk(q, frame=FLANGE_FRAME)
+        np.testing.assert_allclose(xyz, pose.translation, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(pin.rpy.rpyToMatrix(*rpy), pose.rotation, rtol=0, atol=1e-9)
+        assert plant.flange_pose(q[:6], plant.forward(q[:6])) == (xyz, rpy)
+        tau = plant.gravity_torque(q[:6])
+        np.testing.assert_allclose(tau, _lumped_finger_gravity(oracle, q), rtol=0, atol=1e-9)
+        full_gap = max(full_gap, float(np.abs(tau + oracle.gravity(q)[:6]).max()))
+    assert 5e-3 < full_gap < 0.05  # the lumping is what the Jacobian route checks, and it is small
+
+
+def test_reported_end_pose_and_effort_are_the_models(rig):
+    # On the wire: 0x2A2-0x2A4 carry the link6 pose (0.001 mm, 0.001 deg), the powered arm's
+    # effort (0x251-0x256, current x the SDK's factor) balances the plant's gravity.
+    import pinocchio as pin
+
+    from actionground_ros.core import DynamicsOracle, RobotModel
+    from actionground_ros.core.descriptions.piper import FLANGE_FRAME
+    from actionground_ros.piper.codec import EndPoseFeedback
+
+    robot = RobotModel.piper()
+    oracle = DynamicsOracle(robot)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        q = np.zeros(robot.model.nq)
+        q[:6] = rng.uniform(LOWER + 0.1, UPPER - 0.1)
+        r = rig(q0=tuple(q[:6]))
+        r.enable()
+        msgs = r.cycles(1)[0]
+        state = r.sim.state()
+        assert state.all_enabled and not any(state.qd)
+        np.testing.assert_allclose(joints(msgs), q[:6], atol=QUANT)  # held where it started
+        q[:6] = state.q
+        ep = {d.index: d.values for d in decoded(msgs, EndPoseFeedback)}
+        x, y, z, roll, pitch, yaw = (*ep[0], *ep[1], *ep[2])
+        pose = oracle.fk(q, frame=FLANGE_FRAME)
+        np.testing.assert_allclose((x, y, z), pose.translation, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(pin.rpy.rpyToMatrix(roll, pitch, yaw), pose.rotation, rtol=0, atol=1e-4)
+        effort = np.array([d.effort for d in sorted(decoded(msgs, HighSpeedFeedback), key=lambda d: d.motor)])
+        np.testing.assert_allclose(effort, -_lumped_finger_gravity(oracle, q), rtol=0, atol=0.02)

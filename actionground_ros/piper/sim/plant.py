@@ -3,91 +3,74 @@
 from __future__ import annotations
 
 import math
-from typing import List, Mapping, Sequence, Tuple
+from typing import Mapping, Sequence, Tuple
 
 import numpy as np
+import pinocchio as pin
 
-from ...core.descriptions.piper import JOINT_NAMES_ARM, JOINT_ORIGINS, LINKS
+from ...core.descriptions.piper import FLANGE_FRAME, JOINT_NAMES_ARM
+from ...core.robot import RobotModel
 from .. import protocol as P
 from .constants import _MOVING_STATUSES
 
 # ---------------------------------------------------------------------------------------------
-# Kinematics / gravity of the built-in description (numpy only)
+# Kinematics / gravity of the built-in description: the corrector's Pinocchio model
 # ---------------------------------------------------------------------------------------------
 
 
-def _rpy(r: float, p: float, y: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
-def _rz(q: float) -> np.ndarray:
-    c, s = math.cos(q), math.sin(q)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 class _PiperModel:
-    """Flange pose and gravity torque of the built-in Piper description (dh_is_offset = 1)."""
+    """Flange pose and gravity torque of the built-in Piper description (dh_is_offset = 1).
+
+    One model in the package: the Pinocchio model of :meth:`RobotModel.piper` (the corrector's),
+    its gripper joints locked closed (``pinocchio.buildReducedModel``: the six arm joints; the
+    gripper housing and fingers become part of the flange body). The simulated firmware ignores
+    the gripper opening in its gravity and lumps each finger's mass at its frame (its origin on
+    the flange, the fingertip; 0.05 kg in all; their COMs are 4.9 cm nearer the flange: up to
+    0.024 N m from G(q) of the full model): the flange body's inertia is set so.
+    One ``pinocchio.Data``: not thread-safe (the firmware calls it under its lock).
+    """
 
     GRAVITY = np.array([0.0, 0.0, -9.81])
 
     def __init__(self) -> None:
-        origins = JOINT_ORIGINS[1]
-        self._xyz = [np.array(origins[n][0]) for n in JOINT_NAMES_ARM]
-        self._rot = [_rpy(*origins[n][1]) for n in JOINT_NAMES_ARM]
-        self._mass: List[float] = []
-        self._com: List[np.ndarray] = []
-        for i in range(6):
-            link = LINKS[f"link{i + 1}"]
-            m, c = link.mass, np.array(link.com)
-            if i == 5:  # gripper housing + fingers rigidly on the flange (fingers at their frame)
-                extra = [(LINKS["gripper_base"].mass, np.array(LINKS["gripper_base"].com))]
-                for f in ("link7", "link8"):
-                    extra.append((LINKS[f].mass, np.array([0.0, 0.0, 0.1358])))
-                mt = m + sum(e[0] for e in extra)
-                c = (m * c + sum(e[0] * e[1] for e in extra)) / mt
-                m = mt
-            self._mass.append(m)
-            self._com.append(c)
+        robot = RobotModel.piper()  # dh_is_offset = 1
+        full = robot.model
+        locked = [full.getJointId(j) for j in robot.gripper_joint_names]
+        q_ref = np.zeros(full.nq)
+        q_ref[robot.gripper_q_index] = robot.gripper_range[0]  # closed
+        model = pin.buildReducedModel(full, locked, q_ref)
+        assert tuple(model.names[1:]) == tuple(JOINT_NAMES_ARM), list(model.names)
+        flange_joint = model.frames[model.getFrameId(FLANGE_FRAME)].parentJoint
+        inertia = full.inertias[full.getJointId(JOINT_NAMES_ARM[-1])]  # link6 + gripper_base
+        for j in locked:  # each finger's mass at its frame (rotational inertia kept, unused)
+            frame = model.frames[model.getFrameId(full.names[j])]  # the finger joint's, now fixed
+            assert frame.parentJoint == flange_joint
+            finger = full.inertias[j]
+            R = frame.placement.rotation
+            inertia = inertia + pin.Inertia(finger.mass, frame.placement.translation,
+                                            R @ finger.inertia @ R.T)
+        model.inertias[flange_joint] = inertia
+        model.gravity = pin.Motion(np.concatenate([self.GRAVITY, np.zeros(3)]))
+        self.model = model
+        self.data = model.createData()
+        self._flange = model.getFrameId(FLANGE_FRAME)
 
-    def forward(self, q: Sequence[float]):
-        """-> (joint axes, joint origins, link COMs, flange rotation, flange position)."""
-        R, p = np.eye(3), np.zeros(3)
-        axes, orig, coms = [], [], []
-        for i in range(6):
-            p = p + R @ self._xyz[i]
-            R = R @ self._rot[i]
-            axes.append(R[:, 2])
-            orig.append(p)
-            R = R @ _rz(q[i])
-            coms.append(p + R @ self._com[i])
-        return axes, orig, coms, R, p
+    def forward(self, q: Sequence[float]) -> Tuple[np.ndarray, np.ndarray]:
+        """-> (flange rotation (3, 3), flange position (3,)) in the base frame (copies)."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        oMf = pin.updateFramePlacement(self.model, self.data, self._flange)
+        return oMf.rotation.copy(), oMf.translation.copy()
 
     def gravity_torque(self, q: Sequence[float], fk=None) -> np.ndarray:
-        """Torque gravity applies to each joint [N m] (the motors must supply the negative).
-
-        tau_i = z_i . sum_{k >= i} (c_k - o_i) x (m_k g) = z_i . (M_i - o_i x F_i) with the
-        suffix sums M_i = sum c_k x F_k, F_i = sum F_k (pure-float cross products: fast)."""
-        axes, orig, coms, _, _ = self.forward(q) if fk is None else fk
-        tau = np.zeros(6)
-        mx = my = mz = fz = 0.0
-        g = self.GRAVITY[2]
-        for i in range(5, -1, -1):
-            c, f = coms[i], self._mass[i] * g  # force (0, 0, f)
-            mx += c[1] * f
-            my -= c[0] * f
-            fz += f
-            o, z = orig[i], axes[i]
-            # M - o x (0, 0, fz) = (mx - o_y fz, my + o_x fz, mz)
-            tau[i] = z[0] * (mx - o[1] * fz) + z[1] * (my + o[0] * fz) + z[2] * mz
-        return tau
+        """Torque gravity applies to each joint [N m] (the motors must supply the negative):
+        ``-G(q)``, Pinocchio's generalised gravity. ``fk`` (a :meth:`forward` result) is accepted
+        and unused: the gravity pass does its own kinematics."""
+        return -pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, dtype=float))
 
     def flange_pose(self, q: Sequence[float], fk=None
                     ) -> Tuple[Tuple[float, float, float], Tuple[float, float, float]]:
-        """Flange position [m] and roll/pitch/yaw (R = Rz Ry Rx) [rad]."""
-        _, _, _, R, p = self.forward(q) if fk is None else fk
+        """Flange (``link6``) position [m] and roll/pitch/yaw (R = Rz Ry Rx) [rad]."""
+        R, p = self.forward(q) if fk is None else fk
         pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
         roll = math.atan2(R[2, 1], R[2, 2])
         yaw = math.atan2(R[1, 0], R[0, 0])
