@@ -14,8 +14,8 @@ precision drops). This filter is built around three observations:
 * **Adapt to the measured noise.** The white part of the action is estimated online from
   the second differences of the raw actions over a window (robust: median absolute
   value, ``Var(d2 n) = 6 sigma^2`` for white noise, while a smooth intent contributes
-  little). The filter is the steady Kalman filter of a local-level model with that
-  measurement noise ``r`` and fixed process noises (how much the policy's intent may
+  little). The filter is a Kalman filter (below) with that measurement noise ``r``
+  and fixed process noises (how much the policy's intent may
   change per step): with clean actions r ~ 0, the gain is 1 and the action passes
   unchanged; the noisier the policy, the stronger the smoothing.
 * **Let the goal move.** A goal that only jumps (a unity-gain position policy) fits a
