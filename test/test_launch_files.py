@@ -212,3 +212,18 @@ def test_the_checks_can_fail(context):
     assert not any("'mode'" in p for p in found)
     assert any("config/no_such.yaml" in p for p in found)
     assert len(found) == 4, found
+
+
+def test_the_demo_starts_what_the_sim_launch_file_starts(setup_kwargs):
+    """scripts/demo runs the sim-in-the-loop nodes as processes (no ``launch`` here): the same
+    executables, each as the module its console script names, on sim time where the launch
+    file gives it use_sim_time (sim_demo.runner.SIM_IN_THE_LOOP is the one table)."""
+    pytest.importorskip("rclpy")
+    from actionground_ros.sim_demo.runner import POLICY_CLIENT, SIM_IN_THE_LOOP
+
+    info = analyse((ROOT / "launch" / "sim_in_the_loop.launch.py").read_text())
+    launched = {n["executable"]: "use_sim_time" in n["parameter_names"] for n in info["nodes"]}
+    assert launched == {exe: sim_time for exe, (_, sim_time) in SIM_IN_THE_LOOP.items()}
+    scripts = dict(e.replace(" ", "").split("=") for e in setup_kwargs["entry_points"]["console_scripts"])
+    for exe, (module, _) in {**SIM_IN_THE_LOOP, "policy_client": POLICY_CLIENT}.items():
+        assert scripts[exe].split(":")[0] == module, exe

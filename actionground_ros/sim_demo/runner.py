@@ -25,6 +25,18 @@ from ..processes import NodeProcesses
 from .recorder import RECORDED, RECORDED_POLICY_SERVER, EpisodeBag
 
 
+#: The nodes of ``launch/sim_in_the_loop.launch.py`` as the demo starts them without ``launch``:
+#: executable -> (module ``ros2 run`` runs, on sim time). test_launch_files checks that the
+#: launch file starts exactly these, with use_sim_time where this says so, and that setup.py's
+#: console script of each is this module. ``--policy`` swaps the stand-in for policy_client.
+SIM_IN_THE_LOOP = {
+    "mujoco_bridge": ("actionground_ros.nodes.mujoco_bridge", False),  # the clock's source
+    "actionground_node": ("actionground_ros.nodes.actionground_node", True),
+    "stand_in_policy": ("actionground_ros.nodes.stand_in_policy", True),
+}
+POLICY_CLIENT = ("actionground_ros.nodes.policy_client", True)
+
+
 @dataclass
 class _Episode:
     """What the runner collects while one episode runs (callbacks append)."""
@@ -101,26 +113,26 @@ class RosRunner:
 
         js_topic = robot_defaults(self.robot_name).joint_states_topic
         self.base_frame = robot_defaults(self.robot_name).base_frame
-        sim_time = ["-p", "use_sim_time:=true"]
         more = self.extra_args
+
+        def start(executable: str, args: list, spec=None) -> None:
+            module, sim_time = spec or SIM_IN_THE_LOOP[executable]
+            self.procs.start(executable, module, [*args, *(["-p", "use_sim_time:=true"] if sim_time else []),
+                                                  *more.get(executable, ())])
+
         cameras = ["-p", f"camera_rate:={self.camera_rate}"] if self.policy_uri else []
-        self.procs.start("mujoco_bridge", "actionground_ros.nodes.mujoco_bridge",
-                         ["-p", f"robot:={self.robot_name}", "-p", f"real_time_factor:={self.real_time_factor}",
-                          *cameras, *more.get("mujoco_bridge", ())])
-        self.procs.start("actionground_node", "actionground_ros.nodes.actionground_node",
-                         ["--params-file", self.params_file, *sim_time, *more.get("actionground_node", ())])
+        start("mujoco_bridge", ["-p", f"robot:={self.robot_name}", "-p", f"real_time_factor:={self.real_time_factor}",
+                                *cameras])
+        start("actionground_node", ["--params-file", self.params_file])
         scale, period = self.config.action.position_scale, self.config.action.policy_period
         if self.policy_uri:
             prompt = ["-p", f"prompt:={self.prompt}"] if self.prompt else []
-            self.procs.start("policy_client", "actionground_ros.nodes.policy_client",
-                             ["-p", f"robot:={self.robot_name}", "-p", f"server_uri:={self.policy_uri}",
-                              "-p", f"policy_period:={period}", "-p", "autostart:=false", *prompt, *sim_time,
-                              *more.get("policy_client", ())])
+            start("policy_client", ["-p", f"robot:={self.robot_name}", "-p", f"server_uri:={self.policy_uri}",
+                                    "-p", f"policy_period:={period}", "-p", "autostart:=false", *prompt],
+                  POLICY_CLIENT)
         else:
-            self.procs.start("stand_in_policy", "actionground_ros.nodes.stand_in_policy",
-                             ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self.failures.spec}",
-                              "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}", *sim_time,
-                              *more.get("stand_in_policy", ())])
+            start("stand_in_policy", ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self.failures.spec}",
+                                      "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}"])
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
         n.create_subscription(JointState, js_topic, self._on_js, qos_profile_sensor_data)
