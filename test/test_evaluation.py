@@ -207,6 +207,12 @@ def test_verify_keeps_reproduced_rows_and_flags_changed_ones(tmp_path):
     text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out)).read_text()
     assert "more than one code version" not in text
     assert "reproduced exactly" in text and "0ld0ld0ld0ld" in text
+    # Every row old but verified under this run's code: the report names this run's code.
+    _rewrite(out, lambda r: r.update(code="0ld0ld0ld0ld"))
+    runner.verify(out, ["scene"], per_variant=1)
+    text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out),
+                        current=runner.code_version()).read_text()
+    assert f"scene/piper `{runner.code_version()}`" in text and "more than one code version" not in text
     # A row whose stored result is not what the code gives: the check says which field, the warning stays.
     _rewrite(out, lambda r: r.update(code="0ther0ther00", steps=r["steps"] + 1) if r["seed"] == 1 and
              r["variant"] == "baseline" else None)
@@ -216,6 +222,10 @@ def test_verify_keeps_reproduced_rows_and_flags_changed_ones(tmp_path):
     text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out)).read_text()
     assert "more than one code version" in text
     assert len(runner.pending(plan, out)) == 0 and len(runner.load_rows(out)) == n
+    # A metric added since a row was written is not a difference: rows without it still verify.
+    _rewrite(out, lambda r: (r.pop("action_change"), r.update(code="0ld1ld1ld1ld")) if r["seed"] == 0 else None)
+    rec = [r for r in runner.verify(out, ["scene"], per_variant=1) if r["old"] == "0ld1ld1ld1ld"][0]
+    assert rec["identical"] == rec["checked"] == 3
 
 
 def test_redo_drops_the_named_variants_and_reruns_them(tmp_path, capsys):

@@ -97,7 +97,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "".join(f" --{k} {shlex.quote(str(v))}" for k, v in (("only", args.only), ("robots", args.robots),
                                                               ("sims", args.sims)) if v)
     rep = report.write(plan, runner.load_rows(out), out, command=command, note=note, provenance=args.provenance,
-                       verified=runner.load_verified(out))
+                       verified=runner.load_verified(out), current=runner.code_version())
     print(f"[evaluate] report: {rep}", file=sys.stderr)
     return 0
 

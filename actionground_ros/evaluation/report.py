@@ -239,10 +239,13 @@ def speed_text(out: Path) -> str:
 
 
 def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str = "", provenance: str = "",
-          verified: Optional[list] = None) -> Path:
+          verified: Optional[list] = None, current: Optional[str] = None) -> Path:
     """Write report.md, plots, episodes.csv and summary.json into ``out``; returns report.md.
 
-    ``provenance`` is printed beside a mixed-version warning (what is known about the versions)."""
+    ``provenance`` is printed beside a mixed-version warning (what is known about the versions);
+    ``verified`` are :func:`runner.load_verified`'s records and ``current`` the code version of
+    this run: a version whose re-run sample reproduced under it (or under a version present)
+    counts as that one."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     verified = verified or []
@@ -270,15 +273,27 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
     # counts as that one; the report says so. Any mismatch keeps the warning.
     verified_lines = []
     for (sim, rob), codes in sorted(by_group.items()):
-        recs = [v for v in verified if v.get("sim") == sim and v.get("robot") == rob]
+        # The latest check of each (old, new) pair counts (the samples are deterministic, so a
+        # rerun of --verify checks the same episodes again, e.g. after the comparison changed).
+        latest: dict = {}
+        for v in verified:
+            if v.get("sim") == sim and v.get("robot") == rob:
+                latest[(v.get("old"), v.get("new"))] = v
+        recs = list(latest.values())
+        # A check against the code of this run, or against a version the folder also holds.
+        targets = set(codes) | ({current} if current else set())
         for old in sorted(codes):
-            mine = [v for v in recs if v.get("old") == old and v.get("new") in codes and v.get("new") != old]
+            if old == current:
+                continue
+            mine = [v for v in recs if v.get("old") == old and v.get("new") in targets and v.get("new") != old]
             if mine and all(v["checked"] > 0 and v["identical"] == v["checked"] for v in mine):
                 n_rows = sum(1 for r in res.by_key.values() if (r["sim"], r["robot"], r.get("code")) == (sim, rob, old))
                 checked = sum(v["checked"] for v in mine)
                 verified_lines.append(f"{sim}/{rob}: the {n_rows} rows of `{old}` reproduced exactly under "
                                       f"`{mine[-1]['new']}` ({checked} of {checked} re-run, `--verify`)")
                 codes.discard(old)
+                if not codes:  # every row verified under the current code
+                    codes.add(mine[-1]["new"])
     mixed = {g: v for g, v in by_group.items() if len(v) > 1}
     versions = {f"{s}/{rb}": sorted(v) for (s, rb), v in sorted(by_group.items())}
     if mixed:

@@ -342,9 +342,11 @@ _RUN_FIELDS = frozenset({"wall_s", "cpu_s", "overhead_p50_us", "code", "host", "
 
 
 def same_result(a: dict, b: dict) -> list[str]:
-    """The result fields in which rows ``a`` and ``b`` differ (NaN equals NaN); [] if none."""
+    """The result fields of the stored row ``a`` in which the rerun row ``b`` differs (NaN
+    equals NaN); [] if none. Fields only ``b`` has (a metric added since ``a`` was written)
+    are new information, not a different result, and are not compared."""
     diff = []
-    for k in sorted((set(a) | set(b)) - _RUN_FIELDS):
+    for k in sorted(set(a) - _RUN_FIELDS):
         if json.dumps(a.get(k), sort_keys=True) != json.dumps(b.get(k), sort_keys=True):
             diff.append(k)
     return diff
