@@ -56,22 +56,6 @@ class StateTerms(NamedTuple):
     weights: Optional[np.ndarray]  #: Branch B weights (7,), None without Branch B
 
 
-class SceneReading(NamedTuple):
-    """A :class:`SceneState` read into model order (not yet checked for plausibility): the
-    fields, in order, of what ``ActionGroundCorrector._read_scene`` returns."""
-
-    q_arm: np.ndarray  #: (n_arm,) [rad]
-    q_grip: Optional[np.ndarray]  #: gripper coordinates (k,) [m] or None
-    qd_arm: Optional[np.ndarray]  #: (n_arm,) [rad/s] or None (then estimated)
-    qd_grip: Optional[np.ndarray]
-    tau: Optional[np.ndarray]  #: measured arm effort (n_arm,) [N m] or None
-    scene_known: bool  #: object and target positions given
-    ox: float  #: object position [m]
-    oy: float
-    oz: float
-    tx: float  #: target position [m] (x, y)
-    ty: float
-    table: float  #: table height [m]
 _exp = math.exp
 # Plain ints on the hot path (enum.IntFlag arithmetic costs microseconds).
 _VELOCITY_ESTIMATED = int(Change.VELOCITY_ESTIMATED)
@@ -195,8 +179,7 @@ class ActionGroundCorrector:
         self.correction = PhaseCorrection(config.correction, config.action)
         act = config.action
         self._scale = np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
-        self._damping2 = ex.ik_damping ** 2
-        self._damping_eye = np.eye(6) * self._damping2  # lambda^2 I, added in place (cheaper than a strided diagonal)
+        self._damping_eye = np.eye(6) * ex.ik_damping ** 2  # lambda^2 I, added in place (cheaper than a strided diagonal)
         self._max_lin = ex.max_linear_speed * act.policy_period
         self._max_ang = ex.max_angular_speed * act.policy_period
         # Scalars of the hot path, read once per configuration (the config is frozen).
@@ -207,7 +190,6 @@ class ActionGroundCorrector:
         self._ik_iterations, self._max_joint_step = ex.ik_iterations, ex.max_joint_step
         rng = robot.gripper_range
         self._grip = None if rng is None else (act.gripper_open, act.gripper_closed - act.gripper_open, rng[0], rng[1])
-        self._eye6 = np.eye(6)
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
         n = robot.n_arm
@@ -393,9 +375,10 @@ class ActionGroundCorrector:
 
     # ------------------------------------------------------------------ the stages
     def _read_scene(self, scene: SceneState) -> tuple:
-        """The scene's vectors in model order and its points as floats, the fields of
-        :class:`SceneReading` as a plain tuple (shapes and names checked, values not: the
-        caller holds on implausible ones)."""
+        """The scene read into model order, shapes and names checked, values not (the caller
+        holds on implausible ones): a plain tuple (q_arm (n_arm,) [rad], q_grip (k,) [m] or None,
+        qd_arm [rad/s] or None, qd_grip or None, tau (n_arm,) [N m] or None, scene_known,
+        object x, y, z [m], target x, y [m], table height [m])."""
         names = scene.joint_names
         layout, n_names = None, 0
         if names is not None:

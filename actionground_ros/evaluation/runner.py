@@ -172,16 +172,21 @@ def results_path(out: Path, sim: str) -> Path:
     return Path(out) / f"episodes-{sim}.jsonl"
 
 
+def _jsonl(path: Path) -> list[tuple[str, dict]]:
+    """(line, record) of each whole line of a JSON-lines file; a torn line (an interrupted
+    write) is skipped."""
+    out = []
+    for line in Path(path).read_text().splitlines():
+        try:
+            out.append((line, json.loads(line)))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
 def load_rows(out: Path) -> list[dict]:
     """Every result row in ``out`` (all sims); a torn last line (an interrupted write) is skipped."""
-    rows = []
-    for p in sorted(Path(out).glob("episodes-*.jsonl")):
-        for line in p.read_text().splitlines():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return rows
+    return [row for p in sorted(Path(out).glob("episodes-*.jsonl")) for _, row in _jsonl(p)]
 
 
 class Progress:
@@ -322,11 +327,7 @@ def drop_variants(out: Path, patterns: Iterable[str], sims: Optional[Iterable[st
         if wanted is not None and path.stem[len("episodes-"):] not in wanted:
             continue
         keep = []
-        for line in path.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a torn line: redone anyway
+        for line, row in _jsonl(path):  # a torn line is dropped: it is redone anyway
             if any(fnmatch.fnmatchcase(str(row.get("variant")), p) for p in pats):
                 dropped += 1
             else:
@@ -413,15 +414,7 @@ def verify(out: Path, sims: Iterable[str], per_variant: int, workers: int = 1,
 def load_verified(out: Path) -> list[dict]:
     """The records :func:`verify` wrote (oldest first)."""
     path = Path(out) / "verified.jsonl"
-    if not path.exists():
-        return []
-    recs = []
-    for line in path.read_text().splitlines():
-        try:
-            recs.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return recs
+    return [rec for _, rec in _jsonl(path)] if path.exists() else []
 
 
 def _run_ray(tasks: list[dict], address: str, write: Callable[[dict], None], errors: list) -> None:

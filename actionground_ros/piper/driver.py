@@ -303,15 +303,24 @@ class PiperDriver:
         if accepted is not None and self.on_state is not None:
             self.on_state(accepted)  # outside the lock: the callback may read the driver
 
+    def _beyond_bounds(self, first: int, angles: np.ndarray) -> Optional[Tuple[str, str]]:
+        """(counter reason, description) when joints ``first``, ``first + 1``, ... at ``angles``
+        [rad] lie beyond the hard limits by more than the tolerance, else None."""
+        seg = slice(first, first + len(angles))
+        lo, hi = self.hard_lower[seg], self.hard_upper[seg]
+        over = np.maximum(lo - angles, angles - hi)
+        if not np.any(over > self.position_tolerance):
+            return None
+        k = int(np.argmax(over))
+        return "implausible_position", (f"J{first + k + 1} = {angles[k]:.4g} rad, beyond its limits "
+                                        f"[{lo[k]:.4f}, {hi[k]:.4f}] by {over[k]:.4g} rad")
+
     def _implausible(self, q: np.ndarray, times: np.ndarray) -> Optional[Tuple[str, str]]:
-        """(counter reason, description) when no arm could be in state ``q``, measured at
-        ``times`` (per joint, the receive time of its frame)."""
+        """(counter reason, description) when no arm could have moved to state ``q`` since the
+        last accepted one, measured at ``times`` (per joint, the receive time of its frame).
+        Bounds are checked per frame (:meth:`_beyond_bounds`, before a frame takes its slot), so
+        a state made of accepted frames is within them."""
         tol = self.position_tolerance
-        over = np.maximum(self.hard_lower - q, q - self.hard_upper)
-        if np.any(over > tol):
-            j = int(np.argmax(over))
-            return "implausible_position", (f"J{j + 1} = {q[j]:.4g} rad, beyond its limits "
-                                            f"[{self.hard_lower[j]:.4f}, {self.hard_upper[j]:.4f}] by {over[j]:.4g} rad")
         if self._reference is not None:
             ref_q, ref_t = self._reference
             # The time between the two measurements of each joint (its frames), at least one
@@ -333,15 +342,9 @@ class PiperDriver:
             # the ID) is rejected alone and never enters its slot, so it cannot spoil the valid
             # frame of the same ID in this cycle (a whole state lost per garbage frame faulted
             # the bridge on "lost feedback" under a flood on a loaded machine).
-            j = 2 * fb.index
-            seg = slice(j, j + 2)
-            angles = np.asarray(fb.angles, dtype=float)
-            over = np.maximum(self.hard_lower[seg] - angles, angles - self.hard_upper[seg])
-            if np.any(over > self.position_tolerance):
-                k = int(np.argmax(over))
-                self._reject(("implausible_position",
-                              f"J{j + k + 1} = {angles[k]:.4g} rad, beyond its limits [{self.hard_lower[j + k]:.4f}, "
-                              f"{self.hard_upper[j + k]:.4f}] by {over[k]:.4g} rad"), now)
+            bad = self._beyond_bounds(2 * fb.index, np.asarray(fb.angles, dtype=float))
+            if bad is not None:
+                self._reject(bad, now)
                 return None
             self._joint[fb.index] = (fb.angles, now, now if bus_t is None else bus_t, False)
             slots = self._joint
