@@ -77,7 +77,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         n = runner.drop_variants(out, split(args.redo), sims=split(args.sims))
         print(f"[evaluate] --redo: dropped {n} rows of {args.redo}", file=sys.stderr)
     if args.verify and not args.report_only:
-        for rec in runner.verify(out, local_sims, args.verify, workers=args.workers, ray_address=args.ray):
+        # Only the sims of this plan that run in this interpreter (the LIBERO one gets --sims libero).
+        planned = {e.sim for e in plan.episodes}
+        for rec in runner.verify(out, [s for s in local_sims if s in planned], args.verify, workers=args.workers,
+                                 ray_address=args.ray):
             print(f"[evaluate] verify {rec['sim']}/{rec['robot']} rows of code {rec['old']}: {rec['identical']} of "
                   f"{rec['checked']} reproduced exactly under {rec['new']}"
                   + (f"; differ: {rec['mismatched'][:3]}" if rec["mismatched"] else ""), file=sys.stderr)
