@@ -168,6 +168,20 @@ class Rig:
             self.sync()
         return [(t, m) for t, m in list(self.frames) if m.arbitration_id in JOINT_IDS][since:]
 
+    def mark(self) -> int:
+        """Where to start checking a stream about to be started: the first frame of the last
+        command set sent so far. That set was encoded before the stream began (a set is encoded
+        whole), so the check sees at least one set from before it. A plain frame count is not
+        enough: it can fall inside a set (the recorder takes a set's three frames one by one),
+        decode_sets drops that partial set, and a command that reaches the bridge within one
+        tick then makes the first decoded set a moving one, which the checker (a stream starts
+        at rest) reads as twice the acceleration."""
+        frames = self.joint_frames(sync=True)
+        for k in range(len(frames) - 1, -1, -1):
+            if frames[k][1].arbitration_id == JOINT_IDS[0]:
+                return k
+        return 0
+
     def close(self):
         for s in self._streams:
             s.set()

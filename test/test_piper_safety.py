@@ -154,10 +154,10 @@ def test_case_57_deactivate_mid_motion_halts_smoothly_through_the_limiter(rig):
     assert limit_violations(sets) == []
     np.testing.assert_allclose(sets[-1], sets[-2], atol=2e-5)  # streamed to rest
     # then it holds: the arm settles at the last command, and nothing more is sent
-    n = len(rig.joint_frames())
+    n = len(rig.joint_frames(sync=True))
     assert wait(lambda: np.abs(np.array(rig.bridge.sim.state().q) - sets[-1]).max() < 1e-4, 3.0)
     assert rig.bridge.sim.wait_cycles(20)
-    assert len(rig.joint_frames()) == n
+    assert len(rig.joint_frames(sync=True)) == n
     assert all(rig.bridge.sim.state().enabled)  # motors stay enabled
 
 
@@ -208,7 +208,7 @@ def test_cleanup_then_configure_runs_one_command_stream(rig):
     # machine only makes it slower); two of them did 360-393 Hz.
     assert first < 250.0 and again < 250.0, (first, again)
     assert len(list(rig.bridge.timers)) == 2  # the command tick and /diagnostics
-    n = len(rig.joint_frames())
+    n = rig.mark()
     stream = rig.stream(ramp(rig.bridge.driver.latest().q, speed=2.5, joint=3))
     assert wait(lambda: len(rig.joint_frames()) >= n + 150)
     stream.set()
@@ -311,9 +311,9 @@ def test_monitor_limits_faults_before_a_violating_set_is_sent(monitor):
             assert wait(lambda: r.bridge.fault is not None and "limit monitor" in r.bridge.fault), r.bridge.fault
             assert r.bridge.counters["limit_violations"] == 1
             assert limit_violations(decode_sets(r.joint_frames(sync=True))) == []  # it never left
-            k = len(r.joint_frames())
+            k = len(r.joint_frames(sync=True))
             assert r.bridge.sim.wait_cycles(20)
-            assert len(r.joint_frames()) == k  # and nothing more is sent
+            assert len(r.joint_frames(sync=True)) == k  # and nothing more is sent
         else:  # without the monitor the broken sets reach the arm: the check above can fail
             assert wait(lambda: len(r.joint_frames()) >= n + 30)
             assert limit_violations(decode_sets(r.joint_frames(sync=True))) != []
