@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from actionground_ros.core.params import load_params
 from actionground_ros.nodes.actionground_node import ActionGroundNode
+from actionground_ros.nodes.runtime import SpinThread
 from waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,13 +40,6 @@ TARGET = (0.24, -0.12, 0.0)
 # sharing the GIL with the node must not trip a 50 ms fault by accident.
 LENIENT = {"joint_state_period": 0.05, "joint_state_hold_periods": 10, "joint_state_fault_timeout": 2.0,
            "action_timeout": 1.0, "scene_timeout": 1000.0}
-
-
-def _spin(executor) -> None:
-    try:
-        executor.spin()
-    except ExternalShutdownException:
-        pass  # the context was shut down under it (by the node under test, in a test of that)
 
 
 class Harness:
@@ -86,10 +80,8 @@ class Harness:
         self.executor.add_node(self.node)
         self.peer_executor = SingleThreadedExecutor(context=self.ctx)
         self.peer_executor.add_node(self.peer)
-        self._spin = threading.Thread(target=_spin, args=(self.executor,), daemon=True)
-        self._spin.start()
-        self._spin_peer = threading.Thread(target=_spin, args=(self.peer_executor,), daemon=True)
-        self._spin_peer.start()
+        self._spin = SpinThread(self.executor).start()
+        self._spin_peer = SpinThread(self.peer_executor).start()
         self.q = np.concatenate([PIPER_Q, [0.02, -0.02]])
         self.names = list(NAMES)
         self.velocity: Optional[list] = [0.0] * 8
@@ -206,10 +198,8 @@ class Harness:
 
     def close(self) -> None:
         self.stop_feeding()
-        self.executor.shutdown(timeout_sec=2.0)
-        self.peer_executor.shutdown(timeout_sec=2.0)
-        self._spin.join(timeout=2.0)
-        self._spin_peer.join(timeout=2.0)
+        self._spin.stop()
+        self._spin_peer.stop()
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.try_shutdown(context=self.ctx)

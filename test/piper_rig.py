@@ -28,6 +28,7 @@ from actionground_ros.core.params import load_params
 from actionground_ros.core.safety import MotionLimitChecker
 from actionground_ros.nodes.actionground_node import ActionGroundNode
 from actionground_ros.nodes.piper_can_bridge import PiperCanBridge
+from actionground_ros.nodes.runtime import SpinThread
 from actionground_ros.piper import codec
 from actionground_ros.piper import protocol as P
 from node_harness import ROOT
@@ -78,8 +79,7 @@ class Rig:
         for n in self.nodes:
             ex = SingleThreadedExecutor(context=self.ctx)
             ex.add_node(n)
-            threading.Thread(target=ex.spin, daemon=True).start()
-            self.executors.append(ex)
+            self.executors.append(SpinThread(ex).start())
         self.recorder = None
         self.frames: List = []
         self._streams: List[threading.Event] = []
@@ -190,8 +190,8 @@ class Rig:
             self._rec.join()
             self.recorder.shutdown()
             self._marker_bus.shutdown()
-        for ex in self.executors:
-            ex.shutdown(timeout_sec=2.0)
+        for spin in self.executors:
+            spin.stop()
         self.bridge._close()
         for n in self.nodes:
             n.destroy_node()

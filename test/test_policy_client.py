@@ -117,14 +117,13 @@ class ClientRig:
     """policy_client on a private context, a peer publishing joint_states and images."""
 
     def __init__(self, uri, **params):
-        import threading
-
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
         from actionground_ros.nodes.policy_client import PolicyClient
+        from actionground_ros.nodes.runtime import SpinThread
 
         self.ctx = Context()
         rclpy.init(context=self.ctx)
@@ -138,8 +137,7 @@ class ClientRig:
         for n in (self.node, self.peer):
             ex = SingleThreadedExecutor(context=self.ctx)
             ex.add_node(n)
-            threading.Thread(target=ex.spin, daemon=True).start()
-            self.executors.append(ex)
+            self.executors.append(SpinThread(ex).start())
 
     def record(self, cls, topic, qos=10):
         out = []
@@ -150,8 +148,8 @@ class ClientRig:
         import rclpy
 
         self.node.shutdown()
-        for ex in self.executors:
-            ex.shutdown()
+        for spin in self.executors:
+            spin.stop()
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.shutdown(context=self.ctx)

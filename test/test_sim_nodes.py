@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 pytest.importorskip("mujoco")
 
 from actionground_ros.nodes.mujoco_bridge import MujocoBridge  # noqa: E402
+from actionground_ros.nodes.runtime import SpinThread  # noqa: E402
 from actionground_ros.nodes.stand_in_policy import StandInPolicy  # noqa: E402
 from actionground_ros.sim.scene import get_layout  # noqa: E402
 from msg_adapters import status_values  # noqa: E402
@@ -48,8 +49,7 @@ class Rig:
         for n in (self.node, self.peer):
             ex = SingleThreadedExecutor(context=self.ctx)
             ex.add_node(n)
-            threading.Thread(target=ex.spin, daemon=True).start()
-            self.executors.append(ex)
+            self.executors.append(SpinThread(ex).start())
 
     def record(self, cls, topic, qos=REL):
         out = []
@@ -68,8 +68,8 @@ class Rig:
     def close(self):
         if hasattr(self.node, "shutdown"):
             self.node.shutdown()
-        for ex in self.executors:
-            ex.shutdown()
+        for spin in self.executors:
+            spin.stop()
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.shutdown(context=self.ctx)

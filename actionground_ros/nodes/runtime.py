@@ -59,6 +59,67 @@ class AutostartMixin:
             self._autostart_timer.cancel()
 
 
+class SpinThread:
+    """Spin an executor on a thread of its own until :meth:`stop`, which takes the thread out
+    of the executor before shutting it down.
+
+    rclpy's ``Executor.shutdown()`` (checked on Jazzy's rclpy 7.1.5/7.1.6) neither stops nor
+    waits for a ``spin()`` running on another thread: its wait for outstanding work is skipped
+    (it tests ``_is_shutdown`` right after setting it), and it destroys the executor's guard
+    conditions under the spinning thread, which then dies with ``AttributeError: 'NoneType'
+    object has no attribute 'handle'``. Here the thread spins in short ``spin_once`` steps and
+    checks a stop flag between them; ``stop`` sets it, wakes the wait, joins, then shuts down.
+
+    Args:
+        executor: The executor, with its nodes added.
+        step: Longest wait of one ``spin_once`` [s] (how long ``stop`` may wait for it).
+        on_error: Called with an exception a callback raised while the context is still ok
+            (the default re-raises it on the thread, where the thread excepthook reports it).
+    """
+
+    def __init__(self, executor, step: float = 0.05, on_error: Callable[[BaseException], None] = None):
+        self.executor = executor
+        self.step = float(step)
+        self.on_error = on_error
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="spin", daemon=True)
+
+    def start(self) -> "SpinThread":
+        self._thread.start()
+        return self
+
+    def is_alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        context = self.executor.context
+        try:
+            while not self._stop.is_set() and context.ok():
+                self.executor.spin_once(timeout_sec=self.step)
+        except ExternalShutdownException:
+            pass  # the context was shut down under it: nothing more to spin
+        except BaseException as exc:  # noqa: BLE001 - handed over or re-raised, never swallowed
+            if not context.ok():
+                return  # a shutdown from another thread surfaced as an error of rcl
+            if self.on_error is None:
+                raise
+            self.on_error(exc)
+
+    def stop(self, timeout: float = 5.0) -> bool:
+        """Stop spinning and shut the executor down; False if the thread did not leave its
+        callback within ``timeout`` [s] (the executor is then shut down anyway)."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            try:
+                self.executor.wake()
+            except Exception:  # noqa: BLE001 - already shut down: nothing to wake
+                pass
+            self._thread.join(timeout)
+        left = not self._thread.is_alive()
+        self.executor.shutdown(timeout_sec=0.0)
+        return left
+
+
 def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[LifecycleNode], None] = None) -> None:
     """rclpy init, spin ``make_node()`` on a single-threaded executor, clean exit on Ctrl-C."""
     # Nodes with a second executor thread share the GIL with it; the default 5 ms switch

@@ -8,7 +8,6 @@ verdict, the policy gives up, or the step budget is spent (:class:`EpisodeJudge`
 from __future__ import annotations
 
 import json
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,7 +81,8 @@ class RosRunner:
         self.node = rclpy.create_node("sim_demo_runner")
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
-        self._spin = threading.Thread(target=self._spin_forever, daemon=True)
+        from ..nodes.runtime import SpinThread
+        self._spin = SpinThread(self.executor, on_error=self._on_spin_error)
         self._clients: dict = {}
         # Written by the subscription callbacks (the executor thread), read by run() / _log()
         # on the main thread once an episode is over.
@@ -94,12 +94,8 @@ class RosRunner:
         self._episode_no = 0
         self._diag: dict = {}
 
-    def _spin_forever(self):
-        try:
-            self.executor.spin()
-        except Exception as exc:
-            if self.node.context.ok():  # not a shutdown: make the main thread report it
-                self._spin_error = exc
+    def _on_spin_error(self, exc: BaseException) -> None:
+        self._spin_error = exc  # the main thread reports it
 
     # ------------------------------------------------------------------ setup
     def start(self) -> None:
@@ -462,11 +458,9 @@ class RosRunner:
 
     def close(self) -> None:
         self.procs.stop()
-        self.executor.shutdown()
-        if self._spin.is_alive():
-            # Out of spin() before the node and the context go: a spin thread still inside rcl
-            # when the interpreter exits aborts the process ("terminate called without an
-            # active exception", exit 134).
-            self._spin.join(timeout=5.0)
+        # Out of spin before the node and the context go: a spin thread still inside rcl when
+        # the interpreter exits aborts the process ("terminate called without an active
+        # exception", exit 134).
+        self._spin.stop(timeout=5.0)
         self.node.destroy_node()
         self._rclpy.try_shutdown()

@@ -1,0 +1,78 @@
+"""nodes.runtime.SpinThread: an executor spun on a thread stops cleanly before it is shut down."""
+
+import threading
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+from actionground_ros.nodes.runtime import SpinThread
+from waiting import wait_until
+
+
+def _rig():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("spin_thread_test", context=ctx)
+    ticks = []
+    node.create_timer(0.001, lambda: ticks.append(1))  # always something ready: the race window is wide
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    return ctx, node, ex, ticks
+
+
+def test_stop_leaves_spin_before_the_shutdown_and_no_thread_dies(monkeypatch):
+    died = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: died.append(args.exc_value))
+    for _ in range(20):
+        ctx, node, ex, ticks = _rig()
+        spin = SpinThread(ex).start()
+        assert wait_until(lambda: ticks, 5.0)  # spinning: the timer ran
+        assert spin.stop(timeout=5.0)
+        assert not spin.is_alive()
+        n = len(ticks)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        assert len(ticks) == n  # nothing ran after stop()
+    assert died == []
+
+
+def test_a_callback_error_reaches_on_error_and_ends_the_spin():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("spin_thread_error", context=ctx)
+
+    def boom():
+        raise ValueError("callback failed")
+
+    node.create_timer(0.001, boom)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    errors = []
+    got = threading.Event()
+    spin = SpinThread(ex, on_error=lambda e: (errors.append(e), got.set())).start()
+    try:
+        assert got.wait(5.0)
+        assert isinstance(errors[0], ValueError) and "callback failed" in str(errors[0])
+        spin._thread.join(5.0)
+        assert not spin.is_alive()  # an error ends the spin: it is reported, not retried
+    finally:
+        spin.stop()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_a_context_shut_down_under_the_spin_ends_it_quietly(monkeypatch):
+    died = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: died.append(args.exc_value))
+    ctx, node, ex, ticks = _rig()
+    spin = SpinThread(ex).start()
+    assert wait_until(lambda: ticks, 5.0)
+    rclpy.shutdown(context=ctx)  # as a node under test may do
+    try:
+        spin._thread.join(5.0)
+        assert not spin.is_alive()
+        assert died == []
+    finally:
+        spin.stop()
+        node.destroy_node()
