@@ -57,10 +57,18 @@ def _as_float_array(values, field: str) -> np.ndarray:
 
 
 def _stamp(stamp, field: str) -> float:
-    """A header stamp [s]; finite by construction for a real message (int32 + uint32)."""
+    """A header stamp [s], >= 0 (0: unstamped); finite by construction for a real message
+    (int32 + uint32).
+
+    A negative stamp (``sec`` < 0, which the message type allows) is no ROS time (rclpy's
+    ``Time`` refuses it): rejected here, at the one place every input stamp passes, so that
+    no check downstream (ordering, staleness, the republished pose) ever sees one."""
     t = stamp_to_sec(stamp)
     if not math.isfinite(t):
         raise AdapterError(field, "non_finite", f"stamp {t} s")
+    if t < 0.0:
+        raise AdapterError(field, "bad_timing", f"stamp {t} s is negative: a ROS time is >= 0 "
+                                                "(0 = unstamped); fix the publisher's clock")
     return t
 
 

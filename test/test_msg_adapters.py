@@ -119,6 +119,7 @@ def test_stamped_chunk_round_trip():
     (lambda m: setattr(m.points[0], "positions", [0.0] * 6), "wrong_size"),
     (lambda m: setattr(m.points[1], "time_from_start", Duration(sec=0, nanosec=0)), "bad_timing"),
     (lambda m: setattr(m.points[1], "positions", [0.0] * 6 + [math.nan]), "non_finite"),
+    (lambda m: setattr(m.header, "stamp", Time(sec=-1, nanosec=0)), "bad_timing"),
 ])
 def test_malformed_trajectories(mutate, reason):
     m = trajectory(np.zeros((2, 7)), [0.0, 0.05])
@@ -217,3 +218,20 @@ def test_case_4_wrong_types_give_a_clear_error():
         action_chunk_from_array(fake)
     with pytest.raises(TypeError):  # the typed ROS message itself refuses strings
         Float64MultiArray().data = ["a"]
+
+
+def test_every_input_stamp_before_zero_is_bad_timing():
+    # The message types allow sec < 0; no ROS time is negative. Found by the adversarial
+    # campaign: a joint state stamped -1 s was accepted, and republishing its stamp on
+    # actionground/ee_pose then raised inside the control loop and stopped the node.
+    js = JointState(name=list(ARM + GRIP), position=[0.0] * 8)
+    js.header.stamp = Time(sec=-1, nanosec=500_000_000)
+    pose = PoseStamped()
+    pose.header.frame_id = "base_link"
+    pose.header.stamp = Time(sec=-3, nanosec=0)
+    for call in (lambda: joint_state_sample(js, ARM, GRIP), lambda: point_from_pose(pose, "base_link")):
+        with pytest.raises(AdapterError) as err:
+            call()
+        assert err.value.reason == "bad_timing" and "negative" in str(err.value)
+    js.header.stamp = Time(sec=0, nanosec=0)  # zero stays "unstamped"
+    assert joint_state_sample(js, ARM, GRIP).stamp == 0.0

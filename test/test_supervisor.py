@@ -565,3 +565,68 @@ def test_a_stall_skips_the_chunk_steps_it_missed_instead_of_catching_up():
     assert c.skipped_late == 1 and c.executed == 7, c.as_dict()
     assert [s for _, s, _ in log] == sorted(set(s for _, s, _ in log))
     assert c.balanced()
+
+
+# ------------------------------------------------------------------ stamps from a hostile publisher
+@pytest.mark.parametrize("first", [0.5, 1.5])
+def test_a_stamped_chunk_is_due_at_stamp_plus_time_from_start_not_from_its_first_point(first):
+    # ROS's meaning of time_from_start (docs/nodes.md): step i is due at stamp + t_i. Found by
+    # the adversarial campaign: the offsets were taken relative to the first point, so a chunk
+    # with t_0 = 0.5 s ran 0.5 s early, and one whose observation was 1.5 s old but whose steps
+    # are due from now on (t_0 = 1.5 s, action_timeout 1 s) was rejected stale.
+    w = World("piper", overrides={"action_timeout": 1.0})
+    w.activate()
+    log = step_log(w)
+    stamp = w.t - (1.5 if first == 1.5 else 0.0)
+    offsets = first + 0.05 * np.arange(3)
+    w.act(chunk(stamp, 3, 1), offsets=offsets, stamp=stamp)
+    w.run(int(round(0.8 / w.period)))
+    c = w.sup.counters
+    assert c.rejected["stale"] == 0 and c.executed == 3 and c.skipped_late == 0, c.as_dict()
+    due = stamp + offsets
+    for (t_refined, t_step, _), t_due in zip(log, due):
+        assert t_step == pytest.approx(t_due) and t_refined >= t_due - 1e-9, (t_refined, t_step, t_due)
+    assert w.checker.violations == [] and c.balanced()
+
+
+def test_a_single_stamped_action_due_later_waits_for_its_time():
+    w = World("piper")
+    w.activate()
+    log = step_log(w)
+    stamp = w.t
+    w.act(np.array([ACTION]), offsets=np.array([0.2]), stamp=stamp)
+    assert log == [] and w.sup.counters.queued == 1  # not yet
+    w.run(int(round(0.3 / w.period)))
+    assert len(log) == 1 and log[0][0] >= stamp + 0.2 - 1e-9 and w.sup.counters.executed == 1
+    assert w.checker.violations == [] and w.sup.counters.balanced()
+
+
+@pytest.mark.parametrize("stamp", [-1.0, -5.0, float("nan")])
+def test_a_joint_state_with_no_valid_time_is_rejected_and_a_frozen_one_goes_stale(stamp):
+    # A negative stamp used to skip the order and repeat checks (they ran for stamps > 0 only):
+    # a frozen driver re-publishing one sample stamped -5 s looked fresh forever.
+    w = World("piper")
+    w.activate()
+    for _ in range(int(round(1.0 / w.period))):
+        w.k += 1
+        w.feed(stamp=stamp)
+        w.tick()
+    assert w.sup.counters.state_rejected["bad_timing"] == int(round(1.0 / w.period))
+    assert w.sup.status_code() != "ok" and not w.sup.fresh_state(w.t)
+    assert w.checker.violations == []
+
+
+def test_scene_poses_stamped_ahead_of_the_clock_are_rejected_and_counted():
+    w = World("piper", params={"mode": "actionground"}, overrides={"scene_timeout": 0.2})
+    w.activate()
+    w.sup.take_scene(OBJECT, TARGET, stamp=w.t, now=w.t)
+    w.sup.take_scene(OBJECT + 0.05, TARGET + 0.05, stamp=w.t + 60.0, now=w.t)  # a perception host 60 s ahead
+    w.sup.take_scene(OBJECT + 0.05, None, stamp=-1.0, now=w.t)
+    rej = w.sup.counters.state_rejected
+    assert rej["object_future_stamp"] == 1 and rej["target_future_stamp"] == 1 and rej["object_bad_timing"] == 1
+    np.testing.assert_allclose(w.sup.object_position, OBJECT)  # the fresh pose stays in use ...
+    w.run(int(round(0.3 / w.period)), action=ACTION, every=10)
+    assert w.sup.scene_source == "none"  # ... and ages out when perception stops
+    # a stored stamp ahead of the clock (a simulated clock that went back) is not fresh either
+    w.sup.take_scene(OBJECT, TARGET, stamp=w.t, now=w.t)
+    assert w.sup.scene(w.t - 5.0)[2] == "none" and w.sup.scene(w.t)[2] == "live"

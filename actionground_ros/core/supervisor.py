@@ -305,6 +305,11 @@ class ExecutionSupervisor:
         """
         wd = self.watchdog
         stamp = float(sample.stamp)
+        if not (math.isfinite(stamp) and stamp >= 0.0):
+            # No time at all (msg_adapters refuses these; a caller of the library may not):
+            # every ordering and staleness check below assumes a stamp >= 0.
+            self.counters.state_rejected["bad_timing"] += 1
+            return
         if clock_follows_stamps and 0.0 < stamp - now <= wd.clock_tolerance:
             # Simulated time: the loop's /clock (best effort, depth 1) can lag the samples on a
             # loaded machine. A sample is at least as fresh as its stamp; credited at most one
@@ -407,15 +412,30 @@ class ExecutionSupervisor:
 
         Args:
             stamp: The pose's stamp [s]; it ages from there (0: unstamped, from ``now``).
+                Negative, or more than ``clock_tolerance`` ahead of ``now``: rejected,
+                counted ``state_rejected[<object|target>_bad_timing|_future_stamp]``.
             now: Receive time [s]; None: never ages (tests, a fixed setup fed once).
         """
-        t = float(stamp) if stamp else (math.inf if now is None else float(now))
-        if object_position is not None:
-            self.object_position = np.asarray(object_position, dtype=float)
-            self._object_time = t
-        if target_position is not None:
-            self.target_position = np.asarray(target_position, dtype=float)
-            self._target_time = t
+        stamp = float(stamp)
+        why = None
+        if not (math.isfinite(stamp) and stamp >= 0.0):
+            why = "bad_timing"
+        elif stamp and now is not None and stamp - float(now) > self.watchdog.clock_tolerance:
+            # A pose from the future would stay "fresh" until the clock reaches its stamp
+            # (scene_timeout would never notice perception stopping): never take one.
+            why = "future_stamp"
+        t = stamp if stamp else (math.inf if now is None else float(now))
+        for what, xyz in (("object", object_position), ("target", target_position)):
+            if xyz is None:
+                continue
+            if why is not None:
+                self.counters.state_rejected[f"{what}_{why}"] += 1
+            elif what == "object":
+                self.object_position = np.asarray(xyz, dtype=float)
+                self._object_time = t
+            else:
+                self.target_position = np.asarray(xyz, dtype=float)
+                self._target_time = t
 
     def scene(self, now: float) -> tuple[Optional[np.ndarray], Optional[np.ndarray], str]:
         """(object position, target position, source) to refine with at ``now`` [s]: the live
@@ -426,7 +446,8 @@ class ExecutionSupervisor:
         out, sources = [], set()
         for live, t, static in ((self.object_position, self._object_time, wd.static_object_position),
                                 (self.target_position, self._target_time, wd.static_target_position)):
-            if live is not None and (t == math.inf or now - t <= wd.scene_timeout):
+            # (a stamp ahead of the clock, after a simulated clock went back: not fresh)
+            if live is not None and (t == math.inf or -wd.clock_tolerance <= now - t <= wd.scene_timeout):
                 out.append(live)
                 sources.add("live")
             elif wd.static_scene:
@@ -457,8 +478,9 @@ class ExecutionSupervisor:
         Args:
             actions: The actions (already checked finite and shaped by msg_adapters).
             now: Receive time [s].
-            offsets: Step times [s] relative to the first (stamped chunks); None: one
-                step per ``action.policy_period``.
+            offsets: Step times [s] after ``stamp`` (a stamped chunk's ``time_from_start``,
+                >= 0, increasing; ROS's meaning: step i is due at stamp + offsets[i]); None:
+                one step per ``action.policy_period``.
             stamp: The message's stamp [s] (stamped chunks), checked for order and age.
             frame_ok: The message's frame is the base frame (stamped chunks).
         """
@@ -468,7 +490,7 @@ class ExecutionSupervisor:
         period = self.corrector.config.action.policy_period
         if offsets is None:
             offsets = period * np.arange(n)
-        offsets = np.asarray(offsets, dtype=float) - float(offsets[0])
+        offsets = np.asarray(offsets, dtype=float)
         times = (now if stamp is None else float(stamp)) + offsets
         reason = None
         if stamp is not None:
@@ -495,7 +517,7 @@ class ExecutionSupervisor:
             self._last_stamp = stamp
         self._last_policy_msg = now
         self.counters.received += n
-        if n == 1:
+        if n == 1 and times[0] <= now + 1e-9:
             self._drop_chunk()  # a newer action supersedes what is left of the last chunk
             self.step_time = float(times[0])
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
