@@ -16,6 +16,48 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 
+#: ROS domain ids whose DDS ports stay clear of Linux's ephemeral port range (ROS 2's
+#: "Domain ID" guide: 0-101 and 215-232); 0 is everyone's default and never chosen here.
+SAFE_DOMAIN_IDS = tuple(range(1, 102)) + tuple(range(215, 233))
+_DDS_PORT_BASE, _DDS_DOMAIN_GAIN = 7400, 250  # the RTPS port mapping: 7400 + 250 * domain + ...
+
+
+def domains_in_use() -> set:
+    """Domain ids some process on this machine has DDS ports bound in (read from
+    /proc/net/udp{,6}: every participant binds ports in its domain's block of 250);
+    empty where /proc is not there."""
+    used = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table) as f:
+                rows = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            try:
+                port = int(row.split()[1].rsplit(":", 1)[1], 16)
+            except (IndexError, ValueError):
+                continue
+            if port >= _DDS_PORT_BASE:
+                used.add((port - _DDS_PORT_BASE) // _DDS_DOMAIN_GAIN)
+    return used
+
+
+def free_domain_id(seed: Optional[int] = None) -> int:
+    """A ROS domain id no other process here uses now, for a run that must hear only itself
+    (tests, the demo, benchmarks): a pid-derived or random one alone collides now and then
+    with another run on the same machine, and two runs on one domain hear each other's
+    commands. The search starts at a place given by ``seed`` (default: this pid), so runs
+    starting at the same moment, before either has bound its ports, still differ."""
+    used = domains_in_use()
+    start = (os.getpid() if seed is None else int(seed)) % len(SAFE_DOMAIN_IDS)
+    for k in range(len(SAFE_DOMAIN_IDS)):
+        d = SAFE_DOMAIN_IDS[(start + k) % len(SAFE_DOMAIN_IDS)]
+        if d not in used:
+            return d
+    return SAFE_DOMAIN_IDS[start]
+
+
 class NodeProcess:
     """One child process with its log (stdout and stderr).
 

@@ -24,7 +24,7 @@ publishes in order). Dropped = sent - matched; the node's own counters
 and lost on the way back.
 
 Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
-random ``ROS_DOMAIN_ID`` of its own (1..100), passed to the child processes.
+``ROS_DOMAIN_ID`` of its own (one no other process here uses), passed to the child processes.
 
     python benchmarks/bench_node_latency.py [--rates 200,1000] [--count 4000,5000] [--blocks 20]
                                             [--modes baseline,actionground_el] [--json FILE]
@@ -37,7 +37,6 @@ import hashlib
 import json
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -450,7 +449,7 @@ def main() -> int:
                          "stream against the node's 200 Hz joint-state/command cycle, which moves one block's "
                          "p50 by up to ~150 us (default 20)")
     ap.add_argument("--params-file", default="config/piper.yaml")
-    ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 1..100)")
+    ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: one no other process here uses)")
     ap.add_argument("--json", metavar="FILE", help="save the results as JSON")
     args = ap.parse_args()
     if args.relay:
@@ -464,7 +463,12 @@ def main() -> int:
     if len(counts) != len(rates):
         ap.error("--count needs one value, or one per rate")
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
-    domain = args.domain_id if args.domain_id is not None else random.randint(1, 100)
+    if args.domain_id is not None:
+        domain = args.domain_id
+    else:
+        from actionground_ros.processes import free_domain_id
+
+        domain = free_domain_id()
     env = _force_local_env(domain)
     params_file = os.path.join(ROOT, args.params_file) if not os.path.isabs(args.params_file) else args.params_file
     t_start = time.perf_counter()

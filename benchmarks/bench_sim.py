@@ -12,8 +12,8 @@
   offscreen (``MUJOCO_GL=egl``, Mesa llvmpipe), against one robot period of physics;
   what ``mujoco_bridge camera_rate:=R`` costs: R x frames x that per simulated second.
 
-Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a random
-``ROS_DOMAIN_ID`` (1..100) unless one is set.
+Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
+``ROS_DOMAIN_ID`` no other process here uses, unless one is set.
 
     python benchmarks/bench_sim.py [--robot piper] [--layouts 0-9] [--factors 1,2,4] [--skip-ros]
 """
@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import io
 import os
-import random
 import sys
 import tempfile
 import time
@@ -36,7 +35,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
+if not os.environ.get("ROS_DOMAIN_ID"):
+    from actionground_ros.processes import free_domain_id  # noqa: E402
+
+    os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
 from actionground_ros.sim.cameras import ensure_gl_backend  # noqa: E402
 

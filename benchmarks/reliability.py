@@ -40,7 +40,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+if not os.environ.get("ROS_DOMAIN_ID"):
+    from actionground_ros.processes import free_domain_id  # noqa: E402
+
+    os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
 ACTION = [0.4, 0.6, -0.4, 0.0, 0.0, 0.0, -1.0]
 rows: list[tuple[str, str, str, str, bool]] = []  # (section, what, figure, measured, met)

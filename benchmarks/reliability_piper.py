@@ -69,7 +69,10 @@ for _p in (ROOT / "benchmarks", ROOT / "test"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+if not os.environ.get("ROS_DOMAIN_ID"):
+    from actionground_ros.processes import free_domain_id  # noqa: E402
+
+    os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
 from reliability import row  # noqa: E402  (the campaign's table; see reliability.py's bottom)
 

@@ -952,7 +952,10 @@ def process_section(full: bool, row=None) -> None:
         campaign_module = sys.modules.get("reliability")
         row = getattr(campaign_module, "row", None)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+    if not os.environ.get("ROS_DOMAIN_ID"):
+        from actionground_ros.processes import free_domain_id
+
+        os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
     campaign = ProcessFaults(full, row)
     cases = campaign.cases()
     print(f"6. process-level fault injection on the MuJoCo sim: {len(cases)} cases ({'full' if full else 'short'} "
@@ -983,7 +986,10 @@ def process_section(full: bool, row=None) -> None:
 
 if __name__ == "__main__":
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+    if not os.environ.get("ROS_DOMAIN_ID"):
+        from actionground_ros.processes import free_domain_id
+
+        os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
     rows: list = []
 
     def _row(*a, **k):

@@ -4,8 +4,13 @@ domain of its own, before anything can import rclpy."""
 import os
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# Domains 1..100; a pid-derived one keeps concurrent runs from hearing each other.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+# A domain no other process on this machine uses now (found by the DDS ports bound), so that
+# concurrent runs never hear each other (a pid-derived one alone collided with another run:
+# its commands interleaved with the node's under test).
+if not os.environ.get("ROS_DOMAIN_ID"):
+    from actionground_ros.processes import free_domain_id  # no ROS import
+
+    os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
 # Headless offscreen rendering for the camera tests: MuJoCo picks its GL backend when it is
 # first imported, so it is chosen here, before any test module imports it (Mesa's EGL when

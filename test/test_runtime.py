@@ -76,3 +76,34 @@ def test_a_context_shut_down_under_the_spin_ends_it_quietly(monkeypatch):
     finally:
         spin.stop()
         node.destroy_node()
+
+
+def test_free_domain_id_avoids_a_domain_whose_dds_ports_are_bound():
+    import os
+    import socket
+
+    from actionground_ros.processes import SAFE_DOMAIN_IDS, domains_in_use, free_domain_id
+
+    # This test process runs on a domain of its own (conftest): once rclpy binds its ports
+    # there, the chooser sees that domain as taken.
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("domain_probe", context=ctx)
+    try:
+        mine = int(os.environ["ROS_DOMAIN_ID"])
+        assert mine in domains_in_use()
+        # Seeded to start its search exactly at our domain, it must move on.
+        seed = SAFE_DOMAIN_IDS.index(mine)
+        other = free_domain_id(seed=seed)
+        assert other != mine and other in SAFE_DOMAIN_IDS and other not in domains_in_use()
+        # A plain socket in some domain's block counts as well (the check is by port).
+        d = other
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", 7400 + 250 * d + 11))
+            assert d in domains_in_use() and free_domain_id(seed=SAFE_DOMAIN_IDS.index(d)) != d
+        finally:
+            s.close()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

@@ -43,7 +43,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--no-record", action="store_true", help="do not write the MCAP recordings")
     ap.add_argument("--real-time-factor", type=float, default=1.0,
                     help="simulated seconds per wall second of the bridge (the nodes must keep up)")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's, else a random 1..100)")
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's, else one no other process here uses)")
     ap.add_argument("--policy", metavar="ws://HOST:PORT",
                     help="a policy server (openpi's websocket protocol) instead of the stand-in: policy_client "
                          "sends it the bridge's camera images and the end-effector state")
@@ -58,10 +58,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     elif not os.environ.get("ROS_DOMAIN_ID"):
-        import random
+        from actionground_ros.processes import free_domain_id
 
-        # A domain of its own, so the demo never talks to a robot on the default domain 0.
-        os.environ["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
+        # A domain of its own, so the demo never talks to a robot on the default domain 0
+        # nor to another run on this machine.
+        os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
     if not 0 < args.real_time_factor <= 10:
         ap.error("--real-time-factor must be in (0, 10]")
     if args.policy and not args.policy.startswith(("ws://", "wss://")):
