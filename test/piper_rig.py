@@ -226,7 +226,7 @@ def limit_violations(sets: np.ndarray, restarts=(), measured=None, envelope=ENV,
     legitimately start a new stream (the first command after the motors were enabled);
     ``measured``: per restart, the measured position it must start from (or None)."""
     checker = MotionLimitChecker(wire_envelope(envelope, period), period,
-                                 hard_lower=envelope.hard_lower, hard_upper=envelope.hard_upper,
+                                 hard_lower=envelope.hard_lower - WIRE, hard_upper=envelope.hard_upper + WIRE,
                                  first_tolerance=2 * WIRE)
     starts = sorted({0, *restarts})
     at = dict(zip(sorted(restarts), measured)) if measured is not None else {}

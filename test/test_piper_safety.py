@@ -161,6 +161,32 @@ def test_case_57_deactivate_mid_motion_halts_smoothly_through_the_limiter(rig):
     assert all(rig.bridge.sim.state().enabled)  # motors stay enabled
 
 
+def test_enable_of_an_arm_resting_on_its_stop_beyond_the_hard_limit_commands_the_limit_and_holds(rig):
+    # Found by an adversarial campaign: disabled, the arm falls until J2 rests on the
+    # firmware's stop at 180 deg (pi), 1.6 mrad beyond the envelope's hard limit 3.14 but within
+    # feedback_tolerance, so the state is accepted. The enable then sent that measured pi raw:
+    # beyond the hard limit (the arm answered TARGET_EXCEEDS_LIMIT now and then), and the
+    # stream, which starts clamped, stepped 1.6 mrad from it in one cycle (64 rad/s^2).
+    assert trigger(rig, "disable").success
+    hi = HARD.hard_upper[1]
+    assert wait(lambda: rig.bridge.sim.state().q[1] > hi + 1e-3 and np.abs(rig.bridge.sim.state().qd).max() < 1e-9,
+                15.0), rig.bridge.sim.state()
+    measured = np.array(rig.bridge.sim.state().q)  # at rest on the stop
+    n = rig.mark()
+    res = trigger(rig, "enable")
+    assert res.success, res.message
+    k = len(rig.joint_frames(sync=True))
+    assert wait(lambda: len(rig.joint_frames()) >= k + 60)  # holding
+    sets = decode_sets(rig.joint_frames(n, sync=True))[1:]  # the enable's sets, then the stream
+    assert len(sets) > 20
+    assert np.all(sets <= HARD.hard_upper + 1e-5), f"J2 commanded up to {sets[:, 1].max():.6f} > {hi}"
+    np.testing.assert_allclose(sets[0][1], hi, atol=1e-5)  # the enable's target: the limit itself
+    # One stream from rest at that target: the enable's sets, then the streamer's (back inside
+    # the envelope's margin at limited rate): no step anywhere.
+    assert limit_violations(sets, restarts=[0], measured=[measured]) == []
+    assert rig.bridge.fault is None
+
+
 def test_case_47_enable_while_streaming_continues_from_the_last_command(rig):
     stream = rig.stream(ramp(Q0))
     assert wait(lambda: rig.bridge.sim.state().qd[0] > 0.85, 5.0)

@@ -364,7 +364,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 first = last
             else:
                 streamer = JointCommandStreamer(self.envelope, self.period)
-                first = streamer.reset(np.array(state.q))  # = the target the enable left the arm at
+                first = streamer.reset(drv.enable_target(state.q))  # = the target the enable left the arm at
                 self.monitor = None
                 if self.p["monitor_limits"]:
                     self.monitor = MotionLimitChecker(self.envelope, self.period)

@@ -518,7 +518,8 @@ class PiperDriver:
                target: Optional[Sequence[float]] = None) -> PiperState:
         """Enable the six joint drivers, holding the measured position.
 
-        The targets are set to the measured position first (so nothing moves on enable),
+        The targets are set to the measured position first (so nothing moves on enable;
+        clamped into the hard limits, :meth:`enable_target`),
         then 0x471 {7, enable} is repeated every 10 ms until all six drivers report enabled.
         Returns the state whose position was sent last: the arm's target from then on.
 
@@ -545,12 +546,25 @@ class PiperDriver:
         while time.monotonic() < deadline:
             state = self.latest() or state
             self.set_mode(speed_percent)
-            self.send_command(state.q if target is None else target)
+            self.send_command(self.enable_target(state.q if target is None else target))
             self._send([codec.encode_motor_enable(True)])
             time.sleep(0.01)
             if all(self.enabled()):
                 return state
         raise PiperFault(f"enable failed: drivers enabled {list(self.enabled())} after {timeout} s")
+
+    def enable_target(self, q: Sequence[float]) -> np.ndarray:
+        """The position [rad] an enable sends for ``q``: clamped into the hard limits.
+
+        A measured position may lie up to ``position_tolerance`` beyond them (an arm fallen
+        onto its mechanical stop, a sensor offset) and still be accepted; sending it raw
+        would command beyond the limits (the firmware answers TARGET_EXCEEDS_LIMIT) and the
+        stream, which starts clamped (``JointCommandStreamer.reset``), would then step from
+        it. The caller starts its stream from this same value."""
+        with self._lock:
+            lo, hi = self.hard_lower, self.hard_upper
+        q = np.asarray(q, dtype=float)
+        return q if lo is None else np.minimum(np.maximum(q, lo), hi)
 
     def check_firmware_limits(self, timeout: float = 0.5, max_speed: float = 3.0, max_acc: float = 5.0) -> dict:
         """Query the firmware's joint limits (0x472 -> 0x473 / 0x47C) and refuse corrupt ones.
