@@ -264,6 +264,57 @@ def test_resume_without_an_estop_is_refused_and_never_drops_power(rig):
     assert abs(rig.bridge.sim.state().q[1] - q[1]) < 1e-4  # no sag
 
 
+def test_an_estop_the_arm_kept_through_cleanup_and_configure_is_cleared_by_resume():
+    # Found by an adversarial campaign: the e-stop latch was the bridge's own flag, which
+    # configure resets; the arm (outliving the bridge, as a real one does) stayed e-stopped,
+    # activate failed on it and ~/resume was refused ("not e-stopped"): no way out.
+    from actionground_ros.piper.sim import SimulatedPiper
+
+    r = Rig(simulated=False, interface="virtual")  # the arm is ours: it outlives cleanup
+    arm = SimulatedPiper(channel=r.channel, interface="virtual").start()
+    try:
+        r.start()
+        assert trigger(r, "emergency_stop").success
+        assert wait(lambda: arm.state().arm_status == P.ArmStatusCode.EMERGENCY_STOP, 2.0)
+        for t in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP, Transition.TRANSITION_CONFIGURE):
+            assert change_state(r, t)
+        assert not r.bridge.estopped and r.bridge.driver.arm_estopped()  # the flag is new, the arm is not
+        assert not change_state(r, Transition.TRANSITION_ACTIVATE)  # refused: e-stopped
+        res = trigger(r, "resume")
+        assert res.success and "activate to enable" in res.message, res.message
+        assert wait(lambda: not r.bridge.driver.arm_estopped(), 2.0)
+        # power dropped: the (unsupported, simulated) arm falls; enable once it lies still
+        assert wait(lambda: np.abs(arm.state().qd).max() < 1e-9, 15.0), arm.state().qd
+        measured = np.array(arm.state().q)
+        n = r.mark()
+        assert change_state(r, Transition.TRANSITION_ACTIVATE)
+        assert all(arm.state().enabled)
+        k = len(r.joint_frames(sync=True))
+        assert wait(lambda: len(r.joint_frames()) >= k + 60)
+        assert limit_violations(decode_sets(r.joint_frames(n, sync=True))[1:], restarts=[0], measured=[measured]) == []
+    finally:
+        r.close()
+        arm.stop()
+
+
+def test_an_estop_from_another_node_faults_and_resume_clears_it():
+    r = Rig().start()
+    other = can.Bus(interface="virtual", channel=r.channel)
+    try:
+        from actionground_ros.piper import codec
+
+        other.send(codec.to_message(codec.encode_emergency_stop()))
+        assert wait(lambda: r.bridge.fault is not None and "e-stop" in r.bridge.fault, 2.0), r.bridge.fault
+        res = trigger(r, "enable")
+        assert not res.success and "~/resume" in res.message and "elsewhere" in res.message, res.message
+        res = trigger(r, "resume")
+        assert res.success, res.message
+        assert wait(lambda: r.bridge.fault is None and all(r.bridge.sim.state().enabled), 3.0), r.bridge.fault
+    finally:
+        other.shutdown()
+        r.close()
+
+
 def test_enable_is_refused_unless_active():
     r = Rig().start(activate=False)
     try:

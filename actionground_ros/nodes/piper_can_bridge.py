@@ -202,7 +202,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self.estopped:
+        if self.estopped or (self.driver is not None and self.driver.arm_estopped()):
             self.get_logger().error("activate refused: e-stopped; call ~/resume first (it drops arm power: support the arm)")
             return TransitionCallbackReturn.FAILURE
         try:
@@ -540,9 +540,11 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 res.message = (f"inactive: ~/enable only re-enables an active bridge; activate it "
                                f"(ros2 lifecycle set {self.get_fully_qualified_name()} activate)")
                 return res
-            if self.estopped:
+            if self.estopped or drv.arm_estopped():
                 res.success = False
-                res.message = "e-stopped: call ~/resume (0x150 0x02 drops arm power: support the arm first)"
+                res.message = ("e-stopped" + ("" if self.estopped else " (the arm reports an e-stop it took from "
+                                              "elsewhere)") + ": call ~/resume (0x150 0x02 drops arm power: "
+                               "support the arm first)")
                 return res
             if self._streaming() and all(drv.enabled()):
                 # A reset to the measured position now would jump back by the tracking lag.
@@ -591,7 +593,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         with self._lock:
             if self.driver is None:
                 return self._refuse_unconfigured(res, "resume")
-            if not self.estopped:
+            # Ours, or one the arm reports (sent by another node on the bus, or latched before
+            # a cleanup and configure: the arm outlives the bridge's flag).
+            if not (self.estopped or self.driver.arm_estopped()):
                 res.success = False
                 res.message = ("not e-stopped: nothing to resume. ~/resume sends 0x150 0x02, which drops arm "
                                "power (the arm falls); it only clears an e-stop. After other faults use ~/enable")

@@ -440,11 +440,22 @@ class PiperDriver:
                                                  or status.mode_feed != P.MoveMode.MOVE_J):
             return (f"arm not in CAN control / MOVE J (ctrl_mode 0x{status.ctrl_mode:02x}, "
                     f"mode 0x{status.mode_feed:02x}: teach or standby?); re-enable to re-assert the mode")
+        if status is not None and status.arm_status == P.ArmStatusCode.EMERGENCY_STOP:
+            return ("arm e-stopped (0x2A1 EMERGENCY_STOP): only a resume clears it (0x150 0x02, the bridge's "
+                    "~/resume; it drops arm power: support the arm first)")
         if status is not None and not status.ok:
             name = P.ArmStatusCode(status.arm_status).name if status.arm_status in P.ArmStatusCode._value2member_map_ else hex(status.arm_status)
             return (f"arm status {name}, err_code 0x{status.err_code:04x} "
                     f"(angle limit {list(status.angle_limit_joints)}, comm error {list(status.comm_error_joints)})")
         return None
+
+    def arm_estopped(self) -> bool:
+        """The arm reports an e-stop (0x2A1 arm_status EMERGENCY_STOP), whoever sent it: this
+        driver, another node on the bus, or one from before this driver connected; only a
+        resume (0x150 0x02) clears it."""
+        with self._lock:
+            status = self._status
+        return status is not None and status.arm_status == P.ArmStatusCode.EMERGENCY_STOP
 
     @property
     def bus_off(self) -> bool:
