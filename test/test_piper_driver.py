@@ -35,6 +35,8 @@ class ScriptedArm:
         self.enabled = enabled
         self.enable_delay = enable_delay
         self.status = P.ArmStatusCode.NORMAL
+        self.driver_bits = [0] * 6  # extra 0x261-0x266 status bits per motor (faults)
+        self.motor_off: set = set()  # motors (1-based) that report disabled whatever happens
         self.ctrl_mode = P.CtrlMode.CAN
         self.sending = True
         self.received: list[can.Message] = []
@@ -69,8 +71,8 @@ class ScriptedArm:
                 for m in range(1, 7):
                     self._send(codec.encode_high_speed(m, 0.0, 0.5, 0.0))
                     if k % 5 == 0:
-                        bits = int(P.DriverStatus.ENABLED) if self.enabled else 0
-                        self._send(codec.encode_low_speed(m, 24.0, 30.0, 30.0, bits, 0.0))
+                        bits = int(P.DriverStatus.ENABLED) if self.enabled and m not in self.motor_off else 0
+                        self._send(codec.encode_low_speed(m, 24.0, 30.0, 30.0, bits | self.driver_bits[m - 1], 0.0))
             k += 1
             self.loops += 1
             time.sleep(0.005)
@@ -305,6 +307,36 @@ def test_case_45_46_arm_status_and_mode_reported(rig):
     arm.status = P.ArmStatusCode.NORMAL
     arm.ctrl_mode = P.CtrlMode.STANDBY if hasattr(P.CtrlMode, "STANDBY") else 0x00
     assert wait(lambda: drv.health() is not None and "CAN control" in drv.health())
+
+
+def test_a_joint_driver_reporting_a_fault_is_a_fault_naming_the_joint_and_the_bits(rig):
+    # Found by an adversarial campaign: the per-driver fault bits (0x261-0x266 B5) were decoded
+    # and then dropped; a driver reporting COLLISION | DRIVER_ERROR | STALL | OVER_CURRENT went on
+    # being commanded.
+    arm, drv = rig
+    drv.enable(timeout=2.0)
+    assert wait(lambda: drv.health() is None)
+    arm.driver_bits[2] = int(P.DriverStatus.COLLISION | P.DriverStatus.STALL)
+    assert wait(lambda: drv.health() is not None and "joint driver fault" in drv.health()), drv.health()
+    why = drv.health()
+    assert "joint3" in why and "COLLISION" in why and "STALL" in why, why
+    arm.driver_bits[2] = 0  # cleared by the arm: healthy again
+    assert wait(lambda: drv.health() is None), drv.health()
+
+
+def test_a_joint_driver_dropping_out_after_enable_is_a_fault_and_not_before(rig):
+    # Found by an adversarial campaign: one driver switched off (another node's 0x471 {2, off},
+    # a driver fault) let its joint fall while the bridge streamed on with no fault.
+    arm, drv = rig
+    arm.motor_off = {2}
+    assert wait(lambda: drv.health() is None)  # motors off before any enable: nothing expected
+    arm.motor_off = set()
+    drv.enable(timeout=2.0)
+    assert wait(lambda: drv.health() is None)
+    arm.motor_off = {2}
+    assert wait(lambda: drv.health() is not None and "[2] report disabled" in drv.health()), drv.health()
+    drv.disable()  # on request: no longer expected enabled
+    assert wait(lambda: drv.health() is None), drv.health()
 
 
 def test_case_47_enable_sets_targets_to_measured_then_confirms(rig):

@@ -315,6 +315,25 @@ def test_an_estop_from_another_node_faults_and_resume_clears_it():
         r.close()
 
 
+def test_a_joint_driver_switched_off_by_another_node_faults_the_bridge_and_enable_recovers(rig):
+    from actionground_ros.piper import codec
+
+    other = can.Bus(interface="virtual", channel=rig.channel)
+    try:
+        other.send(codec.to_message(codec.encode_motor_enable(False, motor=2)))
+        assert wait(lambda: rig.bridge.fault is not None and "report disabled" in rig.bridge.fault, 2.0), \
+            rig.bridge.fault
+        k = len(rig.joint_frames(sync=True))
+        assert rig.bridge.sim.wait_cycles(20)
+        assert len(rig.joint_frames(sync=True)) == k  # nothing more is sent to the falling arm
+        assert wait(lambda: abs(rig.bridge.sim.state().qd[1]) < 1e-9 and not rig.bridge.sim.state().enabled[1], 10.0)
+        res = trigger(rig, "enable")
+        assert res.success, res.message
+        assert wait(lambda: rig.bridge.fault is None and all(rig.bridge.sim.state().enabled), 3.0), rig.bridge.fault
+    finally:
+        other.shutdown()
+
+
 def test_enable_is_refused_unless_active():
     r = Rig().start(activate=False)
     try:

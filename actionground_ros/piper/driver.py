@@ -219,6 +219,10 @@ class PiperDriver:
         self._speed = [None] * 6
         self._effort = [None] * 6
         self._enabled = [False] * 6
+        self._driver_faults = [0] * 6  # per joint driver: its fault bits (0x261-0x266 B5)
+        # Set by a successful enable, cleared by disable / resume: from then on a joint driver
+        # that reports disabled is a fault (one dropping out alone lets its joint fall).
+        self._expect_enabled = False
         self._gripper: Optional[GripperFeedback] = None
         self._status: Optional[ArmStatus] = None
         self._state: Optional[PiperState] = None
@@ -382,6 +386,7 @@ class PiperDriver:
             self._effort[fb.motor - 1] = fb.effort
         elif isinstance(fb, LowSpeedFeedback):
             self._enabled[fb.motor - 1] = fb.enabled
+            self._driver_faults[fb.motor - 1] = fb.faults
         elif isinstance(fb, GripperFeedback):
             self._gripper = fb
         elif isinstance(fb, ArmStatus):
@@ -428,6 +433,7 @@ class PiperDriver:
         with self._lock:
             s, status = self._state, self._status
             implausible = self._implausible_fault
+            faults, enabled, expect = list(self._driver_faults), list(self._enabled), self._expect_enabled
         if implausible is not None:
             return implausible
         if s is None:
@@ -447,6 +453,15 @@ class PiperDriver:
             name = P.ArmStatusCode(status.arm_status).name if status.arm_status in P.ArmStatusCode._value2member_map_ else hex(status.arm_status)
             return (f"arm status {name}, err_code 0x{status.err_code:04x} "
                     f"(angle limit {list(status.angle_limit_joints)}, comm error {list(status.comm_error_joints)})")
+        bad = [(j + 1, f) for j, f in enumerate(faults) if f]
+        if bad:
+            return ("joint driver fault: " + "; ".join(
+                f"joint{j} {'|'.join(b.name for b in P.DriverStatus if b & f)}" for j, f in bad)
+                + " (0x261-0x266): check the arm, then re-enable")
+        if expect and not all(enabled):
+            off = [j + 1 for j, e in enumerate(enabled) if not e]
+            return (f"joint driver(s) {off} report disabled while the arm is commanded (the joint is not "
+                    "held); re-enable")
         return None
 
     def arm_estopped(self) -> bool:
@@ -554,6 +569,7 @@ class PiperDriver:
             # Only drivers that report enabled after this request count (a reset or a
             # disable may have happened since the last low-speed frames).
             self._enabled = [False] * 6
+            self._expect_enabled = False
         while time.monotonic() < deadline:
             state = self.latest() or state
             self.set_mode(speed_percent)
@@ -561,6 +577,8 @@ class PiperDriver:
             self._send([codec.encode_motor_enable(True)])
             time.sleep(0.01)
             if all(self.enabled()):
+                with self._lock:
+                    self._expect_enabled = True
                 return state
         raise PiperFault(f"enable failed: drivers enabled {list(self.enabled())} after {timeout} s")
 
@@ -631,6 +649,7 @@ class PiperDriver:
         """Cut motor power (0x471 {7, disable}): the arm FALLS. Only on explicit request."""
         with self._lock:
             self._enabled = [False] * 6
+            self._expect_enabled = False
         return self._send([codec.encode_motor_enable(False)])
 
     def resume(self) -> bool:
@@ -638,6 +657,7 @@ class PiperDriver:
         falls): support the arm first, then :meth:`enable`."""
         with self._lock:
             self._enabled = [False] * 6
+            self._expect_enabled = False
         return self._send([codec.encode_resume()])
 
 
