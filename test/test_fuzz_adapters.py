@@ -232,7 +232,17 @@ def offset_of(d: Duration) -> float:
     return float(d.sec) + 1e-9 * float(d.nanosec)
 
 
+def stamp_violations(stamp) -> set:
+    """A negative header stamp (the type allows sec < 0) is no ROS time: bad_timing."""
+    return {"bad_timing"} if stamp.sec + 1e-9 * stamp.nanosec < 0 else set()
+
+
 def trajectory_violations(m: JointTrajectory) -> set:
+    out = _trajectory_violations(m)
+    return out | stamp_violations(m.header.stamp)
+
+
+def _trajectory_violations(m: JointTrajectory) -> set:
     names = tuple(m.joint_names)
     if names and names != ACTION_NAMES:
         return {"bad_names"}
@@ -300,6 +310,10 @@ def joint_states(draw):
 
 
 def joint_state_violations(m: JointState, required, optional) -> set:
+    return _joint_state_violations(m, required, optional) | stamp_violations(m.header.stamp)
+
+
+def _joint_state_violations(m: JointState, required, optional) -> set:
     names = list(m.name)
     n = len(names)
     out = set()
@@ -360,7 +374,7 @@ def test_pose(frame, xyz, quat, sec, ns, over_the_wire):
     m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = quat
     out, reason = reason_of(point_from_pose, delivered(m, over_the_wire), BASE)
     violations = ({"wrong_frame"} if frame != BASE else set()) | (
-        set() if all(map(math.isfinite, xyz)) else {"non_finite"})
+        set() if all(map(math.isfinite, xyz)) else {"non_finite"}) | stamp_violations(m.header.stamp)
     if violations:
         assert reason in violations, (reason, violations)
         return
