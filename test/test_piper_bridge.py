@@ -330,6 +330,17 @@ def test_gripper_finger_in_stroke_to_the_arm_fingers_back(rig):
         stop.set()
 
 
+def test_a_lost_gripper_feedback_leaves_the_fingers_out_of_joint_states(rig):
+    # A stale 0x2A8 is unknown, not the last opening on a fresh stamp (nor "closed").
+    assert wait(lambda: len(rig.js) > 5 and len(rig.js[-1][1]) == 8, 3.0)
+    rig.bridge.sim.drop_feedback(ids=[P.GRIPPER_FB])
+    n = len(rig.js)
+    assert wait(lambda: len(rig.js) > n + 60 and len(rig.js[-1][1]) == 6, 3.0), rig.js[-1]
+    assert rig.bridge.fault is None  # the arm is still commanded: the gripper is not a joint we hold
+    rig.bridge.sim.restore_feedback()
+    assert wait(lambda: len(rig.js[-1][1]) == 8, 3.0)
+
+
 def test_envelope_margin_and_fractions_are_parameters():
     # The bridge's own envelope can match actionground_node's execution.* (defaults: the same 0.05 / 0.9).
     r = Rig(position_margin=0.1, velocity_fraction=0.5, acceleration_fraction=0.5).start()

@@ -661,3 +661,24 @@ def test_a_garbage_frame_inside_a_cycle_is_dropped_alone_and_the_state_survives(
         assert drv.latest().q == pytest.approx(tuple(q), abs=1e-5), idx
         assert drv.rejected["implausible_position"] == k + 1
     assert drv.torn == 0
+
+
+# ------------------------------------------------------------------ gripper feedback (0x2A8)
+def test_gripper_feedback_is_in_the_state_only_while_fresh_and_plausible(feeder):
+    # Found by an adversarial campaign: the last 0x2A8 stroke stayed in every state after the
+    # gripper feedback stopped (the bridge published it on fresh stamps while the gripper
+    # closed), and a stroke of +-1000 m reached joint_states unchecked.
+    f = feeder
+    q = list(Q)
+    f.batch(100.0, [codec.encode_gripper_feedback(0.04, 0.5, 0)])
+    f.state(100.0, q)
+    assert f.drv.latest().gripper == pytest.approx(0.04, abs=1e-6)
+    f.batch(100.05, [codec.encode_gripper_feedback(1000.0, 0.5, 0)])  # implausible: rejected alone
+    assert f.drv.rejected["implausible_gripper"] == 1
+    f.state(100.05, q)
+    assert f.drv.latest().gripper == pytest.approx(0.04, abs=1e-6)  # the last plausible one, still fresh
+    f.state(100.0 + f.drv.fault_timeout + 0.01, q)  # no 0x2A8 for longer than fault_timeout
+    assert f.drv.latest().gripper is None
+    f.batch(100.2, [codec.encode_gripper_feedback(0.01, 0.5, 0)])
+    f.state(100.2, q)
+    assert f.drv.latest().gripper == pytest.approx(0.01, abs=1e-6)

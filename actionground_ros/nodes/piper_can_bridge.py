@@ -497,10 +497,13 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._published_stamp = s.stamp
         age = max(0.0, self.driver.now() - s.stamp)
         stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
-        fingers = self.robot.gripper_signs * self.robot.finger_from_stroke(s.gripper or 0.0)
+        # No fresh gripper feedback (lost, or never heard): the fingers are left out, not
+        # published as closed or at their last value on a fresh stamp.
+        fingers = ([] if s.gripper is None
+                   else list(self.robot.gripper_signs * self.robot.finger_from_stroke(s.gripper)))
         still = [0.0] * len(fingers)
         try:
-            msg = measured_joint_state(list(ARM) + list(GRIPPER), [*s.q, *fingers],
+            msg = measured_joint_state(list(ARM) + list(GRIPPER[:len(fingers)]), [*s.q, *fingers],
                                        [*s.qd, *still] if s.qd is not None else [],
                                        [*s.effort, *still] if s.effort is not None else [], stamp)
         except AdapterError:  # the driver passes only plausible states: not expected, but never published

@@ -45,6 +45,9 @@ CAN_ERR_BUSOFF, CAN_ERR_CRTL = P.CAN_ERR_BUSOFF, P.CAN_ERR_CRTL  # (protocol's; 
 
 #: ros2_control's out-of-bounds tolerance on a measured joint [rad] (OUT_OF_BOUNDS_EXCEPTION_TOLERANCE).
 POSITION_TOLERANCE = 0.0087
+#: How far a reported gripper stroke may lie outside [0, GRIPPER_STROKE_MAX_M] and still be
+#: taken [m] (a sensor offset); farther out it is bus noise or another device: rejected.
+GRIPPER_STROKE_TOLERANCE = 0.005
 
 
 @functools.lru_cache(maxsize=1)
@@ -224,6 +227,7 @@ class PiperDriver:
         # that reports disabled is a fault (one dropping out alone lets its joint fall).
         self._expect_enabled = False
         self._gripper: Optional[GripperFeedback] = None
+        self._gripper_at: Optional[float] = None  # receive time of the last accepted 0x2A8
         self._status: Optional[ArmStatus] = None
         self._state: Optional[PiperState] = None
         self._bus_off_at: Optional[float] = None
@@ -378,7 +382,7 @@ class PiperDriver:
                     stamp=stamp, q=q,
                     qd=tuple(self._speed) if all(v is not None for v in self._speed) else None,
                     effort=tuple(self._effort) if all(v is not None for v in self._effort) else None,
-                    gripper=self._gripper.stroke if self._gripper else None, skew=skew,
+                    gripper=self._fresh_gripper(stamp), skew=skew,
                     arm_status=self._status, enabled=tuple(self._enabled))
                 return self._state
         elif isinstance(fb, HighSpeedFeedback):
@@ -388,7 +392,12 @@ class PiperDriver:
             self._enabled[fb.motor - 1] = fb.enabled
             self._driver_faults[fb.motor - 1] = fb.faults
         elif isinstance(fb, GripperFeedback):
-            self._gripper = fb
+            lo, hi = -GRIPPER_STROKE_TOLERANCE, P.GRIPPER_STROKE_MAX_M + GRIPPER_STROKE_TOLERANCE
+            if not (np.isfinite(fb.stroke) and lo <= fb.stroke <= hi):
+                # Bus noise or another device on 0x2A8: a -500 m finger must not reach joint_states.
+                self.rejected["implausible_gripper"] += 1
+                return None
+            self._gripper, self._gripper_at = fb, now
         elif isinstance(fb, ArmStatus):
             self._status = fb
         elif isinstance(fb, (AngleSpeedLimitFeedback, AccLimitFeedback)):
@@ -424,6 +433,14 @@ class PiperDriver:
     def enabled(self) -> tuple:
         with self._lock:
             return tuple(self._enabled)
+
+    def _fresh_gripper(self, t: float) -> Optional[float]:
+        """The gripper stroke [m] to put in a state stamped ``t`` (under the lock): None when
+        no plausible 0x2A8 came within ``fault_timeout`` of it (a lost gripper feedback is
+        unknown, never the last value on a fresh stamp)."""
+        if self._gripper is None or self._gripper_at is None or abs(t - self._gripper_at) > self.fault_timeout:
+            return None
+        return self._gripper.stroke
 
     def health(self) -> Optional[str]:
         """None when the arm can be commanded, else the reason (a fault)."""
