@@ -241,6 +241,31 @@ def _diagnostic_values(r: Rig) -> dict:
     return {kv.key: kv.value for kv in st.values}
 
 
+def test_a_rejected_command_and_rejected_feedback_are_logged_with_their_reason_and_counted(rig, capfd):
+    # Found by an adversarial campaign: a NaN command was counted and nothing said why.
+    import can
+    from sensor_msgs.msg import JointState
+
+    m = JointState()
+    m.name = [f"joint{i}" for i in range(1, 8)]
+    m.position = [float("nan")] + [0.0] * 6
+    for _ in range(3):
+        rig.pub_cmd.publish(m)
+    assert wait(lambda: rig.bridge.rejected_commands["non_finite"] == 3, 3.0), rig.bridge.rejected_commands
+    other = can.Bus(interface="virtual", channel=rig.channel)
+    try:  # a joint feedback frame of the wrong length
+        other.send(can.Message(arbitration_id=P.JOINT_FB_IDS[0], data=bytes(5), is_extended_id=False))
+    finally:
+        other.shutdown()
+    assert wait(lambda: sum(rig.bridge.driver.rejected.values()) > 0, 3.0)
+    values = {}
+    assert wait(lambda: values.update(_diagnostic_values(rig)) or (
+        values.get("rejected_commands.non_finite") == "3" and any(k.startswith("rejected_frames.") for k in values)), 5.0), values
+    err = capfd.readouterr().err
+    assert "joint command rejected (non_finite)" in err, err[-2000:]
+    assert "CAN feedback rejected in the last period" in err, err[-2000:]
+
+
 def test_the_arm_limits_reach_the_envelope_and_diagnostics_name_the_winner(capfd):
     import math
 

@@ -31,6 +31,7 @@ the arm's limits and refuses if they narrowed since configure.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import threading
 import time
@@ -123,6 +124,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self.limit_provenance: tuple = ()  # per joint and quantity: each source's limit, the winner
         self._limit_values: dict = {}
         self._arm_source = None  # what the arm reported at configure
+        self.rejected_commands: collections.Counter = collections.Counter()  # by reason
+        self._logged_frames: dict = {}  # the driver's rejection counts at the last log line
         if self.p["autostart"]:
             self._start_autostart()
 
@@ -424,8 +427,12 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     def _on_command(self, msg: JointState) -> None:
         try:
             sample = joint_state_sample(msg, ARM, GRIPPER[:1])
-        except AdapterError:
+        except AdapterError as exc:
             self.counters["rejected"] += 1
+            self.rejected_commands[exc.reason] += 1
+            self.get_logger().warning(f"joint command rejected ({exc.reason}): {exc}; the arm goes on with the "
+                                      f"last good command, then holds ({sum(self.rejected_commands.values())} "
+                                      "rejected so far, /diagnostics rejected_commands.*)", throttle_duration_sec=1.0)
             return
         self.counters["commands"] += 1
         self._fresh_since_hold = True
@@ -517,8 +524,14 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         level = "error" if (self.fault or self.estopped) else ("ok" if self._active else "warn")
         message = self.fault or ("e-stop: call ~/resume (the arm drops power: support it) then ~/enable"
                                  if self.estopped else ("streaming" if self._active else "inactive"))
-        rejected = self.driver.rejected
-        values = dict(self.counters, **self._limit_values, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
+        rejected = dict(self.driver.rejected)
+        new = {k: v - self._logged_frames.get(k, 0) for k, v in rejected.items() if v > self._logged_frames.get(k, 0)}
+        if new:  # once a second at most: what the bus brought that could not be used, by reason
+            self._logged_frames = rejected
+            self.get_logger().warning("CAN feedback rejected in the last period: "
+                                      + ", ".join(f"{k} +{v}" for k, v in sorted(new.items()))
+                                      + " (/diagnostics rejected_frames.* / rejected_states.*)")
+        values = dict(self.counters, **{f"rejected_commands.{k}": v for k, v in self.rejected_commands.items()}, **self._limit_values, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
                       **{f"rejected_states.{k}": v for k, v in rejected.items() if k.startswith("implausible")},
                       **{f"rejected_frames.{k}": v for k, v in rejected.items() if not k.startswith("implausible")})
         arr = DiagnosticArray()
