@@ -345,6 +345,7 @@ class Bench:
         from rclpy.parameter import Parameter
 
         from actionground_ros.core.params import load_params
+        from actionground_ros.nodes.runtime import SpinThread
         from actionground_ros.nodes.actionground_node import ActionGroundNode
 
         p = load_params(ROOT / "config" / "piper.yaml")  # its own watchdogs: 15 ms hold, 50 ms fault
@@ -353,9 +354,8 @@ class Bench:
             Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in p.items()])
         ex = SingleThreadedExecutor(context=self.rig.ctx)
         ex.add_node(self.node)
-        threading.Thread(target=ex.spin, daemon=True).start()
         self.rig.nodes.insert(0, self.node)
-        self.rig.executors.append(ex)
+        self.rig.executors.append(SpinThread(ex).start())  # Rig.close stops it
 
     def sync(self) -> None:
         """Every frame sent before this call is in the rig's recorder and in the tap."""

@@ -183,19 +183,26 @@ class Rig:
         return 0
 
     def close(self):
+        """Stop everything; every step is tried even when one fails (a bridge left running
+        would go on publishing on this domain into whatever runs next), then the first
+        error is raised."""
         for s in self._streams:
             s.set()
+        steps = []
         if self.recorder is not None:
-            self._rec_stop.set()
-            self._rec.join()
-            self.recorder.shutdown()
-            self._marker_bus.shutdown()
-        for spin in self.executors:
-            spin.stop()
-        self.bridge._close()
-        for n in self.nodes:
-            n.destroy_node()
-        rclpy.shutdown(context=self.ctx)
+            steps += [self._rec_stop.set, self._rec.join, self.recorder.shutdown, self._marker_bus.shutdown]
+        steps += [spin.stop for spin in self.executors]
+        steps.append(self.bridge._close)
+        steps += [n.destroy_node for n in self.nodes]
+        steps.append(lambda: rclpy.shutdown(context=self.ctx))
+        errors = []
+        for step in steps:
+            try:
+                step()
+            except Exception as exc:  # noqa: BLE001 - the rest must still run; raised below
+                errors.append(exc)
+        if errors:
+            raise errors[0]
 
 
 def decode_sets(frames, with_time: bool = False):
