@@ -233,7 +233,7 @@ def test_cleanup_then_configure_runs_one_command_stream(rig):
     # One 200 Hz timer cannot send faster (late timers skip, they do not catch up; a loaded
     # machine only makes it slower); two of them did 360-393 Hz.
     assert first < 250.0 and again < 250.0, (first, again)
-    assert len(list(rig.bridge.timers)) == 2  # the command tick and /diagnostics
+    assert len(list(rig.bridge.watch.timers)) == 2  # the command tick and /diagnostics, on the watch node
     n = rig.mark()
     stream = rig.stream(ramp(rig.bridge.driver.latest().q, speed=2.5, joint=3))
     assert wait(lambda: len(rig.joint_frames()) >= n + 150)
@@ -332,6 +332,37 @@ def test_a_joint_driver_switched_off_by_another_node_faults_the_bridge_and_enabl
         assert wait(lambda: rig.bridge.fault is None and all(rig.bridge.sim.state().enabled), 3.0), rig.bridge.fault
     finally:
         other.shutdown()
+
+
+def test_emergency_stop_is_answered_at_once_while_an_enable_blocks(rig):
+    # Found by an adversarial campaign: the e-stop service waited behind a blocking ~/enable
+    # (3 s here: the drivers are slow to report enabled) on the bridge's one executor thread,
+    # and no joint_states were published meanwhile. The watch node (e-stop, tick, diagnostics)
+    # has a thread of its own.
+    assert trigger(rig, "disable").success
+    assert rig.bridge.sim.wait_cycles(5)
+    rig.bridge.sim.slow_enable(3.0)
+    c_en = rig.peer.create_client(Trigger, f"{NODE}/enable")
+    assert c_en.wait_for_service(5.0)
+    t_call = time.monotonic()
+    enabling = c_en.call_async(Trigger.Request())
+    # the enable is under way: its 0x471 frames (the disable's came before t_call)
+    assert wait(lambda: any(m.arbitration_id == P.MOTOR_ENABLE and t >= t_call for t, m in list(rig.frames)[-50:]), 3.0)
+    n_js = len(rig.js)
+    t0 = time.monotonic()
+    res = trigger(rig, "emergency_stop")
+    answered = time.monotonic() - t0
+    assert res.success  # (the enable, 3 s without it, gives up on it at once: checked below)
+    estops = [t for t, m in list(rig.frames) if m.arbitration_id == P.MOTION_CTRL_1 and bytes(m.data)[0] == 0x01 and t >= t0]
+    assert estops and estops[0] - t0 < 1.0 and answered < 1.0, (answered, estops[:1])
+    assert wait(lambda: len(rig.js) >= n_js + 20, 2.0)  # joint_states go on meanwhile
+    assert wait(lambda: enabling.done(), 5.0)
+    assert not enabling.result().success and "emergency stop" in enabling.result().message, enabling.result().message
+    k = len(rig.joint_frames(sync=True))
+    assert rig.bridge.sim.wait_cycles(20)
+    assert len(rig.joint_frames(sync=True)) == k  # the enable gave up: nothing more is commanded
+    assert rig.bridge.estopped
+    rig.peer.destroy_client(c_en)
 
 
 def test_enable_is_refused_unless_active():

@@ -39,7 +39,9 @@ from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
 from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -56,7 +58,7 @@ from actionground_ros.piper.driver import (POSITION_TOLERANCE, PiperConnectionEr
 from msg_adapters import AdapterError, diagnostic_status, joint_state_sample, measured_joint_state
 
 from .parameters import NodeParam, declare_params
-from .runtime import AutostartMixin, run
+from .runtime import AutostartMixin, SpinThread, run
 
 BRIDGE_PARAMS = (
     NodeParam("interface", "socketcan", "python-can interface (socketcan on a robot; virtual for the simulated arm)", read_only=True),
@@ -116,7 +118,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                          "limit_violations": 0, "unpublished_states": 0}
         # What configure creates and cleanup destroys. Own names: Node keeps its entities in
         # _services, _timers, ... (overwriting one hides rclpy's lifecycle and parameter services).
-        self._bridge_timers: list = []
         self._bridge_services: list = []
         self._bridge_subscriptions: list = []
         self._pub_js = self._pub_diag = None
@@ -124,6 +125,15 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self.limit_provenance: tuple = ()  # per joint and quantity: each source's limit, the winner
         self._limit_values: dict = {}
         self._arm_source = None  # what the arm reported at configure
+        # The watch: ~/emergency_stop, the command tick and /diagnostics on a helper node spun
+        # on a thread of its own (made at configure). An enable, a resume or a deactivation's
+        # halt blocks this node's executor for up to seconds; an e-stop must not wait behind
+        # them, nor the joint_states and the watchdogs (the tick commands nothing meanwhile:
+        # not streaming). A helper node with a single-threaded executor rather than a callback
+        # group on a MultiThreadedExecutor: rclpy's (7.1) busy-loops on a timer whose group is
+        # busy, which starved the command stream here.
+        self.watch = None  # the helper node (rclpy Node), while configured
+        self._watch_spin: Optional[SpinThread] = None
         self.rejected_commands: collections.Counter = collections.Counter()  # by reason
         self._logged_frames: dict = {}  # the driver's rejection counts at the last log line
         if self.p["autostart"]:
@@ -196,10 +206,18 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 JointState, p["command_topic"], self._on_command,
                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))]
             self._bridge_services = [self.create_service(Trigger, f"~/{name}", cb) for name, cb in (
-                ("enable", self._srv_enable), ("disable", self._srv_disable),
-                ("emergency_stop", self._srv_estop), ("resume", self._srv_resume))]
-            self._bridge_timers = [self.create_timer(self.period, self._on_tick),
-                                   self.create_timer(1.0, self._publish_diagnostics)]
+                ("enable", self._srv_enable), ("disable", self._srv_disable), ("resume", self._srv_resume))]
+            w = self.watch = rclpy.create_node(f"{self.get_name()}_watch", namespace=self.get_namespace(),
+                                               context=self.context, start_parameter_services=False,
+                                               enable_rosout=False, use_global_arguments=False)
+            # The service under this node's name (its remaps applied), the timers on its clock;
+            # all three go with the helper node at cleanup.
+            w.create_service(Trigger, self.resolve_service_name("~/emergency_stop"), self._srv_estop)
+            w.create_timer(self.period, self._on_tick, clock=self.get_clock())
+            w.create_timer(1.0, self._publish_diagnostics, clock=self.get_clock())
+            executor = SingleThreadedExecutor(context=self.context)
+            executor.add_node(w)
+            self._watch_spin = SpinThread(executor, on_error=self._on_watch_error).start()
         self.get_logger().info(f"configured: {'simulated Piper' if p['simulated'] else 'Piper'} on "
                                f"{interface}:{p['channel']}, feedback on {p['joint_states_topic']}")
         return TransitionCallbackReturn.SUCCESS
@@ -249,13 +267,36 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
+    def _on_watch_error(self, exc: BaseException) -> None:
+        # A tick (or the e-stop service) that raised is a defect: as when the one executor ran
+        # them, the process ends (the arm holds the firmware's last target) rather than live
+        # on without its tick, its watchdogs and its e-stop service.
+        import traceback
+
+        self.fault = f"the command tick stopped: {type(exc).__name__}: {exc}"
+        self.get_logger().fatal(f"FAULT: {self.fault}; shutting down\n"
+                                + "".join(traceback.format_exception(exc)))
+        rclpy.try_shutdown(context=self.context)
+
+    def _stop_watch(self) -> None:
+        """Stop the helper node's thread and destroy it (outside the lock: its callbacks take it)."""
+        if self._watch_spin is not None:
+            self._watch_spin.stop()
+            self._watch_spin = None
+        if self.watch is not None:
+            self.watch.destroy_node()
+            self.watch = None
+
+    def destroy_node(self) -> None:
+        self._stop_watch()
+        super().destroy_node()
+
     def _teardown(self) -> None:
         """Destroy what configure created and close the bus: a new configure starts afresh
         (one command timer, one subscription)."""
+        self._stop_watch()
         with self._lock:
             self._active = False
-            for timer in self._bridge_timers:
-                self.destroy_timer(timer)
             for srv in self._bridge_services:
                 self.destroy_service(srv)
             for sub in self._bridge_subscriptions:
@@ -263,7 +304,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             for pub in (self._pub_js, self._pub_diag):
                 if pub is not None:
                     self.destroy_lifecycle_publisher(pub)
-            self._bridge_timers, self._bridge_services, self._bridge_subscriptions = [], [], []
+            self._bridge_services, self._bridge_subscriptions = [], []
             self._pub_js = self._pub_diag = None
             self.streamer = self.monitor = None
             self._command = None
@@ -373,17 +414,20 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                     self.monitor = MotionLimitChecker(self.envelope, self.period)
                     self.monitor.check(first, measured=np.array(state.q))
                 self.streamer = streamer
+            if self.estopped:  # ~/emergency_stop came during the enable (its own thread): it stands
+                return "e-stopped during the enable: call ~/resume (it drops arm power: support the arm first)"
             self._hold_q = first
             self._fresh_since_hold = False
             self._command = None
             self.fault = None
-            self.estopped = False
         return None
 
     def _wait_for_rest(self, timeout: float) -> Optional[str]:
         """Wait until no powered joint moves faster than REST_SPEED; None, or why not."""
         deadline = time.monotonic() + timeout
         while True:
+            if self.estopped:  # ~/emergency_stop meanwhile (its own thread)
+                return "e-stopped: call ~/resume (it drops arm power: support the arm first)"
             state = self.driver.latest()
             if state is None or not any(state.enabled) or state.qd is None:
                 return None  # motors off (not moving under command), or nothing to judge by
@@ -457,7 +501,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 self._set_fault(why)
                 return
             now = time.monotonic()
-            age = now - self._command[2] if self._command is not None else None
+            command = self._command  # once: _on_command may replace it meanwhile (another thread)
+            age = now - command[2] if command is not None else None
             if age is not None and age > float(self.p["command_estop_timeout"]):
                 drv.emergency_stop()  # damped descent; never the 0x02 reset
                 self.estopped = True
@@ -473,7 +518,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                     self.counters["holds"] += 1
                 target, grip = self._hold_q, None
             else:
-                target, grip = self._command[0], self._command[1]
+                target, grip = command[0], command[1]
             if target is None:
                 return
             self.streamer.set_target(target, 0.0)

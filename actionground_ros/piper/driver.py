@@ -217,6 +217,7 @@ class PiperDriver:
         self._own_bus = bus is None
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._estop_requested = threading.Event()  # set by emergency_stop: an enable in progress gives up
         self._thread: Optional[threading.Thread] = None
         self._joint = [None, None, None]  # (angles, t) per 0x2A5/6/7
         self._speed = [None] * 6
@@ -587,7 +588,10 @@ class PiperDriver:
             # disable may have happened since the last low-speed frames).
             self._enabled = [False] * 6
             self._expect_enabled = False
+        self._estop_requested.clear()
         while time.monotonic() < deadline:
+            if self._estop_requested.is_set():
+                raise PiperFault("enable abandoned: an emergency stop was requested meanwhile")
             state = self.latest() or state
             self.set_mode(speed_percent)
             self.send_command(self.enable_target(state.q if target is None else target))
@@ -659,7 +663,9 @@ class PiperDriver:
             self.hard_lower, self.hard_upper, self.velocity_limit = lo, hi, vel
 
     def emergency_stop(self) -> bool:
-        """Damped e-stop (0x150 B0 = 0x01): the arm descends slowly and takes no motion."""
+        """Damped e-stop (0x150 B0 = 0x01): the arm descends slowly and takes no motion. An
+        :meth:`enable` in progress on another thread stops sending and raises."""
+        self._estop_requested.set()
         return self._send([codec.encode_emergency_stop()])
 
     def disable(self) -> bool:
