@@ -349,12 +349,15 @@ def test_emergency_stop_is_answered_at_once_while_an_enable_blocks(rig):
     # the enable is under way: its 0x471 frames (the disable's came before t_call)
     assert wait(lambda: any(m.arbitration_id == P.MOTOR_ENABLE and t >= t_call for t, m in list(rig.frames)[-50:]), 3.0)
     n_js = len(rig.js)
-    t0 = time.monotonic()
+    t0, t0_wall = time.monotonic(), time.time()
     res = trigger(rig, "emergency_stop")
     answered = time.monotonic() - t0
     assert res.success  # (the enable, 3 s without it, gives up on it at once: checked below)
-    estops = [t for t, m in list(rig.frames) if m.arbitration_id == P.MOTION_CTRL_1 and bytes(m.data)[0] == 0x01 and t >= t0]
-    assert estops and estops[0] - t0 < 1.0 and answered < 1.0, (answered, estops[:1])
+    rig.sync()  # every frame sent so far recorded
+    # the virtual bus stamps a frame (wall clock) when it is sent
+    estops = [m.timestamp - t0_wall for _, m in list(rig.frames)
+              if m.arbitration_id == P.MOTION_CTRL_1 and bytes(m.data)[0] == 0x01 and m.timestamp >= t0_wall]
+    assert estops and estops[0] < 1.0 and answered < 1.0, (answered, estops[:1])
     assert wait(lambda: len(rig.js) >= n_js + 20, 2.0)  # joint_states go on meanwhile
     assert wait(lambda: enabling.done(), 5.0)
     assert not enabling.result().success and "emergency stop" in enabling.result().message, enabling.result().message

@@ -361,7 +361,11 @@ def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
         peer.create_subscription(Clock, "/clock", clocks.append, 10)
         cli = peer.create_client(Trigger, "stand_in_policy/start")
         deadline = time.monotonic() + 30
-        while ((len(clocks) < 20 or not cli.service_is_ready() or server.connections < 1)
+        stand_in = procs[1]
+        # (the banner is logged just after the services are made: wait for it too, not only
+        # for the service to be discovered)
+        while ((len(clocks) < 20 or not cli.service_is_ready() or server.connections < 1
+                or "STAND-IN policy (not a VLA)" not in stand_in.log_path.read_text())
                and time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.05)
         logs = {p.name: p.log_path.read_text() for p in procs}
