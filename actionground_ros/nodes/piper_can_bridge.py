@@ -197,6 +197,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         with self._lock:
             self.fault, self.estopped, self.streamer = None, False, None
+            self._logged_frames = {}  # the new driver counts from zero
             self._command, self._hold_q, self._published_stamp = None, None, None
             # Reliable: reaches both reliable and best-effort subscribers.
             self._pub_js = self.create_lifecycle_publisher(JointState, p["joint_states_topic"],
@@ -576,7 +577,10 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.get_logger().warning("CAN feedback rejected in the last period: "
                                       + ", ".join(f"{k} +{v}" for k, v in sorted(new.items()))
                                       + " (/diagnostics rejected_frames.* / rejected_states.*)")
-        values = dict(self.counters, **{f"rejected_commands.{k}": v for k, v in self.rejected_commands.items()}, **self._limit_values, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
+        # (copies first: the main thread and the driver's receive thread add reasons meanwhile)
+        commands = dict(self.rejected_commands)
+        values = dict(self.counters, **{f"rejected_commands.{k}": v for k, v in commands.items()},
+                      **self._limit_values, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
                       **{f"rejected_states.{k}": v for k, v in rejected.items() if k.startswith("implausible")},
                       **{f"rejected_frames.{k}": v for k, v in rejected.items() if not k.startswith("implausible")})
         arr = DiagnosticArray()
