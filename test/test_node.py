@@ -346,6 +346,18 @@ def test_case_8_stale_stamped_action_rejected(active):
     assert h.refined == []
 
 
+def test_a_trajectory_stamped_zero_is_unstamped_and_starts_on_receipt(active):
+    # Review finding: stamp zero was taken as the time 0 s and the chunk rejected stale; zero
+    # means "unstamped" (as for ros2_control's trajectory controller).
+    from builtin_interfaces.msg import Time
+
+    h = active
+    h.act_stamped(np.tile(ACTION, (3, 1)), stamp=Time(sec=0, nanosec=0))
+    c = h.node.counters
+    assert h.wait_for(lambda: c.executed == 3, 5.0), c.as_dict()
+    assert not c.rejected and c.balanced(), c.as_dict()
+
+
 @pytest.mark.parametrize("h", [{"use_sim_time": True, "action_timeout": 0.1}], indirect=True)
 def test_case_9_stream_stops_smooth_halt_then_hold(h):
     """Actions at the policy period, then none: on a clock the test owns, streaming goes on up

@@ -682,3 +682,31 @@ def test_gripper_feedback_is_in_the_state_only_while_fresh_and_plausible(feeder)
     f.batch(100.2, [codec.encode_gripper_feedback(0.01, 0.5, 0)])
     f.state(100.2, q)
     assert f.drv.latest().gripper == pytest.approx(0.01, abs=1e-6)
+
+
+def test_an_emergency_stop_stands_until_resume_even_when_it_came_before_the_enable(rig):
+    # Review finding: enable() cleared the e-stop request when it started, so an e-stop sent
+    # just before (or during its wait for feedback) was forgotten and the enable went on
+    # sending targets and 0x471 enable frames after the e-stop frame.
+    arm, drv = rig
+    assert wait(lambda: drv.latest() is not None)
+    drv.emergency_stop()
+    n = len(arm.commands(P.MOTOR_ENABLE))
+    with pytest.raises(PiperFault, match="emergency stop"):
+        drv.enable(timeout=0.5)
+    sync(drv, arm.bus)
+    assert len(arm.commands(P.MOTOR_ENABLE)) == n  # nothing sent after the e-stop
+    drv.resume()
+    state = drv.enable(timeout=2.0)
+    assert state is not None and all(drv.enabled())
+
+
+def test_a_stale_arm_status_is_no_estop(clocked_rig):
+    # Review finding: arm_estopped read the last 0x2A1 at any age; a resume on a stale e-stop
+    # would drop power for nothing.
+    arm, drv, clock = clocked_rig
+    arm.status = P.ArmStatusCode.EMERGENCY_STOP
+    assert wait(lambda: drv.arm_estopped())
+    arm.pause()  # feedback (0x2A1 too) stops
+    clock.t += drv.fault_timeout + 0.01
+    assert not drv.arm_estopped()

@@ -517,7 +517,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             except AdapterError as exc:
                 self.sup.reject_input(exc.reason, max(1, len(msg.points)))
                 return
-            self._emit(self.sup.take_actions(actions, now, offsets=offsets, stamp=stamp,
+            # Stamp zero is "unstamped" (as a JointTrajectory to ros2_control: start on receipt):
+            # its steps are due from now on, not from time 0 (which would make them all stale).
+            self._emit(self.sup.take_actions(actions, now, offsets=offsets, stamp=stamp if stamp > 0.0 else None,
                                              frame_ok=frame in ("", self._p("base_frame"))))
 
     # ------------------------------------------------------------------ out

@@ -360,6 +360,10 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         return None
 
     def _close(self) -> None:
+        # The watch first: a tick in flight must not meet a closed bus. (A no-op from
+        # _teardown, which stopped it before taking the lock: stopping it under the lock
+        # would wait for a tick that waits for the lock.)
+        self._stop_watch()
         if self.driver is not None:
             self.driver.close()
             self.driver = None
@@ -479,13 +483,16 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                       f"last good command, then holds ({sum(self.rejected_commands.values())} "
                                       "rejected so far, /diagnostics rejected_commands.*)", throttle_duration_sec=1.0)
             return
-        self.counters["commands"] += 1
-        self._fresh_since_hold = True
         grip = None
         if sample.has_optional:  # finger -> stroke; beyond the fingers' range is closed or open, never mirrored
             closed, opened = self.robot.gripper_range
             grip = self.robot.gripper_stroke(float(np.clip(sample.position[6], min(closed, opened), max(closed, opened))))
-        self._command = (sample.position[:6].copy(), grip, time.monotonic())
+        # Under the lock: the tick (the watch thread) reads the command and the hold latch
+        # together; a command landing between its two reads would leave a stale hold latched.
+        with self._lock:
+            self.counters["commands"] += 1
+            self._fresh_since_hold = True
+            self._command = (sample.position[:6].copy(), grip, time.monotonic())
 
     # ------------------------------------------------------------------ cycle
     def _on_tick(self) -> None:

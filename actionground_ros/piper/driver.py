@@ -230,6 +230,7 @@ class PiperDriver:
         self._gripper: Optional[GripperFeedback] = None
         self._gripper_at: Optional[float] = None  # receive time of the last accepted 0x2A8
         self._status: Optional[ArmStatus] = None
+        self._status_at: Optional[float] = None  # receive time of the last 0x2A1
         self._state: Optional[PiperState] = None
         self._bus_off_at: Optional[float] = None
         self._error_at: Optional[float] = None  # the newest error frame of any class
@@ -400,7 +401,7 @@ class PiperDriver:
                 return None
             self._gripper, self._gripper_at = fb, now
         elif isinstance(fb, ArmStatus):
-            self._status = fb
+            self._status, self._status_at = fb, now
         elif isinstance(fb, (AngleSpeedLimitFeedback, AccLimitFeedback)):
             self._limits[(type(fb).__name__, fb.motor)] = fb
         return None
@@ -487,8 +488,11 @@ class PiperDriver:
         driver, another node on the bus, or one from before this driver connected; only a
         resume (0x150 0x02) clears it."""
         with self._lock:
-            status = self._status
-        return status is not None and status.arm_status == P.ArmStatusCode.EMERGENCY_STOP
+            status, at = self._status, self._status_at
+        # A status older than fault_timeout says nothing now (feedback lost): a resume on a
+        # stale e-stop would drop arm power for nothing.
+        return (status is not None and status.arm_status == P.ArmStatusCode.EMERGENCY_STOP
+                and at is not None and self._clock() - at <= self.fault_timeout)
 
     @property
     def bus_off(self) -> bool:
@@ -579,6 +583,8 @@ class PiperDriver:
         deadline = time.monotonic() + timeout
         state = self.latest()
         while state is None and time.monotonic() < deadline:
+            if self._estop_requested.is_set():
+                raise PiperFault("enable refused: an emergency stop was requested (resume first)")
             time.sleep(0.005)
             state = self.latest()
         if state is None:
@@ -588,7 +594,6 @@ class PiperDriver:
             # disable may have happened since the last low-speed frames).
             self._enabled = [False] * 6
             self._expect_enabled = False
-        self._estop_requested.clear()
         while time.monotonic() < deadline:
             if self._estop_requested.is_set():
                 raise PiperFault("enable abandoned: an emergency stop was requested meanwhile")
@@ -664,7 +669,8 @@ class PiperDriver:
 
     def emergency_stop(self) -> bool:
         """Damped e-stop (0x150 B0 = 0x01): the arm descends slowly and takes no motion. An
-        :meth:`enable` in progress on another thread stops sending and raises."""
+        :meth:`enable` in progress on another thread stops sending and raises, and every
+        enable raises until :meth:`resume` (the only thing that ends an e-stop)."""
         self._estop_requested.set()
         return self._send([codec.encode_emergency_stop()])
 
@@ -681,6 +687,7 @@ class PiperDriver:
         with self._lock:
             self._enabled = [False] * 6
             self._expect_enabled = False
+        self._estop_requested.clear()
         return self._send([codec.encode_resume()])
 
 
