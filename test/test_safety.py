@@ -120,6 +120,32 @@ def test_command_monitor_judges_velocity_over_the_stamp_gap_and_restarts():
     assert m.violations == 3
 
 
+def test_command_monitor_slack_is_spent_not_granted_per_command():
+    # Found by an adversarial campaign on mujoco_bridge: the jitter tolerance was granted
+    # afresh to every command, so 300 commands with one stamp, each 0.9 mrad further, walked
+    # the arm 0.27 rad in no time without a fault.
+    robot = RobotModel.builtin("piper")
+    hard = robot.envelope(position_margin=0.0, velocity_fraction=1.0, acceleration_fraction=1.0)
+    m = CommandMonitor(hard.lower, hard.upper, hard.velocity, gap=0.1, tolerance=1e-3)
+    q = mid(hard)
+    assert m.check(q, 10.0, measured=q) is None
+    e = np.zeros_like(q)
+    e[0] = 0.9e-3
+    assert m.check(q + e, 10.0) is None  # within the slack once
+    assert m.check(q + 2 * e, 10.0) is not None  # the slack is spent: no second step in no time
+    # Jittered stamps at the velocity limit pass: a late stamp spends the slack, the next refills it.
+    m = CommandMonitor(hard.lower, hard.upper, hard.velocity, gap=0.1, tolerance=1e-3)
+    v = hard.velocity[0]
+    x, t = q.copy(), 0.0
+    assert m.check(x, t, measured=x) is None
+    for k in range(100):  # 1.5 rad of J1 from mid-range: inside its limits
+        x = x.copy()
+        x[0] += v * 0.005
+        t += 0.005 + (1e-4 if k % 2 else -1e-4)  # +-0.1 ms of stamp jitter around 5 ms
+        assert m.check(x, t) is None, k
+    assert m.violations == 0
+
+
 def test_command_monitor_accepts_a_restart_at_the_held_command_of_a_lagging_arm():
     robot = RobotModel.builtin("piper")
     hard = robot.envelope(position_margin=0.0, velocity_fraction=1.0, acceleration_fraction=1.0)

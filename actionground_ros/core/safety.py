@@ -211,7 +211,11 @@ class CommandMonitor:
         lower, upper: Hard position limits [rad], shape (n,).
         velocity: Velocity limits [rad/s], shape (n,).
         gap: A stamp gap longer than this starts a new stream [s].
-        tolerance: Added to every velocity budget [rad] (stamp jitter of the sender).
+        tolerance: Slack over the velocity budget [rad] (stamp jitter of the sender), per joint
+            and in total, not per command: a step beyond ``v_max`` times its stamp gap spends
+            it, budget a later step leaves unused refills it. So over any stretch of a stream
+            a joint moves at most ``v_max`` times the stamp time passed plus ``tolerance``
+            (per command, a burst of commands with one stamp could walk the arm anywhere).
         start_tolerance: Allowed distance of a stream's first command from the measured position [rad].
     """
 
@@ -224,6 +228,7 @@ class CommandMonitor:
         self.start_tolerance = float(start_tolerance)
         self.violations = 0
         self._last: Optional[tuple[float, np.ndarray]] = None
+        self._slack = np.full(self.lower.shape, self.tolerance)
 
     def check(self, q, stamp: float, measured=None) -> Optional[str]:
         """None if ``q`` [rad] stamped ``stamp`` [s] is acceptable, else why not (counted).
@@ -236,6 +241,7 @@ class CommandMonitor:
             i = int(np.argmax(np.maximum(self.lower - q, q - self.upper)))
             why = f"joint {i + 1} command {q[i]:.4f} rad outside its hard limits [{self.lower[i]:.4f}, {self.upper[i]:.4f}]"
         elif self._last is None or stamp - self._last[0] > self.gap or stamp < self._last[0]:
+            slack = np.full(self.lower.shape, self.tolerance)  # a new stream
             if measured is not None:
                 err = np.abs(q - np.asarray(measured, dtype=float).reshape(-1))
                 held = np.abs(q - self._last[1]) if self._last is not None else err
@@ -244,15 +250,18 @@ class CommandMonitor:
                     why = (f"joint {i + 1}: a stream starts {err[i]:.4f} rad from the measured position and "
                            f"{held[i]:.4f} rad from the held command (> {self.start_tolerance})")
         else:
-            budget = self.velocity * max(stamp - self._last[0], 0.0) + self.tolerance
+            budget = self.velocity * max(stamp - self._last[0], 0.0) + self._slack
             step = np.abs(q - self._last[1])
+            slack = np.minimum(budget - step, self.tolerance)
             if np.any(step > budget):
                 i = int(np.argmax(step - budget))
-                why = f"joint {i + 1} moves {step[i]:.4f} rad in {stamp - self._last[0]:.4f} s (velocity limit {self.velocity[i]:.3f} rad/s)"
+                why = (f"joint {i + 1} moves {step[i]:.4f} rad in {stamp - self._last[0]:.4f} s (velocity limit "
+                       f"{self.velocity[i]:.3f} rad/s, slack {self._slack[i]:.4f} rad left)")
         if why is not None:
             self.violations += 1
             return why
         self._last = (float(stamp), q.copy())
+        self._slack = slack
         return None
 
     def restart(self) -> None:
