@@ -103,7 +103,8 @@ def resize_with_pad(image: np.ndarray, height: int, width: int) -> np.ndarray:
     pil = Image.fromarray(image)
     cur_w, cur_h = pil.size
     ratio = max(cur_w / width, cur_h / height)
-    rh, rw = int(cur_h / ratio), int(cur_w / ratio)
+    # At least one pixel each way: a 1 x 300 image scales to 0.7 px high (PIL refuses 0).
+    rh, rw = max(1, int(cur_h / ratio)), max(1, int(cur_w / ratio))
     resized = pil.resize((rw, rh), resample=Image.BILINEAR)
     canvas = Image.new(resized.mode, (width, height), 0)
     canvas.paste(resized, (max(0, int((width - rw) / 2)), max(0, int((height - rh) / 2))))

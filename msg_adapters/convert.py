@@ -69,6 +69,10 @@ def _stamp(stamp, field: str) -> float:
     if t < 0.0:
         raise AdapterError(field, "bad_timing", f"stamp {t} s is negative: a ROS time is >= 0 "
                                                 "(0 = unstamped); fix the publisher's clock")
+    if t >= 2.0 ** 31:
+        # The last nanoseconds of int32 seconds round up to 2^31 as a float: no stamp derived
+        # from it could be written back (time_from_sec), so refuse it here, as an input.
+        raise AdapterError(field, "bad_timing", f"stamp {t} s is beyond the int32 seconds of a stamp")
     return t
 
 

@@ -233,8 +233,10 @@ def offset_of(d: Duration) -> float:
 
 
 def stamp_violations(stamp) -> set:
-    """A negative header stamp (the type allows sec < 0) is no ROS time: bad_timing."""
-    return {"bad_timing"} if stamp.sec + 1e-9 * stamp.nanosec < 0 else set()
+    """A negative header stamp (the type allows sec < 0) is no ROS time, and one that rounds to
+    2^31 s cannot be written back: bad_timing."""
+    t = float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+    return {"bad_timing"} if t < 0 or t >= 2.0 ** 31 else set()
 
 
 def trajectory_violations(m: JointTrajectory) -> set:

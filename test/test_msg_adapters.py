@@ -233,5 +233,9 @@ def test_every_input_stamp_before_zero_is_bad_timing():
         with pytest.raises(AdapterError) as err:
             call()
         assert err.value.reason == "bad_timing" and "negative" in str(err.value)
+    js.header.stamp = Time(sec=2**31 - 1, nanosec=999_999_999)  # rounds to 2^31 s as a float
+    with pytest.raises(AdapterError) as err:
+        joint_state_sample(js, ARM, GRIP)
+    assert err.value.reason == "bad_timing"
     js.header.stamp = Time(sec=0, nanosec=0)  # zero stays "unstamped"
     assert joint_state_sample(js, ARM, GRIP).stamp == 0.0

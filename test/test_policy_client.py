@@ -51,6 +51,14 @@ def test_resize_with_pad_keeps_the_aspect_ratio_and_centres_on_zeros():
     assert resize_with_pad(out, 224, 224) is out  # already the size: untouched
 
 
+@pytest.mark.parametrize("shape", [(1, 300), (300, 1), (2, 1000)])
+def test_resize_with_pad_takes_extreme_aspect_ratios(shape):
+    # Found by an adversarial campaign: a 1 x 300 image scaled to 0 px high and PIL's error
+    # stopped policy_client's executor.
+    out = resize_with_pad(np.full((*shape, 3), 9, dtype=np.uint8), 224, 224)
+    assert out.shape == (224, 224, 3) and out.dtype == np.uint8 and out.max() == 9
+
+
 def test_axis_angle_and_state_layout():
     import pinocchio as pin
 

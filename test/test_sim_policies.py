@@ -147,6 +147,17 @@ def test_replay_plays_then_holds_still_with_the_last_gripper(tmp_path):
         assert np.allclose(p.act(), actions[0])
 
 
+def test_replay_load_names_a_truncated_or_corrupt_file(tmp_path):
+    # Found by an adversarial campaign: a truncated .npy raised EOFError out of stand_in_policy's
+    # ~/reset (it catches ValueError and OSError) and stopped its executor.
+    for name, data in (("empty.npy", b""), ("junk.npy", b"\x93NUMPY garbage"), ("bad.csv", b"1,2,x\n")):
+        path = tmp_path / name
+        path.write_bytes(data)
+        with pytest.raises(ValueError) as e:
+            ReplayPolicy.load(path)
+        assert name in str(e.value) and "(K, 7)" in str(e.value), str(e.value)
+
+
 @pytest.mark.parametrize("bad, words", [
     (np.zeros((3, 6)), ["(K, 7)", "(3, 6)"]),
     (np.array([[0, 0, np.nan, 0, 0, 0, 0]]), ["non-finite", "step 0", "component 2"]),

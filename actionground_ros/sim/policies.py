@@ -298,12 +298,16 @@ class ReplayPolicy:
     def load(cls, path: str | Path) -> "ReplayPolicy":
         """From a ``.npy`` (K, 7) array or a ``.csv`` with 7 columns (``#`` comments allowed)."""
         p = Path(path)
-        if p.suffix == ".npy":
-            a = np.load(p)
-        elif p.suffix in (".csv", ".txt"):
-            a = np.loadtxt(p, delimiter=",", ndmin=2)
-        else:
+        if p.suffix not in (".npy", ".csv", ".txt"):
             raise ValueError(f"ReplayPolicy.load: {p}: use a .npy or .csv file of shape (K, 7)")
+        try:
+            # allow_pickle off: a replay file is data, never code
+            a = np.load(p, allow_pickle=False) if p.suffix == ".npy" else np.loadtxt(p, delimiter=",", ndmin=2)
+        except OSError:
+            raise
+        except Exception as exc:  # a truncated or corrupt file (EOFError, ValueError, ...): say which
+            raise ValueError(f"ReplayPolicy.load: {p} cannot be read ({type(exc).__name__}: {exc}); "
+                             "give a .npy or .csv file of shape (K, 7)") from exc
         return cls(a, label=f"replay:{p.name}")
 
     def reset(self, seed: Optional[int] = None) -> None:
