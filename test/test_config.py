@@ -90,3 +90,60 @@ def test_parameter_table_documents_every_parameter():
     assert units["phase.grasp_radius"] == "m"
     assert units["blend.residual_eps"] == "N m"
     assert units["action.policy_period"] == "s"
+
+
+# ---------------------------------------------------------------------- found by an adversarial campaign
+# (params files and config values a user can get wrong: each gives a ConfigError / RobotModelError
+# naming the parameter, never an OverflowError, a UnicodeDecodeError or a Boost.Python error, and a
+# typo in a corrector group is reported, not dropped)
+from actionground_ros.core.errors import RobotModelError  # noqa: E402
+from actionground_ros.core.params import build_from_params, load_params  # noqa: E402
+import actionground_ros.core.descriptions.piper as piper_desc  # noqa: E402
+
+CLEAN = (ConfigError, RobotModelError)
+
+
+
+@pytest.mark.parametrize("key,value", [("blend.cap", 10**400), ("smoothing.window", 10**400),
+                                        ("correction.grasp_waypoint_offset", [10**400, 0, 0])])
+def test_huge_integer_gives_config_error_not_overflow(key, value):
+    # YAML parses a long digit string as a Python int; validation must name the parameter.
+    with pytest.raises(ConfigError) as exc:
+        CorrectorConfig.from_dict({key: value})
+    assert key in str(exc.value)
+
+
+def test_misspelled_corrector_parameter_in_params_file_is_reported(tmp_path):
+    p = tmp_path / "p.yaml"
+    p.write_text("actionground_node:\n  ros__parameters:\n    robot: piper\n    blend: {caps: 0.5}\n")
+    # CorrectorConfig.from_dict reports 'blend.caps' as unknown; build_from_params drops it silently
+    # (the demo, sim harness, libero harness and evaluation runner discard the 'rest').
+    with pytest.raises(ConfigError, match="blend.caps"):
+        build_from_params(load_params(p))
+
+
+@pytest.mark.parametrize("value", ["one", None, float("nan"), 1.7])
+def test_bad_dh_is_offset_is_a_config_error(value):
+    with pytest.raises(CLEAN, match="dh_is_offset"):
+        build_from_params({"robot": "piper", "dh_is_offset": value})
+
+
+def _urdf(tmp_path):
+    p = tmp_path / "piper.urdf"
+    p.write_text(piper_desc.piper_urdf())
+    return str(p)
+
+
+@pytest.mark.parametrize("extra", [{"ee_frame": 7}, {"ee_frame": ["link6"]},
+                                   {"ee_frame": piper_desc.EE_FRAME, "arm_joints": 6},
+                                   {"ee_frame": piper_desc.EE_FRAME, "gripper_joints": 7}])
+def test_bad_robot_key_types_are_clean_errors(tmp_path, extra):
+    with pytest.raises(CLEAN):
+        build_from_params({"robot_description": _urdf(tmp_path), **extra})
+
+
+def test_non_utf8_params_file_is_a_config_error(tmp_path):
+    p = tmp_path / "bin.yaml"
+    p.write_bytes(b"\xff\xfe\x00\x01garbage")
+    with pytest.raises(ConfigError, match="params_file"):
+        load_params(p)

@@ -74,6 +74,15 @@ class _Validated:
             raise ConfigError(issues, where=type(self).__name__)
 
 
+
+def _finite(v) -> bool:
+    """A finite number that is also a double: ``math.isfinite`` raises OverflowError on an int
+    beyond the doubles (10**400 in a params file)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
 def _check_field(name: str, value: Any, hint: Any, meta: Mapping) -> list[ConfigIssue]:
     hint_s = str(hint)
     out: list[ConfigIssue] = []
@@ -95,7 +104,7 @@ def _check_field(name: str, value: Any, hint: Any, meta: Mapping) -> list[Config
             return out
         if meta.get("length") is not None and len(value) != meta["length"]:
             out.append(ConfigIssue(name, value, f"must have exactly {meta['length']} numbers"))
-        if not all(math.isfinite(v) for v in value):
+        if not all(_finite(v) for v in value):
             out.append(ConfigIssue(name, value, "must be finite numbers"))
         return out
     # Scalars (float / int).
@@ -104,8 +113,8 @@ def _check_field(name: str, value: Any, hint: Any, meta: Mapping) -> list[Config
         return out
     if (hint is int or hint_s == "int") and not isinstance(value, int):
         out.append(ConfigIssue(name, value, "must be an integer"))
-    if not math.isfinite(value):
-        out.append(ConfigIssue(name, value, "must be finite"))
+    if not _finite(value):
+        out.append(ConfigIssue(name, value, "must be finite (and within the range of a double)"))
         return out
     unit = f" {meta['unit']}" if meta.get("unit") else ""
     for key, ok, word in (

@@ -42,9 +42,9 @@ def load_params(path: str | Path, node: str = "actionground_node") -> dict[str, 
     if not p.is_file():
         raise ConfigError([ConfigIssue("params_file", str(p), "file does not exist")])
     try:
-        doc = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError([ConfigIssue("params_file", str(p), f"is not valid YAML: {exc}")]) from exc
+        doc = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ConfigError([ConfigIssue("params_file", str(p), f"is not valid YAML (UTF-8): {exc}")]) from exc
     flat: dict[str, Any] = {}
     found = False
     for key in ("/**", node, "/" + node):
@@ -58,6 +58,10 @@ def load_params(path: str | Path, node: str = "actionground_node") -> dict[str, 
     return flat
 
 
+#: The corrector's parameter groups (the part of its keys before the dot).
+_CORRECTOR_GROUPS = frozenset(k.split(".", 1)[0] for k in _CORRECTOR_KEYS if "." in k)
+
+
 def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in values.items():
@@ -69,9 +73,14 @@ def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def split_params(params: Mapping[str, Any]) -> tuple[dict, dict, dict]:
-    """Split flat parameters into (robot keys, corrector keys, the rest)."""
+    """Split flat parameters into (robot keys, corrector keys, the rest).
+
+    A key in a corrector group (``blend.caps``) that is no corrector key goes with the
+    corrector keys, so that CorrectorConfig reports it as unknown: no node parameter lives in
+    those groups, so it is a typo, and "the rest" would drop it silently (the harnesses and
+    the evaluation take the config and ignore the rest)."""
     robot = {k: v for k, v in params.items() if k in ROBOT_KEYS}
-    corr = {k: v for k, v in params.items() if k in _CORRECTOR_KEYS}
+    corr = {k: v for k, v in params.items() if k in _CORRECTOR_KEYS or k.split(".", 1)[0] in _CORRECTOR_GROUPS}
     rest = {k: v for k, v in params.items() if k not in robot and k not in corr}
     return robot, corr, rest
 
@@ -99,7 +108,11 @@ def robot_from_params(params: Mapping[str, Any], armature: str = DEFAULT_ARMATUR
         raise ConfigError([ConfigIssue("robot", name, f"must be one of {list(BUILTIN_ROBOTS)} "
                                                       "or set robot_description to a URDF")])
     if name == "piper":
-        return RobotModel.piper(dh_is_offset=int(params.get("dh_is_offset", 1)), armature=armature)
+        dh = params.get("dh_is_offset", 1)
+        if isinstance(dh, bool) or dh not in (0, 1):
+            raise ConfigError([ConfigIssue("dh_is_offset", dh, "must be 0 or 1 (the firmware's joint-zero convention, "
+                                                               "piper_sdk's dh_is_offset; 1 for current firmware)")])
+        return RobotModel.piper(dh_is_offset=int(dh), armature=armature)
     return RobotModel.builtin(name, armature=armature)
 
 
@@ -107,6 +120,9 @@ def _names(value) -> tuple[str, ...]:
     """Joint names from a list or a comma-separated string (ROS parameters)."""
     if not value:
         return ()
+    if not isinstance(value, (str, list, tuple)):
+        raise ConfigError([ConfigIssue("arm_joints / gripper_joints", value,
+                                       "must be a list of joint names or a comma-separated string")])
     items = value.split(",") if isinstance(value, str) else value
     return tuple(str(v).strip() for v in items if str(v).strip())
 

@@ -198,7 +198,7 @@ class RobotModel:
             # Keep the caller's choice of the leading finger.
             self.gripper_joint_names = gripper
         self.joint_names = self.arm_joint_names + self.gripper_joint_names
-        if not model.existFrame(ee_frame):
+        if not isinstance(ee_frame, str) or not model.existFrame(ee_frame):
             frames = [f.name for f in model.frames]
             raise RobotModelError(f"ee_frame {ee_frame!r} not in the URDF; frames are {frames}")
         self.ee_frame = ee_frame
