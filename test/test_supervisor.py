@@ -630,3 +630,73 @@ def test_scene_poses_stamped_ahead_of_the_clock_are_rejected_and_counted():
     # a stored stamp ahead of the clock (a simulated clock that went back) is not fresh either
     w.sup.take_scene(OBJECT, TARGET, stamp=w.t, now=w.t)
     assert w.sup.scene(w.t - 5.0)[2] == "none" and w.sup.scene(w.t)[2] == "live"
+
+
+# ------------------------------------------------------------------ malformed library calls
+# Found by an adversarial campaign on the core: msg_adapters guards the nodes, but a library
+# caller could unbalance the counters (NaN chunk times, offsets of the wrong length, a (3, 6)
+# array counted then raised on), lose a queued chunk, or make tick()/activate() raise (a NaN
+# joint state, a (2,) scene pose poisoning every later refinement).
+def _moving():
+    w = World("piper")
+    w.activate()
+    w.run(20, action=ACTION, every=10)
+    return w
+
+
+@pytest.mark.parametrize("actions, kw, reason", [
+    (np.zeros((0, 7)), {}, "wrong_size"),
+    (np.array(ACTION), {}, "wrong_size"),
+    (np.zeros((3, 6)), {}, "wrong_size"),
+    (np.full((2, 7), np.nan), {}, "non_finite"),
+    (np.tile(ACTION, (3, 1)), {"stamp": float("nan"), "offsets": [0.0, 0.05, 0.1]}, "bad_timing"),
+    (np.tile(ACTION, (3, 1)), {"stamp": "now", "offsets": [0.0, float("nan"), 0.1]}, "bad_timing"),
+    (np.tile(ACTION, (3, 1)), {"stamp": "now", "offsets": [0.0, 0.05]}, "bad_timing"),
+])
+def test_a_malformed_take_actions_is_a_counted_rejection_and_keeps_the_queued_chunk(actions, kw, reason):
+    w = _moving()
+    w.sup.take_actions(np.tile(ACTION, (10, 1)), w.t, stamp=w.t)  # a chunk queued
+    w.k += 1
+    w.tick()
+    queued = w.sup.counters.queued
+    assert queued > 0
+    if kw.get("stamp") == "now":
+        kw = dict(kw, stamp=w.t)
+    out = w.sup.take_actions(actions, w.t, **kw)
+    assert out.command is None
+    c = w.sup.counters
+    assert c.rejected[reason] >= 1 and c.queued == queued and c.balanced(), c.as_dict()
+    w.run(60)
+    assert w.checker.violations == [] and w.sup.counters.balanced()
+
+
+def test_a_nan_or_short_joint_state_is_rejected_and_activation_and_shadow_off_do_not_raise():
+    w = World("piper")
+    for _ in range(3):
+        w.k += 1
+        w.sup.take_joint_state(w.sample(q=np.full(8, np.nan)), w.t)
+        w.sup.take_joint_state(w.sample(q=np.zeros(3)), w.t)
+    assert w.sup.counters.state_rejected["non_finite"] == 3 and w.sup.counters.state_rejected["wrong_size"] == 3
+    out, why = w.sup.activate(w.t)  # no valid state: refused with a reason, not an exception
+    assert out is None and why
+    w = _moving()
+    w.sup.set_shadow(True)
+    w.run(200)
+    for _ in range(3):
+        w.k += 1
+        w.sup.take_joint_state(w.sample(q=np.full(8, np.nan)), w.t)
+    w.sup.set_shadow(False)
+    w.k += 1
+    w.record(w.sup.tick(w.t))  # restarts from the last valid state
+    assert w.checker.violations == []
+
+
+def test_a_wrong_shape_scene_pose_is_rejected_not_kept():
+    w = World("piper", params={"mode": "actionground"}, overrides={"scene_timeout": 0.2})
+    w.activate()
+    w.sup.take_scene([0.3, 0.1], [0.2, -0.1, 0.0], stamp=w.t, now=w.t)
+    w.sup.take_scene([0.3, np.nan, 0.0], None, stamp=w.t, now=w.t)
+    rej = w.sup.counters.state_rejected
+    assert rej["object_wrong_size"] == 1 and rej["target_wrong_size"] == 1 and rej["object_non_finite"] == 1
+    w.run(30, action=ACTION, every=10)  # refinements go on (with the poses the world set)
+    assert w.checker.violations == [] and w.sup.counters.balanced()

@@ -310,6 +310,19 @@ class ExecutionSupervisor:
             # every ordering and staleness check below assumes a stamp >= 0.
             self.counters.state_rejected["bad_timing"] += 1
             return
+        n_arm = self.corrector.robot.n_arm
+        try:
+            position = np.asarray(sample.position, dtype=float)
+        except (TypeError, ValueError):
+            position = np.empty(0)
+        if position.ndim != 1 or position.size < n_arm:  # the arm joints, then the fingers if any
+            self.counters.state_rejected["wrong_size"] += 1
+            return
+        if not np.all(np.isfinite(position[:n_arm])):
+            # A NaN joint passes every comparison below (NaN > x is false) and would reach the
+            # streamer's reset: never take one.
+            self.counters.state_rejected["non_finite"] += 1
+            return
         if clock_follows_stamps and 0.0 < stamp - now <= wd.clock_tolerance:
             # Simulated time: the loop's /clock (best effort, depth 1) can lag the samples on a
             # loaded machine. A sample is at least as fresh as its stamp; credited at most one
@@ -418,7 +431,12 @@ class ExecutionSupervisor:
         """
         stamp = float(stamp)
         why = None
-        if not (math.isfinite(stamp) and stamp >= 0.0):
+        poses = [np.asarray(x, dtype=float) for x in (object_position, target_position) if x is not None]
+        if any(x.shape != (3,) for x in poses):
+            why = "wrong_size"  # a (2,) pose would make every later refinement raise
+        elif any(not np.all(np.isfinite(x)) for x in poses):
+            why = "non_finite"
+        elif not (math.isfinite(stamp) and stamp >= 0.0):
             why = "bad_timing"
         elif stamp and now is not None and stamp - float(now) > self.watchdog.clock_tolerance:
             # A pose from the future would stay "fresh" until the clock reaches its stamp
@@ -485,12 +503,34 @@ class ExecutionSupervisor:
             frame_ok: The message's frame is the base frame (stamped chunks).
         """
         out = TickOutput()
-        n = len(actions)
         wd = self.watchdog
         period = self.corrector.config.action.policy_period
+        # What msg_adapters guarantees for the nodes, checked again for a library caller: a
+        # malformed call is a counted rejection, never an exception half-way (after counting)
+        # nor steps with NaN times that are never due and leave the counters unbalanced.
+        try:
+            actions = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            self.reject_input("wrong_type")
+            return out
+        n = len(actions) if actions.ndim == 2 else 1
+        if actions.ndim != 2 or n < 1 or actions.shape[1] != 7:
+            self.reject_input("wrong_size", max(n, 1))
+            return out
+        if not np.all(np.isfinite(actions)):
+            self.reject_input("non_finite", n)
+            return out
         if offsets is None:
             offsets = period * np.arange(n)
-        offsets = np.asarray(offsets, dtype=float)
+        try:
+            offsets = np.asarray(offsets, dtype=float).reshape(-1)
+            stamp_ok = stamp is None or (math.isfinite(float(stamp)) and float(stamp) >= 0.0)
+        except (TypeError, ValueError):
+            offsets, stamp_ok = np.full(n, np.nan), False
+        if (len(offsets) != n or not np.all(np.isfinite(offsets)) or np.any(offsets < 0.0)
+                or np.any(np.diff(offsets) <= 0.0) or not stamp_ok):
+            self.reject_input("bad_timing", n)
+            return out
         times = (now if stamp is None else float(stamp)) + offsets
         reason = None
         if stamp is not None:
