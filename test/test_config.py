@@ -147,3 +147,10 @@ def test_non_utf8_params_file_is_a_config_error(tmp_path):
     p.write_bytes(b"\xff\xfe\x00\x01garbage")
     with pytest.raises(ConfigError, match="params_file"):
         load_params(p)
+
+
+@pytest.mark.parametrize("key", ["action.position_scale", "action.rotation_scale"])
+def test_a_subnormal_action_scale_is_refused(key):
+    # 5e-324 passed "> 0" and made 1/scale infinite in the phase guidance: a non-finite action.
+    with pytest.raises(ConfigError, match=key):
+        CorrectorConfig.from_dict({key: 5e-324})

@@ -380,3 +380,25 @@ def test_reset_in_margin_zone(envelopes, robot, side):
     assert_within_limits(c2, env, dt, q0=q0)
 
 
+
+
+# Found by an adversarial campaign on the core: an envelope with a zero, negative or NaN limit,
+# or a subnormal period (finite and > 0), made the planner emit NaN commands.
+@pytest.mark.parametrize("field, value", [("acceleration", 0.0), ("acceleration", -1.0),
+                                          ("acceleration", np.nan), ("velocity", np.nan), ("velocity", 0.0)])
+def test_the_streamer_refuses_an_envelope_it_cannot_plan_with(field, value):
+    import dataclasses
+
+    from actionground_ros.core import JointCommandStreamer, RobotModel
+
+    env = RobotModel.piper().envelope()
+    with pytest.raises(ValueError, match="envelope"):
+        JointCommandStreamer(dataclasses.replace(env, **{field: np.full(6, value)}), 0.005)
+
+
+@pytest.mark.parametrize("period", [1e-170, 0.0, -0.005, float("inf"), 100.0])
+def test_the_streamer_refuses_a_period_outside_1us_to_10s(period):
+    from actionground_ros.core import JointCommandStreamer, RobotModel
+
+    with pytest.raises(ValueError, match="period"):
+        JointCommandStreamer(RobotModel.piper().envelope(), period)

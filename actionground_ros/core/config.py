@@ -138,8 +138,9 @@ class ActionConfig(_Validated):
     to 0.05 m and 0.5 rad per step, gripper -1 open / +1 closed.
     """
 
-    position_scale: float = param(0.05, "metres of end-effector motion per policy unit of dx, dy, dz", "m/unit", gt=0.0, le=1.0)
-    rotation_scale: float = param(0.5, "radians of end-effector rotation per policy unit of droll, dpitch, dyaw", "rad/unit", gt=0.0, le=math.pi)
+    # (lower bounds well above 0: a subnormal scale made 1/scale infinite in the phase guidance)
+    position_scale: float = param(0.05, "metres of end-effector motion per policy unit of dx, dy, dz", "m/unit", ge=1e-6, le=1.0)
+    rotation_scale: float = param(0.5, "radians of end-effector rotation per policy unit of droll, dpitch, dyaw", "rad/unit", ge=1e-6, le=math.pi)
     gripper_open: float = param(-1.0, "policy gripper value meaning fully open", "unit")
     gripper_closed: float = param(1.0, "policy gripper value meaning fully closed", "unit")
     policy_period: float = param(0.05, "time between policy actions (dt of the implied acceleration)", "s", gt=1e-4, le=2.0)

@@ -72,8 +72,19 @@ class JointCommandStreamer:
     """
 
     def __init__(self, envelope: LimitEnvelope, period: float):
-        if not (math.isfinite(period) and period > 0.0):
-            raise ValueError(f"period must be a finite number > 0 s, got {period}")
+        # 1 us .. 10 s: a subnormal period underflows dt * dv to 0 and the planner divides by it
+        if not (math.isfinite(period) and 1e-6 <= period <= 10.0):
+            raise ValueError(f"period must be a finite number in [1e-6, 10] s, got {period}")
+        for what in ("lower", "upper", "velocity", "acceleration"):
+            v = np.asarray(getattr(envelope, what), dtype=float)
+            if v.shape != (len(envelope.joint_names),) or not np.all(np.isfinite(v)):
+                raise ValueError(f"envelope.{what} must be {len(envelope.joint_names)} finite numbers, got {v.tolist()}")
+        if not (np.all(np.asarray(envelope.velocity) > 0) and np.all(np.asarray(envelope.acceleration) > 0)
+                and np.all(np.asarray(envelope.lower) <= np.asarray(envelope.upper))):
+            # (0 or negative limits made the planner emit NaN commands)
+            raise ValueError("envelope: velocity and acceleration limits must be > 0 and lower <= upper; got "
+                             f"velocity {np.asarray(envelope.velocity).tolist()}, acceleration "
+                             f"{np.asarray(envelope.acceleration).tolist()}")
         self.envelope = envelope
         self.period = dt = float(period)
         self._n = len(envelope.joint_names)
