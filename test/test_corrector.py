@@ -726,3 +726,24 @@ def test_build_from_params_applies_the_armature(tmp_path):
     assert cfg.dynamics.armature == "menagerie" and r.armature_source == "urdf"
     r, _, _ = build_from_params({"robot_description": piper_urdf(), "ee_frame": "tcp", "dynamics.armature": "robosuite"})
     assert r.armature_source == "robosuite" and r.model.armature[0] == 5.0
+
+
+# Found by an adversarial campaign on the core: the docstring promises InputError naming the
+# field for a wrong type; these raised numpy's ValueError or a TypeError instead.
+@pytest.mark.parametrize("action, scene_kw, field", [
+    (["a"] * 7, {}, "action"),
+    ([0.1] * 6 + [1.0], {"q": ["a"] * 6}, "scene.q"),
+    ([0.1] * 6 + [1.0], {"table_height": None}, "scene.table_height"),
+    ([0.1] * 6 + [1.0], {"table_height": "x"}, "scene.table_height"),
+    ([0.1] * 6 + [1.0], {"qd": None, "time": None}, "scene.time"),
+])
+def test_a_wrong_type_is_an_input_error_naming_the_field(action, scene_kw, field):
+    from actionground_ros.core import ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState
+    from actionground_ros.core.errors import InputError
+
+    corr = ActionGroundCorrector(RobotModel.piper(), CorrectorConfig())
+    base = dict(q=np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0]), qd=np.zeros(6), effort=np.zeros(6),
+                object_position=np.array([0.3, 0.08, 0.0175]), target_position=np.array([0.24, -0.12, 0.0]))
+    with pytest.raises(InputError) as exc:
+        corr.step(action, SceneState(**{**base, **scene_kw}))
+    assert exc.value.field == field, exc.value

@@ -252,7 +252,10 @@ class ActionGroundCorrector:
         n = self.robot.n_arm
         if layout is None and type(values) is np.ndarray and values.shape == (n,) and values.dtype == np.float64:
             return values, None  # fast path: arm-only vector in model order
-        v = np.asarray(values, dtype=float)
+        try:
+            v = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(field, f"must be numbers, got {values!r}") from None
         if v.ndim != 1:
             raise InputError(field, f"must be a 1-D array, got shape {v.shape}")
         if layout is not None:
@@ -295,7 +298,10 @@ class ActionGroundCorrector:
             InputError: wrong shape, type or joint names (names the field).
         """
         t0 = time.perf_counter()
-        a_raw = np.array(action, dtype=float)
+        try:
+            a_raw = np.array(action, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError("action", f"must be {_N_ACTION} numbers, got {action!r}") from None
         if a_raw.shape != (_N_ACTION,):
             raise InputError("action", f"must have shape (7,), got {a_raw.shape}")
         (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
@@ -325,6 +331,12 @@ class ActionGroundCorrector:
         if q_grip is not None:
             q_full[self.robot.gripper_q_index] = q_grip
         if qd_arm is None:
+            try:  # qd is estimated by differencing over scene.time
+                time_ok = math.isfinite(float(scene.time))
+            except (TypeError, ValueError):
+                time_ok = False
+            if not time_ok:
+                raise InputError("scene.time", f"must be a finite time [s] when scene.qd is None, got {scene.time!r}")
             if self._prev_q is not None and scene.time > self._prev_t:
                 qd_arm = (q_arm - self._prev_q) / (scene.time - self._prev_t)
             else:
@@ -397,8 +409,11 @@ class ActionGroundCorrector:
             tx, ty, _ = _point("scene.target_position", scene.target_position)
         else:
             ox = oy = oz = tx = ty = 0.0  # not read below (Branch A off)
-        return (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
-                float(scene.table_height))
+        try:
+            table = float(scene.table_height)
+        except (TypeError, ValueError):
+            raise InputError("scene.table_height", f"must be a number [m], got {scene.table_height!r}") from None
+        return (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty, table)
 
     def _branch_a(self, a_raw: np.ndarray, a_list: list, p_eef: np.ndarray, q_grip: Optional[np.ndarray],
                   ox: float, oy: float, oz: float, tx: float, ty: float, table: float,
