@@ -111,7 +111,17 @@ class NodeProcess:
         try:
             self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            self.proc.kill()
+            # Hung: ask for its threads' stacks first (the nodes register SIGUSR1 with
+            # faulthandler), so that its log says where, then kill it.
+            self._log.write(f"\n[processes] {self.name} did not exit within {timeout} s: SIGUSR1 (stacks), then SIGKILL\n")
+            self._log.flush()
+            self.proc.send_signal(signal.SIGUSR1)
+            try:
+                self.proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+            if self.proc.poll() is None:
+                self.proc.kill()
             self.proc.wait(timeout=5)
         self._log.close()
         return self.proc.returncode

@@ -107,3 +107,20 @@ def test_free_domain_id_avoids_a_domain_whose_dds_ports_are_bound():
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_a_hung_child_leaves_its_thread_stacks_in_its_log_before_the_kill(tmp_path):
+    import sys
+
+    from actionground_ros.processes import NodeProcess
+
+    code = ("import faulthandler, signal, threading, time\n"
+            "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"  # as runtime.run does
+            "print('ready', flush=True)\n"
+            "def stuck_in_here():\n    threading.Event().wait()\n"
+            "stuck_in_here()\n")
+    p = NodeProcess("hung", [sys.executable, "-c", code], tmp_path)
+    assert wait_until(lambda: "ready" in p.log_path.read_text(), 10.0)
+    assert p.wait(timeout=0.2) != 0  # it never exits by itself: killed
+    log = p.log_path.read_text()
+    assert "did not exit within 0.2 s" in log and "stuck_in_here" in log, log

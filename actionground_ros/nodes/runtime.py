@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 import threading
@@ -134,6 +135,9 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, on_sigint)
+    # `kill -USR1 <pid>` writes every thread's stack to stderr (the node's log): how a node that
+    # hangs on a robot, or in a test, tells where (NodeProcess.wait sends it before a SIGKILL).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     node, executor = None, None
     config_error = None
