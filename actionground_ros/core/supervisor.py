@@ -218,6 +218,14 @@ class TickOutput:
     steps: list = dataclasses.field(default_factory=list)
 
 
+def _valid_offsets(offsets, n: int) -> bool:
+    """A caller's step times [s]: n finite numbers, >= 0, strictly increasing."""
+    try:
+        o = np.asarray(offsets, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return False
+    return len(o) == n and bool(np.all(np.isfinite(o))) and o[0] >= 0.0 and bool(np.all(np.diff(o) > 0.0))
+
 class ExecutionSupervisor:
     """The execution path of one robot: actions and states in, commands out.
 
@@ -521,17 +529,21 @@ class ExecutionSupervisor:
             self.reject_input("non_finite", n)
             return out
         if offsets is None:
-            offsets = period * np.arange(n)
-        try:
-            offsets = np.asarray(offsets, dtype=float).reshape(-1)
-            stamp_ok = stamp is None or (math.isfinite(float(stamp)) and float(stamp) >= 0.0)
-        except (TypeError, ValueError):
-            offsets, stamp_ok = np.full(n, np.nan), False
-        if (len(offsets) != n or not np.all(np.isfinite(offsets)) or np.any(offsets < 0.0)
-                or np.any(np.diff(offsets) <= 0.0) or not stamp_ok):
+            offsets = period * np.arange(n)  # valid by construction (the usual, unstamped path)
+        elif not _valid_offsets(offsets, n):
             self.reject_input("bad_timing", n)
             return out
-        times = (now if stamp is None else float(stamp)) + offsets
+        else:
+            offsets = np.asarray(offsets, dtype=float).reshape(-1)
+        if stamp is not None:
+            try:
+                stamp = float(stamp)
+            except (TypeError, ValueError):
+                stamp = math.nan
+            if not (math.isfinite(stamp) and stamp >= 0.0):
+                self.reject_input("bad_timing", n)
+                return out
+        times = (now if stamp is None else stamp) + offsets
         reason = None
         if stamp is not None:
             if not frame_ok:

@@ -35,6 +35,7 @@ import collections
 import dataclasses
 import threading
 import time
+import traceback
 from typing import Optional
 
 import numpy as np
@@ -95,6 +96,10 @@ LIMIT_SOURCES = ("vendor", "urdf", "arm")
 ENVELOPE_KEYS = ("position_margin", "velocity_fraction", "acceleration_fraction")
 
 
+#: The way out of an e-stop, said wherever one refuses something.
+RESUME_HINT = "call ~/resume (0x150 0x02 drops arm power: support the arm first)"
+
+
 class PiperCanBridge(AutostartMixin, LifecycleNode):
     """Lifecycle node between joint commands and the Piper's CAN bus."""
 
@@ -107,7 +112,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self.streamer: Optional[JointCommandStreamer] = None
         self.monitor: Optional[MotionLimitChecker] = None
         self.fault: Optional[str] = None
-        self.estopped = False
         self._lock = threading.RLock()
         self._command = None  # (arm q, gripper stroke, receive time)
         self._hold_q = None
@@ -138,6 +142,13 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self._logged_frames: dict = {}  # the driver's rejection counts at the last log line
         if self.p["autostart"]:
             self._start_autostart()
+
+    @property
+    def estopped(self) -> bool:
+        """An e-stop this bridge sent stands (until ~/resume): the driver's latch, the one
+        record of it (a new driver, at configure, starts without one)."""
+        drv = self.driver
+        return drv is not None and drv.estop_requested
 
     def _margins(self) -> dict:
         return {k: float(self.p[k]) for k in ENVELOPE_KEYS}
@@ -196,7 +207,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self._close()
             return TransitionCallbackReturn.FAILURE
         with self._lock:
-            self.fault, self.estopped, self.streamer = None, False, None
+            self.fault, self.streamer = None, None
             self._logged_frames = {}  # the new driver counts from zero
             self._command, self._hold_q, self._published_stamp = None, None, None
             # Reliable: reaches both reliable and best-effort subscribers.
@@ -225,7 +236,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.estopped or (self.driver is not None and self.driver.arm_estopped()):
-            self.get_logger().error("activate refused: e-stopped; call ~/resume first (it drops arm power: support the arm)")
+            self.get_logger().error(f"activate refused: e-stopped; {RESUME_HINT}")
             return TransitionCallbackReturn.FAILURE
         try:
             why = self._arm_limits_narrowed(self.driver.check_firmware_limits())
@@ -272,8 +283,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         # A tick (or the e-stop service) that raised is a defect: as when the one executor ran
         # them, the process ends (the arm holds the firmware's last target) rather than live
         # on without its tick, its watchdogs and its e-stop service.
-        import traceback
-
         self.fault = f"the command tick stopped: {type(exc).__name__}: {exc}"
         self.get_logger().fatal(f"FAULT: {self.fault}; shutting down\n"
                                 + "".join(traceback.format_exception(exc)))
@@ -420,7 +429,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                     self.monitor.check(first, measured=np.array(state.q))
                 self.streamer = streamer
             if self.estopped:  # ~/emergency_stop came during the enable (its own thread): it stands
-                return "e-stopped during the enable: call ~/resume (it drops arm power: support the arm first)"
+                return f"e-stopped during the enable: {RESUME_HINT}"
             self._hold_q = first
             self._fresh_since_hold = False
             self._command = None
@@ -432,7 +441,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         deadline = time.monotonic() + timeout
         while True:
             if self.estopped:  # ~/emergency_stop meanwhile (its own thread)
-                return "e-stopped: call ~/resume (it drops arm power: support the arm first)"
+                return f"e-stopped: {RESUME_HINT}"
             state = self.driver.latest()
             if state is None or not any(state.enabled) or state.qd is None:
                 return None  # motors off (not moving under command), or nothing to judge by
@@ -512,8 +521,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             command = self._command  # once: _on_command may replace it meanwhile (another thread)
             age = now - command[2] if command is not None else None
             if age is not None and age > float(self.p["command_estop_timeout"]):
-                drv.emergency_stop()  # damped descent; never the 0x02 reset
-                self.estopped = True
+                drv.emergency_stop()  # damped descent; never the 0x02 reset (latched: estopped)
                 self.counters["estops"] += 1
                 self.get_logger().error(f"no joint command for {age:.2f} s: damped e-stop (0x150 0x01)")
                 return
@@ -575,7 +583,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         if self._pub_diag is None or self.driver is None:
             return
         level = "error" if (self.fault or self.estopped) else ("ok" if self._active else "warn")
-        message = self.fault or ("e-stop: call ~/resume (the arm drops power: support it) then ~/enable"
+        message = self.fault or (f"e-stop: {RESUME_HINT}, then ~/enable"
                                  if self.estopped else ("streaming" if self._active else "inactive"))
         rejected = dict(self.driver.rejected)
         new = {k: v - self._logged_frames.get(k, 0) for k, v in rejected.items() if v > self._logged_frames.get(k, 0)}
@@ -615,8 +623,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             if self.estopped or drv.arm_estopped():
                 res.success = False
                 res.message = ("e-stopped" + ("" if self.estopped else " (the arm reports an e-stop it took from "
-                                              "elsewhere)") + ": call ~/resume (0x150 0x02 drops arm power: "
-                               "support the arm first)")
+                                              "elsewhere)") + f": {RESUME_HINT}")
                 return res
             if self._streaming() and all(drv.enabled()):
                 # A reset to the measured position now would jump back by the tracking lag.
@@ -654,8 +661,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         with self._lock:
             if self.driver is None:
                 return self._refuse_unconfigured(res, "emergency_stop")
-            res.success = bool(self.driver.emergency_stop())
-            self.estopped = True
+            res.success = bool(self.driver.emergency_stop())  # latched in the driver: estopped
             self.counters["estops"] += 1
         res.message = ("damped e-stop sent (0x150 0x01)" if res.success
                        else "the e-stop frame could not be sent (bus fault?): use the arm's e-stop button")
@@ -672,8 +678,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 res.message = ("not e-stopped: nothing to resume. ~/resume sends 0x150 0x02, which drops arm "
                                "power (the arm falls); it only clears an e-stop. After other faults use ~/enable")
                 return res
-            self.driver.resume()  # the firmware drops power: the motors are off from here
-            self.estopped = False
+            self.driver.resume()  # the firmware drops power: the motors are off from here (latch cleared)
             self.fault = "e-stop cleared by ~/resume: motors off"
             active = self._active
         if not active:

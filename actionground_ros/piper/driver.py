@@ -483,6 +483,11 @@ class PiperDriver:
                     "held); re-enable")
         return None
 
+    @property
+    def estop_requested(self) -> bool:
+        """:meth:`emergency_stop` was called and :meth:`resume` has not been since."""
+        return self._estop_requested.is_set()
+
     def arm_estopped(self) -> bool:
         """The arm reports an e-stop (0x2A1 arm_status EMERGENCY_STOP), whoever sent it: this
         driver, another node on the bus, or one from before this driver connected; only a
@@ -618,8 +623,7 @@ class PiperDriver:
         it. The caller starts its stream from this same value."""
         with self._lock:
             lo, hi = self.hard_lower, self.hard_upper
-        q = np.asarray(q, dtype=float)
-        return q if lo is None else np.minimum(np.maximum(q, lo), hi)
+        return np.minimum(np.maximum(np.asarray(q, dtype=float), lo), hi)
 
     def check_firmware_limits(self, timeout: float = 0.5, max_speed: float = 3.0, max_acc: float = 5.0) -> dict:
         """Query the firmware's joint limits (0x472 -> 0x473 / 0x47C) and refuse corrupt ones.
