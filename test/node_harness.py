@@ -64,13 +64,14 @@ class Harness:
         self.pub_act_stamped = self.peer.create_publisher(JointTrajectory, "policy/action_stamped", rel)
         self.refined: list[tuple[float, list]] = []
         self.commands: list[tuple[float, list]] = []
+        self.command_stamps: list[float] = []  # header stamps of self.commands [s], in step
         self.command_arrays: list[list] = []
         self.debug: list[DiagnosticStatus] = []
         self.diagnostics: list[DiagnosticArray] = []
         self._lock = threading.Lock()
         sub = self.peer.create_subscription
         sub(Float64MultiArray, "actionground/refined_action", lambda m: self._rec(self.refined, list(m.data)), rel)
-        sub(JointState, "actionground/joint_command", lambda m: self._rec(self.commands, list(m.position)), rel)
+        sub(JointState, "actionground/joint_command", self._rec_command, rel)
         sub(Float64MultiArray, "actionground/joint_position_command", lambda m: self.command_arrays.append(list(m.data)), rel)
         sub(DiagnosticStatus, "actionground/debug", lambda m: self.debug.append(m), rel)
         sub(DiagnosticArray, "/diagnostics", lambda m: self.diagnostics.append(m), rel)
@@ -94,6 +95,16 @@ class Harness:
     def _rec(self, store, data):
         with self._lock:
             store.append((time.monotonic(), data))
+
+    def _rec_command(self, m: JointState) -> None:
+        with self._lock:
+            self.commands.append((time.monotonic(), list(m.position)))
+            self.command_stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)
+
+    def stamped_commands(self):
+        """(commands, header stamps) recorded so far, consistent with each other."""
+        with self._lock:
+            return [q for _, q in self.commands], list(self.command_stamps)
 
     # -- inputs ---------------------------------------------------------------
     def stamp(self, offset: float = 0.0) -> Time:

@@ -90,7 +90,7 @@ class World:
         if out.first:
             self.checker.restart()  # a new stream: it must start at the measured position
             self.streams_started += 1
-        self.checker.check(cmd, measured=self.measured, stamp=self.t)
+        self.checker.check(cmd, measured=self.measured, stamp=self.t if out.stamp is None else out.stamp)
         if self.keep:
             self.commands.append((self.t, cmd))
         # The robot moves toward its command (it was there one tick later with tracking 1).

@@ -93,11 +93,11 @@ def test_a_chunk_150_ms_late_executes_its_remaining_steps_in_order(h):
     assert h.wait_for(lambda: len(h.debug) >= n_debug + 5)
     raws = [status_values(d)["raw_action"] for d in list(h.debug)[n_debug:]]
     np.testing.assert_allclose([r[3] for r in raws], 1e-3 * np.arange(3, 8), atol=1e-9)  # once each, in order
-    checker = MotionLimitChecker(node.corrector.envelope, node.command_period)
-    cmds = [np.array(q[:6]) for _, q in h.snapshot(h.commands)]
-    checker.check(cmds[0], measured=cmds[0])
-    for q in cmds[1:]:
-        checker.check(q)
+    # Judged at the commands' stamps: a late tick of a loaded machine is a missed sample there.
+    checker = MotionLimitChecker(node.corrector.envelope, node.command_period,
+                                 hold_gap=node._p("max_command_gap"))
+    cmds, stamps = h.stamped_commands()
+    checker.check_stream([np.array(q[:6]) for q in cmds], measured=np.array(cmds[0][:6]), stamps=stamps)
     assert checker.violations == [], checker.violations[:3]
 
 
@@ -136,11 +136,17 @@ def test_arm_gripper_trajectory_and_end_effector_outputs(h):
     assert np.allclose(t.points[0].positions, arm, atol=0.0) and np.allclose(t.points[0].velocities, 0.0)
     assert t.points[0].time_from_start.nanosec == 10_000_000 and t.header.stamp.sec == 0
     # The arm-only stream itself moves within the limits (the one streamer made every message).
-    checker = MotionLimitChecker(node.corrector.envelope, node.command_period)
+    # It is the JointState stream's arm part, message for message, so judged at those stamps (a
+    # late tick of a loaded machine is a missed sample there; the array form has no stamp).
     seq = [np.array(m.data) for m in arm_cmds[start:]]
-    checker.check(seq[0], measured=seq[0])
-    for q in seq[1:]:
-        checker.check(q)
+    cmds, stamps = h.stamped_commands()
+    full = [np.array(q[:6]) for q in cmds]
+    at = next((o for o in range(len(full) - len(seq) + 1)
+               if all(np.array_equal(full[o + i], q) for i, q in enumerate(seq))), None)
+    assert at is not None, "the arm-only stream is not the JointState stream's arm part"
+    checker = MotionLimitChecker(node.corrector.envelope, node.command_period,
+                                 hold_gap=node._p("max_command_gap"))
+    checker.check_stream(full, measured=full[0], stamps=stamps)
     assert checker.violations == [] and max(np.max(np.abs(q - seq[0])) for q in seq) > 1e-3  # it moved
     # End-effector poses against the core's forward kinematics, measured and commanded.
     sup = node.sup

@@ -29,10 +29,12 @@ def start(h: Harness, q0=None):
     stamps = STAMPS.setdefault(id(rec), {})
     publish = h.node._publish_command
 
-    def recording(arm, *args, **kwargs):
+    def recording(arm, gripper=None, at=None):
         rec.append((time.monotonic(), np.array(arm, dtype=float)[:6].copy()))
-        stamps[id(rec[-1])] = h.node.now()  # the node's clock: a stall's gap is judged as a hold
-        return publish(arm, *args, **kwargs)
+        # The command's own stamp (the stream's grid, on the node's clock): a stall's gap is
+        # judged as a hold, a late tick as a missed sample.
+        stamps[id(rec[-1])] = h.node.now() if at is None else at
+        return publish(arm, gripper, at)
 
     h.node._publish_command = recording
     h.wait_matched()
@@ -167,9 +169,13 @@ def test_item9_limits_cannot_change_while_active_and_apply_at_activation(h):
     t_act = time.monotonic()
     drive(h, 0.5)
     env = h.node.corrector.envelope
-    after = commands_between(rec, t_act)
-    v = np.abs(np.diff(np.array(after), axis=0)) / h.node.command_period
-    assert np.all(v <= env.velocity * (1 + 1e-6)), float(np.max(v / env.velocity))
+    entries = [e for e in rec if e[0] >= t_act]
+    after = [q for _, q in entries]
+    # At the commands' stamps (a late tick of a loaded machine advances the stream by the periods
+    # that passed), within the stamps' 0.24 us resolution in seconds since the epoch.
+    dt_stamps = np.diff(node_stamps(rec, entries))[:, None]
+    v = np.abs(np.diff(np.array(after), axis=0)) / dt_stamps
+    assert np.all(v <= env.velocity * (1 + 1e-4)), float(np.max(v / env.velocity))
     assert h.node.streamer.envelope is env
 
 

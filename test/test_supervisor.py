@@ -11,7 +11,8 @@ import pytest
 from actionground_ros.core import Change, WatchdogConfig
 from actionground_ros.core.supervisor import STATUS
 from actionground_ros.nodes.parameters import NODE_PARAMS
-from supervisor_world import OBJECT, TARGET, World
+from actionground_ros.core import MotionLimitChecker
+from supervisor_world import OBJECT, START_Q, TARGET, World
 
 ACTION = [0.4, 0.6, -0.4, 0.0, 0.0, 0.0, -1.0]
 
@@ -326,7 +327,8 @@ def test_the_checker_catches_a_stream_resuming_at_speed_after_a_hold(world):
     w.k += int(round(0.3 / w.period))
     w.feed()
     w.tick()
-    assert w.checker.violations and "acceleration" in w.checker.violations[0]
+    # (the supervisor now catches up the gap it does not take for a stall: a jump after the hold)
+    assert w.checker.violations and "over its limit" in w.checker.violations[0]
     w.checker.violations.clear()  # (the fixture asserts none are left)
 
 
@@ -700,3 +702,128 @@ def test_a_wrong_shape_scene_pose_is_rejected_not_kept():
     assert rej["object_wrong_size"] == 1 and rej["target_wrong_size"] == 1 and rej["object_non_finite"] == 1
     w.run(30, action=ACTION, every=10)  # refinements go on (with the poses the world set)
     assert w.checker.violations == [] and w.sup.counters.balanced()
+
+
+# ------------------------------------------------------------------ the stream true to the clock
+# Issue 20, item 1 and "a stream true to the clock": a late tick costs a sample, never a limit;
+# a step of the node's clock (NTP/PTP, a /clock jump) while this process ticks on is not a stall.
+
+def _received_at_dt(w: World, commands) -> MotionLimitChecker:
+    """The stream as a driver that takes one command per period sees it (no stamps)."""
+    c = MotionLimitChecker(w.corrector.envelope, w.period)
+    c.check(commands[0], measured=commands[0])
+    for q in commands[1:]:
+        c.check(q)
+    return c
+
+
+@pytest.mark.parametrize("robot", ["piper", "panda"])
+@pytest.mark.parametrize("step", [0.2, 5.0, -0.5, -600.0])
+def test_a_clock_step_while_moving_is_not_a_stall(robot, step):
+    """Found by an attack campaign: the node's clock stepping forward by more than
+    max_command_gap while the arm moved at 1 rad/s was taken for a stall, and the next command
+    stood still (~206 rad/s^2, 46x the limit, at the driver). With the monotonic clock the
+    supervisor sees the process ticked on: the stream goes on, the inputs' receive times move
+    with the clock, nothing goes stale."""
+    w = World(robot)
+    mono = [50.0]
+
+    def tick():
+        mono[0] += w.period
+        out = w.sup.tick(w.t, monotonic=mono[0])
+        w.record(out)
+        return out
+
+    w.activate()
+    for i in range(60):
+        w.k += 1
+        w.feed()
+        if i % int(round(0.05 / w.period)) == 0:
+            w.act(ACTION)
+        tick()
+    speed = w.speed()
+    assert speed > 0.05
+    n0 = len(w.commands)
+    w.t0 += step  # the clock steps; the process, the driver and the arm go on as before
+    for i in range(40):
+        w.k += 1
+        w.feed()
+        if i % int(round(0.05 / w.period)) == 0:
+            w.act(ACTION)
+        out = tick()
+        assert out.command is not None, f"tick {i} after the step sent nothing"
+    cmds = [q for _, q in w.commands]
+    assert w.sup.clock_steps == 1 and w.sup.stall_restarts == 0 and w.sup.fault is None
+    assert not w.sup.state_stale and not w.sup.halted
+    # The driver's view (one command per period, no stamps): inside the limits across the step,
+    # and the motion did not stop dead at it.
+    c = _received_at_dt(w, cmds)
+    assert c.violations == [], c.violations[:3]
+    v_after = np.max(np.abs(cmds[n0] - cmds[n0 - 1])) / w.period
+    assert v_after > 0.5 * speed, (v_after, speed)
+    w.checker.violations.clear()  # (the stamped checker sees the clock's own jump as a hold)
+
+
+def test_without_a_monotonic_clock_a_forward_step_is_a_stall_within_the_limits(world):
+    """A library caller that gives no monotonic clock: a forward step longer than
+    max_command_gap cannot be told from a stall; the stream restarts from rest, inside the
+    limits as judged at the stamps."""
+    w = world
+    moving(w)
+    w.t0 += 0.5
+    w.run(20, action=ACTION, every=10)
+    assert w.sup.stall_restarts == 1 and w.sup.clock_steps == 0
+
+
+@pytest.mark.parametrize("robot", ["piper", "panda"])
+def test_late_ticks_cost_a_sample_never_a_limit(robot):
+    """Under load the command timer fires late (up to a few periods, on its schedule after).
+    Each command is the position for its stamp (the grid point nearest the tick), so judged at
+    the stamps the stream keeps every limit, and at a late tick it advanced by the periods that
+    passed. On the old streamer (one period per tick) the same ticks at their times break the
+    acceleration limit (the failure of test_node_outputs under two CPU hogs)."""
+    rng = np.random.default_rng(7)
+    w = World(robot)
+    w.activate()
+    moving(w, 80)
+    cmds = []
+    k_float = float(w.k)
+    every = int(round(0.05 / w.period))
+    t_last = -math.inf
+    for i in range(400):
+        late = rng.choice([0.0, 0.0, 0.0, 0.3, 0.7, 1.4, 2.6])
+        k_float += 1.0
+        w.k = int(k_float)
+        t = w.t + late * w.period  # fired late; the next one comes on the timer's schedule
+        if t <= t_last:
+            continue  # a timer skips what a late tick already covered
+        t_last = t
+        w.feed()
+        if i % every == 0:
+            w.record(w.sup.take_actions(np.atleast_2d(ACTION), t))
+        out = w.sup.tick(t)
+        if out.command is not None:
+            assert abs(out.stamp - t) <= 0.5 * w.period + 1e-9  # the grid point nearest the tick
+            cmds.append(np.array(out.command))
+        w.record(out)  # judged at its stamp by the world's checker, as all along the stream
+    assert w.sup.catch_up_steps > 20 and w.sup.stall_restarts == 0
+    assert max(np.max(np.abs(b - a)) for a, b in zip(cmds, cmds[1:])) / w.period > 0.05  # it moves
+    assert w.checker.violations == [], w.checker.violations[:3]
+
+
+def test_the_stamped_checker_catches_one_period_per_late_tick():
+    """The negative control: the old streamer's stream (one period per tick) judged at the
+    times the ticks really came breaks the acceleration limit."""
+    from actionground_ros.core import JointCommandStreamer
+    w = World("piper")
+    s = JointCommandStreamer(w.corrector.envelope, w.period)
+    q0 = START_Q["piper"]
+    t, stamps, cmds = 0.0, [0.0], [s.reset(q0)]
+    s.set_target(q0 + 0.5, 1.0)
+    for k in range(200):
+        t += w.period * (3.0 if k == 100 else 1.0)  # one tick two periods late
+        cmds.append(s.step())
+        stamps.append(t)
+    c = MotionLimitChecker(w.corrector.envelope, w.period)
+    c.check_stream(cmds, measured=q0, stamps=stamps)
+    assert c.violations and "acceleration" in c.violations[0] and "command 102" in c.violations[0], c.violations

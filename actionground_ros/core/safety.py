@@ -20,7 +20,12 @@ differences at the control period ``dt``, exactly as the limits are defined
   after clamping the measured position into the hard limits: fault case 19).
 
 A stream starts at construction and after :meth:`restart`. When commands carry
-stamps, a gap longer than ``hold_gap`` seconds means the robot's driver held the
+stamps, the derivatives are judged at the stamps: divided differences over the
+actual intervals (``v = dq / h``, ``a = 2 q[t0, t1, t2]``, ``j = 6 q[t0, .., t3]``),
+which for a stream on a uniform grid are the backward differences above, and which
+hold exactly for any samples of a trajectory inside the limits (a late command that
+carries the position for its own stamp passes; one that repeats the last grid step
+does not). A gap longer than ``hold_gap`` seconds means the robot's driver held the
 last command meanwhile and the arm came to rest there: the next command is judged
 from that rest (a stream that resumes at its old speed is a step in acceleration);
 with ``gap_periods``, a gap longer than that many periods instead starts a new
@@ -96,6 +101,7 @@ class MotionLimitChecker:
     def restart(self) -> None:
         """The next command starts a new stream (from rest, at the measured position)."""
         self._hist: list[np.ndarray] = []  # last commands, newest last (at most 3)
+        self._times: list[Optional[float]] = []  # their stamps
         self._out = None  # per-joint distance outside the envelope of the last command
         self._last_stamp: Optional[float] = None
 
@@ -119,7 +125,9 @@ class MotionLimitChecker:
             if self.restart_gap is not None and gap > self.restart_gap:
                 self.restart()
             elif gap > self.gap and self._hist:
-                self._hist = [self._hist[-1]] * 3  # held: at rest at the last command
+                # Held: at rest at the last command, up to a period before this one.
+                self._hist = [self._hist[-1]] * 3
+                self._times = [stamp - 3 * self.period, stamp - 2 * self.period, stamp - self.period]
         self._last_stamp = stamp
         try:
             q = np.asarray(q, dtype=float).reshape(-1)
@@ -151,29 +159,54 @@ class MotionLimitChecker:
                 if np.any(err > self.first_tolerance):
                     why = self._joint_text(f"first command not the measured position (> {self.first_tolerance:g} rad)", err)
         if why is None:
-            h = self._hist
-            # The stream starts from rest: the commands before the first one equal it.
-            p1 = h[-1] if len(h) >= 1 else q
-            p2 = h[-2] if len(h) >= 2 else p1
-            p3 = h[-3] if len(h) >= 3 else p2
-            d1 = q - p1
-            d2 = d1 - (p1 - p2)
-            d3 = d2 - ((p1 - p2) - (p2 - p3))
+            h, ts = self._hist, self._times
             dt = self.period
-            self.peak_velocity = max(self.peak_velocity, float(np.max(np.abs(d1) / self._dq)))
-            self.peak_acceleration = max(self.peak_acceleration, float(np.max(np.abs(d2) / self._d2q)))
-            if np.any(np.abs(d1) > self._dq):
-                why = self._joint_text("velocity over its limit [rad/s]", np.abs(d1) / dt,
-                                       np.abs(d1) > self._dq)
-            elif np.any(np.abs(d2) > self._d2q):
-                why = self._joint_text("acceleration over its limit [rad/s^2]", np.abs(d2) / dt ** 2,
-                                       np.abs(d2) > self._d2q)
-            elif self._d3q is not None and np.any(np.abs(d3) > self._d3q):
-                why = self._joint_text("jerk over its limit [rad/s^3]", np.abs(d3) / dt ** 3,
-                                       np.abs(d3) > self._d3q)
+            # The stream starts from rest: the commands before the first one equal it, a period apart.
+            t0 = stamp if stamp is not None else 0.0
+            pts = list(zip(ts, h))[-3:] if stamp is not None else [(None, x) for x in h[-3:]]
+            while len(pts) < 3:
+                first_t = pts[0][0] if pts else t0
+                pts.insert(0, (None if first_t is None else first_t - dt, pts[0][1] if pts else q))
+            pts.append((stamp, q))
+            if stamp is None or any(t is None for t, _ in pts):
+                hs = [dt, dt, dt]
+            else:
+                hs = [self._interval(pts[i + 1][0] - pts[i][0]) for i in range(3)]
+            (_, p3), (_, p2), (_, p1) = pts[0], pts[1], pts[2]
+            if min(hs) <= 0.0:
+                why = f"stamp not after the previous command's ({min(hs):.6g} s between; command {self.checked})"
+            else:
+                h3, h2, h1 = hs  # the oldest interval first
+                # Budgets are per control period; over an interval h the same limit allows h / dt times
+                # the velocity budget, and the divided differences scale back to one period.
+                d1 = (q - p1) * (dt / h1)
+                v2 = (p1 - p2) * (dt / h2)
+                v3 = (p2 - p3) * (dt / h3)
+                d2 = (d1 - v2) * (2.0 * dt / (h1 + h2))
+                d2_prev = (v2 - v3) * (2.0 * dt / (h2 + h3))
+                d3 = (d2 - d2_prev) * (3.0 * dt / (h1 + h2 + h3))
+                self.peak_velocity = max(self.peak_velocity, float(np.max(np.abs(d1) / self._dq)))
+                self.peak_acceleration = max(self.peak_acceleration, float(np.max(np.abs(d2) / self._d2q)))
+                if np.any(np.abs(d1) > self._dq):
+                    why = self._joint_text("velocity over its limit [rad/s]", np.abs(d1) / dt,
+                                           np.abs(d1) > self._dq)
+                elif np.any(np.abs(d2) > self._d2q):
+                    why = self._joint_text("acceleration over its limit [rad/s^2]", np.abs(d2) / dt ** 2,
+                                           np.abs(d2) > self._d2q)
+                elif self._d3q is not None and np.any(np.abs(d3) > self._d3q):
+                    why = self._joint_text("jerk over its limit [rad/s^3]", np.abs(d3) / dt ** 3,
+                                           np.abs(d3) > self._d3q)
         self._hist = (self._hist + [q.copy()])[-3:]
+        self._times = (self._times + [stamp])[-3:]
         self._out = out
         return None if why is None else self._fail(why)
+
+    def _interval(self, h: float) -> float:
+        """A stamp interval [s]; within 1 us of a whole number of periods it is that number:
+        stamps in seconds since the epoch resolve 0.24 us, and ROS stamps 1 ns, which over a
+        1 ms period would read as an acceleration (a receiver judges a grid stream)."""
+        k = round(h / self.period)
+        return k * self.period if k >= 1 and abs(h - k * self.period) <= 1e-6 else h
 
     def check_stream(self, commands, measured=None, stamps=None) -> list[str]:
         """Check a whole recorded stream (rows of commands); returns the violations found in it."""

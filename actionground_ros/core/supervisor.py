@@ -210,11 +210,16 @@ class TickOutput:
         gripper: Gripper coordinate target [m] to publish with it, or None (the robot's default).
         steps: (result, raw action) of every refinement run (publish refined/debug).
         first: ``command`` starts a new stream (at the measured position, from rest).
+        stamp: The time [s, the supervisor's clock] ``command`` is the position for: a point of
+            the stream's own grid (multiples of the control period from the stream's start, re-
+            anchored at a clock step), within half a period of the tick's ``now``. Receivers judge
+            the stream at these stamps (:class:`MotionLimitChecker`); None with no command.
     """
 
     command: Optional[np.ndarray] = None
     gripper: Optional[float] = None
     first: bool = False
+    stamp: Optional[float] = None
     steps: list = dataclasses.field(default_factory=list)
 
 
@@ -245,6 +250,11 @@ class ExecutionSupervisor:
         self.counters = ActionCounters()
         self.executor_stalls = 0
         self.stall_restarts = 0
+        #: Ticks whose clock moved by more than a stall (or backward) while the monotonic clock
+        #: said this process kept ticking: a clock step (NTP/PTP, a /clock jump), not a stall.
+        self.clock_steps = 0
+        #: Control periods the stream advanced beyond one per tick (late ticks caught up).
+        self.catch_up_steps = 0
         self.active = False
         self.fault: Optional[str] = None
         self.hold = False
@@ -269,6 +279,7 @@ class ExecutionSupervisor:
         self._last_policy_msg: Optional[float] = None
         self._last_stamp: Optional[float] = None
         self.chunk: collections.deque = collections.deque()
+        self._chunk_taken: Optional[float] = None  # receive time of the last chunk placed
         self.halted = True
         self.gripper_target: Optional[float] = None
         self.state_stale = False
@@ -276,6 +287,12 @@ class ExecutionSupervisor:
         self.last_phase = ""
         self.last_residual = float("nan")
         self._last_tick: Optional[float] = None
+        self._last_monotonic: Optional[float] = None
+        # The stream's grid: the last command is the position for anchor + m periods [s] (kept
+        # as an anchor and a count: adding the period to seconds since the epoch, resolved to
+        # 0.24 us, would drift by a rounding per command).
+        self._grid_anchor: Optional[float] = None
+        self._grid_m = 0
         self._skipped_judgement = False
         self._action_late = False
         self._policy_silent = False
@@ -575,6 +592,7 @@ class ExecutionSupervisor:
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
             return out
         self._merge_chunk(times.tolist(), actions, now, stamped=stamp is not None)
+        self._chunk_taken = now
         self._run_due(now, out)
         return out
 
@@ -713,6 +731,7 @@ class ExecutionSupervisor:
         self._drop_chunk()
         self._discard_pending()
         first = self.streamer.reset(q)  # clamped into the hard limits (within the overshoot)
+        self._grid_t = now
         self.gripper_target = None
         if sample.has_optional and self.robot.gripper_joint_names:
             # Measured fingers can read a hair beyond their range (a simulator's contact, an
@@ -755,6 +774,7 @@ class ExecutionSupervisor:
         self._jump_streak = 0
         self.state_stale = False
         self._last_tick = None
+        self._last_monotonic = None
         self._last_stamp = None
         self.step_time = None
         self.deactivating = False
@@ -772,7 +792,7 @@ class ExecutionSupervisor:
         if why is not None:
             return None, why
         self.active = True
-        return TickOutput(first, self.gripper_target, first=True), None
+        return TickOutput(first, self.gripper_target, first=True, stamp=now), None
 
     def begin_deactivate(self) -> None:
         """Stop taking actions; brake to rest (streamed by the ticks), then :attr:`active` goes False."""
@@ -853,23 +873,34 @@ class ExecutionSupervisor:
         self.streamer.halt()
         return True, "episode reset: filters cleared, halting smoothly, then holding"
 
-    def tick(self, now: float) -> TickOutput:
-        """One control period: due chunk steps, the watchdogs, and the next command."""
+    def tick(self, now: float, monotonic: Optional[float] = None) -> TickOutput:
+        """One control period: due chunk steps, the watchdogs, and the next command.
+
+        Args:
+            now: The clock every stamp is judged by [s] (the node's: sim time with use_sim_time).
+            monotonic: A monotonic clock of this process [s] (``time.monotonic()``), when the
+                caller has one: it tells a step of ``now`` (NTP/PTP, a /clock jump) from a stall
+                of this process. Without it a forward step longer than ``max_command_gap`` is
+                taken for a stall (the stream restarts from rest, within the limits).
+        """
         out = TickOutput()
         if not self.active:
             return out
         wd = self.watchdog
+        gap = self._elapsed(now, monotonic)
         if not self.deactivating:
             self._run_due(now, out)
         # A tick much later than its period means this process stalled: the inputs that
         # queued meanwhile may not all be taken yet, so staleness is judged from the next one
         # (single-tick detection otherwise: hold <= hold window + 1 period).
-        gap = 0.0 if self._last_tick is None else now - self._last_tick
         late = gap > 2.5 * self.period
         if late:
             self.executor_stalls += 1
-        self._last_tick = now
         reseat = False
+        if gap > wd.max_command_gap and self._grid_t is not None:
+            # A stall: the stream goes on from its last command, one period on (a stream at rest
+            # simply goes on; a moving one is re-seated below), never caught up over the stall.
+            self._grid_t = now - self.period
         if gap > wd.max_command_gap and self.publishing and not self.at_rest():
             # The robot's driver has been holding the last command for a while and the arm settled
             # there: resuming at the old speed would be a step in acceleration from its rest.
@@ -897,7 +928,7 @@ class ExecutionSupervisor:
         if not self.shadow and not self.publishing and not self.deactivating:
             self._restart_pending = True  # shadow went off after a quiet spell
         if reseat and not self._restart_pending:
-            out.command, out.gripper = self._reseat(), self.gripper_target
+            out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, now
             return out
         if self._restart_pending:
             first, why = self._start_from_measured(now)
@@ -909,23 +940,104 @@ class ExecutionSupervisor:
                 self.set_fault(f"restart refused: {why}")
                 return out
             self._restart_pending = False
-            out.command, out.gripper, out.first = first, self.gripper_target, True
+            out.command, out.gripper, out.first, out.stamp = first, self.gripper_target, True, now
             return out
         self._watch_policy(now)
-        command = self.streamer.step()
+        steps = self._grid_steps(now)
+        if steps == 0:
+            # Early: the last command already is the position for this time (a tick that came
+            # after a late one, on the timer's schedule). Nothing new to send.
+            return out
+        for _ in range(steps):
+            # A late tick costs a sample, never a limit: the stream advances by the periods that
+            # passed, so its commands stay samples of one trajectory inside the envelope at the
+            # times they are stamped with (one step per late tick would be a velocity dip and an
+            # acceleration spike at the receiver).
+            command = self.streamer.step()
+        self.catch_up_steps += steps - 1
         c = self.counters
         if c.pending:
             c.pending = 0
             c.executed += 1
         if self.publishing:
-            out.command, out.gripper = command, self.gripper_target
+            out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
             if (self.shadow or self.deactivating) and self.at_rest():
                 self.publishing = False  # at rest: the last command of this stream
                 if self.deactivating:
                     self.stop()
         return out
 
-    def _reseat(self) -> np.ndarray:
+    def _elapsed(self, now: float, monotonic: Optional[float]) -> float:
+        """Time [s] since the last tick on the stream's timeline: ``now``'s, unless ``now``
+        stepped (forward by more than ``max_command_gap``, or backward) while ``monotonic``
+        says this process ticked on as usual: then the monotonic time, and every time the
+        supervisor keeps on ``now``'s clock moves with the step (counted in ``clock_steps``)."""
+        gap = 0.0 if self._last_tick is None else now - self._last_tick
+        mono = (None if monotonic is None or self._last_monotonic is None
+                else float(monotonic) - self._last_monotonic)
+        self._last_tick = now
+        self._last_monotonic = None if monotonic is None else float(monotonic)
+        limit = self.watchdog.max_command_gap
+        if mono is not None and 0.0 <= mono <= limit and (gap > limit or gap < 0.0):
+            self.clock_steps += 1
+            self._shift_clock(gap - mono, now)
+            return mono
+        return max(gap, 0.0)
+
+    def _shift_clock(self, delta: float, now: float) -> None:
+        """The clock stepped by ``delta`` [s] before ``now``: the receive times and the timeline
+        kept on the old clock move with it, so that the step is not read as stale inputs, a
+        silent policy or late chunk steps. A time taken since the step (an input that came
+        between the step and this tick) is on the new clock already: a time is taken for the
+        old clock's when it lies nearer the old clock's now than the new one's (the step is
+        longer than ``max_command_gap``; the times kept are recent). Joint-state stamps are the
+        driver's, judged as they come."""
+        before = now - delta
+
+        def moved(t: Optional[float]) -> Optional[float]:
+            return t if t is None or abs(t - before) >= abs(t - now) else t + delta
+
+        if self.js is not None:
+            self.js = (self.js[0], moved(self.js[1]))
+        if self._js_prev is not None:
+            self._js_prev = (self._js_prev[0], moved(self._js_prev[1]))
+        if self._order_ref is not None:
+            self._order_ref = (self._order_ref[0], moved(self._order_ref[1]))
+        for name in ("last_action_time", "_last_policy_msg", "_last_stamp", "step_time", "_grid_t"):
+            setattr(self, name, moved(getattr(self, name)))
+        if self.chunk and moved(self._chunk_taken) != self._chunk_taken:
+            for entry in self.chunk:  # the queue as it was placed on the old clock
+                entry[0] += delta
+
+    @property
+    def _grid_t(self) -> Optional[float]:
+        """The stamp of the last command [s] (None before a stream)."""
+        return None if self._grid_anchor is None else self._grid_anchor + self._grid_m * self.period
+
+    @_grid_t.setter
+    def _grid_t(self, t: Optional[float]) -> None:
+        self._grid_anchor, self._grid_m = t, 0
+
+    def _grid_steps(self, now: float) -> int:
+        """Control periods the stream advances at this tick: to the grid point nearest ``now``
+        (0 when the last command already is for it), at most the periods of ``max_command_gap``
+        (a longer gap was a stall: re-seated). ``_grid_t`` moves to that point."""
+        dt = self.period
+        if self._grid_t is None:
+            self._grid_t = now - dt
+        lag = now - self._grid_t
+        if lag < -dt:
+            # The clock went back with no monotonic clock to tell: go on from here, one period on.
+            self._grid_t, lag = now - dt, dt
+        cap = int(math.ceil(self.watchdog.max_command_gap / dt)) + 1
+        steps = min(max(int(math.floor(lag / dt + 0.5)), 0), cap)
+        if steps == cap:
+            self._grid_t = now
+        else:
+            self._grid_m += steps
+        return steps
+
+    def _reseat(self, now: float) -> np.ndarray:
         """After a stall: the motion starts again from rest at the last command (where the
         driver held the arm), toward the target it had (nothing dropped)."""
         target, halting = self.streamer.target, self.streamer.halting
@@ -933,6 +1045,7 @@ class ExecutionSupervisor:
         if target is not None and not halting:
             self.streamer.set_target(target, self.corrector.config.action.policy_period)
         self.stall_restarts += 1
+        self._grid_t = now
         return first
 
     def _watch_policy(self, now: float) -> None:
@@ -1003,6 +1116,7 @@ class ExecutionSupervisor:
                                      "phase": self.last_phase, "scene": self.scene_source,
                                      "residual_norm": self.last_residual,
                                      "executor_stalls": self.executor_stalls, "stall_restarts": self.stall_restarts,
+                                     "clock_steps": self.clock_steps, "catch_up_steps": self.catch_up_steps,
                                      **self.counters.as_dict()}
         if self.compute_us:
             c = np.array(self.compute_us)

@@ -527,7 +527,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         with self._lock:
             if self.sup is None or not self.sup.active:
                 return
-            self._emit(self.sup.tick(self.now()))
+            # The monotonic clock tells a step of the node's clock (NTP, a /clock jump) from a
+            # stall of this process (ExecutionSupervisor.tick).
+            self._emit(self.sup.tick(self.now(), monotonic=time.monotonic()))
             self._publish_ee_pose()
             code = self.sup.status_code()
             if code != self._logged_status:
@@ -557,10 +559,11 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             if self.pub_debug.get_subscription_count() > 0:
                 self.pub_debug.publish(debug_status(result, a_raw))
         if out.command is not None:
-            self._publish_command(out.command, out.gripper)
+            self._publish_command(out.command, out.gripper, out.stamp)
 
-    def _publish_command(self, arm: np.ndarray, gripper: Optional[float]) -> None:
-        """One limited command (the streamer's), in every form the peers' drivers take."""
+    def _publish_command(self, arm: np.ndarray, gripper: Optional[float], at: Optional[float] = None) -> None:
+        """One limited command (the streamer's), in every form the peers' drivers take, stamped
+        with the time it is the position for (``at`` [s], the stream's grid; now when None)."""
         positions = list(arm.tolist())
         n = self.robot.n_arm
         g = None
@@ -570,7 +573,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 positions.append(self.robot.gripper_stroke(g))
             else:
                 positions += [float(s) * g for s in self.robot.gripper_signs]
-        stamp = self.get_clock().now().to_msg()
+        stamp = self.get_clock().now().to_msg() if at is None else time_from_sec(at)
         # Gripper neither measured nor commanded yet: left out of the JointState (drivers map by
         # name) rather than commanded open, which could drop what it holds. The array form has
         # a fixed size (a forward controller): it carries the default opening.
