@@ -193,7 +193,7 @@ def soak_section(seconds: float) -> None:
             if out is not None and out.command is not None:
                 if out.first:
                     checker.restart()
-                checker.check(np.array(out.command), measured=h.q[:6], stamp=h.node.now())
+                checker.check(np.array(out.command), measured=h.q[:6], stamp=h.node.now() if out.stamp is None else out.stamp)
             return emit(out)
 
         h.node._emit = checked

@@ -35,3 +35,11 @@ actionground_node:
       ik_damping: 0.02
       max_joint_step: 0.5      # [rad]
       position_margin: 0.05    # [rad]
+    workspace:
+      # The workspace guard (docs/method.md, "Workspace guard"): every step's end-effector goal
+      # stays in this base-frame box and table_margin above the table plane (table_height).
+      # The Panda reaches ~0.855 m from its base; measure your own cell and tighten the box.
+      enabled: true
+      table_margin: 0.005      # [m] tool point (and a held object's reported centre) above the table
+      box_min: [-0.9, -0.9, -0.05]   # [m] x, y, z
+      box_max: [0.9, 0.9, 1.2]       # [m]

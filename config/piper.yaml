@@ -39,3 +39,11 @@ actionground_node:
       ik_damping: 0.02
       max_joint_step: 0.5      # [rad] continuity guard per policy step
       position_margin: 0.05    # [rad]
+    workspace:
+      # The workspace guard (docs/method.md, "Workspace guard"): every step's end-effector goal
+      # stays in this base-frame box and table_margin above the table plane (table_height).
+      # The Piper reaches ~0.63 m from its base; measure your own cell and tighten the box.
+      enabled: true
+      table_margin: 0.005      # [m] tool point (and a held object's reported centre) above the table
+      box_min: [-0.65, -0.65, -0.05]   # [m] x, y, z
+      box_max: [0.65, 0.65, 0.75]      # [m]

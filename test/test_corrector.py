@@ -61,6 +61,23 @@ def dls_target(c, scene, a, clamp=True, guard=None):
             n = np.linalg.norm(dx[part])
             if n > vmax * act.policy_period:
                 dx[part] *= vmax * act.policy_period / n
+    ws = c.config.workspace
+    if clamp and ws.enabled:  # the workspace guard: the goal inside the box, above the table plane
+        p = np.array(DynamicsOracle(r).fk(q).translation)
+        hang = 0.0
+        g_closed = (a[6] - act.gripper_open) / (act.gripper_closed - act.gripper_open) > 0.5
+        if scene.object_position is not None and scene.target_position is not None and g_closed:
+            o = np.asarray(scene.object_position, dtype=float)
+            if np.linalg.norm(o - p) <= ws.held_radius:
+                hang = max(0.0, p[2] - o[2])
+        lo = np.array(ws.box_min, dtype=float)
+        hi = np.array(ws.box_max, dtype=float)
+        lo[2] = max(lo[2], scene.table_height + ws.table_margin + hang)
+        hi[2] = max(hi[2], lo[2])
+        clipped = np.clip(p + dx[:3], lo, hi) - p
+        if np.any(clipped != dx[:3]):
+            n = np.linalg.norm(clipped)
+            dx[:3] = clipped * min(1.0, ex.max_linear_speed * act.policy_period / n) if n > 0 else clipped
     lam = c.config.execution.ik_damping
     dq = jac.T @ np.linalg.solve(jac @ jac.T + lam ** 2 * np.eye(6), dx)
     peak = np.abs(dq).max()

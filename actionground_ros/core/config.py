@@ -213,6 +213,26 @@ class ExecutionConfig(_Validated):
 
 
 @dataclass(frozen=True)
+class WorkspaceConfig(_Validated):
+    """The workspace guard of the execution layer (LeRobot's EEBoundsAndSafety, Franka's
+    virtual walls): the end-effector goal of every step is kept inside a base-frame box and
+    above the table plane, whatever the mode and whatever asked for the motion (the policy, a
+    phase correction, guidance toward a reported pose)."""
+
+    enabled: bool = param(True, "keep every step's end-effector goal inside box_min..box_max and at least table_margin above the table plane (scene.table_height, the node's table_height); a goal outside is clamped onto the boundary (Change.WORKSPACE_CLAMPED, counted workspace_clamped); an end effector already outside is only moved back toward inside")
+    table_margin: float = param(0.005, "least height of the end effector (the tool point of the robot's ee_frame) and, while an object is held, of the object's reported position above the table plane", "m", ge=0.0, le=0.5)
+    box_min: tuple = param((-1.0, -1.0, -1.0), "lower corner of the workspace box, base frame (x, y, z)", "m", length=3)
+    box_max: tuple = param((1.0, 1.0, 1.5), "upper corner of the workspace box, base frame (x, y, z)", "m", length=3)
+    held_radius: float = param(0.05, "an object reported within this distance of the end effector while the gripper is commanded closed counts as held: the end effector's floor rises by how far the object hangs below it", "m", gt=0.0, le=0.5)
+
+    def _rules(self, prefix: str) -> list[ConfigIssue]:
+        if all(a < b for a, b in zip(self.box_min, self.box_max)):
+            return []
+        return [ConfigIssue(f"{prefix}box_min", list(self.box_min),
+                            f"must be below box_max {list(self.box_max)} on every axis")]
+
+
+@dataclass(frozen=True)
 class DynamicsConfig(_Validated):
     """The dynamics model M(q), C, G behind Branch B and the residual."""
 
@@ -254,6 +274,7 @@ class CorrectorConfig(_Validated):
     correction: CorrectionConfig = field(default_factory=CorrectionConfig)
     blend: BlendConfig = field(default_factory=BlendConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
     dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
 

@@ -66,6 +66,7 @@ _TEMPORAL_EMA = int(Change.TEMPORAL_EMA)
 _GRIPPER_OVERRIDE = int(Change.GRIPPER_OVERRIDE)
 _POSITION_LIMIT = int(Change.POSITION_LIMIT)
 _SPEED_CLAMPED = int(Change.SPEED_CLAMPED)
+_WORKSPACE_CLAMPED = int(Change.WORKSPACE_CLAMPED)
 _JOINT_STEP_SCALED = int(Change.JOINT_STEP_SCALED)
 _NO_SCENE = int(Change.NO_SCENE)
 _GOAL_SMOOTHED = int(Change.GOAL_SMOOTHED)
@@ -182,6 +183,13 @@ class ActionGroundCorrector:
         self._damping_eye = np.eye(6) * ex.ik_damping ** 2  # lambda^2 I, added in place (cheaper than a strided diagonal)
         self._max_lin = ex.max_linear_speed * act.policy_period
         self._max_ang = ex.max_angular_speed * act.policy_period
+        ws = config.workspace
+        self._workspace = (None if not ws.enabled else
+                           (np.asarray(ws.box_min, dtype=float), np.asarray(ws.box_max, dtype=float),
+                            ws.table_margin, ws.held_radius))
+        # The guard's own check of a target by forward kinematics, on Data of its own (the
+        # step's kinematics are views into the oracle's, cached for prepare()).
+        self._ws_data = robot.model.createData()
         # Scalars of the hot path, read once per configuration (the config is frozen).
         bl = config.blend
         self._max_abs_action, self._dt = act.max_abs_action, act.policy_period
@@ -377,7 +385,13 @@ class ActionGroundCorrector:
             a_phys, residual, residual_norm, we_residual = a_A, None, None, None
         a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, tx, ty)
         changes |= ch
-        target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef)
+        hang = 0.0  # how far a held object hangs below the end effector [m]
+        if scene_known and self._workspace is not None:
+            act = self.config.action
+            closed = (float(a[6]) - act.gripper_open) / (act.gripper_closed - act.gripper_open) > 0.5
+            if closed and math.sqrt((ox - ex) ** 2 + (oy - ey) ** 2 + (oz - ez) ** 2) <= self._workspace[3]:
+                hang = max(0.0, ez - oz)
+        target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef, table, hang)
         changes |= ch
         g = float(a[6])
         self._last_gripper = g
@@ -520,10 +534,11 @@ class ActionGroundCorrector:
         return a, changes
 
     def _execute(self, a: np.ndarray, jac: np.ndarray, llt, rot_ref: np.ndarray, q_full: np.ndarray,
-                 q_meas: np.ndarray, p_eef: np.ndarray) -> tuple:
+                 q_meas: np.ndarray, p_eef: np.ndarray, table: float = 0.0, hang: float = 0.0) -> tuple:
         """Execution: the refined delta pose to a joint target inside the envelope (speed
-        limits, DLS IK, continuity guard, position clamp); (target (n_arm,) [rad] or None,
-        status, changes)."""
+        limits, the workspace guard, DLS IK, continuity guard, position clamp); (target
+        (n_arm,) [rad] or None, status, changes). ``table`` is the table plane's height [m],
+        ``hang`` how far a held object hangs below the end effector [m]."""
         changes = 0
         dx = a[:6] * self._scale
         # Over-large steps are scaled, direction kept (translation and rotation apart).
@@ -536,6 +551,8 @@ class ActionGroundCorrector:
         if ang > self._max_ang:
             dx[3:] *= self._max_ang / ang
             changes |= _SPEED_CLAMPED
+        if self._workspace is not None:
+            changes |= self._guard_workspace(dx, p_eef, table, hang)
         dq_lin = dq = jac.T @ llt.solve(dx)
         if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
@@ -556,8 +573,70 @@ class ActionGroundCorrector:
             target = np.minimum(np.maximum(raw_target, self._lo), self._hi)
             if target.tolist() != raw_target.tolist():
                 changes |= _POSITION_LIMIT
+            if self._workspace is not None:
+                # (after the position clamp, which moves the tool point too)
+                guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang)
+                if guarded is not target:
+                    target, changes = guarded, changes | _WORKSPACE_CLAMPED
             self._last_target = target
         return target, status, changes
+
+    def _guard_workspace(self, dx: np.ndarray, p_eef: np.ndarray, table: float, hang: float) -> int:
+        """Keep the step's end-effector goal ``p_eef + dx[:3]`` inside the workspace box and
+        ``table_margin`` above the table plane (plus ``hang`` while an object is held, so the
+        object stays above it too); ``dx`` is changed in place. Whatever asked for the motion
+        (the policy, a phase correction, guidance toward a reported pose), the goal is clamped
+        here, after the speed clamp, and the clamped step keeps the speed limit. An end
+        effector already outside is moved back inside at most at the speed limit. The continuity
+        guard scales the step toward ``p_eef`` (inside when ``p_eef`` is), and the IK's
+        linearisation error over one step (second order, sub-millimetre) is what the margin
+        is for. Returns the Change bits."""
+        lo, hi, margin, _ = self._workspace
+        px, py, pz = p_eef.tolist()
+        floor = table + margin + hang
+        changed = 0
+        for i, p, low, high in ((0, px, lo[0], hi[0]), (1, py, lo[1], hi[1]), (2, pz, max(lo[2], floor), max(hi[2], floor))):
+            goal = p + dx[i]
+            if goal < low:
+                dx[i], changed = low - p, _WORKSPACE_CLAMPED
+            elif goal > high:
+                dx[i], changed = high - p, _WORKSPACE_CLAMPED
+        if changed:
+            # Outside already (the IK's error of the last step, a start outside): the way back in
+            # keeps the speed limit.
+            lin = math.sqrt(float(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]))
+            if lin > self._max_lin:
+                dx[:3] *= self._max_lin / lin
+        return changed
+
+    def _keep_in_workspace(self, target: np.ndarray, q_meas: np.ndarray, q_full: np.ndarray, p_eef: np.ndarray,
+                           dx: np.ndarray, table: float, hang: float) -> np.ndarray:
+        """The joint target checked by forward kinematics where the step's goal comes near the
+        workspace boundary: one linearised step of a few centimetres lands centimetres off near
+        a singularity, and the position clamp moves the tool point too (the Piper stretched
+        upward overshot box_max by 3.3 cm). A target whose tool point lands outside by more
+        than 1 mm (and farther out than it is now) is moved halfway back to ``q_meas``, up to
+        four times, then the measured position is the target. Far from the boundary, no cost."""
+        lo, hi, margin, _ = self._workspace
+        floor = table + margin + hang
+        goal = p_eef + dx[:3]
+        reach = math.sqrt(float(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])) + 0.01
+        low = np.array((lo[0], lo[1], max(lo[2], floor)))
+        high = np.maximum(hi, low)
+        if np.all(goal - low > reach) and np.all(high - goal > reach):
+            return target
+        now_out = float(np.max(np.maximum(low - p_eef, p_eef - high)))
+        model, data, fid = self.robot.model, self._ws_data, self.robot.ee_frame_id
+        q = q_full.copy()
+        arm = self._arm_slice
+        for _ in range(5):
+            q[arm] = target
+            pin.forwardKinematics(model, data, q)
+            p = pin.updateFramePlacement(model, data, fid).translation
+            if float(np.max(np.maximum(low - p, p - high))) <= max(1e-3, now_out):
+                return target
+            target = np.minimum(np.maximum(q_meas + 0.5 * (target - q_meas), self._lo), self._hi)
+        return np.minimum(np.maximum(q_meas, self._lo), self._hi)
 
     def prepare(self, q, joint_names: Optional[Sequence[str]] = None) -> None:
         """Compute ahead the part of the next :meth:`step` that depends on the

@@ -351,6 +351,20 @@ class RobotModel:
             jerk_fraction=jerk_fraction, default_acceleration=default_acceleration)
 
     # ------------------------------------------------------------------ layout
+    @property
+    def reach(self) -> float:
+        """An upper bound [m] on the end effector's distance from the base frame's origin: the
+        lengths of the chain from the root to ``ee_frame`` summed (each joint's placement and
+        the frame's own), whatever the configuration."""
+        m = self.model
+        frame = m.frames[self.ee_frame_id]
+        total = float(np.linalg.norm(frame.placement.translation))
+        j = frame.parentJoint
+        while j > 0:
+            total += float(np.linalg.norm(m.jointPlacements[j].translation))
+            j = m.parents[j]
+        return total
+
     def neutral_q(self) -> np.ndarray:
         """A full model configuration inside the limits (range midpoints) [rad]."""
         m = self.model

@@ -49,7 +49,7 @@ import pinocchio as pin
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
-from .types import SceneState, StepResult, StepStatus
+from .types import Change, SceneState, StepResult, StepStatus
 
 #: Status codes with their (diagnostics level, message).
 STATUS = {
@@ -90,6 +90,13 @@ class WatchdogConfig:
             old speed [s].
         table_height: Table top height in the base frame [m].
         scene_timeout: Object/target poses older than this (by their stamps) count as absent [s].
+        scene_table_tolerance: An object/target pose lower than this below the table plane is
+            rejected (``<what>_below_table``) [m].
+        scene_reach_margin: A pose farther than the robot's reach plus this from the base is
+            rejected (``<what>_out_of_reach``) [m].
+        scene_max_speed: A pose moving faster than this from the last one taken is rejected
+            (``<what>_jump``; three in a row that agree with each other are taken: the object
+            was moved) [m/s].
         static_scene: Use the static positions below when no fresh pose is there (a fixed setup).
         static_object_position: Object position [m], (3,), base frame.
         static_target_position: Placement target position [m], (3,), base frame.
@@ -113,6 +120,9 @@ class WatchdogConfig:
     max_command_gap: float
     table_height: float
     scene_timeout: float = 0.2
+    scene_table_tolerance: float = 0.02
+    scene_reach_margin: float = 0.1
+    scene_max_speed: float = 2.0
     static_scene: bool = False
     static_object_position: tuple = (0.0, 0.0, 0.0)
     static_target_position: tuple = (0.0, 0.0, 0.0)
@@ -158,6 +168,10 @@ class WatchdogConfig:
             value = getattr(self, name)
             if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
                 out.append(ConfigIssue(name, list(value), "must be 3 finite numbers [m] (x, y, z in base_frame)"))
+            elif self.static_scene and value[2] < self.table_height - self.scene_table_tolerance:
+                # Guidance toward it would drive the tool point into the table.
+                out.append(ConfigIssue(name, list(value), f"is below the table plane (table_height {self.table_height:g} m "
+                                                          f"- scene_table_tolerance {self.scene_table_tolerance:g} m)"))
         return out
 
 
@@ -255,11 +269,14 @@ class ExecutionSupervisor:
         self.clock_steps = 0
         #: Control periods the stream advanced beyond one per tick (late ticks caught up).
         self.catch_up_steps = 0
+        #: Refined steps whose end-effector goal the workspace guard clamped.
+        self.workspace_clamped = 0
         self.active = False
         self.fault: Optional[str] = None
         self.hold = False
         self.shadow = False
         self.streamer = JointCommandStreamer(corrector.envelope, self.period)
+        self._reach = corrector.robot.reach  # [m] an upper bound, for scene plausibility
         self._reset_inputs()
 
     # ------------------------------------------------------------------ state
@@ -273,6 +290,7 @@ class ExecutionSupervisor:
         self.target_position: Optional[np.ndarray] = None
         self._object_time: Optional[float] = None  # its stamp (receive time when unstamped) [s]
         self._target_time: Optional[float] = None
+        self._pose_jumps: dict = {"object": [], "target": []}  # poses rejected for a jump in a row
         self.scene_source = "none"  # of the last refinement (see scene())
         self.step_time: Optional[float] = None  # timeline time [s] of the last chunk step refined
         self.last_action_time: Optional[float] = None
@@ -471,14 +489,49 @@ class ExecutionSupervisor:
         for what, xyz in (("object", object_position), ("target", target_position)):
             if xyz is None:
                 continue
-            if why is not None:
-                self.counters.state_rejected[f"{what}_{why}"] += 1
+            reason = why or self._implausible_pose(what, np.asarray(xyz, dtype=float), t)
+            if reason is not None:
+                self.counters.state_rejected[f"{what}_{reason}"] += 1
             elif what == "object":
                 self.object_position = np.asarray(xyz, dtype=float)
                 self._object_time = t
             else:
                 self.target_position = np.asarray(xyz, dtype=float)
                 self._target_time = t
+
+    def _implausible_pose(self, what: str, p: np.ndarray, t: float) -> Optional[str]:
+        """Why a finite pose cannot be where an object is (None: plausible): below the table
+        plane (guidance toward it would drive the tool point into the table), beyond the
+        robot's reach, or jumping faster than ``scene_max_speed`` from the last one taken.
+        Poses rejected for a jump that agree with each other three times in a row were a real
+        move (a person placed the object elsewhere): the third is taken."""
+        wd = self.watchdog
+        if p[2] < wd.table_height - wd.scene_table_tolerance:
+            return "below_table"
+        if float(np.linalg.norm(p)) > self._reach + wd.scene_reach_margin:
+            return "out_of_reach"
+        last, last_t = ((self.object_position, self._object_time) if what == "object"
+                        else (self.target_position, self._target_time))
+        if last is None:
+            return None
+        run = self._pose_jumps[what]
+        if not self._moves_plausibly(last, last_t, p, t):
+            if run and self._moves_plausibly(run[-1][0], run[-1][1], p, t):
+                run.append((p, t))
+            else:
+                run[:] = [(p, t)]
+            if len(run) < 3:
+                return "jump"
+            self.counters.state_rejected[f"{what}_accepted_after_jump"] += 1
+        run.clear()
+        return None
+
+    def _moves_plausibly(self, p0: np.ndarray, t0: Optional[float], p1: np.ndarray, t1: float) -> bool:
+        """From p0 at t0 to p1 at t1 no faster than ``scene_max_speed`` (unknown times: one
+        policy period; a jump within 1 mm is measurement noise)."""
+        dt = t1 - t0 if (t0 is not None and math.isfinite(t0) and math.isfinite(t1)) else 0.0
+        dt = max(dt, self.corrector.config.action.policy_period)
+        return float(np.linalg.norm(p1 - p0)) <= self.watchdog.scene_max_speed * dt + 1e-3
 
     def scene(self, now: float) -> tuple[Optional[np.ndarray], Optional[np.ndarray], str]:
         """(object position, target position, source) to refine with at ``now`` [s]: the live
@@ -694,6 +747,8 @@ class ExecutionSupervisor:
             c.rejected[result.status.name.lower()] += 1
             return
         d = result.diagnostics
+        if d.changes & Change.WORKSPACE_CLAMPED:
+            self.workspace_clamped += 1
         self.compute_us.append(d.compute_time_us)
         self.last_phase = d.phase.name.lower()
         self.last_residual = d.residual_norm if d.residual_norm is not None else float("nan")
@@ -1117,6 +1172,7 @@ class ExecutionSupervisor:
                                      "residual_norm": self.last_residual,
                                      "executor_stalls": self.executor_stalls, "stall_restarts": self.stall_restarts,
                                      "clock_steps": self.clock_steps, "catch_up_steps": self.catch_up_steps,
+                                     "workspace_clamped": self.workspace_clamped,
                                      **self.counters.as_dict()}
         if self.compute_us:
             c = np.array(self.compute_us)

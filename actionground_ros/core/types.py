@@ -74,6 +74,7 @@ class Change(enum.IntFlag):
     NO_SCENE = 1 << 14  #: no (fresh) object/target position: Branch A and phase detection skipped
     GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing replaced the raw position part (actionground_adaptive)
     PLACE_GUIDANCE = 1 << 16  #: object held near the target: horizontal action pulled toward the place point (actionground_adaptive)
+    WORKSPACE_CLAMPED = 1 << 17  #: the step's end-effector goal was clamped into the workspace box / above the table plane
 
 
 def format_value(v: object) -> str:

@@ -1,0 +1,209 @@
+"""The workspace guard and scene plausibility (issue 20, item 2).
+
+An attack campaign on 7ee21d5 found: with an idle policy in mode actionground, an object pose
+0.3 m below the table under the tool point was taken and grasp guidance drove the TCP to
+z = -0.305 m, through the table (also through static_scene); a held object reported 1 cm below
+the TCP gave an endless descent; a policy pushing down for 20 s went below the table. Each
+test closes the loop with an ideal arm (the next measured q is the joint target) and judges the
+tool point by the core's forward kinematics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actionground_ros.core import ActionGroundCorrector, Change, CorrectorConfig, RobotModel, SceneState, WatchdogConfig
+from actionground_ros.core.config import MODES
+from actionground_ros.core.dynamics import DynamicsOracle
+from actionground_ros.core.errors import ConfigError
+from supervisor_world import OBJECT, START_Q, TARGET, World
+
+ROBOTS: dict = {}
+TABLE = 0.0
+IDLE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])  # a policy that does nothing, gripper open
+
+
+def robot(name: str) -> RobotModel:
+    if name not in ROBOTS:
+        ROBOTS[name] = RobotModel.builtin(name)
+    return ROBOTS[name]
+
+
+def tool_z(r: RobotModel, oracle: DynamicsOracle, q_arm: np.ndarray) -> np.ndarray:
+    q = r.neutral_q()
+    q[r.arm_q_index] = q_arm
+    return np.array(oracle.fk(q).translation)
+
+
+def closed_loop(name: str, mode: str, action, steps: int, obj=None, target=TARGET, held_drop=None,
+                grip=None, **cfg):
+    """``steps`` policy steps with an ideal arm; returns the tool point of every joint target
+    and the change masks. ``held_drop``: the object is reported that far below the tool point
+    (held, following it)."""
+    r = robot(name)
+    c = ActionGroundCorrector(r, CorrectorConfig.from_dict({"mode": mode, **cfg}))
+    oracle = DynamicsOracle(r)
+    q = START_Q[name].copy()
+    points, masks = [], []
+    for k in range(steps):
+        p = tool_z(r, oracle, q)
+        o = obj
+        if held_drop is not None:
+            o = p - np.array([0.0, 0.0, held_drop])
+        fingers = None if grip is None else np.array(grip)
+        scene = SceneState(q=q if fingers is None else np.concatenate([q, fingers]),
+                           qd=np.zeros(r.n_arm), object_position=o, target_position=target,
+                           table_height=TABLE, time=0.05 * k)
+        res = c.step(np.asarray(action, dtype=float), scene)
+        masks.append(res.diagnostics.changes)
+        if res.joint_target is not None:
+            q = np.array(res.joint_target)
+        points.append(tool_z(r, oracle, q))
+    return np.array(points), masks, c
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("mode", MODES)
+def test_a_policy_pushing_down_never_goes_below_the_table_plane(name, mode):
+    down = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0])
+    points, masks, c = closed_loop(name, mode, down, 400, obj=OBJECT)  # 20 s at 20 Hz
+    floor = TABLE + c.config.workspace.table_margin
+    # The IK's linearisation error over a step is what the margin is for: never below the table.
+    assert points[:, 2].min() > TABLE, points[:, 2].min()
+    assert points[:, 2].min() > floor - 1e-3
+    assert abs(points[-1, 2] - floor) < 2e-3  # it went down to the floor and stayed there
+    assert any(m & Change.WORKSPACE_CLAMPED for m in masks)
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("mode", ["actionground", "actionground_el", "actionground_adaptive"])
+def test_guidance_toward_an_object_below_the_table_stops_at_the_table_plane(name, mode):
+    """The corrector alone (a library caller that feeds it an implausible pose): grasp guidance
+    toward an object 0.3 m below the table under the tool point never takes the TCP below it."""
+    r = robot(name)
+    p0 = tool_z(r, DynamicsOracle(r), START_Q[name])
+    below = np.array([p0[0], p0[1], TABLE - 0.3])
+    points, _, c = closed_loop(name, mode, IDLE, 400, obj=below)
+    assert points[:, 2].min() > TABLE + c.config.workspace.table_margin - 1e-3, points[:, 2].min()
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_a_held_object_reported_below_the_tool_keeps_its_own_height_above_the_table(name):
+    """Held (gripper closed, object 1 cm below the tool point, following it): the object's
+    reported position stays above the table plane too; the descent ends (it was endless)."""
+    down = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0])
+    points, _, c = closed_loop(name, "actionground_el", down, 400, held_drop=0.01)
+    floor = TABLE + c.config.workspace.table_margin
+    assert points[:, 2].min() > floor + 0.01 - 1e-3, points[:, 2].min()
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("axis, sign", [(0, 1.0), (1, -1.0), (2, 1.0)])
+def test_the_box_holds_every_axis(name, axis, sign):
+    a = np.zeros(7)
+    a[axis], a[6] = sign, -1.0
+    box_max = (0.45, 0.3, 0.6)  # (both robots start inside)
+    box_min = (-0.45, -0.3, -0.05)
+    points, _, _ = closed_loop(name, "baseline", a, 300, obj=None,
+                               **{"workspace.box_min": box_min, "workspace.box_max": box_max})
+    bound = box_max[axis] if sign > 0 else box_min[axis]
+    assert sign * (points[:, axis].max() if sign > 0 else points[:, axis].min()) <= sign * bound + 1e-3
+
+
+def test_an_end_effector_outside_the_box_is_moved_back_at_the_speed_limit():
+    """Started 5 cm above box_max: a policy going up is brought down to the box, no faster than
+    execution.max_linear_speed."""
+    up = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0])
+    r = robot("piper")
+    z0 = tool_z(r, DynamicsOracle(r), START_Q["piper"])[2]
+    points, _, c = closed_loop("piper", "baseline", up, 40, **{"workspace.box_max": (1.0, 1.0, z0 - 0.05)})
+    steps = np.linalg.norm(np.diff(np.vstack([[tool_z(r, DynamicsOracle(r), START_Q["piper"])], points]), axis=0), axis=1)
+    ex = c.config.execution
+    assert steps.max() <= ex.max_linear_speed * c.config.action.policy_period * 1.05
+    assert points[:, 2].max() <= z0 + 1e-3 and abs(points[-1, 2] - (z0 - 0.05)) < 2e-3
+
+
+def test_the_guard_can_be_switched_off_and_then_the_table_is_not_a_limit():
+    """The negative control (and what 7ee21d5 did in every mode)."""
+    down = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0])
+    points, masks, _ = closed_loop("piper", "baseline", down, 400, **{"workspace.enabled": False})
+    assert points[:, 2].min() < TABLE - 0.02
+    assert not any(m & Change.WORKSPACE_CLAMPED for m in masks)
+
+
+def test_a_box_inside_out_is_a_config_error_naming_it():
+    with pytest.raises(ConfigError, match="workspace.box_min"):
+        CorrectorConfig.from_dict({"workspace.box_min": (0.5, 0.0, 0.0), "workspace.box_max": (0.4, 1.0, 1.0)})
+
+
+# ------------------------------------------------------------------ scene plausibility
+@pytest.fixture
+def world():
+    w = World("piper")
+    w.activate()
+    yield w
+    assert w.checker.violations == []
+
+
+def test_an_object_below_the_table_is_rejected_and_counted(world):
+    w = world
+    p0 = w.sup.ee_pose(w.q[: w.n])[0]
+    w.sup.take_scene(np.array([p0[0], p0[1], -0.3]), TARGET, stamp=w.t, now=w.t)
+    assert w.sup.counters.state_rejected["object_below_table"] == 1
+    np.testing.assert_array_equal(w.sup.object_position, OBJECT)  # the plausible one stays
+    w.sup.take_scene(np.array([0.3, 0.0, -0.015]), None, stamp=w.t, now=w.t)  # within the tolerance
+    assert w.sup.counters.state_rejected["object_below_table"] == 1
+
+
+def test_a_pose_beyond_the_reach_is_rejected(world):
+    w = world
+    w.sup.take_scene(None, np.array([3.0, 0.0, 0.0]), stamp=w.t, now=w.t)
+    assert w.sup.counters.state_rejected["target_out_of_reach"] == 1
+
+
+def test_a_jumping_pose_is_rejected_until_it_agrees_with_itself(world):
+    """Teleporting 0.5 m in one 50 ms frame (10 m/s) is perception noise: rejected; but an object
+    a person put elsewhere is seen there frame after frame: the third agreeing frame is taken."""
+    w = world
+    t = w.t
+    w.sup.take_scene(OBJECT, TARGET, stamp=t, now=t)
+    jumped = OBJECT + np.array([0.0, 0.5, 0.0])
+    w.sup.take_scene(jumped, None, stamp=t + 0.05, now=t + 0.05)
+    assert w.sup.counters.state_rejected["object_jump"] == 1
+    w.sup.take_scene(OBJECT + 0.002, None, stamp=t + 0.1, now=t + 0.1)  # back: plausible, taken
+    assert w.sup.counters.state_rejected["object_jump"] == 1
+    for k in range(3):
+        w.sup.take_scene(jumped, None, stamp=t + 0.15 + 0.05 * k, now=t + 0.15 + 0.05 * k)
+    assert w.sup.counters.state_rejected["object_jump"] == 3
+    assert w.sup.counters.state_rejected["object_accepted_after_jump"] == 1
+    np.testing.assert_allclose(w.sup.object_position, jumped)
+
+
+def test_a_static_object_below_the_table_is_a_config_issue():
+    wd = dict(action_timeout=0.1, max_future_stamp=0.5, joint_state_period=0.005, joint_state_hold_periods=3,
+              joint_state_fault_timeout=0.05, clock_tolerance=0.5, max_joint_jump=0.2, max_measured_overshoot=0.05,
+              max_chunk_horizon=2.0, policy_timeout=0.5, max_command_gap=0.05, table_height=0.0,
+              static_scene=True, static_object_position=(0.3, 0.0, -0.3))
+    issues = WatchdogConfig(**wd).issues(0.05)
+    assert [i.parameter for i in issues] == ["static_object_position"], issues
+
+
+@pytest.mark.parametrize("mode", ["actionground", "actionground_el", "actionground_adaptive"])
+def test_through_the_supervisor_an_idle_policy_never_goes_below_the_table(mode):
+    """The attack end to end through the execution path: an implausible pose is refused, and
+    the stream's commands keep the tool point above the table plane."""
+    w = World("piper", params={"mode": mode})
+    w.activate()
+    p0 = w.sup.ee_pose(w.q[: w.n])[0]
+    for k in range(400):
+        w.k += 1
+        w.feed()
+        if k % 10 == 0:
+            w.sup.take_scene(np.array([p0[0], p0[1], -0.3]), TARGET, stamp=w.t, now=w.t)
+            w.act(IDLE)
+        w.tick()
+    assert w.sup.counters.state_rejected["object_below_table"] == 40
+    zs = [w.sup.ee_pose(q)[0][2] for _, q in w.commands]
+    assert min(zs) > 0.0
+    assert w.checker.violations == []
