@@ -14,11 +14,21 @@ server speaking the same protocol) answers one observation with one action chunk
 4. a server-side exception arrives as a *text* frame holding the traceback, after which the
    server closes the connection (code 1011).
 
+The protocol has no request id: an answer belongs to an observation only by order (the server
+answers each message it receives, one at a time). :meth:`PolicyServerClient.infer` therefore
+keeps exactly one request outstanding and pairs it with the first message that arrives after
+it: a message already received before the observation is sent was asked by nobody and is
+discarded (``unsolicited``), and an inference that times out closes the connection, so its
+late answer cannot arrive on a connection with a newer request outstanding. A server that
+echoes a request number (``request_id_key``, an extension: openpi's does not) also has an
+answer to another number discarded (``wrong_request_id``).
+
 This module implements it with ``websockets`` and ``msgpack`` rather than through PyPI's
 ``openpi-client``: that package pins ``numpy<2``, which cannot share an environment with
 Pinocchio 3/4 (``cmeel-boost`` needs ``numpy>=2``). The encoding is openpi-client's
 ``msgpack_numpy`` exactly (same map keys, same dtype strings, object/void arrays refused
-instead of pickled); :func:`resize_with_pad` is openpi-client's ``image_tools.resize_with_pad``
+instead of pickled, and refused on decoding too: an object array built from the wire's bytes
+would take them for pointers); :func:`resize_with_pad` is openpi-client's ``image_tools.resize_with_pad``
 (PIL, bilinear, zero padding centred). The tests check both against byte and pixel layouts
 written from openpi's definitions.
 
@@ -31,7 +41,8 @@ from __future__ import annotations
 
 import contextlib
 import functools
-from typing import Any, Mapping, Optional
+import time
+from typing import Any, Callable, Mapping, Optional
 
 import numpy as np
 
@@ -45,10 +56,13 @@ class PolicyServerError(RuntimeError):
 
     Attributes:
         reason: short snake_case cause (a counter key): ``server_error``, ``bad_response``.
+        detail: what was wrong within ``reason`` (snake_case, a counter key under it; empty for
+            ``server_error``): ``undecodable``, ``not_a_map``, ``no_actions``,
+            ``actions_not_real``, ``actions_shape``, ``actions_not_finite``, ``unsolicited_flood``.
     """
 
-    def __init__(self, reason: str, message: str):
-        self.reason = reason
+    def __init__(self, reason: str, message: str, detail: str = ""):
+        self.reason, self.detail = reason, detail
         super().__init__(message)
 
 
@@ -57,8 +71,8 @@ def pack_array(obj: Any) -> Any:
     """msgpack ``default`` hook: numpy arrays and scalars as openpi's tagged maps.
 
     Raises:
-        ValueError: an object, void or character array (openpi-client refuses them too:
-            they would need pickle).
+        ValueError: an object, void or complex array (kinds ``O``, ``V``, ``c``: openpi-client
+            refuses the same kinds).
     """
     if isinstance(obj, (np.ndarray, np.generic)) and obj.dtype.kind in ("V", "O", "c"):
         raise ValueError(f"Unsupported dtype: {obj.dtype}")
@@ -70,11 +84,24 @@ def pack_array(obj: Any) -> Any:
 
 
 def unpack_array(obj: dict) -> Any:
-    """msgpack ``object_hook``: the tagged maps back to numpy arrays and scalars."""
+    """msgpack ``object_hook``: the tagged maps back to numpy arrays and scalars.
+
+    Raises:
+        ValueError: a dtype holding Python objects (``|O``, or a structured one with an
+            object field). An array over the message's bytes with such a dtype takes those
+            bytes for object pointers: reading it crashes the process (or worse), so no
+            server may make one. (openpi-client's ``unpackb`` builds it.)
+    """
     if b"__ndarray__" in obj:
-        return np.ndarray(buffer=obj[b"data"], dtype=np.dtype(obj[b"dtype"]), shape=obj[b"shape"])
+        dtype = np.dtype(obj[b"dtype"])
+        if dtype.hasobject:
+            raise ValueError(f"Unsupported dtype: {dtype} (object pointers from the wire)")
+        return np.ndarray(buffer=obj[b"data"], dtype=dtype, shape=obj[b"shape"])
     if b"__npgeneric__" in obj:
-        return np.dtype(obj[b"dtype"]).type(obj[b"data"])
+        dtype = np.dtype(obj[b"dtype"])
+        if dtype.hasobject:  # harmless here (np.object_(x) is x), refused like the arrays
+            raise ValueError(f"Unsupported dtype: {dtype}")
+        return dtype.type(obj[b"data"])
     return obj
 
 
@@ -191,6 +218,54 @@ def _quat_wxyz(r: np.ndarray) -> tuple[float, float, float, float]:
     return (w, *q) if w >= 0 else (-w, *(-np.array(q)))
 
 
+#: numpy's kinds of real numbers: signed and unsigned integers, floats. Not ``b`` (bool),
+#: ``c`` (complex), ``O`` (object), ``U``/``S`` (strings), ``V``, ``m``/``M`` (times).
+REAL_KINDS = frozenset("iuf")
+
+
+def _not_real(key: str, what: str) -> PolicyServerError:
+    return PolicyServerError("bad_response", f"{key!r} is {what}: actions must be real numbers (int or float); "
+                                             f"refused, not cast", "actions_not_real")
+
+
+def real_array(value: Any, key: str = "actions") -> np.ndarray:
+    """``value`` as a float64 array when it holds real numbers only, else an error - never a cast.
+
+    Real numbers are numpy int / float arrays and scalars, and (nested) lists of Python ints
+    and floats (or such numpy values). ``np.asarray(x, float)`` would turn ``True`` into 1.0,
+    ``1+2j`` into 1.0 (a warning only), ``"0.1"`` into 0.1: a server's bool mask, complex
+    output or strings would be executed as motion.
+
+    Raises:
+        PolicyServerError: ``bad_response`` / ``actions_not_real`` (a bool, complex, object,
+            string, map... anywhere in it), ``actions_shape`` (ragged lists),
+            ``actions_not_finite`` (an int beyond float64).
+    """
+    if isinstance(value, (np.ndarray, np.generic)):
+        if value.dtype.kind not in REAL_KINDS:
+            raise _not_real(key, f"a {value.dtype} {'array' if isinstance(value, np.ndarray) else 'scalar'}")
+        return np.asarray(value, dtype=np.float64)
+    if not isinstance(value, (list, tuple)):
+        raise _not_real(key, f"a {type(value).__name__}")
+    pending = [value]  # every element, iteratively: nesting depth is the server's to choose
+    while pending:
+        item = pending.pop()
+        if isinstance(item, (list, tuple)):
+            pending.extend(item)
+        elif isinstance(item, (np.ndarray, np.generic)):
+            if item.dtype.kind not in REAL_KINDS:
+                raise _not_real(key, f"a list holding a {item.dtype} element")
+        elif isinstance(item, bool) or not isinstance(item, (int, float)):  # bool is an int subclass
+            raise _not_real(key, f"a list holding a {type(item).__name__} ({item!r:.40})")
+    try:
+        return np.array(value, dtype=np.float64)
+    except OverflowError as exc:
+        raise PolicyServerError("bad_response", f"{key!r} holds an int beyond float64: {exc}",
+                                "actions_not_finite") from None
+    except ValueError as exc:
+        raise PolicyServerError("bad_response", f"{key!r} is not an array: {exc}", "actions_shape") from None
+
+
 def action_chunk(result: Mapping, key: str = "actions", dims: int = 7) -> np.ndarray:
     """The (H, dims) float64 chunk of a server result.
 
@@ -198,26 +273,37 @@ def action_chunk(result: Mapping, key: str = "actions", dims: int = 7) -> np.nda
     output is padded to the model's action width); one action (D,) is a chunk of one.
 
     Raises:
-        PolicyServerError: ``bad_response`` (no such key, not numbers, wrong shape, non-finite).
+        PolicyServerError: ``bad_response``, its ``detail`` saying why: ``no_actions`` (no
+            such key), ``actions_not_real`` (not real numbers: see :func:`real_array`),
+            ``actions_shape`` (not (H, >= dims)), ``actions_not_finite``.
     """
     if not isinstance(result, Mapping) or key not in result:
         keys = sorted(map(str, result)) if isinstance(result, Mapping) else type(result).__name__
-        raise PolicyServerError("bad_response", f"the server's answer has no {key!r} (got {keys})")
-    try:
-        a = np.array(result[key], dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise PolicyServerError("bad_response", f"{key!r} is not numbers: {exc}") from None
+        raise PolicyServerError("bad_response", f"the server's answer has no {key!r} (got {keys})", "no_actions")
+    a = real_array(result[key], key)
     if a.ndim == 1:
         a = a[None, :]
     if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < dims:
-        raise PolicyServerError("bad_response", f"{key!r} must be (H, >= {dims}); got {a.shape}")
+        raise PolicyServerError("bad_response", f"{key!r} must be (H, >= {dims}); got {a.shape}", "actions_shape")
     a = a[:, :dims]
     if not np.all(np.isfinite(a)):
-        raise PolicyServerError("bad_response", f"{key!r} holds non-finite values")
+        raise PolicyServerError("bad_response", f"{key!r} holds non-finite values", "actions_not_finite")
     return a
 
 
 # ---------------------------------------------------------------------- the connection
+#: Most messages one :meth:`PolicyServerClient.infer` discards before sending (unsolicited)
+#: or while waiting (``wrong_request_id``): a server flooding unasked messages is broken,
+#: and the caller must not spin on it for ever.
+MAX_DISCARDS = 64
+
+
+def _same_request(echoed: Any, request_id: int) -> bool:
+    """An echoed request number matches: an int (not a bool: True == 1) equal to ours."""
+    return (isinstance(echoed, (int, np.integer)) and not isinstance(echoed, bool)
+            and int(echoed) == request_id)
+
+
 class PolicyServerClient:
     """One websocket connection to an openpi policy server (blocking; one caller thread).
 
@@ -225,16 +311,28 @@ class PolicyServerClient:
         uri: ``ws://host:port`` (``wss://`` for TLS).
         api_key: sent as ``Authorization: Api-Key <key>`` when not empty.
         open_timeout: connecting and receiving the metadata may take this long [s].
+        request_id_key: when not empty, each observation carries this key with a request
+            number (1, 2, ... over the client's life, across reconnects), and an answer
+            holding the key with another number is discarded (``wrong_request_id``); answers
+            without it are taken (openpi's server does not echo it). Set it only for a server
+            that tolerates the extra key.
+        on_discard: called as ``on_discard(reason, why)`` for each message thrown away
+            (``unsolicited``, ``wrong_request_id``), on the caller's thread.
 
     Attributes:
         metadata: the server's metadata map (after :meth:`connect`).
+        discarded: messages thrown away, by reason (as passed to ``on_discard``).
     """
 
-    def __init__(self, uri: str, api_key: str = "", open_timeout: float = 5.0):
+    def __init__(self, uri: str, api_key: str = "", open_timeout: float = 5.0, request_id_key: str = "",
+                 on_discard: Optional[Callable[[str, str], None]] = None):
         if not uri.startswith(("ws://", "wss://")):
             raise ValueError(f"server uri {uri!r}: must start with ws:// or wss:// (e.g. ws://127.0.0.1:8000)")
         self.uri, self.api_key, self.open_timeout = uri, api_key, float(open_timeout)
+        self.request_id_key, self.on_discard = str(request_id_key), on_discard
         self.metadata: Optional[dict] = None
+        self.discarded: dict[str, int] = {}
+        self._last_request_id = 0
         self._ws = None
         self._stack: Optional[contextlib.ExitStack] = None
 
@@ -263,7 +361,7 @@ class PolicyServerClient:
                 raise PolicyServerError("server_error", f"server error instead of metadata:\n{first}")
             meta = unpackb(first)
             if not isinstance(meta, dict):
-                raise PolicyServerError("bad_response", f"metadata is a {type(meta).__name__}, not a map")
+                raise PolicyServerError("bad_response", f"metadata is a {type(meta).__name__}, not a map", "not_a_map")
         except BaseException:
             stack.close()
             raise
@@ -271,32 +369,85 @@ class PolicyServerClient:
         return meta
 
     def infer(self, observation: Mapping, timeout: float) -> dict:
-        """Send one observation, wait up to ``timeout`` [s] for the result.
+        """Send one observation, wait up to ``timeout`` [s] for its result.
+
+        The result is the first message that arrives after the observation is sent (the
+        protocol pairs them by order only): whatever had arrived before is discarded as
+        ``unsolicited`` first, and with ``request_id_key`` an answer echoing another request
+        number is discarded and the wait goes on.
 
         Raises:
-            TimeoutError: no answer in time (the connection is closed: a late answer would
-                be taken for the next observation's).
+            TimeoutError: no answer in time (the connection is closed: the late answer would
+                otherwise arrive while the next observation is outstanding and be taken for
+                its answer).
             PolicyServerError: ``server_error`` (a text frame: the server's traceback) or
-                ``bad_response`` (not a msgpack map); the connection is closed.
+                ``bad_response`` (``undecodable``: not msgpack or a refused dtype;
+                ``not_a_map``; ``unsolicited_flood``: more than :data:`MAX_DISCARDS` thrown
+                away); the connection is closed.
             websockets.exceptions.ConnectionClosed, OSError: the connection broke.
         """
         if self._ws is None:
             raise ConnectionError("not connected")
         try:
-            self._ws.send(packb(dict(observation)))
-            answer = self._ws.recv(timeout=timeout)
-            if isinstance(answer, str):
-                raise PolicyServerError("server_error", f"error in the policy server:\n{answer}")
-            try:
-                result = unpackb(answer)
-            except Exception as exc:
-                raise PolicyServerError("bad_response", f"not msgpack: {exc}") from None
-            if not isinstance(result, dict):
-                raise PolicyServerError("bad_response", f"result is a {type(result).__name__}, not a map")
-            return result
+            self._drain()
+            request = dict(observation)
+            request_id = None
+            if self.request_id_key:
+                self._last_request_id += 1  # never reused: an id from any earlier request is stale
+                request_id = self._last_request_id
+                request[self.request_id_key] = request_id
+            self._ws.send(packb(request))
+            deadline = time.monotonic() + timeout
+            wrong = 0
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise TimeoutError(f"no answer to this observation within {timeout} s")
+                result = self._decode(self._ws.recv(timeout=remaining))
+                if request_id is None or self.request_id_key not in result \
+                        or _same_request(result[self.request_id_key], request_id):
+                    return result
+                wrong += 1
+                if wrong > MAX_DISCARDS:
+                    raise PolicyServerError("bad_response", f"more than {MAX_DISCARDS} answers to other requests",
+                                            "unsolicited_flood")
+                self._discard("wrong_request_id", f"an answer to request {result[self.request_id_key]!r:.40} "
+                                                  f"arrived while {request_id} was outstanding")
         except BaseException:
             self.close()
             raise
+
+    def _drain(self) -> None:
+        """Throw away every message received so far: no request is outstanding, so none of
+        them answers the observation about to be sent (taken for its answer, it would be
+        executed as the policy's response to what it never saw)."""
+        for _ in range(MAX_DISCARDS):
+            try:
+                stale = self._ws.recv(timeout=0)  # 0: only what has arrived already
+            except TimeoutError:
+                return
+            if isinstance(stale, str):  # openpi sends its traceback, then closes
+                raise PolicyServerError("server_error", f"error in the policy server (unasked):\n{stale}")
+            self._discard("unsolicited", f"a {len(stale)}-byte message arrived with no observation outstanding")
+        raise PolicyServerError("bad_response", f"more than {MAX_DISCARDS} unasked messages queued",
+                                "unsolicited_flood")
+
+    @staticmethod
+    def _decode(answer: Any) -> dict:
+        if isinstance(answer, str):
+            raise PolicyServerError("server_error", f"error in the policy server:\n{answer}")
+        try:
+            result = unpackb(answer)
+        except Exception as exc:
+            raise PolicyServerError("bad_response", f"not msgpack: {exc}", "undecodable") from None
+        if not isinstance(result, dict):
+            raise PolicyServerError("bad_response", f"result is a {type(result).__name__}, not a map", "not_a_map")
+        return result
+
+    def _discard(self, reason: str, why: str) -> None:
+        self.discarded[reason] = self.discarded.get(reason, 0) + 1
+        if self.on_discard is not None:
+            self.on_discard(reason, why)
 
     def close(self) -> None:
         stack, self._ws, self._stack = self._stack, None, None

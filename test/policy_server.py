@@ -9,7 +9,11 @@ mistake in the client's encoding is not mirrored here:
 
 Fault switches for the tests: ``latency`` (seconds before each answer), ``stall`` (never
 answer), ``fail`` (raise in the policy: the error path), ``refuse`` (close every new
-connection at once). Runs on a thread (``websockets.sync.server``) on 127.0.0.1, port 0.
+connection at once), ``unsolicited`` (messages sent after the next answer, unasked: then
+``unsolicited_sent`` is set once the client has received them), ``preface`` (messages sent
+just before the next answer: in flight when the client's request went out). A policy may answer with
+:func:`tagged` arrays of dtypes openpi's encoder refuses (a non-conforming server). Runs on a
+thread (``websockets.sync.server``) on 127.0.0.1, port 0.
 """
 
 from __future__ import annotations
@@ -40,6 +44,14 @@ def _decode(obj):
     if b"__npgeneric__" in obj:
         return np.dtype(obj[b"dtype"]).type(obj[b"data"])
     return obj
+
+
+def tagged(array: np.ndarray, data: Optional[bytes] = None) -> dict:
+    """The wire map of any array, ``data`` its bytes (default: the array's) - also of the
+    complex, bool or object arrays openpi's encoder would not send. (An object array's own
+    bytes are pointers into this process: give ``bytes(n)``, NULL pointers, instead.)"""
+    return {b"__ndarray__": True, b"data": array.tobytes() if data is None else data,
+            b"dtype": array.dtype.str, b"shape": array.shape}
 
 
 def pack(obj) -> bytes:
@@ -80,6 +92,9 @@ class PolicyServer:
         self.stall = threading.Event()
         self.fail = False
         self.refuse = False
+        self.unsolicited: list = []  # packed messages to send, unasked, after the next answer
+        self.unsolicited_sent = threading.Event()
+        self.preface: list = []  # packed messages to send just before the next answer
         self.observations: list = []  # what each inference received, decoded
         self.received_at: list = []  # and when [s, wall clock]
         self.connections = 0
@@ -124,8 +139,21 @@ class PolicyServer:
                     action["server_timing"]["prev_total_ms"] = prev_total * 1e3
                 with self._lock:
                     self.answers += 1  # before the send: a client may look as soon as it has the answer
+                    before, self.preface = self.preface, []
+                for message in before:
+                    ws.send(message)
                 ws.send(pack(action))
                 prev_total = time.monotonic() - t0
+                with self._lock:
+                    extra, self.unsolicited = self.unsolicited, []
+                if extra:
+                    for message in extra:
+                        ws.send(message)
+                    # Received by the client once it answered two pings: its websockets answers
+                    # a ping while reading, before it queues the messages read with it; the
+                    # second ping is read after those are queued.
+                    if all(ws.ping().wait(timeout=5.0) for _ in range(2)):
+                        self.unsolicited_sent.set()
             except Exception:
                 try:
                     ws.send(traceback.format_exc())

@@ -1,10 +1,17 @@
 """policy_client and the openpi protocol: the encoding against openpi-client's layout, the
 connection against a real websocket server speaking the protocol (test/policy_server.py),
 and the node over real DDS: observations in, stamped chunks out, a stalled, failing or dead
-server -> no new chunks, counted and on /diagnostics."""
+server -> no new chunks, counted and on /diagnostics. Answers that are not real numbers, and
+messages that answer no outstanding observation (unsolicited, late, another request's), are
+never executed: counted with their reason."""
 
 import math
+import os
+import subprocess
+import sys
+import threading
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -14,7 +21,7 @@ pytest.importorskip("websockets")
 
 from actionground_ros.remote_policy import (PolicyServerClient, PolicyServerError, action_chunk, axis_angle,  # noqa: E402
                                             packb, parse_state_layout, resize_with_pad, unpackb)
-from policy_server import PolicyServer, ScriptedPolicy, pack, unpack  # noqa: E402
+from policy_server import PolicyServer, ScriptedPolicy, pack, tagged, unpack  # noqa: E402
 from waiting import wait_until  # noqa: E402
 
 
@@ -80,12 +87,218 @@ def test_action_chunk_checks_the_answer():
         assert e.value.reason == "bad_response"
 
 
+#: Answers that are not real numbers, as a policy of test/policy_server.py returns them (tagged:
+#: dtypes openpi's encoder would not send; a non-conforming server may). Each of them was
+#: executed as motion by a float64 cast before: the complex ones as their real part (a warning
+#: only), the bools as 0/1, the strings parsed.
+NOT_REAL = {
+    "complex_zero_imaginary": tagged(np.full((10, 7), 0.777 + 0j)),
+    "complex": tagged(np.full((10, 7), 0.777 + 0.5j, dtype=np.complex64)),
+    "bool_array": tagged(np.ones((10, 7), dtype=bool)),
+    "python_bools": [[True] * 7] * 10,
+    "a_bool_among_floats": [[0.777] * 6 + [True]] * 10,
+    "numeric_strings": [["0.777"] * 7] * 10,
+    "string_array": tagged(np.full((10, 7), "0.777")),
+    "timedelta_array": tagged(np.ones((10, 7), dtype="m8[s]")),
+    "a_map": {"x": tagged(np.full((10, 7), 0.777))},
+    "bool_scalar": True,
+}
+
+
+@pytest.mark.parametrize("value", [
+    pytest.param(np.full((10, 7), 0.777 + 0j), id="complex_zero_imaginary"),
+    pytest.param(np.full((2, 7), 1 - 1j, dtype=np.complex64), id="complex64"),
+    pytest.param(np.ones((2, 7), dtype=bool), id="bool_array"),
+    pytest.param(np.bool_(True), id="numpy_bool"),
+    pytest.param([[True] * 7] * 2, id="python_bools"),
+    pytest.param([[0.1] * 6 + [True]], id="a_bool_among_floats"),
+    pytest.param([[0.1] * 6 + [np.bool_(False)]], id="a_numpy_bool_among_floats"),
+    pytest.param([[0.1] * 6 + [1j]], id="a_complex_among_floats"),
+    pytest.param([["0.1"] * 7], id="numeric_strings"),
+    pytest.param(np.full((2, 7), "0.1"), id="unicode_array"),
+    pytest.param(np.full((2, 7), b"0.1"), id="bytes_array"),
+    pytest.param([[None] * 7], id="nones"),
+    pytest.param(np.array([[0.1] * 7], dtype=object), id="object_array_of_floats"),
+    pytest.param([np.ones(7, dtype=bool)], id="list_of_bool_arrays"),
+    pytest.param(np.ones((2, 7), dtype="m8[s]"), id="timedelta_array"),
+    pytest.param({"x": np.zeros((2, 7))}, id="a_map"),
+    pytest.param("0.1", id="a_string"),
+    pytest.param(None, id="none"),
+])
+def test_action_chunk_refuses_what_is_not_real_numbers_never_casting(value):
+    with pytest.raises(PolicyServerError) as e:
+        action_chunk({"actions": value})
+    assert (e.value.reason, e.value.detail) == ("bad_response", "actions_not_real"), str(e.value)
+    assert "actions must be real numbers" in str(e.value)
+
+
+def test_action_chunk_takes_real_int_and_float_arrays_and_lists():
+    for value in (np.full((3, 7), 0.5, dtype=np.float32), np.full((3, 7), 0.5), np.ones((3, 7), dtype=np.int64),
+                  np.ones((3, 7), dtype=np.uint8), np.full((3, 7), 0.5, dtype=">f8"), [[1, 2.5, 3, 4, 5, 6, 7]] * 3,
+                  [np.full(7, 0.5, dtype=np.float32)] * 3, [[np.float32(0.5)] * 7] * 3):
+        a = action_chunk({"actions": value})
+        assert a.shape == (3, 7) and a.dtype == np.float64 and np.all(a > 0), value
+    # the other faults keep their reason, now with the detail
+    for bad, detail in (({"action": np.zeros((2, 7))}, "no_actions"), ({"actions": np.zeros((2, 6))}, "actions_shape"),
+                        ({"actions": [[0.1] * 7, [0.1] * 6]}, "actions_shape"),
+                        ({"actions": np.full((2, 7), np.inf)}, "actions_not_finite"),
+                        ({"actions": [[10 ** 400] * 7]}, "actions_not_finite")):
+        with pytest.raises(PolicyServerError) as e:
+            action_chunk(bad)
+        assert (e.value.reason, e.value.detail) == ("bad_response", detail), str(e.value)
+
+
+def test_object_arrays_from_the_wire_are_refused_on_decoding():
+    # NULL pointers (read as None) here; any other bytes are taken for object pointers: the
+    # subprocess below reads 0x41414141... as one, and died of it (SIGSEGV) before
+    wire = msgpack.packb({"actions": tagged(np.empty((2, 7), dtype=object), bytes(8 * 14))})
+    with pytest.raises(ValueError, match="Unsupported dtype"):
+        unpackb(wire)
+    structured = msgpack.packb({"a": {b"__ndarray__": True, b"data": bytes(16), b"dtype": "O,f8", b"shape": [1]}})
+    with pytest.raises(ValueError, match="Unsupported dtype"):
+        unpackb(structured)
+    code = ("import msgpack\n"
+            "from actionground_ros.remote_policy import action_chunk, unpackb\n"
+            "wire = msgpack.packb({'actions': {b'__ndarray__': True, b'data': b'A' * 56, b'dtype': '|O',\n"
+            "                                  b'shape': [1, 7]}})\n"
+            "try:\n"
+            "    action_chunk(unpackb(wire))\n"
+            "except ValueError as exc:\n"
+            "    print('refused:', exc)\n")
+    root = str(Path(__file__).resolve().parents[1])  # this tree's code, not an installed copy
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env, cwd=root)
+    assert run.returncode == 0 and "refused: Unsupported dtype" in run.stdout, (run.returncode, run.stdout, run.stderr)
+
+
 # ---------------------------------------------------------------------- the connection
 @pytest.fixture
 def server():
     s = PolicyServer(ScriptedPolicy())
     yield s
     s.stop()
+
+
+class MarkedPolicy:
+    """Answers each observation with actions all equal to its state's first value (its mark),
+    and any extra keys ``echo`` names copied back: which observation an answer belongs to is
+    in the answer."""
+
+    def __init__(self, echo=()):
+        self.echo = tuple(echo)
+
+    def __call__(self, obs: dict) -> dict:
+        out = {"actions": np.full((10, 7), float(obs["observation/state"][0]))}
+        out.update({k: obs[k] for k in self.echo if k in obs})
+        return out
+
+
+def _marked(mark: float) -> dict:
+    return {"observation/state": np.full(8, mark, dtype=np.float32), "prompt": "x"}
+
+
+def _mark_of(result: dict) -> float:
+    a = action_chunk(result)
+    assert np.all(a == a[0, 0]), a
+    return float(np.float32(a[0, 0]))
+
+
+POISON = {"actions": np.full((10, 7), 0.777)}  # answers nothing: must never be executed
+
+
+def test_client_refuses_answers_that_are_not_real_numbers_over_the_wire():
+    answers = list(NOT_REAL.values())
+    server = PolicyServer(lambda obs: {"actions": answers.pop(0)})
+    try:
+        c = PolicyServerClient(server.uri)
+        c.connect()
+        for name in list(NOT_REAL):
+            with pytest.raises(PolicyServerError) as e:
+                action_chunk(c.infer(_marked(0.1), timeout=5.0))
+            assert e.value.detail == "actions_not_real", (name, str(e.value))
+        assert c.connected  # a bad answer is the answer's fault, not the connection's
+        # an object array: refused while decoding (the bytes would be pointers), reconnect
+        answers.append(tagged(np.empty((10, 7), dtype=object), bytes(8 * 70)))
+        with pytest.raises(PolicyServerError) as e:
+            c.infer(_marked(0.1), timeout=5.0)
+        assert (e.value.reason, e.value.detail) == ("bad_response", "undecodable")
+        assert "Unsupported dtype" in str(e.value)
+        assert not c.connected
+        c.connect()  # and genuine float32 / int arrays are taken
+        answers.extend([np.full((10, 7), 0.5, dtype=np.float32), np.full((10, 7), 2, dtype=np.int16)])
+        assert action_chunk(c.infer(_marked(0.1), timeout=5.0))[0, 0] == 0.5
+        assert action_chunk(c.infer(_marked(0.1), timeout=5.0))[0, 0] == 2.0
+        c.close()
+    finally:
+        server.stop()
+
+
+def test_an_unsolicited_message_is_discarded_not_taken_for_the_next_answer():
+    server = PolicyServer(MarkedPolicy())
+    seen = []
+    try:
+        c = PolicyServerClient(server.uri, on_discard=lambda reason, why: seen.append((reason, why)))
+        c.connect()
+        server.unsolicited = [pack(POISON), pack({"note": "status"})]  # sent after the next answer
+        assert _mark_of(c.infer(_marked(0.125), timeout=5.0)) == 0.125
+        assert server.unsolicited_sent.wait(5.0)  # both received by the client, no request outstanding
+        assert _mark_of(c.infer(_marked(0.25), timeout=5.0)) == 0.25  # the answer, not the unasked poison
+        assert c.discarded == {"unsolicited": 2} and [r for r, _ in seen] == ["unsolicited"] * 2
+        assert "no observation outstanding" in seen[0][1]
+        assert _mark_of(c.infer(_marked(0.5), timeout=5.0)) == 0.5 and c.discarded == {"unsolicited": 2}
+        assert c.connected and server.connections == 1
+        c.close()
+    finally:
+        server.stop()
+
+
+def test_an_answer_after_the_timeout_is_never_taken_for_the_next_observation():
+    server = PolicyServer(MarkedPolicy())
+    try:
+        c = PolicyServerClient(server.uri)
+        c.connect()
+        server.stall.set()
+        with pytest.raises(TimeoutError):
+            c.infer(_marked(0.125), timeout=0.2)
+        assert not c.connected  # so the late answer has no connection to arrive on
+        server.stall.clear()  # the late answer goes out now, after the client gave up
+        assert wait_until(lambda: server.answers == 1, 5.0)
+        c.connect()
+        assert _mark_of(c.infer(_marked(0.25), timeout=5.0)) == 0.25
+        assert c.discarded == {} and server.connections == 2
+        c.close()
+    finally:
+        server.stop()
+
+
+def test_with_a_request_id_an_answer_to_another_request_is_discarded():
+    server = PolicyServer(MarkedPolicy(echo=["request_id"]))
+    seen = []
+    try:
+        c = PolicyServerClient(server.uri, request_id_key="request_id",
+                               on_discard=lambda reason, why: seen.append((reason, why)))
+        c.connect()
+        assert _mark_of(c.infer(_marked(0.125), timeout=5.0)) == 0.125
+        # messages already in flight when the next observation goes out: without an id they are
+        # indistinguishable from its answer; with one, stale ids (and True, which == 1) are not it
+        server.preface = [pack({"actions": POISON["actions"], "request_id": 1}),
+                          pack({"actions": POISON["actions"], "request_id": True}),
+                          pack({"actions": POISON["actions"], "request_id": "2"})]
+        assert _mark_of(c.infer(_marked(0.25), timeout=5.0)) == 0.25
+        assert c.discarded == {"wrong_request_id": 3} and "while 2 was outstanding" in seen[0][1]
+        assert [o["request_id"] for o in server.observations] == [1, 2]
+        c.close()
+    finally:
+        server.stop()
+    # a server that does not echo the id (openpi's) is answered as before
+    plain = PolicyServer(MarkedPolicy())
+    try:
+        c = PolicyServerClient(plain.uri, request_id_key="request_id")
+        c.connect()
+        assert _mark_of(c.infer(_marked(0.5), timeout=5.0)) == 0.5 and c.discarded == {}
+        c.close()
+    finally:
+        plain.stop()
 
 
 def test_client_reads_the_metadata_then_gets_a_chunk_per_observation(server):
@@ -310,6 +523,99 @@ def test_node_counts_server_errors_and_a_dead_server_as_unreachable(fed):
     assert len(chunks) == n
     assert wait_until(lambda: _diag(diags)[0] == DiagnosticStatus.ERROR and "unreachable" in _diag(diags)[1], 5.0), \
         _diag(diags)
+
+
+@pytest.fixture
+def fed_by():
+    """``make(policy, **params)``: a rig fed as in :func:`fed`, against a server of its own."""
+    stop = threading.Event()
+    made = []
+
+    def make(policy, **params):
+        server = PolicyServer(policy)
+        rig = ClientRig(server.uri, **params)
+        made.append((server, rig))
+        threading.Thread(target=_feed, args=(rig, stop), daemon=True).start()
+        return server, rig
+
+    yield make
+    stop.set()
+    for server, rig in made:
+        rig.close()
+        server.stop()
+
+
+def _chunk_actions(msg) -> np.ndarray:
+    from msg_adapters import action_chunk_from_trajectory
+
+    return action_chunk_from_trajectory(msg)[2]
+
+
+def _poisoned(chunks) -> list:
+    """The published chunks holding the 0.777 of an answer that must not be executed."""
+    return [c for c in chunks if np.any(np.isclose(_chunk_actions(c), 0.777))]
+
+
+def test_node_refuses_actions_that_are_not_real_numbers_and_counts_why(fed_by):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    # the first answers are not real numbers (then an object array, refused on decoding); a
+    # cast would have executed each as 0.777 or 1.0 (complex: real part; bool: 0/1; "0.777")
+    bad = list(NOT_REAL.values()) + [tagged(np.empty((10, 7), dtype=object), bytes(8 * 70))]
+    good = ScriptedPolicy()
+    server, rig = fed_by(lambda obs: {"actions": bad.pop(0)} if bad else good(obs))
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    diags = rig.record(DiagnosticArray, "/diagnostics")
+    assert wait_until(lambda: len(chunks) >= 1, 20.0), (rig.node.counters, rig.node.bad_responses)
+    n = len(NOT_REAL)
+    assert server.answers >= n + 2  # the first chunk is the first good answer's
+    np.testing.assert_allclose(_chunk_actions(chunks[0]), good(server.observations[n + 1])["actions"], atol=1e-12)
+    assert rig.node.bad_responses == {"actions_not_real": n, "undecodable": 1}
+    assert rig.node.counters["bad_response"] == n + 1 and rig.node.counters["connects"] >= 2  # undecodable: closed
+    assert wait_until(lambda: _diag(diags)[2].get("bad_response.actions_not_real") == n, 5.0), _diag(diags)
+    assert _diag(diags)[2]["bad_response.undecodable"] == 1
+
+
+def test_node_discards_an_unsolicited_message_and_takes_the_next_answer(fed_by):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    server, rig = fed_by(ScriptedPolicy())
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    diags = rig.record(DiagnosticArray, "/diagnostics")
+    server.unsolicited = [pack(POISON)]  # right after the first answer: next inference ~0.2 s later
+    assert server.unsolicited_sent.wait(20.0)
+    assert wait_until(lambda: len(chunks) >= 3, 20.0), rig.node.counters
+    assert _poisoned(chunks) == [] and rig.node.counters["unsolicited"] == 1
+    assert rig.node.counters["bad_response"] == 0 and server.connections == 1  # one stray message: kept on
+    assert wait_until(lambda: _diag(diags)[2].get("unsolicited") == 1, 5.0), _diag(diags)
+
+
+def test_node_never_publishes_an_answer_that_came_after_its_timeout(fed_by):
+    from trajectory_msgs.msg import JointTrajectory
+
+    poison = threading.Event()
+    good = ScriptedPolicy()
+    server, rig = fed_by(lambda obs: POISON if poison.is_set() else good(obs))
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    assert wait_until(lambda: len(chunks) >= 1, 20.0)
+    poison.set()
+    server.stall.set()  # every answer from now on is poison and held back
+    c = rig.node.counters
+    assert wait_until(lambda: c["timeouts"] >= 2, 10.0), c  # so at least one poison request timed out
+    server.refuse = True  # no new connection: once a connect fails, every held request has timed out
+    failures = c["connect_failures"]
+    assert wait_until(lambda: c["connect_failures"] > failures, 10.0), c
+    held = c["timeouts"]
+    answered = server.answers
+    server.stall.clear()  # the held answers go out now, after their timeouts
+    assert wait_until(lambda: server.answers >= answered + held, 5.0), (server.answers, answered, held)
+    poison.clear()
+    server.refuse = False
+    n = len(chunks)
+    assert wait_until(lambda: len(chunks) >= n + 2, 20.0), c
+    assert _poisoned(chunks) == [] and c["unsolicited"] == 0 and c["bad_response"] == 0
 
 
 def test_node_waits_for_missing_images_and_stops_on_stop(fed):

@@ -25,9 +25,14 @@ Failures: the connection is made on a thread of its own and retried with exponen
 backoff (``reconnect_backoff_min`` .. ``max``); an inference unanswered after
 ``inference_timeout`` closes the connection (a late answer would be taken for the next
 one's) and counts as a timeout; a server error (its traceback as a text frame) or a
-malformed answer is counted and logged. In each case no new chunk is published, and
-actionground_node halts the arm smoothly on its own action timeout. ``/diagnostics`` says
-which (ERROR while there is no working server), with the counters.
+malformed answer is counted and logged, the answer's fault under ``bad_response.<detail>``
+(actions that are not real numbers - bool, complex, object, strings - are refused, never
+cast: ``actions_not_real``). In each case no new chunk is published, and actionground_node
+halts the arm smoothly on its own action timeout. A message that arrives with no observation
+outstanding is no answer (the protocol pairs answers by order only): it is discarded before
+the next observation is sent and counted as ``unsolicited`` (``wrong_request_id``: an answer
+echoing another request number, with ``request_id_key``). ``/diagnostics`` says which (ERROR
+while there is no working server), with the counters.
 
 Services: ``~/start``, ``~/stop`` (no inference, no chunk), ``~/reset`` (stop and forget the
 current chunk: a new episode).
@@ -83,6 +88,7 @@ CLIENT_PARAMS = (
     NodeParam("replan_steps", 5, "infer again once this many steps of the current chunk have come due", "", 1, 1000),
     NodeParam("min_remaining_steps", 2, "or once at most this many of its steps are left", "", 0, 1000),
     NodeParam("max_chunk_steps", 0, "publish at most this many steps of each answer (0: all)", "", 0, 1000),
+    NodeParam("request_id_key", "", "observation key of a request number, for a server that echoes it: an answer with another number is discarded (empty: not sent; openpi's server does not echo it)", read_only=True),
     NodeParam("inference_timeout", 2.0, "an inference unanswered this long: timeout, reconnect (wall time)", "s", 0.01, 60.0, read_only=True),
     NodeParam("connect_timeout", 5.0, "connecting and the server's metadata may take this long (wall time)", "s", 0.1, 60.0, read_only=True),
     NodeParam("reconnect_backoff_min", 0.5, "first wait before connecting again (doubles per failure)", "s", 0.01, 60.0, read_only=True),
@@ -103,7 +109,8 @@ class _Link(threading.Thread):
         super().__init__(name="policy_server_link", daemon=True)
         p = node.p
         self.node = node
-        self.client = PolicyServerClient(p["server_uri"], p["api_key"], float(p["connect_timeout"]))
+        self.client = PolicyServerClient(p["server_uri"], p["api_key"], float(p["connect_timeout"]),
+                                         request_id_key=p["request_id_key"], on_discard=self._on_discard)
         self.timeout = float(p["inference_timeout"])
         self.backoff_min, self.backoff_max = float(p["reconnect_backoff_min"]), float(p["reconnect_backoff_max"])
         self.state = "connecting"  # connected, unreachable, stalled, server_error, disconnected
@@ -153,7 +160,7 @@ class _Link(threading.Thread):
                 c["timeouts"] += 1
                 self._fail("stalled", f"no answer within inference_timeout={self.timeout} s")
             except PolicyServerError as exc:
-                c[exc.reason] = c.get(exc.reason, 0) + 1
+                self.node.count_error(exc)
                 self._fail(exc.reason, str(exc).splitlines()[-1] if str(exc) else exc.reason)
             except Exception as exc:  # the connection broke (closed, reset)
                 c["disconnects"] += 1
@@ -174,6 +181,13 @@ class _Link(threading.Thread):
             if not self.client.connected and not self._stop_event.is_set():
                 self._stop_event.wait(backoff)  # a stalled or failing server is not hammered
                 backoff = min(2.0 * backoff, self.backoff_max)
+
+    def _on_discard(self, reason: str, why: str) -> None:
+        """A server message thrown away unread (``unsolicited``, ``wrong_request_id``): counted,
+        logged; the inference goes on (the connection is not at fault for one stray message)."""
+        c = self.node.counters
+        c[reason] = c.get(reason, 0) + 1
+        self.node.get_logger().warn(f"policy server message discarded ({reason}): {why}", throttle_duration_sec=1.0)
 
     def _fail(self, state: str, why: str) -> None:
         first = self.state != state
@@ -222,7 +236,9 @@ class PolicyClient(Node):
         self.base_frame = self.p["base_frame"] or defaults.base_frame
         self.period = float(self.p["policy_period"])
         self.counters = {"connects": 0, "connect_failures": 0, "inferences": 0, "chunks_published": 0,
-                         "timeouts": 0, "disconnects": 0, "server_error": 0, "bad_response": 0}
+                         "timeouts": 0, "disconnects": 0, "server_error": 0, "bad_response": 0,
+                         "unsolicited": 0, "wrong_request_id": 0}
+        self.bad_responses: dict[str, int] = {}  # bad_response by PolicyServerError.detail
         self.waiting: dict[str, int] = {}  # inference due but an input missing or stale: by input
         self.rejected: dict[str, int] = {}  # inputs that could not be read: by reason
         self.metadata: Optional[dict] = None
@@ -338,12 +354,18 @@ class PolicyClient(Node):
         self.get_logger().info(f"connected to {self.link.client.uri}; server metadata: "
                                f"{ {str(k): v for k, v in metadata.items()} if isinstance(metadata, dict) else metadata}")
 
+    def count_error(self, exc: PolicyServerError) -> None:
+        """One more ``exc.reason`` (and ``bad_response.<detail>``) on /diagnostics."""
+        self.counters[exc.reason] = self.counters.get(exc.reason, 0) + 1
+        if exc.detail:
+            self.bad_responses[exc.detail] = self.bad_responses.get(exc.detail, 0) + 1
+
     def on_result(self, generation: int, stamp: float, result: dict) -> None:
         try:
             chunk = action_chunk(result, self.p["actions_key"])
-        except PolicyServerError as exc:
-            self.counters["bad_response"] += 1
-            self.get_logger().error(f"policy server answer refused: {exc}", throttle_duration_sec=1.0)
+        except PolicyServerError as exc:  # the connection stays: the next answer may be fine
+            self.count_error(exc)
+            self.get_logger().error(f"policy server answer refused ({exc.detail}): {exc}", throttle_duration_sec=1.0)
             return
         limit = int(self.p["max_chunk_steps"])
         if limit:
@@ -396,6 +418,8 @@ class PolicyClient(Node):
                   "last_inference_ms": self.link.latency_ms, "running": self.running,
                   **{f"waiting.{k}": v for k, v in self.waiting.items()},
                   **{f"rejected.{k}": v for k, v in self.rejected.items()},
+                  # a copy first (one C call under the GIL): the link thread adds keys meanwhile
+                  **{f"bad_response.{k}": v for k, v in dict(self.bad_responses).items()},
                   **{f"metadata.{k}": v for k, v in meta.items() if isinstance(v, (str, int, float, bool))}}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
