@@ -435,7 +435,9 @@ class Feeder:
     def __init__(self, **driver_kwargs):
         self.channel = f"piper_driver_test_{next(_channels)}"
         self.clock = ManualClock()
-        self.bus = can.Bus(interface="virtual", channel=self.channel)
+        # With bus_timestamps the frames carry the bus times the test gives them (batch's stamps).
+        self.bus = can.Bus(interface="virtual", channel=self.channel,
+                           preserve_timestamps=bool(driver_kwargs.get("bus_timestamps")))
         self.drv = PiperDriver(interface="virtual", channel=self.channel, clock=self.clock,
                                **driver_kwargs).connect()
 
@@ -443,12 +445,16 @@ class Feeder:
         # decoded frames plus the frames the codec refused (implausible *states* are not frames)
         return self.drv.frames + sum(v for k, v in self.drv.rejected.items() if not k.startswith("implausible"))
 
-    def batch(self, t: float, frames) -> None:
+    def batch(self, t: float, frames, stamps=None) -> None:
+        """Frames received at clock time ``t``; ``stamps``: their bus timestamps (one per frame)."""
         self.clock.t = t
         n = self.taken()
         k = 0
-        for f in frames:
-            self.bus.send(f if isinstance(f, can.Message) else codec.to_message(f))
+        for i, f in enumerate(frames):
+            msg = f if isinstance(f, can.Message) else codec.to_message(f)
+            if stamps is not None:
+                msg.timestamp = stamps[i]
+            self.bus.send(msg)
             k += 1
         assert wait(lambda: self.taken() >= n + k, 5.0), (self.taken(), n, k, self.drv.rejected)
 
@@ -710,3 +716,172 @@ def test_a_stale_arm_status_is_no_estop(clocked_rig):
     arm.pause()  # feedback (0x2A1 too) stops
     clock.t += drv.fault_timeout + 0.01
     assert not drv.arm_estopped()
+
+
+# ---------------------------------------------------------------------------------------------
+# A second sender on the feedback IDs (issue 20, safety round 3, item 3): a misconfigured second
+# arm or tool sending 0x2A5-0x2A7 was taken as the arm (joint_states 0.4 rad off, no fault).
+# ---------------------------------------------------------------------------------------------
+
+PERIOD = 0.005
+SWEEP = np.array([0.3, 0.2, -0.2, 0.3, 0.1, 0.3])  # the arm's sweep amplitude per joint [rad]
+
+
+def _arm_q(t: float, omega: float = 1.0) -> np.ndarray:
+    """The arm's position at time ``t`` [s]: a sweep about Q at up to 0.3 omega rad/s."""
+    return np.array(Q) + SWEEP * np.sin(omega * (t - 100.0))
+
+
+def _cycle(q, t0: float, ids=P.JOINT_FB_IDS):
+    """One cycle's joint frames of position ``q`` and their bus stamps (0.1 ms apart from ``t0``)."""
+    frames = [f for f in codec.encode_joint_feedback(q) if f.arbitration_id in ids]
+    return frames, [t0 + 1e-4 * k for k in range(len(frames))]
+
+
+@pytest.mark.parametrize("offset, drift", [(0.4, 0.0), (0.0, 1.0)],
+                         ids=["a second arm 0.4 rad away", "a second arm drifting away at 1 rad/s"])
+def test_a_second_arm_on_the_joint_feedback_ids_is_a_fault_naming_it_and_never_taken_as_the_arm(offset, drift):
+    # Each cycle the arm's three frames, then 2 ms later the other arm's (its own cycle). Before,
+    # no fault ever: the first drifted state within the jump allowance became the reference and
+    # from then the true arm's states were rejected as jumps (the bridge held onto the other arm).
+    accepted = []
+    f = Feeder(on_state=accepted.append)
+    drv = f.drv
+    try:
+        t = 100.0
+        for _ in range(20):  # the arm alone first
+            t += PERIOD
+            f.state(t, _arm_q(t))
+        start, detected = t, None
+        while t < start + 0.5:
+            t += PERIOD
+            f.state(t, _arm_q(t))
+            other = np.array(Q) + offset + drift * (t - start)
+            other[4] = min(other[4], HARD_HI[4])  # (J5 rests on its limit, as an arm would)
+            f.state(t + 0.002, other)
+            if detected is None and "second sender" in (drv.health() or ""):
+                detected = f.clock.t
+                n_accepted = len(accepted)
+        assert detected is not None and detected - start < 0.1, (detected, drv.rejected)
+        why = drv.health()
+        assert "a second sender on the feedback IDs" in why and "0x2A5" in why, why
+        # every state taken was the arm's (within the jump allowance of it), none after the fault
+        err = max(np.abs(np.subtract(s.q, _arm_q(s.stamp))).max() for s in accepted)
+        assert err < 0.05, err
+        assert len(accepted) == n_accepted and drv.latest() is None
+        assert drv.rejected["implausible_second_sender"] > 50, drv.rejected
+        with pytest.raises(PiperFault, match="second sender"):
+            drv.enable(timeout=0.2)
+        assert "second sender" in drv.recover()  # still there
+        # The other arm is switched off: once the bus was free of it for 0.2 s, recover() clears
+        # the fault and the arm's own states are taken again.
+        for _ in range(50):
+            t += PERIOD
+            f.state(t, _arm_q(t))
+        assert drv.recover() is None
+        t += PERIOD
+        f.state(t, _arm_q(t))
+        assert drv.latest().q == pytest.approx(tuple(_arm_q(t)), abs=1e-5) and drv.health() is None
+    finally:
+        f.close()
+
+
+def test_a_second_sender_with_the_arms_own_values_is_told_by_its_rate_in_bus_time():
+    # A duplicate of the arm's frames (a second node mirroring them, a bridged bus): no value
+    # tells it apart, twice the frames per ID does, on the bus timestamps: the driver runs on the
+    # real clock and reads each 50 ms of bus time at once (a burst), as a stalled thread would.
+    channel = f"piper_driver_test_{next(_channels)}"
+    bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    drv = PiperDriver(interface="virtual", channel=channel).connect()
+    try:
+        def send(k0, k1, second: bool):
+            for k in range(k0, k1):
+                t = 1000.0 + PERIOD * k
+                q = _arm_q(100.0 + PERIOD * k, omega=0.5)
+                for tt in ((t, t + 0.0021) if second else (t,)):
+                    frames, stamps = _cycle(q, tt)
+                    frames.append(codec.encode_high_speed(1, 0.0, 0.5, 0.0))
+                    stamps.append(tt + 3e-4)
+                    for fr, st in zip(frames, stamps):
+                        msg = codec.to_message(fr)
+                        msg.timestamp = st
+                        bus.send(msg)
+            sync(drv, bus)
+
+        for k in range(0, 200, 10):  # one arm for 1 s of bus time: nothing
+            send(k, k + 10, second=False)
+        assert "second sender" not in (drv.health() or "") and drv.rejected["implausible_second_sender"] == 0
+        detected = None
+        for k in range(200, 280, 10):
+            send(k, k + 10, second=True)
+            if detected is None and "second sender" in (drv.health() or ""):
+                detected = PERIOD * (k + 10 - 200)  # bus time since the duplicate began, at most
+        assert detected is not None and detected <= 0.2, (detected, drv.health())
+        why = drv.health()
+        assert "a second sender on the feedback IDs" in why and "0x2A5" in why and "0x251" in why, why
+        assert "frames in 0.20 s of bus time" in why, why
+        assert drv.latest() is None
+    finally:
+        drv.close()
+        bus.shutdown()
+
+
+@pytest.mark.parametrize("bus_timestamps", [True, False], ids=["bus timestamps", "read times only"])
+def test_one_arm_read_in_bursts_with_jittered_stamps_and_lost_frames_is_no_second_sender(bus_timestamps):
+    # No false positive on a loaded machine: one arm moving at up to 2.9 rad/s (J1), its frames
+    # stamped with +-0.5 ms of jitter, 3 % of them lost, and every 97 cycles ten cycles sent 50 ms
+    # late, back to back (the simulator's late thread catching up: bunched stamps, a cycle of
+    # motion apart); read in bursts of 1 to 40 cycles at once (a receive thread stalled for up
+    # to 0.2 s), on a manual clock. Without bus timestamps the read times are all there is.
+    # (The jump check, on read times, rejects states in the longer bursts: not this test's subject.)
+    rng = np.random.default_rng(3)
+    accepted = []
+    f = Feeder(on_state=accepted.append, bus_timestamps=bus_timestamps)
+    drv = f.drv
+    amp = np.array([2.9 / (2 * np.pi), 0.2, -0.2, 0.3, 0.1, 0.3])  # J1 at up to 2.9 rad/s (1 Hz)
+    try:
+        k, lost, cycles = 0, 0, 3000
+        while k < cycles:
+            frames, stamps = [], []
+            for _ in range(int(rng.integers(1, 41))):
+                k += 1
+                tc = 1000.0 + PERIOD * k  # when the arm's cycle is due (its values are that time's)
+                late = k % 97
+                if late < 10:  # sent late, back to back, until on schedule again
+                    sent = 1000.0 + PERIOD * (k - late) + 0.050 + 2e-5 * late
+                else:
+                    sent = tc + float(rng.uniform(-5e-4, 5e-4))
+                q = np.array(Q) + amp * np.sin(2 * np.pi * (tc - 1000.0))
+                cf, cs = _cycle(q, sent)
+                cf += [codec.encode_gripper_feedback(0.03 + 0.01 * np.sin(tc), 0.0, 0),
+                       codec.encode_high_speed(1, 0.0, 0.5, 0.0)]
+                cs += [sent + 3e-4, sent + 4e-4]
+                if rng.random() < 0.03 * len(cf):
+                    j = int(rng.integers(0, len(cf)))
+                    del cf[j], cs[j]
+                    lost += 1
+                frames += cf
+                stamps += cs
+            # read all at once when the burst ends (1 ms after its last frame's bus time)
+            f.batch(100.0 + (max(stamps) - 1000.0) + 0.001, frames, stamps)
+            assert "second sender" not in (drv.health() or ""), (k, drv.health())
+        assert drv.rejected["implausible_second_sender"] == 0 and drv._sender_fault is None
+        assert not any(drv._senders._returns.values())  # not even one back-and-forth below the bar
+        assert lost > 300 and len(accepted) > cycles // 2, (lost, len(accepted), drv.rejected)
+    finally:
+        f.close()
+
+
+def test_a_glitch_frame_now_and_then_is_no_second_sender(feeder):
+    # One foreign frame within the bounds (A B A: one return) is the jump check's (its state is
+    # rejected, counted); a second sender needs three returns within 0.2 s.
+    f, drv = feeder, feeder.drv
+    t = 100.0
+    for k in range(200):
+        t += PERIOD
+        q = _arm_q(t)
+        if k % 50 == 25:
+            q = q + np.array([0.3, 0, 0, 0, 0, 0])
+        f.state(t, q)
+    assert drv._sender_fault is None and drv.rejected["implausible_second_sender"] == 0
+    assert drv.rejected["implausible_jump"] == 4 and drv.health() is None

@@ -11,8 +11,11 @@ counted; a well-formed frame is not a true one, and the arm's target is set
 from these states at enable); joint commands go out as a complete set
 (0x151 mode, 0x155-0x157, 0x159) or not at all; bus-off (error frames),
 lost feedback and transmit failures are detected within ``fault_timeout``
-(100 ms by default; the SDK takes ~250 ms or never); the e-stop is the damped
-0x150 B0 = 0x01, never the reset 0x02 that drops the arm.
+(100 ms by default; the SDK takes ~250 ms or never); a second sender on the
+feedback IDs (another arm or tool on the bus: frames of one ID faster than the
+arm sends them, or alternating between two positions) is a fault and no state
+is used while it stands; the e-stop is the damped 0x150 B0 = 0x01, never the
+reset 0x02 that drops the arm.
 
     with PiperDriver(interface="socketcan", channel="can0") as arm:
         arm.enable()                     # targets = measured first, then enable, confirmed
@@ -48,6 +51,32 @@ POSITION_TOLERANCE = 0.0087
 #: How far a reported gripper stroke may lie outside [0, GRIPPER_STROKE_MAX_M] and still be
 #: taken [m] (a sensor offset); farther out it is bus noise or another device: rejected.
 GRIPPER_STROKE_TOLERANCE = 0.005
+#: The fastest the gripper's stroke may change between two of its 0x2A8 frames [m/s], for the
+#: second-sender check only: not documented for the Piper [inferred], so generous (the
+#: simulator's fingers move at 0.1 m/s); a second gripper is told by alternating strokes.
+GRIPPER_SPEED_LIMIT = 0.5
+
+#: The second-sender check's span, in feedback periods (0.2 s at 200 Hz): the window of bus time
+#: over which the frames of one ID are counted and within which back-and-forth returns count;
+#: also how long a second timeline of values is remembered without a frame, and how long the
+#: bus must be free of both before :meth:`PiperDriver.recover` clears the fault.
+SECOND_SENDER_PERIODS = 40
+#: One arm sends one frame of each feedback ID per period: more than this factor times the
+#: window's periods, plus 2 (a frame at each edge), is a second sender. Frames bunched in bus
+#: time conserve their count over any window that spans the gap before them, so bunching up to
+#: the window alone cannot reach it (the simulator's late thread runs at most ~10 cycles back to
+#: back: at most 41 + 12 = 53 of the 62 allowed); two senders at 200 Hz exceed it after ~0.16 s.
+SECOND_SENDER_RATE_FACTOR = 1.5
+#: Frames of one ID that go back to the other of two timelines this many times within the
+#: window (A B A B ...) are a second sender. One glitch frame gives one return (A B A); one arm
+#: gives none (each of its frames lies within its motion of the one before).
+SECOND_SENDER_RETURNS = 3
+#: A return counts only when the timeline gone back to had a frame at most this many periods
+#: before: a second sender's timeline is alive, one of the arm's own from before a jump is not,
+#: and the reach of an old timeline (its motion since) grows to cover almost anything (found
+#: with bursts read at once: a lost frame at 2.9 rad/s, then a frame within 0.6 rad of one
+#: 0.2 s old, counted as a return). A second sender at 1/4 of the arm's rate or more is seen.
+SECOND_SENDER_RETURN_AGE = 4
 
 
 @functools.lru_cache(maxsize=1)
@@ -62,6 +91,82 @@ def piper_hard_limits() -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     env = RobotModel.piper().envelope()
     return env.hard_lower.copy(), env.hard_upper.copy(), env.hard_velocity.copy()
+
+
+class _SenderWatch:
+    """Whether the frames of each feedback ID can come from one arm (used under the driver's lock).
+
+    Two tests, each on the frames' own times (bus timestamps where the bus gives them), never on
+    when this process read them, so that a burst after a stall of the receive thread is judged
+    as the arm sent it:
+
+    * rate (only on bus timestamps: read times bunch after a stall): more frames of one ID in
+      the window than one arm sends;
+    * values: per ID two timelines, the current one and the one before; a frame within the
+      current one's reach (``speed x max(dt, period) + tol`` since its last frame) continues it,
+      one within the other's reach goes back to it (a return, counted when that one had a frame
+      within :data:`SECOND_SENDER_RETURN_AGE` periods), else it opens a new one (a jump, or a
+      second sender's first frame). Returns within the window are counted.
+
+    Args:
+        period: the arm's feedback period [s].
+        periods: the window, in periods (:data:`SECOND_SENDER_PERIODS`).
+    """
+
+    def __init__(self, period: float, periods: int = SECOND_SENDER_PERIODS):
+        self.period = float(period)
+        self.window = periods * self.period
+        self.max_frames = int(SECOND_SENDER_RATE_FACTOR * periods) + 2
+        self.return_age = SECOND_SENDER_RETURN_AGE * self.period
+        self._times: dict = {}  # can_id -> deque of bus times [s]
+        self._lines: dict = {}  # can_id -> [current, other]: (value, t) or None
+        self._returns: dict = {}  # can_id -> deque of the frame times of returns [s]
+
+    def rate(self, can_id: int, t: float) -> Optional[str]:
+        """Note a frame of ``can_id`` at bus time ``t`` [s]; why no single arm sends so many, or None."""
+        times = self._times.setdefault(can_id, collections.deque())
+        if times and t < times[-1] - self.period:
+            times.clear()  # the bus clock stepped back (a wall clock set): count afresh
+        times.append(t)
+        while times[0] <= t - self.window:
+            times.popleft()
+        if len(times) > self.max_frames:
+            return (f"0x{can_id:03X}: {len(times)} frames in {self.window:.2f} s of bus time, one arm sends "
+                    f"{self.window / self.period:.0f}")
+        return None
+
+    def values(self, can_id: int, value: np.ndarray, t: float, speed: np.ndarray, tol: float,
+               unit: str = "rad") -> Optional[str]:
+        """Note a frame of ``can_id`` with ``value`` at frame time ``t`` [s]; ``speed`` the fastest
+        each value can change [unit/s], ``tol`` the measurement tolerance [unit]. Why its frames
+        cannot come from one sender, or None."""
+        lines = self._lines.setdefault(can_id, [None, None])
+        returns = self._returns.setdefault(can_id, collections.deque())
+        current, other = lines
+        if other is not None and t - other[1] > self.window:
+            other = None  # a timeline quiet for the whole window: a glitch or a jump long past
+
+        def within(line) -> bool:
+            reach = speed * max(t - line[1], self.period) + tol
+            return bool(np.all(np.abs(value - line[0]) <= reach))
+
+        returned = False
+        if current is None or within(current):
+            lines[:] = [(value, t), other]
+        else:
+            returned = other is not None and within(other) and t - other[1] <= self.return_age
+            if returned:
+                returns.append(t)  # back to the timeline before, alive: back and forth
+            lines[:] = [(value, t), current]
+        while returns and returns[0] <= t - self.window:
+            returns.popleft()
+        # Evidence is this frame's return (the third in the window): once the other sender is
+        # gone its returns are old news, and recover() waits from the last one.
+        if returned and len(returns) >= SECOND_SENDER_RETURNS:
+            gap = float(np.max(np.abs(lines[0][0] - lines[1][0])))
+            return (f"0x{can_id:03X}: frames alternate between two positions {gap:.3g} {unit} apart, "
+                    f"{len(returns)} times back and forth in {t - returns[0]:.3f} s")
+        return None
 
 
 class PiperConnectionError(RuntimeError):
@@ -158,6 +263,10 @@ class PiperDriver:
         clock: monotonic time source [s] for feedback stamps and the fault checks; the
             default is ``time.monotonic``. Tests pass a manual clock so that the
             ``fault_timeout`` bound is checked exactly rather than through thread timing.
+        bus_timestamps: time the frames by their bus timestamps (``msg.timestamp``: the
+            kernel's receive time on SocketCAN) where the bus gives them, else by ``clock`` when
+            read. Default: with the default clock only (an injected clock is then the one time
+            base); a test that sends frames stamped by hand passes True with a manual clock.
         hard_lower, hard_upper: the arm's joint limits [rad], shape (6,); a state with a joint
             beyond them by more than ``position_tolerance`` is rejected. Default: the Piper's
             (:func:`piper_hard_limits`, the bridge's envelope plus its margin).
@@ -177,6 +286,20 @@ class PiperDriver:
     ``fault_timeout`` are a fault (:meth:`health`), latched until :meth:`recover`; then the
     next state is judged on its bounds alone again, so that a wrong reference cannot reject
     the true position for ever.
+
+    A second sender on the feedback IDs (another arm or a tool configured with the arm's IDs):
+    frames of one joint feedback ID (0x2A5-0x2A7), the gripper's (0x2A8) or a high-speed one
+    (0x251-0x256) arriving faster than one arm sends them (1.5 x its rate over 0.2 s of bus
+    time, :data:`SECOND_SENDER_RATE_FACTOR`; only with bus timestamps), or joint / gripper
+    frames of one ID going back and forth between two positions farther apart than the arm can
+    move (:data:`SECOND_SENDER_RETURNS`), is a fault at once, latched until :meth:`recover`
+    finds the bus free of it for 0.2 s. Its reference is dropped and no state is used meanwhile
+    (:meth:`latest` is None, ``on_state`` is not called, :meth:`enable` refuses): any state
+    could be the other sender's, or mix both. The frames are timed by their bus timestamps
+    (the kernel's receive time on SocketCAN, the send time on the virtual bus), so a burst of
+    frames after a stall of this process is judged as the arm sent it; without them (an
+    injected clock, a bus that gives none) only the values are judged. Withheld states (and
+    0x2A8 frames) are counted in ``rejected["implausible_second_sender"]``.
     """
 
     def __init__(self, interface: str = "socketcan", channel: str = "can0", bitrate: int = P.BITRATE,
@@ -185,7 +308,8 @@ class PiperDriver:
                  hard_lower: Optional[Sequence[float]] = None, hard_upper: Optional[Sequence[float]] = None,
                  velocity_limit: Optional[Sequence[float]] = None,
                  position_tolerance: float = POSITION_TOLERANCE, feedback_period: float = 0.005,
-                 on_state: Optional[Callable[[PiperState], None]] = None):
+                 on_state: Optional[Callable[[PiperState], None]] = None,
+                 bus_timestamps: Optional[bool] = None):
         if hard_lower is None or hard_upper is None or velocity_limit is None:
             lo, hi, vel = piper_hard_limits()
             hard_lower = lo if hard_lower is None else hard_lower
@@ -207,9 +331,9 @@ class PiperDriver:
         self.feedback_period = float(feedback_period)
         self.on_state = on_state
         self._clock = clock
-        # Bus timestamps order a cycle's frames on the real clock; an injected clock (tests) is
-        # the one time base then.
-        self._bus_times = clock is time.monotonic
+        # Bus timestamps order a cycle's frames, and time them for the second-sender check, on
+        # the real clock; an injected clock (tests) is the one time base then unless told.
+        self._bus_times = (clock is time.monotonic) if bus_timestamps is None else bool(bus_timestamps)
         self.interface, self.channel, self.bitrate = interface, channel, int(bitrate)
         self.feedback_window = float(feedback_window)
         self.fault_timeout = float(fault_timeout)
@@ -241,6 +365,10 @@ class PiperDriver:
         self._implausible_why = ""
         self._implausible_fault: Optional[str] = None
         self._implausible_at: Optional[float] = None
+        self._senders = _SenderWatch(self.feedback_period)
+        self._sender_fault: Optional[str] = None  # the first evidence of a second sender
+        self._sender_ids: set = set()  # the feedback IDs a second sender was seen on
+        self._sender_at: Optional[float] = None  # receive time of the newest evidence
         self._limits: dict = {}
         self.rejected: collections.Counter[str] = collections.Counter()
         self.torn = 0
@@ -307,9 +435,10 @@ class PiperDriver:
         self.frames += 1
         # The bus timestamp (kernel receive time on SocketCAN) orders a cycle's frames; a late
         # read of this thread would spread or bunch them. Read time where the bus gives none.
-        bus_t = float(msg.timestamp) if self._bus_times and getattr(msg, "timestamp", 0.0) else now
+        stamped = bool(self._bus_times and getattr(msg, "timestamp", 0.0))
+        bus_t = float(msg.timestamp) if stamped else now
         with self._lock:
-            accepted = self._on_feedback(fb, now, bus_t)
+            accepted = self._on_feedback(fb, now, bus_t, stamped)
         if accepted is not None and self.on_state is not None:
             self.on_state(accepted)  # outside the lock: the callback may read the driver
 
@@ -345,8 +474,42 @@ class PiperDriver:
                                             f"(at most {allowed[j]:.4g} rad at {self.velocity_limit[j]:.3g} rad/s)")
         return None
 
-    def _on_feedback(self, fb, now: float, bus_t: Optional[float] = None) -> Optional[PiperState]:
-        """Take one decoded frame (under the lock); the state it completed, if accepted."""
+    def _watch_senders(self, can_id: int, t: float, stamped: bool, now: float,
+                       value: Optional[np.ndarray] = None, speed: Optional[np.ndarray] = None,
+                       tol: float = 0.0, unit: str = "rad") -> None:
+        """Judge one frame of ``can_id`` at frame time ``t`` (bus time when ``stamped``) against a
+        second sender (under the lock): its rate, and with ``value`` (what it reports, changing
+        at most ``speed`` [unit/s], within ``tol``) its values. Evidence latches the fault, and
+        renews it while it lasts (``recover`` waits for the bus to be free of it)."""
+        why = self._senders.rate(can_id, t) if stamped else None
+        if value is not None:
+            why = self._senders.values(can_id, value, t, speed, tol, unit) or why
+        if why is None:
+            return
+        self._sender_at = now
+        self._sender_ids.add(can_id)
+        if self._sender_fault is None:
+            self._sender_fault = why
+            # The reference may be the other sender's: the next state after recover() is
+            # judged on its bounds alone.
+            self._reference = None
+            self._implausible_since = None
+
+    def _second_sender(self) -> Optional[str]:
+        """The latched second-sender fault as :meth:`health` words it, or None (under the lock)."""
+        if self._sender_fault is None:
+            return None
+        ids = ", ".join(f"0x{i:03X}" for i in sorted(self._sender_ids))
+        return (f"a second sender on the feedback IDs {ids} ({self._sender_fault}): another arm or tool on "
+                "this CAN bus sends the arm's feedback; no joint state is used while it does (find it: "
+                "candump; unplug it or move its IDs), then re-enable")
+
+    def _on_feedback(self, fb, now: float, bus_t: Optional[float] = None,
+                     stamped: bool = False) -> Optional[PiperState]:
+        """Take one decoded frame (under the lock); the state it completed, if accepted.
+
+        ``bus_t`` is the frame's time [s] (its bus timestamp when ``stamped``, else ``now``)."""
+        t = now if bus_t is None else bus_t
         if isinstance(fb, JointFeedback):
             # A frame's own bounds first: a frame no arm could send (bus noise, a stray node on
             # the ID) is rejected alone and never enters its slot, so it cannot spoil the valid
@@ -356,7 +519,10 @@ class PiperDriver:
             if bad is not None:
                 self._reject(bad, now)
                 return None
-            self._joint[fb.index] = (fb.angles, now, now if bus_t is None else bus_t, False)
+            seg = slice(2 * fb.index, 2 * fb.index + 2)
+            self._watch_senders(P.JOINT_FB_IDS[fb.index], t, stamped, now, np.asarray(fb.angles, dtype=float),
+                                self.velocity_limit[seg], self.position_tolerance)
+            self._joint[fb.index] = (fb.angles, now, t, False)
             slots = self._joint
             # A state is the newest frame of each of the three IDs, none of them used by a state
             # before, all within feedback_window (shorter than a period): so after a lost frame
@@ -368,8 +534,12 @@ class PiperDriver:
                 if fb.index == 2:
                     self.torn += 1  # this cycle gave no state (a frame lost, late or from elsewhere)
             else:
-                self._joint = [(a, t, b, True) for a, t, b, _ in slots]
-                times = [t for _, t, _, _ in slots]
+                self._joint = [(a, rt, b, True) for a, rt, b, _ in slots]
+                if self._sender_fault is not None:
+                    # Any state now may be the other sender's or mix both: none is used.
+                    self.rejected["implausible_second_sender"] += 1
+                    return None
+                times = [rt for _, rt, _, _ in slots]
                 q = tuple(a for angles, _, _, _ in slots for a in angles)
                 stamp = max(times)
                 qa = np.array(q)
@@ -388,6 +558,9 @@ class PiperDriver:
                     arm_status=self._status, enabled=tuple(self._enabled))
                 return self._state
         elif isinstance(fb, HighSpeedFeedback):
+            # Rate only: the position field's unit is unverified (0.001 rad or rad) and speed and
+            # current are noisy, so their values tell no second sender apart.
+            self._watch_senders(P.HIGH_SPEED_FB[fb.motor - 1], t, stamped, now)
             self._speed[fb.motor - 1] = fb.speed
             self._effort[fb.motor - 1] = fb.effort
         elif isinstance(fb, LowSpeedFeedback):
@@ -398,6 +571,11 @@ class PiperDriver:
             if not (np.isfinite(fb.stroke) and lo <= fb.stroke <= hi):
                 # Bus noise or another device on 0x2A8: a -500 m finger must not reach joint_states.
                 self.rejected["implausible_gripper"] += 1
+                return None
+            self._watch_senders(P.GRIPPER_FB, t, stamped, now, np.array([fb.stroke]),
+                                np.array([GRIPPER_SPEED_LIMIT]), GRIPPER_STROKE_TOLERANCE, "m")
+            if self._sender_fault is not None:
+                self.rejected["implausible_second_sender"] += 1
                 return None
             self._gripper, self._gripper_at = fb, now
         elif isinstance(fb, ArmStatus):
@@ -421,9 +599,12 @@ class PiperDriver:
             self._reference = None
 
     def latest(self) -> Optional[PiperState]:
-        """The newest consistent state, or None if none is fresh (older than fault_timeout)."""
+        """The newest consistent state, or None if none is fresh (older than fault_timeout) or a
+        second sender is on the feedback IDs (the last state may already be the other's)."""
         with self._lock:
             s = self._state
+            if self._sender_fault is not None:
+                return None
         if s is None or self._clock() - s.stamp > self.fault_timeout:
             return None
         return s
@@ -452,7 +633,10 @@ class PiperDriver:
         with self._lock:
             s, status = self._state, self._status
             implausible = self._implausible_fault
+            second = self._second_sender()
             faults, enabled, expect = list(self._driver_faults), list(self._enabled), self._expect_enabled
+        if second is not None:
+            return second
         if implausible is not None:
             return implausible
         if s is None:
@@ -513,7 +697,10 @@ class PiperDriver:
 
         A bus-off is cleared once the bus works again: a state accepted after the last error
         frame and no error frame for ``quiet`` [s] (default: ten feedback periods). An
-        implausibility fault is cleared once a plausible state has been accepted since.
+        implausibility fault is cleared once a plausible state has been accepted since. A
+        second sender is cleared once none was seen for :data:`SECOND_SENDER_PERIODS` periods
+        (0.2 s; its frames of one ID may come that far apart and still be counted); the
+        feedback is then judged afresh (the first state on its bounds alone).
         Sends nothing (in particular never the 0x150 0x02 reset, which drops the arm).
         """
         quiet = 10.0 * self.feedback_period if quiet is None else float(quiet)
@@ -528,6 +715,13 @@ class PiperDriver:
                 if now - last_error < quiet:
                     return f"CAN bus-off: an error frame {now - last_error:.3f} s ago; the bus is not quiet yet"
                 self._bus_off_at = None
+            if self._sender_fault is not None:
+                if now - self._sender_at < self._senders.window:
+                    return f"{self._second_sender()}; seen {now - self._sender_at:.3f} s ago"
+                self._sender_fault, self._sender_at = None, None
+                self._sender_ids = set()
+                self._senders = _SenderWatch(self.feedback_period)
+                self._reference = None
             if self._implausible_fault is not None:
                 if s is None or s.stamp <= self._implausible_at:
                     return f"{self._implausible_fault}; no plausible state since"
@@ -590,6 +784,7 @@ class PiperDriver:
         while state is None and time.monotonic() < deadline:
             if self._estop_requested.is_set():
                 raise PiperFault("enable refused: an emergency stop was requested (resume first)")
+            self._refuse_on_second_sender("enable refused")
             time.sleep(0.005)
             state = self.latest()
         if state is None:
@@ -602,6 +797,8 @@ class PiperDriver:
         while time.monotonic() < deadline:
             if self._estop_requested.is_set():
                 raise PiperFault("enable abandoned: an emergency stop was requested meanwhile")
+            # (the target sent below is a measured position: it must be the arm's)
+            self._refuse_on_second_sender("enable abandoned")
             state = self.latest() or state
             self.set_mode(speed_percent)
             self.send_command(self.enable_target(state.q if target is None else target))
@@ -612,6 +809,12 @@ class PiperDriver:
                     self._expect_enabled = True
                 return state
         raise PiperFault(f"enable failed: drivers enabled {list(self.enabled())} after {timeout} s")
+
+    def _refuse_on_second_sender(self, what: str) -> None:
+        with self._lock:
+            why = self._second_sender()
+        if why is not None:
+            raise PiperFault(f"{what}: {why}")
 
     def enable_target(self, q: Sequence[float]) -> np.ndarray:
         """The position [rad] an enable sends for ``q``: clamped into the hard limits.
