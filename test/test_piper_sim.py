@@ -612,6 +612,94 @@ def test_bus_off_silence_both_directions(rig):
     assert len(r.cycles(1)[0]) >= 14
 
 
+def test_inject_second_sender_sends_drifting_joint_feedback_after_the_arms(rig):
+    r = rig()
+    r.cycles(2)
+    q_arm = np.array(r.sim.state().q)
+    r.sim.inject_second_sender(offset=[0.1, 0.0, 0.0, 0.0, 0.0, 0.0], rate=1.0, duration=0.05)
+    assert r.sim.state().second_sender
+    cyc = r.cycles(12)
+    for k, c in enumerate(cyc[:10], start=1):
+        fb = [(m.arbitration_id, decode_message(m).angles) for m in c if m.arbitration_id in P.JOINT_FB_IDS]
+        assert [i for i, _ in fb] == [*P.JOINT_FB_IDS, *P.JOINT_FB_IDS]  # the arm's, then the other's
+        arm = np.array([a for _, pair in fb[:3] for a in pair])
+        other = np.array([a for _, pair in fb[3:] for a in pair])
+        np.testing.assert_allclose(arm, q_arm, atol=QUANT)  # the arm is not affected
+        expect = np.clip(q_arm + [0.1, 0, 0, 0, 0, 0] + 1.0 * k * DT, LOWER, UPPER)
+        np.testing.assert_allclose(other, expect, atol=QUANT)
+    assert all(len([m for m in c if m.arbitration_id == P.JOINT_FB_12]) == 1 for c in cyc[10:])  # 0.05 s: over
+    assert not r.sim.state().second_sender
+    # one ID only, until stopped; J5 drifting into its limit rests there
+    r.sim.inject_second_sender(rate=[0.0, 0.0, 0.0, 0.0, 1.0, 0.0], ids=[P.JOINT_FB_56])
+    cyc = r.cycles(60)
+    last = [m for m in cyc[-1] if m.arbitration_id in P.JOINT_FB_IDS]
+    assert [m.arbitration_id for m in last] == [*P.JOINT_FB_IDS, P.JOINT_FB_56]
+    assert decode_message(last[-1]).angles[0] == pytest.approx(UPPER[4], abs=QUANT)
+    r.sim.stop_second_sender()
+    assert len([m for m in r.cycles(1)[0] if m.arbitration_id == P.JOINT_FB_56]) == 1
+    for bad in (dict(ids=[P.GRIPPER_FB]), dict(ids=[]), dict(offset=float("nan")), dict(rate=[1.0, 2.0]),
+                dict(duration=0.0)):
+        with pytest.raises(ValueError):
+            r.sim.inject_second_sender(**bad)
+
+
+class _Clock:
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"offset": [0.4, 0.0, 0.0, 0.0, 0.0, 0.0], "rate": 0.0}],
+                         ids=["drifting away at 1 rad/s", "0.4 rad away"])
+def test_a_driver_faults_on_the_injected_second_sender_and_never_takes_it_for_the_arm(rig, kwargs):
+    # The driver on the stepped simulator, its clock at the simulated time (read times only: the
+    # virtual bus stamps a stepped cycle's frames all together, so the rate is not judged here;
+    # test_piper_driver judges it on bus time). The arm rests (never enabled) at Q0.
+    from actionground_ros.piper.driver import PiperDriver
+
+    r = rig()
+    clock = _Clock()
+    accepted = []
+    drv = PiperDriver(interface="virtual", channel=r.channel, clock=clock, on_state=accepted.append).connect()
+    try:
+        def step() -> None:
+            clock.t = 100.0 + r.sim.state().t + DT  # each cycle's frames read at its time
+            markers = drv.rejected["unknown_id"]
+            r.sim.step()
+            # a marker (an ID no Piper node sends) delivered behind the cycle's frames
+            r.send(can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False))
+            deadline = time.monotonic() + 5.0
+            while drv.rejected["unknown_id"] == markers:
+                assert time.monotonic() < deadline, "the driver did not take the marker"
+                time.sleep(0.0005)
+            r.drain()
+
+        for _ in range(20):
+            step()
+        assert accepted and "second sender" not in (drv.health() or "")
+        r.sim.inject_second_sender(**kwargs)
+        t0, detected = clock.t, None
+        while clock.t < t0 + 0.3:
+            step()
+            if detected is None and "second sender" in (drv.health() or ""):
+                detected = clock.t - t0
+        assert detected is not None and detected < 0.1, (detected, dict(drv.rejected))
+        assert "a second sender on the feedback IDs 0x2A5" in drv.health(), drv.health()
+        err = max(np.abs(np.subtract(s.q, Q0)).max() for s in accepted)
+        assert err < 0.05, err  # 0.3 rad away by the end: never reported
+        assert drv.latest() is None and drv.rejected["implausible_second_sender"] > 30
+        r.sim.stop_second_sender()
+        for _ in range(45):  # 0.2 s without it: recoverable, and the arm's states come again
+            step()
+        assert drv.recover() is None
+        step()
+        assert drv.latest().q == pytest.approx(Q0, abs=1e-5)
+    finally:
+        drv.close()
+
+
 def test_set_arm_status_and_err_code(rig):
     r = rig()
     r.enable()

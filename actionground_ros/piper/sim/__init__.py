@@ -96,7 +96,9 @@ Fault injection (each method is documented): :meth:`~SimulatedPiper.drop_feedbac
 :meth:`~SimulatedPiper.restore_feedback`, :meth:`~SimulatedPiper.delay_frame`,
 :meth:`~SimulatedPiper.inject_truncated`, :meth:`~SimulatedPiper.inject_remote`,
 :meth:`~SimulatedPiper.inject_error_frame`, :meth:`~SimulatedPiper.bus_off`,
-:meth:`~SimulatedPiper.bus_recover`, :meth:`~SimulatedPiper.set_arm_status`,
+:meth:`~SimulatedPiper.bus_recover`, :meth:`~SimulatedPiper.inject_second_sender` (another arm
+or tool sending 0x2A5-0x2A7, drifting from an offset), :meth:`~SimulatedPiper.stop_second_sender`,
+:meth:`~SimulatedPiper.set_arm_status`,
 :meth:`~SimulatedPiper.slow_enable`. Injected frames are queued and sent at the start of the
 next cycle's feedback.
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping, Optional, Tuple
+from typing import Iterable, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
 
 from .. import protocol as P
 from .constants import CAN_ERR_CRTL, SIM_FEEDBACK_IDS, _HISTORY
@@ -12,8 +14,9 @@ from .plant import _limits_rad
 
 class _FaultInjection:
     """Fault injection of :class:`~actionground_ros.piper.sim.SimulatedPiper`: lost, torn,
-    truncated, remote and error frames, bus-off, forced arm statuses, narrowed limits, slow
-    enables. Each takes effect at the next cycle; durations are simulated time."""
+    truncated, remote and error frames, bus-off, a second sender on the feedback IDs, forced
+    arm statuses, narrowed limits, slow enables. Each takes effect at the next cycle; durations
+    are simulated time."""
 
     def drop_feedback(self, ids: Optional[Iterable[int]] = None, duration: Optional[float] = None) -> None:
         """Stop sending the feedback IDs ``ids`` (all feedback when None).
@@ -89,6 +92,41 @@ class _FaultInjection:
             self._bus_off = False
             self._bus_off_pending = None
             self._bus_off_until = math.inf
+
+    def inject_second_sender(self, offset: Union[float, Sequence[float]] = 0.0,
+                             rate: Union[float, Sequence[float]] = 1.0, duration: Optional[float] = None,
+                             ids: Iterable[int] = P.JOINT_FB_IDS) -> None:
+        """A second node sending joint feedback on the arm's IDs: a misconfigured second arm or
+        tool on the bus (0x2A5-0x2A7 by default, or any of them in ``ids``).
+
+        Every cycle, right after the arm's own feedback, it sends the frames ``ids`` carrying
+        the position the arm measured at this call plus ``offset`` [rad] plus ``rate`` [rad/s]
+        times the (simulated) time since: by default a second arm that starts where this one is
+        and drifts away at 1 rad/s on every joint. Scalars apply to all six joints; positions are
+        clamped into the firmware's joint limits (where that joint then rests, as an arm on its
+        stop). The arm itself is not affected: it neither sees nor answers these frames. Lasts
+        ``duration`` seconds of simulated time, or until :meth:`stop_second_sender`; a new call
+        replaces the previous sender. Sent while the bus is up (not during :meth:`bus_off`),
+        whatever :meth:`drop_feedback` drops.
+        """
+        off = np.broadcast_to(np.asarray(offset, dtype=float), (6,)).copy()
+        vel = np.broadcast_to(np.asarray(rate, dtype=float), (6,)).copy()
+        if not (np.all(np.isfinite(off)) and np.all(np.isfinite(vel))):
+            raise ValueError(f"offset and rate must be finite (a number or six), got {offset!r}, {rate!r}")
+        chosen = tuple(int(i) for i in ids)
+        if not chosen or not set(chosen) <= set(P.JOINT_FB_IDS):
+            raise ValueError(f"ids must be some of 0x2A5-0x2A7, got {[hex(i) for i in chosen]}")
+        if duration is not None and not duration > 0:
+            raise ValueError(f"duration must be > 0 s or None, got {duration!r}")
+        with self._lock:
+            t0 = self._now()
+            self._second_sender = (self._q + off, vel, t0, math.inf if duration is None else t0 + float(duration),
+                                   chosen)
+
+    def stop_second_sender(self) -> None:
+        """End an :meth:`inject_second_sender` fault: from the next cycle only the arm sends."""
+        with self._lock:
+            self._second_sender = None
 
     def set_arm_status(self, code: int, err_code: int = 0) -> None:
         """Force 0x2A1 arm_status / err_code (e.g. 0x07 collision, 0x05 with comm-error bits).

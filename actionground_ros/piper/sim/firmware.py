@@ -144,6 +144,8 @@ class SimulatedPiper(_FaultInjection, _Plant):
         self._bus_off = False
         self._bus_off_pending: Optional[float] = None  # duration (inf = until recover)
         self._bus_off_until = math.inf
+        # (start position [rad] (6,), drift [rad/s] (6,), start time, end time [s], IDs) or None
+        self._second_sender: Optional[Tuple[np.ndarray, np.ndarray, float, float, Tuple[int, ...]]] = None
         self._history: Deque[Dict[int, Frame]] = collections.deque(maxlen=_HISTORY)
         self._replies: List[Frame] = []
 
@@ -290,6 +292,7 @@ class SimulatedPiper(_FaultInjection, _Plant):
                 gripper=self._gripper, gripper_target=self._gripper_target,
                 gripper_enabled=self._gripper_enabled, gripper_effort=self._gripper_effort,
                 bus_off=self._bus_off, dropped_ids=self._drop_ids,
+                second_sender=self._second_sender is not None,
                 received=_frozen(self._received), ignored=_frozen(self._ignored),
                 rejected=_frozen(self._rejected), ignore_reasons=_frozen(self._ignore_reasons),
                 reject_reasons=_frozen(self._reject_reasons), clamped=self._clamped,
@@ -310,6 +313,8 @@ class SimulatedPiper(_FaultInjection, _Plant):
             self._drop_ids, self._drop_until = frozenset(), math.inf
         if self._bus_off and t >= self._bus_off_until - _EPS_T:
             self._bus_off, self._bus_off_until = False, math.inf
+        if self._second_sender is not None and t >= self._second_sender[3] - _EPS_T:
+            self._second_sender = None
         out_first: List[Any] = []
         if self._bus_off_pending is not None:
             import can
@@ -361,8 +366,18 @@ class SimulatedPiper(_FaultInjection, _Plant):
                         if delay[1] <= 0:
                             del self._delays[can_id]
                 self._send(to_message(f))
+            for f in self._second_sender_frames():
+                self._send(to_message(f))
         self._replies = []
         self._cycle_cv.notify_all()
+
+    def _second_sender_frames(self) -> List[Frame]:
+        """This cycle's frames of the injected second sender (:meth:`inject_second_sender`)."""
+        if self._second_sender is None:
+            return []
+        start, rate, t0, _, ids = self._second_sender
+        q = np.clip(start + rate * (self._now() - t0), self._lower, self._upper)
+        return [f for f in encode_joint_feedback([float(v) for v in q]) if f.arbitration_id in ids]
 
     def _send(self, msg: Any) -> None:
         import can

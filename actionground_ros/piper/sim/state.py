@@ -21,6 +21,7 @@ class SimState:
         motion_reached: 0x2A1 B4 == REACHED.
         gripper, gripper_target: stroke [m]; gripper_enabled; gripper_effort: commanded [N m].
         bus_off: the simulated bus is silent. dropped_ids: IDs currently not sent (empty = none).
+        second_sender: an injected second sender is sending joint feedback (inject_second_sender).
         received: command frames decoded per ID. ignored: decoded frames not executed per ID.
         rejected: frames that failed decoding per arbitration_id. ignore_reasons /
         reject_reasons: counts per reason ('not_enabled', 'ctrl_mode', 'move_mode',
@@ -49,6 +50,7 @@ class SimState:
     gripper_effort: float
     bus_off: bool
     dropped_ids: frozenset
+    second_sender: bool
     received: Mapping[int, int]
     ignored: Mapping[int, int]
     rejected: Mapping[int, int]
