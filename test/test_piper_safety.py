@@ -406,6 +406,34 @@ def test_case_40_bus_off_recovers_through_enable_without_dropping_power(rig):
     assert limit_violations(decode_sets(rig.joint_frames(sync=True))) == []
 
 
+# ------------------------------------------------------------------ a second sender on the feedback IDs
+def test_a_second_arm_on_the_feedback_ids_faults_the_bridge_and_is_never_published(rig):
+    # Issue 20: a misconfigured second arm (or tool) sending 0x2A5-0x2A7, drifting away at
+    # 1 rad/s, was taken as the arm: joint_states_single went 0.4 rad off with no fault, and the
+    # bridge's hold followed it. Now: a fault naming it, nothing more commanded, no state of it
+    # published, ~/enable refused while it sends and recovering once it is gone.
+    q = np.array(rig.bridge.sim.state().q)  # holding at rest (no commands)
+    n_js = len(rig.js)
+    rig.bridge.sim.inject_second_sender()  # from where the arm is, away at 1 rad/s on every joint
+    assert wait(lambda: rig.bridge.fault is not None and "second sender" in rig.bridge.fault, 2.0), rig.bridge.fault
+    assert "0x2A5" in rig.bridge.fault, rig.bridge.fault
+    k = len(rig.joint_frames(sync=True))
+    assert rig.bridge.sim.wait_cycles(80)  # 0.4 s: the other arm is 0.4 rad away by now
+    assert len(rig.joint_frames(sync=True)) == k  # nothing more is commanded
+    js = np.array([p[:6] for _, p, _ in rig.js[n_js:]])
+    assert len(js) > 0 and np.abs(js - q).max() < 0.05, np.abs(js - q).max(axis=0)
+    res = trigger(rig, "enable")
+    assert not res.success and "second sender" in res.message, res.message
+    rig.bridge.sim.stop_second_sender()
+    assert rig.bridge.sim.wait_cycles(100)  # the bus free of it for 0.2 s (and more)
+    res = trigger(rig, "enable")
+    assert res.success, res.message
+    n = len(rig.js)
+    assert wait(lambda: len(rig.js) >= n + 20, 2.0)
+    assert rig.bridge.fault is None and np.abs(np.array([p[:6] for _, p, _ in rig.js[n:]]) - q).max() < 1e-3
+    assert all(rig.bridge.sim.state().enabled) and resets(rig) == []
+
+
 # ------------------------------------------------------------------ 11: joint_states stamps
 def test_joint_states_carry_the_feedback_receive_time(rig):
     accepted = []

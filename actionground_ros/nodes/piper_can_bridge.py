@@ -12,9 +12,10 @@ independent checker (core.safety.MotionLimitChecker) judges every set before
 it is sent. Its own watchdog (the Piper has no host-loss protection):
 commands older than ``command_hold_timeout`` -> hold the measured position;
 older than ``command_estop_timeout`` -> damped e-stop (0x150 B0 = 0x01, never
-the reset 0x02). Bus-off, lost or implausible feedback, failing transmission
-or an arm status other than normal -> stop commanding, fault; ``~/enable``
-recovers (a bus-off once the bus works again, without dropping power).
+the reset 0x02). Bus-off, lost or implausible feedback, a second sender on
+the feedback IDs, failing transmission or an arm status other than normal ->
+stop commanding, fault; ``~/enable`` recovers (a bus-off once the bus works
+again, without dropping power; a second sender once it is gone).
 
 The limit envelope is the intersection of three sources, minus the margin:
 ``vendor`` (piper_sdk's joint table, 0x474/0x475 speed and acceleration
@@ -198,7 +199,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         if self.driver.latest() is None:
             self.get_logger().error(f"configure refused: no plausible feedback from the arm on {interface}:{p['channel']} "
                                     f"(powered? slave mode? feedback IDs moved by a master/slave setting? "
-                                    f"rejected: {dict(self.driver.rejected)})")
+                                    f"rejected: {dict(self.driver.rejected)}; {self.driver.health()})")
             self._close()
             return TransitionCallbackReturn.FAILURE
         why = self._limits_from_arm(known)
