@@ -821,8 +821,8 @@ def _watch_node(bench: Bench) -> dict:
     tick = sup.tick
     stale = [sup.state_stale]
 
-    def watched(now):
-        out = tick(now)
+    def watched(now, monotonic=None):
+        out = tick(now, monotonic=monotonic)
         if sup.state_stale and not stale[0]:
             seen["holds"].append(time.time())
         stale[0] = sup.state_stale

@@ -122,32 +122,34 @@ def _names(names, field: str) -> list:
 
 # ------------------------------------------------------------------ actions in
 @_typed("action")
-def action_chunk_from_array(msg: Float64MultiArray) -> np.ndarray:
+def action_chunk_from_array(msg: Float64MultiArray, size: int = _N) -> np.ndarray:
     """Policy action(s) from a ``std_msgs/Float64MultiArray``.
 
-    One action: 7 values and an empty layout. A chunk of H actions: a layout
-    with two dimensions ``[H, 7]`` (``dim[1].size == 7``, row-major strides
-    ``dim[0].stride == H * 7``, ``dim[1].stride == 7``), ``data_offset`` honoured, and
-    exactly ``data_offset + H * 7`` values.
+    One action: ``size`` values (7, or the policy's ``action.interface``'s size, N below)
+    and an empty layout. A chunk of H actions: a layout with two dimensions ``[H, N]``
+    (``dim[1].size == N``, row-major strides ``dim[0].stride == H * N``,
+    ``dim[1].stride == N``), ``data_offset`` honoured, and exactly ``data_offset + H * N``
+    values.
 
     Returns:
-        Actions, shape (H, 7), policy units.
+        Actions, shape (H, N), the interface's units.
 
     Raises:
         AdapterError: ``wrong_size``, ``bad_layout``, ``wrong_type`` or ``non_finite``.
     """
+    _N = int(size)  # (the module's 7 is the default dialect's)
     data = _as_float_array(msg.data, "action.data")
     dims = list(msg.layout.dim)
     off = int(msg.layout.data_offset)
     if not dims:
         if data.size != _N or off != 0:
             raise AdapterError("action.data", "wrong_size",
-                               f"an action has {_N} values (or give a [H, 7] layout for a chunk); got {data.size}")
+                               f"an action has {_N} values (or give a [H, {_N}] layout for a chunk); got {data.size}")
         out = data.reshape(1, _N)
     else:
         if len(dims) != 2 or dims[1].size != _N or dims[0].size < 1:
             sizes = [d.size for d in dims]
-            raise AdapterError("action.layout", "bad_layout", f"a chunk layout is [H, 7]; got sizes {sizes}")
+            raise AdapterError("action.layout", "bad_layout", f"a chunk layout is [H, {_N}]; got sizes {sizes}")
         h = int(dims[0].size)
         if dims[1].stride != _N or dims[0].stride != h * _N:
             raise AdapterError("action.layout", "bad_layout",
@@ -157,31 +159,44 @@ def action_chunk_from_array(msg: Float64MultiArray) -> np.ndarray:
         # layout over 21 values was accepted as 2 actions).
         if data.size != off + h * _N:
             raise AdapterError("action.data", "wrong_size",
-                               f"layout [H={h}, 7] at offset {off} needs {off + h * _N} values; got {data.size}")
+                               f"layout [H={h}, {_N}] at offset {off} needs {off + h * _N} values; got {data.size}")
         out = data[off: off + h * _N].reshape(h, _N)
     _finite(out, "action.data")
     return out.copy()
 
 
 @_typed("action")
-def action_chunk_from_trajectory(msg: JointTrajectory) -> tuple[float, str, np.ndarray, np.ndarray]:
+def action_chunk_from_trajectory(msg: JointTrajectory, names: Sequence[str] = ACTION_NAMES
+                                 ) -> tuple[float, str, np.ndarray, np.ndarray]:
     """Stamped policy action(s) from a ``trajectory_msgs/JointTrajectory``.
 
-    ``joint_names`` are :data:`ACTION_NAMES` (or empty), each point's
-    ``positions`` one 7-D action, ``time_from_start`` its offset from
-    ``header.stamp`` (the observation time the policy acted on), strictly
-    increasing. ``header.frame_id`` is the frame of the deltas (empty: base).
+    ``joint_names`` name each point's values: ``names`` (default :data:`ACTION_NAMES`; a
+    joint policy's arm joints then ``gripper``, see ``core.interfaces.action_names``) in any
+    order, mapped by name, or empty (in ``names``' order); each point's ``positions`` one
+    action, ``time_from_start`` its offset from ``header.stamp`` (the observation time the
+    policy acted on), strictly increasing. ``header.frame_id`` is the frame of the deltas
+    (empty: base).
 
     Returns:
-        (stamp [s], frame_id, actions (H, 7), offsets (H,) [s]).
+        (stamp [s], frame_id, actions (H, len(names)) in ``names``' order, offsets (H,) [s]).
 
     Raises:
         AdapterError: ``bad_names``, ``wrong_size``, ``bad_timing``, ``wrong_type``, ``non_finite``.
     """
-    names = tuple(msg.joint_names)
-    if names and names != ACTION_NAMES:
-        raise AdapterError("action.joint_names", "bad_names",
-                           f"must be {list(ACTION_NAMES)} or empty; got {list(names)}")
+    expected = tuple(names)
+    _N = len(expected)
+    given = tuple(msg.joint_names)
+    order = None
+    if given and given != expected:
+        # By name: every expected one exactly once, nothing else (an unknown or a missing joint
+        # would put a value on the wrong joint).
+        if sorted(given) != sorted(expected) or len(set(given)) != len(given):
+            unknown = sorted(set(given) - set(expected))
+            missing = sorted(set(expected) - set(given))
+            raise AdapterError("action.joint_names", "bad_names",
+                               f"must name {list(expected)} once each, in any order, or be empty; got {list(given)}"
+                               + (f" (unknown {unknown})" if unknown else "") + (f" (missing {missing})" if missing else ""))
+        order = [given.index(n) for n in expected]
     if not msg.points:
         raise AdapterError("action.points", "wrong_size", "no points")
     rows, offsets = [], []
@@ -197,6 +212,8 @@ def action_chunk_from_trajectory(msg: JointTrajectory) -> tuple[float, str, np.n
         raise AdapterError("action.points.time_from_start", "bad_timing",
                            f"must be >= 0 and strictly increasing; got {offsets}")
     actions = np.vstack(rows)
+    if order is not None:
+        actions = actions[:, order]
     _finite(actions, "action.points.positions")
     return _stamp(msg.header.stamp, "action.header.stamp"), msg.header.frame_id, actions, offsets_a
 

@@ -36,7 +36,7 @@ LAYERS = {
              "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver",
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
              "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
-             "test_smoothing", "test_streaming", "test_supervisor", "test_workspace"),
+             "test_smoothing", "test_streaming", "test_supervisor", "test_workspace", "test_interfaces"),
     "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
     "node": ("test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
              "test_piper_bridge", "test_piper_safety", "test_policy_client", "test_sim_nodes",

@@ -246,7 +246,8 @@ def trajectory_violations(m: JointTrajectory) -> set:
 
 def _trajectory_violations(m: JointTrajectory) -> set:
     names = tuple(m.joint_names)
-    if names and names != ACTION_NAMES:
+    # Mapped by name: every action name once, in any order (or none at all).
+    if names and (sorted(names) != sorted(ACTION_NAMES) or len(set(names)) != len(names)):
         return {"bad_names"}
     if not m.points:
         return {"wrong_size"}
@@ -281,8 +282,10 @@ def test_action_trajectory(msg, over_the_wire):
     assert actions.shape == (h, 7) and actions.dtype == np.float64 and np.all(np.isfinite(actions))
     assert offsets.shape == (h,) and np.all(np.isfinite(offsets)) and offsets[0] >= 0
     assert np.all(np.diff(offsets) > 0)
+    given = list(built.joint_names) or list(ACTION_NAMES)
     for k, p in enumerate(built.points):
-        np.testing.assert_array_equal(actions[k], list(p.positions))
+        by_name = dict(zip(given, p.positions))
+        np.testing.assert_array_equal(actions[k], [by_name[n] for n in ACTION_NAMES])
         assert offsets[k] == offset_of(p.time_from_start)
 
 

@@ -27,6 +27,8 @@ WEIGHTINGS = ("inertia", "lambda", "constant")
 LIFT_REFERENCES = ("table", "object_rest", "grasp")
 VETO_GRIPPER = ("open", "zero")
 ARMATURES = ("none", "menagerie", "robosuite")  # = robot.ARMATURE_SOURCES (robot.py imports no config)
+ACTION_INTERFACES = ("ee_delta_normalized", "ee_delta", "ee_absolute", "joint_absolute", "joint_velocity")  # = interfaces.ACTION_INTERFACES
+ROTATION_FORMATS = ("rotvec", "rpy", "quaternion")  # = interfaces.ROTATION_FORMATS
 
 
 def param(
@@ -144,7 +146,9 @@ class ActionConfig(_Validated):
     gripper_open: float = param(-1.0, "policy gripper value meaning fully open", "unit")
     gripper_closed: float = param(1.0, "policy gripper value meaning fully closed", "unit")
     policy_period: float = param(0.05, "time between policy actions (dt of the implied acceleration)", "s", gt=1e-4, le=2.0)
-    max_abs_action: float = param(10.0, "actions with any component beyond this magnitude are rejected as corrupt", "unit", gt=0.0)
+    max_abs_action: float = param(10.0, "actions with any component beyond this magnitude are rejected as corrupt (interface ee_delta_normalized; the gripper value of every interface)", "unit", gt=0.0)
+    interface: str = param("ee_delta_normalized", "the policy's action space (docs/method.md, 'Action interfaces'): 'ee_delta_normalized' [dx, dy, dz, droll, dpitch, dyaw] in policy units scaled by position_scale / rotation_scale (LIBERO, OpenVLA); 'ee_delta' the same in m and rad (LeRobot's Piper delta schema); 'ee_absolute' the target pose in the base frame, [x, y, z] m then the rotation in rotation_format; 'joint_absolute' the arm joint targets [rad] in the model's joint order (ACT, pi0 ALOHA-style, LeRobot's Piper joint schema); 'joint_velocity' arm joint velocities [rad/s] (DROID); each followed by the gripper value (gripper_open / gripper_closed)", choices=ACTION_INTERFACES)
+    rotation_format: str = param("rotvec", "interface ee_absolute: the rotation's layout, 'rotvec' (rotation vector [rad], 3 values), 'rpy' (roll, pitch, yaw [rad], fixed axes x-y-z, 3 values) or 'quaternion' ([x, y, z, w], 4 values)", choices=ROTATION_FORMATS)
 
     def _rules(self, prefix: str) -> list[ConfigIssue]:
         if self.gripper_open == self.gripper_closed:

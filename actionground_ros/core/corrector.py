@@ -36,6 +36,7 @@ from .config import CorrectorConfig
 from .dynamics import DynamicsOracle, work_energy_residual
 from .errors import ConfigError, ConfigIssue, InputError
 from .ik import solve_ik
+from .interfaces import ActionReader
 from .limits import LimitEnvelope
 from .phase import PhaseCorrection, PhaseDetector
 from .robot import ARMATURE_SOURCES, RobotModel
@@ -180,6 +181,8 @@ class ActionGroundCorrector:
         self.correction = PhaseCorrection(config.correction, config.action)
         act = config.action
         self._scale = np.array([act.position_scale] * 3 + [act.rotation_scale] * 3)
+        self.reader = ActionReader(act.interface, act.rotation_format, robot, act.position_scale,
+                                   act.rotation_scale, act.policy_period)
         self._damping_eye = np.eye(6) * ex.ik_damping ** 2  # lambda^2 I, added in place (cheaper than a strided diagonal)
         self._max_lin = ex.max_linear_speed * act.policy_period
         self._max_ang = ex.max_angular_speed * act.policy_period
@@ -310,8 +313,10 @@ class ActionGroundCorrector:
             a_raw = np.array(action, dtype=float)
         except (TypeError, ValueError):
             raise InputError("action", f"must be {_N_ACTION} numbers, got {action!r}") from None
-        if a_raw.shape != (_N_ACTION,):
-            raise InputError("action", f"must have shape (7,), got {a_raw.shape}")
+        reader = self.reader
+        if a_raw.shape != (reader.size,):
+            raise InputError("action", f"must have shape ({reader.size},) for action.interface "
+                                       f"{reader.interface!r} ({', '.join(reader.names)}), got {a_raw.shape}")
         (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty,
          table) = self._read_scene(scene)
 
@@ -327,7 +332,10 @@ class ActionGroundCorrector:
         a_list = a_raw.tolist()
         lim = self._max_abs_action
         # A NaN or inf makes the sum non-finite; max/min alone would skip a NaN.
-        if not math.isfinite(sum(a_list)) or max(a_list) > lim or min(a_list) < -lim:
+        if reader.interface == "ee_delta_normalized":
+            if not math.isfinite(sum(a_list)) or max(a_list) > lim or min(a_list) < -lim:
+                return self._hold(StepStatus.REJECTED_ACTION, q_meas)
+        elif not reader.plausible(a_raw) or abs(a_list[-1]) > lim:
             return self._hold(StepStatus.REJECTED_ACTION, q_meas)
         if not (math.isfinite(ox + oy + oz + tx + ty + table)
                 and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= _MAX_SCENE):
@@ -357,6 +365,15 @@ class ActionGroundCorrector:
         terms = self._state_terms if self._state_key == key else self._compute_state_terms(q_full, key)
         (ex, ey, ez), rot_ref, jac, llt, weights = terms
         p_eef = np.array((ex, ey, ez))  # the caller's own (Diagnostics keeps it)
+        # -- the policy's action space, read into the canonical goal (core.interfaces) ------
+        q_policy = None
+        if reader.interface != "ee_delta_normalized":
+            q_policy = reader.joint_target(a_raw, q_arm)
+            a_raw = reader.canonical(a_raw, p_eef, rot_ref, q_full, q_policy)
+            if a_raw is None:
+                return self._hold(StepStatus.REJECTED_ACTION, q_meas)
+            a_list = a_raw.tolist()
+        a_canonical = a_raw
         d_obj = math.hypot(ox - ex, oy - ey) if scene_known else math.nan
         d_tgt = math.hypot(tx - ex, ty - ey) if scene_known else math.nan
 
@@ -391,7 +408,12 @@ class ActionGroundCorrector:
             closed = (float(a[6]) - act.gripper_open) / (act.gripper_closed - act.gripper_open) > 0.5
             if closed and math.sqrt((ox - ex) ** 2 + (oy - ey) ** 2 + (oz - ez) ** 2) <= self._workspace[3]:
                 hang = max(0.0, ez - oz)
-        target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef, table, hang)
+        if q_policy is not None and a[:6].tolist() == a_canonical[:6].tolist():
+            # A joint policy's own target, no stage changed its goal: to the limiter as it is (no
+            # IK round trip), clamped into the envelope, unless it leaves the workspace.
+            target, status, ch = self._execute_joint_target(q_policy, q_full, q_meas, p_eef, table, hang)
+        else:
+            target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef, table, hang, q_policy)
         changes |= ch
         g = float(a[6])
         self._last_gripper = g
@@ -533,8 +555,50 @@ class ActionGroundCorrector:
             changes |= _GRIPPER_OVERRIDE
         return a, changes
 
+    def _execute_joint_target(self, q_policy: np.ndarray, q_full: np.ndarray, q_meas: np.ndarray,
+                              p_eef: np.ndarray, table: float, hang: float) -> tuple:
+        """A joint policy's unchanged target: clamped into the envelope (counted
+        POSITION_LIMIT), checked against the workspace (pulled back toward the measured
+        position where its tool point leaves it); the streamer approaches it inside the limits
+        however far it is. (target, status, changes)."""
+        changes = 0
+        target = np.minimum(np.maximum(q_policy, self._lo), self._hi)
+        if target.tolist() != q_policy.tolist():
+            changes |= _POSITION_LIMIT
+        if self._workspace is not None:
+            dx = np.zeros(6)  # the goal is the target itself: always checked by forward kinematics
+            guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang, always=True)
+            if guarded is not target:
+                target, changes = guarded, changes | _WORKSPACE_CLAMPED
+        self._last_target = target
+        return target, StepStatus.OK, changes
+
+    def _execute_seeded(self, q_policy: np.ndarray, dx: np.ndarray, rot_ref: np.ndarray, q_full: np.ndarray,
+                        q_meas: np.ndarray, p_eef: np.ndarray, table: float, hang: float, changes: int) -> tuple:
+        """A joint policy's refined goal (``p_eef + dx``, within a step's reach): IK seeded at the
+        policy's own target, so its redundancy and elbow choice are kept. A solution farther than
+        ``max_joint_step`` from that target on any joint left its IK branch: refused (hold), never
+        executed. (target, status, changes)."""
+        ex = self.config.execution
+        arm = self._arm_slice
+        q_start = q_full.copy()
+        q_start[arm] = q_policy
+        q_goal = solve_ik(self.oracle, q_start, p_eef + dx[:3], pin.exp3(dx[3:]) @ rot_ref,
+                          ex.ik_damping, max(ex.ik_iterations, 10), bounds=(self._lo, self._hi))
+        solved = q_goal[arm]
+        if not np.all(np.isfinite(solved)) or float(np.max(np.abs(solved - q_policy))) > self._max_joint_step:
+            return self._hold_target(q_meas), StepStatus.HOLD_JOINT_JUMP, changes
+        target = np.minimum(np.maximum(solved, self._lo), self._hi)
+        if self._workspace is not None:
+            guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang)
+            if guarded is not target:
+                target, changes = guarded, changes | _WORKSPACE_CLAMPED
+        self._last_target = target
+        return target, StepStatus.OK, changes
+
     def _execute(self, a: np.ndarray, jac: np.ndarray, llt, rot_ref: np.ndarray, q_full: np.ndarray,
-                 q_meas: np.ndarray, p_eef: np.ndarray, table: float = 0.0, hang: float = 0.0) -> tuple:
+                 q_meas: np.ndarray, p_eef: np.ndarray, table: float = 0.0, hang: float = 0.0,
+                 q_policy: Optional[np.ndarray] = None) -> tuple:
         """Execution: the refined delta pose to a joint target inside the envelope (speed
         limits, the workspace guard, DLS IK, continuity guard, position clamp); (target
         (n_arm,) [rad] or None, status, changes). ``table`` is the table plane's height [m],
@@ -553,6 +617,8 @@ class ActionGroundCorrector:
             changes |= _SPEED_CLAMPED
         if self._workspace is not None:
             changes |= self._guard_workspace(dx, p_eef, table, hang)
+        if q_policy is not None and not changes & _SPEED_CLAMPED:
+            return self._execute_seeded(q_policy, dx, rot_ref, q_full, q_meas, p_eef, table, hang, changes)
         dq_lin = dq = jac.T @ llt.solve(dx)
         if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
@@ -610,7 +676,7 @@ class ActionGroundCorrector:
         return changed
 
     def _keep_in_workspace(self, target: np.ndarray, q_meas: np.ndarray, q_full: np.ndarray, p_eef: np.ndarray,
-                           dx: np.ndarray, table: float, hang: float) -> np.ndarray:
+                           dx: np.ndarray, table: float, hang: float, always: bool = False) -> np.ndarray:
         """The joint target checked by forward kinematics where the step's goal comes near the
         workspace boundary: one linearised step of a few centimetres lands centimetres off near
         a singularity, and the position clamp moves the tool point too (the Piper stretched
@@ -623,7 +689,7 @@ class ActionGroundCorrector:
         reach = math.sqrt(float(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])) + 0.01
         low = np.array((lo[0], lo[1], max(lo[2], floor)))
         high = np.maximum(hi, low)
-        if np.all(goal - low > reach) and np.all(high - goal > reach):
+        if not always and np.all(goal - low > reach) and np.all(high - goal > reach):
             return target
         now_out = float(np.max(np.maximum(low - p_eef, p_eef - high)))
         model, data, fid = self.robot.model, self._ws_data, self.robot.ee_frame_id

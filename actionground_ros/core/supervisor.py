@@ -592,7 +592,7 @@ class ExecutionSupervisor:
             self.reject_input("wrong_type")
             return out
         n = len(actions) if actions.ndim == 2 else 1
-        if actions.ndim != 2 or n < 1 or actions.shape[1] != 7:
+        if actions.ndim != 2 or n < 1 or actions.shape[1] != self.corrector.reader.size:
             self.reject_input("wrong_size", max(n, 1))
             return out
         if not np.all(np.isfinite(actions)):

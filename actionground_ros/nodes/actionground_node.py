@@ -501,7 +501,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return
             now = self.now()
             try:
-                actions = action_chunk_from_array(msg)
+                actions = action_chunk_from_array(msg, self.sup.corrector.reader.size)
             except AdapterError as exc:
                 self.sup.reject_input(exc.reason)
                 return
@@ -513,7 +513,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return
             now = self.now()
             try:
-                stamp, frame, actions, offsets = action_chunk_from_trajectory(msg)
+                stamp, frame, actions, offsets = action_chunk_from_trajectory(msg, self.sup.corrector.reader.names)
             except AdapterError as exc:
                 self.sup.reject_input(exc.reason, max(1, len(msg.points)))
                 return

@@ -99,9 +99,13 @@ NODE_PARAMS = (
 
 
 #: Corrector parameters that shape the limit envelope: like the watchdogs, not changed while active.
+# The corrector parameters that cannot change while active: the envelope, the workspace guard
+# (safety limits), and the action interface (queued chunk steps are read in it at their time).
 ENVELOPE_PARAMS = frozenset({"execution.position_margin", "execution.velocity_fraction",
                              "execution.acceleration_fraction", "execution.jerk_fraction",
-                             "execution.default_acceleration"})
+                             "execution.default_acceleration", "action.interface", "action.rotation_format",
+                             "workspace.enabled", "workspace.table_margin", "workspace.box_min",
+                             "workspace.box_max", "workspace.held_radius"})
 
 
 def _descriptor(description: str, unit: str, low, high, value, read_only: bool, live: bool = True) -> ParameterDescriptor:
