@@ -221,3 +221,18 @@ def test_the_supervisor_counts_a_chunk_of_the_wrong_width():
     w.activate()
     w.act(np.zeros((2, 7)))
     assert w.sup.counters.rejected["wrong_size"] == 2
+
+
+def test_the_joint_params_file_layers_over_the_piper_s():
+    """config/piper_joint.yaml, given after config/piper.yaml (README), makes a joint policy's
+    node: the interface and LeRobot's gripper convention."""
+    from pathlib import Path
+
+    from actionground_ros.core.params import build_from_params, load_params
+    root = Path(__file__).resolve().parents[1] / "config"
+    params = load_params(root / "piper.yaml")
+    params.update(load_params(root / "piper_joint.yaml"))
+    r, cfg, _ = build_from_params(params)
+    assert r.name == "piper" and cfg.action.interface == "joint_absolute"
+    assert (cfg.action.gripper_open, cfg.action.gripper_closed) == (1.0, 0.0)
+    assert cfg.workspace.enabled and cfg.workspace.box_max == (0.65, 0.65, 0.75)
