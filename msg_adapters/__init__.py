@@ -11,7 +11,7 @@ message; no other exception escapes.
 from .convert import (ACTION_NAMES, AdapterError, JointStateSample, action_chunk_from_array,
                       action_chunk_from_trajectory, array_from_action, diagnostic_status,
                       joint_command_array, joint_command_state, joint_state_sample,
-                      measured_joint_state, point_from_pose, pose_stamped, stamp_to_sec, status_values,
+                      measured_joint_state, point_from_pose, pose_from_pose_stamped, pose_stamped, stamp_to_sec, status_values,
                       time_from_sec, debug_status)
 from .convert import action_trajectory, camera_info, image_rgb8, rgb_from_image
 from .convert import joint_trajectory_command
@@ -20,7 +20,7 @@ __all__ = [
     "ACTION_NAMES", "AdapterError", "JointStateSample", "action_chunk_from_array",
     "action_chunk_from_trajectory", "array_from_action", "debug_status", "diagnostic_status",
     "joint_command_array", "joint_command_state", "joint_state_sample", "measured_joint_state",
-    "point_from_pose", "pose_stamped", "stamp_to_sec", "status_values", "time_from_sec",
+    "point_from_pose", "pose_from_pose_stamped", "pose_stamped", "stamp_to_sec", "status_values", "time_from_sec",
     "action_trajectory", "camera_info", "image_rgb8", "rgb_from_image",
     "joint_trajectory_command",
 ]

@@ -309,6 +309,20 @@ def point_from_pose(msg: PoseStamped, frame: str) -> tuple[float, np.ndarray]:
     return _stamp(msg.header.stamp, "pose.header.stamp"), xyz
 
 
+def pose_from_pose_stamped(msg: PoseStamped, frame: str) -> tuple[float, np.ndarray, np.ndarray]:
+    """Stamp [s], position [m] (3,) and orientation quaternion [x, y, z, w] (4,) of a
+    ``geometry_msgs/PoseStamped`` in ``frame`` (an absolute end-effector target).
+
+    Raises:
+        AdapterError: ``wrong_frame`` (frame_id differs, empty included), ``non_finite``.
+    """
+    stamp, xyz = point_from_pose(msg, frame)
+    o = msg.pose.orientation
+    quat = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
+    _finite(quat, "pose.orientation")
+    return stamp, xyz, quat
+
+
 # ------------------------------------------------------------------ out
 # The builders refuse to build what a consumer would have to reject (found by fuzzing: they
 # built commands with NaN, a name/position length mismatch or duplicate names, and raised

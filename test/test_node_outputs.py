@@ -4,6 +4,8 @@ late stamped chunk on its observation's timeline (item 2), and the outputs peers
 measured and commanded end-effector pose, and the piper_ros pairing (a `gripper` joint in
 metres of stroke, config/piper_ros.yaml)."""
 
+import time
+
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
@@ -218,3 +220,75 @@ def test_panda_arm_only_command_has_seven_values_and_the_gripper_its_own():
         assert 0.0 <= grip_cmds[-1].data[0] <= 0.04
     finally:
         h.close()
+
+
+# ------------------------------------------------------------------ action interfaces (issue 18)
+def _moved(h, start: int, tol: float = 5e-3) -> bool:
+    cmds = h.snapshot(h.commands)
+    return len(cmds) > start and np.max(np.abs(np.array(cmds[-1][1][:6]) - np.array(cmds[start][1][:6]))) > tol
+
+
+@pytest.mark.parametrize("h", [{"action.interface": "joint_absolute", "action_timeout": 10.0, "mode": "baseline"}],
+                         indirect=True)
+def test_a_joint_policy_s_targets_and_named_chunks_drive_the_arm(h):
+    """joint_absolute over DDS: a single target as a 7-value array, then a stamped chunk whose
+    joint_names are in another order (mapped by name), and one with an unknown name (rejected,
+    counted bad_names)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectoryPoint
+    node = h.node
+    h.configure_and_activate()
+    assert h.wait_for(lambda: len(h.commands) > 2)
+    start = len(h.commands) - 1
+    target = PIPER_Q + np.array([0.1, -0.05, 0.05, 0.1, 0.0, 0.0])
+    h.act(list(target) + [1.0])
+    assert h.wait_for(lambda: _moved(h, start), 5.0)
+    assert h.wait_for(lambda: np.allclose(h.snapshot(h.commands)[-1][1][:6], target, atol=1e-6), 5.0)
+    c = node.sup.counters
+    names = list(node.sup.corrector.reader.names)
+    order = [6, 0, 5, 1, 4, 2, 3]
+    second = PIPER_Q + np.array([-0.05, 0.0, 0.02, 0.0, 0.05, 0.1])
+    values = list(second) + [1.0]
+    m = JointTrajectory()
+    m.joint_names = [names[i] for i in order]
+    m.points = [JointTrajectoryPoint(positions=[values[i] for i in order], time_from_start=Duration(sec=0))]
+    h.pub_act_stamped.publish(m)
+    assert h.wait_for(lambda: np.allclose(h.snapshot(h.commands)[-1][1][:6], second, atol=1e-6), 5.0)
+    bad = JointTrajectory()
+    bad.joint_names = names[:6] + ["elbow"]
+    bad.points = [JointTrajectoryPoint(positions=values, time_from_start=Duration(sec=0))]
+    h.pub_act_stamped.publish(bad)
+    assert h.wait_for(lambda: c.rejected["bad_names"] == 1)
+    h.act(list(target))  # 6 values: the gripper is missing
+    assert h.wait_for(lambda: c.rejected["wrong_size"] == 1)
+    assert c.balanced(), c.as_dict()
+
+
+@pytest.mark.parametrize("h", [{"action.interface": "ee_absolute", "action_timeout": 10.0}], indirect=True)
+def test_an_absolute_pose_target_as_a_pose_stamped_moves_the_tool_there(h):
+    node = h.node
+    h.configure_and_activate()
+    assert h.wait_for(lambda: len(h.commands) > 2)
+    p0, quat = node.sup.ee_pose(PIPER_Q)
+    pub = h.peer.create_publisher(PoseStamped, "policy/pose_target", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    assert h.wait_for(lambda: pub.get_subscription_count() > 0)
+    goal = np.array(p0) + np.array([0.03, -0.02, 0.02])
+    m = PoseStamped()
+    m.header.frame_id = "base_link"
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in goal)
+    (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w) = (float(v) for v in quat)
+    c = node.sup.counters
+    for _ in range(10):  # the policy repeats its target at its rate
+        pub.publish(m)
+        assert h.wait_for(lambda: len(h.commands) > 0)
+        time.sleep(0.05)
+    assert h.wait_for(lambda: c.executed >= 5, 5.0), c.as_dict()
+    # The arm of the harness stays where it is (it does not follow): the commanded tool point moves
+    # toward the goal, a step at most max_linear_speed * policy_period at a time.
+    cmd = np.array(h.snapshot(h.commands)[-1][1][:6])
+    p_cmd, _ = node.sup.ee_pose(cmd)
+    assert np.linalg.norm(np.array(p_cmd) - goal) < np.linalg.norm(np.array(p0) - goal) - 5e-3
+    m.header.frame_id = "world"
+    pub.publish(m)
+    assert h.wait_for(lambda: c.rejected["wrong_frame"] == 1)
+    assert c.balanced(), c.as_dict()

@@ -229,6 +229,11 @@ class ActionGroundCorrector:
         self._state_key: Optional[list] = None
         self._state_terms: Optional[StateTerms] = None
 
+    @property
+    def last_gripper_command(self) -> Optional[float]:
+        """The gripper value [policy units] of the last refined step (None before one)."""
+        return self._last_gripper
+
     def reset(self) -> None:
         """Start a new episode: clear filters, phase memory and the last target."""
         self.detector.reset()

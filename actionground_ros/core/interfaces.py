@@ -77,6 +77,22 @@ def rotation_of(values: np.ndarray, rotation_format: str) -> Optional[np.ndarray
     return pin.Quaternion(w / n, x / n, y / n, z / n).toRotationMatrix()
 
 
+def pose_action(position, quaternion_xyzw, rotation_format: str, gripper: float) -> Optional[np.ndarray]:
+    """An ``ee_absolute`` action of a pose (position [m] (3,), unit quaternion [x, y, z, w]) in
+    ``rotation_format``, then ``gripper``; None when the quaternion is not one."""
+    r = rotation_of(quaternion_xyzw, "quaternion")
+    if r is None:
+        return None
+    if rotation_format == "quaternion":
+        q = np.asarray(quaternion_xyzw, dtype=float)
+        rot = q / np.linalg.norm(q)
+    elif rotation_format == "rpy":
+        rot = pin.rpy.matrixToRpy(r)
+    else:
+        rot = pin.log3(r)
+    return np.concatenate([np.asarray(position, dtype=float), rot, [float(gripper)]])
+
+
 class ActionReader:
     """Reads one interface's actions into the canonical goal, for one robot.
 

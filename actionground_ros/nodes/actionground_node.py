@@ -44,8 +44,9 @@ from actionground_ros.core.supervisor import STATUS  # noqa: F401  (re-exported:
 from actionground_ros.core.params import ROBOT_KEYS, build_from_params
 from msg_adapters import (AdapterError, action_chunk_from_array, action_chunk_from_trajectory, array_from_action,
                           debug_status, diagnostic_status, joint_command_array, joint_command_state,
-                          joint_state_sample, joint_trajectory_command, point_from_pose, pose_stamped,
-                          time_from_sec)
+                          joint_state_sample, joint_trajectory_command, point_from_pose, pose_from_pose_stamped,
+                          pose_stamped, time_from_sec)
+from actionground_ros.core.interfaces import pose_action
 
 from . import control_loop
 from .parameters import ENVELOPE_PARAMS, NODE_PARAMS, declare_all
@@ -205,6 +206,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             sub(PoseStamped, topic(p["target_pose_topic"]), self._on_target, qos_profile_sensor_data),
             sub(Float64MultiArray, topic(p["action_topic"]), self._on_action, _RELIABLE),
             sub(JointTrajectory, topic(p["action_stamped_topic"]), self._on_action_stamped, _RELIABLE),
+            sub(PoseStamped, topic(p["pose_target_topic"]), self._on_pose_target, _RELIABLE),
         ]
         # The control node is not spun: its subscriptions' QoS events (a publisher with an
         # incompatible QoS, fault case 60) are waited on by the control loop itself. (Handing
@@ -521,6 +523,29 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             # its steps are due from now on, not from time 0 (which would make them all stale).
             self._emit(self.sup.take_actions(actions, now, offsets=offsets, stamp=stamp if stamp > 0.0 else None,
                                              frame_ok=frame in ("", self._p("base_frame"))))
+
+    def _on_pose_target(self, msg: PoseStamped) -> None:
+        """An absolute end-effector target (``action.interface`` ee_absolute): one action, the
+        gripper at its last command (the policy's open value before any)."""
+        with self._lock:
+            if self.sup is None:
+                return
+            now = self.now()
+            act = self.sup.corrector.config.action
+            if act.interface != "ee_absolute":
+                self.sup.reject_input("wrong_interface")  # a pose means nothing to another interface
+                return
+            try:
+                stamp, xyz, quat = pose_from_pose_stamped(msg, self._p("base_frame"))
+            except AdapterError as exc:
+                self.sup.reject_input(exc.reason)
+                return
+            g = self.sup.corrector.last_gripper_command
+            action = pose_action(xyz, quat, act.rotation_format, act.gripper_open if g is None else g)
+            if action is None:
+                self.sup.reject_input("not_a_rotation")
+                return
+            self._emit(self.sup.take_actions(action[None, :], now, stamp=stamp if stamp > 0.0 else None))
 
     # ------------------------------------------------------------------ out
     def _on_tick(self) -> None:

@@ -41,7 +41,7 @@ def run(node) -> None:
     sigint = SignalHandlerGuardCondition(context=node.context)
     timer = node._control_timer
     subs = node._control_subs
-    actions = (node._on_action, node._on_action_stamped)
+    actions = (node._on_action, node._on_action_stamped, node._on_pose_target)
     states = [(sub, cb) for sub, cb in subs if cb not in actions and cb not in (node._on_object, node._on_target)]
     try:
         events = node._control_events

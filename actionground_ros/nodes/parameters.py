@@ -52,6 +52,7 @@ NODE_PARAMS = (
     NodeParam("base_frame", "base_link", "frame_id that object/target poses and stamped actions must carry", read_only=True),
     NodeParam("action_topic", "policy/action", "policy action in: std_msgs/Float64MultiArray, 7 values or an [H, 7] chunk", read_only=True),
     NodeParam("action_stamped_topic", "policy/action_stamped", "stamped policy action(s) in: trajectory_msgs/JointTrajectory", read_only=True),
+    NodeParam("pose_target_topic", "policy/pose_target", "absolute end-effector target in (action.interface ee_absolute): geometry_msgs/PoseStamped in base_frame, stamped with its observation's time; the gripper keeps its last command", read_only=True),
     NodeParam("joint_states_topic", "joint_states", "robot feedback in: sensor_msgs/JointState (the Piper driver's is joint_states_single)", read_only=True),
     NodeParam("object_pose_topic", "scene/object_pose", "object pose in: geometry_msgs/PoseStamped, base frame", read_only=True),
     NodeParam("target_pose_topic", "scene/target_pose", "placement target pose in: geometry_msgs/PoseStamped, base frame", read_only=True),
