@@ -248,6 +248,98 @@ def soak_section(seconds: float) -> None:
         h.close()
 
 
+def round3_section() -> None:
+    """7. Safety round 3 (issue 20), on injected clocks (exact, gating): a clock step while moving,
+    late ticks judged at the stamps, the workspace attacks, a second sender on the Piper bus."""
+    from actionground_ros.core import MotionLimitChecker
+    from supervisor_world import START_Q, World
+    print("7. safety round 3 on injected clocks: clock steps, late ticks, the workspace, a second sender", flush=True)
+    for robot in ("piper", "panda"):
+        for step in (0.2, -0.5):
+            w = World(robot)
+            w.activate()
+            mono = [50.0]
+            every = int(round(0.05 / w.period))
+            n0 = 0
+            for i in range(100):
+                if i == 60:
+                    w.t0 += step  # the clock steps; the process ticks on
+                    n0 = len(w.commands)
+                w.k += 1
+                w.feed()
+                if i % every == 0:
+                    w.act(ACTION)
+                mono[0] += w.period
+                out = w.sup.tick(w.t, monotonic=mono[0])
+                w.record(out)
+            cmds = [q for _, q in w.commands]
+            c = MotionLimitChecker(w.corrector.envelope, w.period)
+            c.check_stream(cmds, measured=cmds[0])
+            v_before = float(np.max(np.abs(cmds[n0 - 1] - cmds[n0 - 2]))) / w.period
+            v_after = float(np.max(np.abs(cmds[n0] - cmds[n0 - 1]))) / w.period
+            row("round3", f"{robot}: clock step {step:+g} s while moving (driver's view, one command per period)",
+                "0 violations, no stall restart, the motion goes on",
+                f"{len(c.violations)} violations, peak acceleration {c.peak_acceleration:.2f} of the limit, "
+                f"{v_before:.2f} -> {v_after:.2f} rad/s, clock_steps {w.sup.clock_steps}",
+                not c.violations and w.sup.stall_restarts == 0 and v_after > 0.5 * v_before)
+        w = World(robot)
+        w.activate()
+        rng = np.random.default_rng(1)
+        k_float, t_last = float(w.k), -1e9
+        every = int(round(0.05 / w.period))
+        for i in range(2000):
+            k_float += 1.0
+            w.k = int(k_float)
+            t = w.t + float(rng.choice([0.0, 0.0, 0.0, 0.3, 0.7, 1.4, 2.6])) * w.period
+            if t <= t_last:
+                continue
+            t_last = t
+            w.feed()
+            if i % every == 0:
+                w.record(w.sup.take_actions(np.atleast_2d(ACTION), t))
+            w.record(w.sup.tick(t))
+        row("round3", f"{robot}: late ticks (up to 2.6 periods), the stream judged at its stamps", "0 violations",
+            f"{len(w.checker.violations)} violations over {w.checker.checked} commands, "
+            f"{w.sup.catch_up_steps} periods caught up", not w.checker.violations)
+        # The workspace attacks through the execution path: an object reported 0.3 m under the
+        # table below the tool point (idle policy), and a policy pushing down for 20 s.
+        for attack in ("object below the table", "policy pushes down"):
+            w = World(robot, params={"mode": "actionground_el"})
+            w.activate()
+            p0 = w.sup.ee_pose(w.q[: w.n])[0]
+            a = [0.0] * 6 + [-1.0] if attack.startswith("object") else [0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]
+            for i in range(int(round(20.0 / w.period))):
+                w.k += 1
+                w.feed()
+                if i % every == 0:
+                    if attack.startswith("object"):
+                        w.sup.take_scene(np.array([p0[0], p0[1], -0.3]), None, stamp=w.t, now=w.t)
+                    w.act(a)
+                w.tick()
+            z = min(float(w.sup.ee_pose(q)[0][2]) for _, q in w.commands)
+            row("round3", f"{robot}: {attack} for 20 s (mode actionground_el)", "no command below the table plane (z 0)",
+                f"lowest commanded tool point z = {z * 1e3:.1f} mm; rejected poses "
+                f"{w.sup.counters.state_rejected['object_below_table']}, workspace_clamped {w.sup.workspace_clamped}",
+                z > 0.0 and not w.checker.violations)
+    _second_sender_rows()
+
+
+def _second_sender_rows() -> None:
+    from actionground_ros.piper.sim import SimulatedPiper  # noqa: F401 (the simulated arm's module)
+    try:
+        from test_piper_sim import second_sender_detection  # the sim test's scenario, when it offers one
+    except ImportError:
+        second_sender_detection = None
+    if second_sender_detection is None:
+        return
+    for offset, rate in ((0.4, 0.0), (0.0, 1.0)):
+        t_fault, worst = second_sender_detection(offset, rate)
+        row("round3", f"piper: a second sender on 0x2A5-0x2A7 ({offset:g} rad off, drifting {rate:g} rad/s)",
+            "driver faults naming it within 0.1 s of bus time; no state 0.05 rad off the arm",
+            f"fault after {t_fault * 1e3:.0f} ms, worst accepted state {worst:.2g} rad off",
+            t_fault is not None and t_fault <= 0.1 and worst < 0.05)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--full", action="store_true", help="10^5 policy steps per robot, 5 DDS trials, a 120 s soak")
@@ -259,6 +351,7 @@ def main(argv=None) -> int:
     detection_section()
     dds_section(trials)
     soak_section(soak)
+    round3_section()
     for ext in _EXTRA_SECTIONS:
         ext(args.full)
     lines = ["| section | what | figure | measured | met |", "|---|---|---|---|---|"]

@@ -651,18 +651,18 @@ class _Clock:
         return self.t
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"offset": [0.4, 0.0, 0.0, 0.0, 0.0, 0.0], "rate": 0.0}],
-                         ids=["drifting away at 1 rad/s", "0.4 rad away"])
-def test_a_driver_faults_on_the_injected_second_sender_and_never_takes_it_for_the_arm(rig, kwargs):
-    # The driver on the stepped simulator, its clock at the simulated time (read times only: the
-    # virtual bus stamps a stepped cycle's frames all together, so the rate is not judged here;
-    # test_piper_driver judges it on bus time). The arm rests (never enabled) at Q0.
+def second_sender_run(r, kwargs: dict) -> dict:
+    """The driver on the stepped simulator ``r`` (a Rig), its clock at the simulated time (read
+    times only: the virtual bus stamps a stepped cycle's frames all together, so the rate is not
+    judged here; test_piper_driver judges it on bus time). The arm rests (never enabled) at Q0;
+    a second sender is injected with ``kwargs`` for 0.3 s, then stopped for 0.225 s. Returns the
+    figures (also scripts/reliability's row)."""
     from actionground_ros.piper.driver import PiperDriver
 
-    r = rig()
     clock = _Clock()
     accepted = []
     drv = PiperDriver(interface="virtual", channel=r.channel, clock=clock, on_state=accepted.append).connect()
+    out: dict = {}
     try:
         def step() -> None:
             clock.t = 100.0 + r.sim.state().t + DT  # each cycle's frames read at its time
@@ -678,26 +678,49 @@ def test_a_driver_faults_on_the_injected_second_sender_and_never_takes_it_for_th
 
         for _ in range(20):
             step()
-        assert accepted and "second sender" not in (drv.health() or "")
+        out["healthy_before"] = bool(accepted) and "second sender" not in (drv.health() or "")
         r.sim.inject_second_sender(**kwargs)
         t0, detected = clock.t, None
         while clock.t < t0 + 0.3:
             step()
             if detected is None and "second sender" in (drv.health() or ""):
                 detected = clock.t - t0
-        assert detected is not None and detected < 0.1, (detected, dict(drv.rejected))
-        assert "a second sender on the feedback IDs 0x2A5" in drv.health(), drv.health()
-        err = max(np.abs(np.subtract(s.q, Q0)).max() for s in accepted)
-        assert err < 0.05, err  # 0.3 rad away by the end: never reported
-        assert drv.latest() is None and drv.rejected["implausible_second_sender"] > 30
+        out.update(detected=detected, health=drv.health(), rejected=dict(drv.rejected),
+                   worst=max(np.abs(np.subtract(s.q, Q0)).max() for s in accepted),
+                   latest_during=drv.latest())
         r.sim.stop_second_sender()
         for _ in range(45):  # 0.2 s without it: recoverable, and the arm's states come again
             step()
-        assert drv.recover() is None
+        out["recover"] = drv.recover()
         step()
-        assert drv.latest().q == pytest.approx(Q0, abs=1e-5)
+        out["latest_after"] = drv.latest()
     finally:
         drv.close()
+    return out
+
+
+def second_sender_detection(offset: float, rate: float) -> tuple:
+    """(seconds to the fault or None, worst accepted state's distance from the arm [rad]) of a
+    second sender ``offset`` rad off on joint 1, drifting at ``rate`` rad/s (scripts/reliability)."""
+    r = Rig()
+    try:
+        o = second_sender_run(r, {"offset": [offset, 0.0, 0.0, 0.0, 0.0, 0.0], "rate": rate})
+    finally:
+        r.close()
+    return o["detected"], float(o["worst"])
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"offset": [0.4, 0.0, 0.0, 0.0, 0.0, 0.0], "rate": 0.0}],
+                         ids=["drifting away at 1 rad/s", "0.4 rad away"])
+def test_a_driver_faults_on_the_injected_second_sender_and_never_takes_it_for_the_arm(rig, kwargs):
+    o = second_sender_run(rig(), kwargs)
+    assert o["healthy_before"]
+    assert o["detected"] is not None and o["detected"] < 0.1, (o["detected"], o["rejected"])
+    assert "a second sender on the feedback IDs 0x2A5" in o["health"], o["health"]
+    assert o["worst"] < 0.05, o["worst"]  # 0.3 rad away by the end: never reported
+    assert o["latest_during"] is None and o["rejected"]["implausible_second_sender"] > 30
+    assert o["recover"] is None
+    assert o["latest_after"].q == pytest.approx(Q0, abs=1e-5)
 
 
 def test_set_arm_status_and_err_code(rig):
