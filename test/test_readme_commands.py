@@ -22,6 +22,7 @@ PY = sys.executable
 # README command (its first words) -> the test that runs it, "file::function" ("here": this file).
 COVERED = {
     "scripts/demo": "here::test_scripts_demo_runs_episodes_and_writes_the_results",
+    "scripts/test --under-load": "here::test_scripts_test_under_load_runs_two_cpu_bound_processes_meanwhile",
     "scripts/test": "here::test_scripts_test_selects_one_layer",
     "pip install pin example-robot-data mujoco": "here::test_the_pip_only_deps_are_the_package_requirements",
     "mkdir -p ~/ag_ws/src": "test_ros2_run.py::test_colcon_installs_where_ros2_run_and_get_package_share_directory_look",
@@ -106,6 +107,18 @@ def test_scripts_test_selects_one_layer():
     out = _run(["scripts/test", "-m", "core", "--collect-only", "-q"])
     files = {line.split("::")[0] for line in out.splitlines() if "::" in line}
     assert "test/test_corrector.py" in files and "test/test_node.py" not in files
+
+
+def test_scripts_test_under_load_runs_two_cpu_bound_processes_meanwhile():
+    out = subprocess.run(["scripts/test", "--under-load", "-m", "core", "--collect-only", "-q"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "two CPU-bound processes running" in out.stderr
+    files = {line.split("::")[0] for line in out.stdout.splitlines() if "::" in line}
+    assert "test/test_corrector.py" in files and "test/test_node.py" not in files
+    pids = [int(p) for p in out.stderr.split("(pids")[1].split(")")[0].split()]
+    for pid in pids:  # ended with the run
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
 
 
 def test_scripts_demo_runs_episodes_and_writes_the_results(tmp_path):
