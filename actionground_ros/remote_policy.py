@@ -50,6 +50,9 @@ import numpy as np
 LIBERO_KEYS = {"image": "observation/image", "wrist_image": "observation/wrist_image",
                "state": "observation/state", "prompt": "prompt"}
 
+#: The most columns an answer's action vector may be indexed at (openpi's models are 32 wide).
+MAX_ACTION_INDEX = 1023
+
 
 class PolicyServerError(RuntimeError):
     """The server answered with an error (its traceback), or broke the protocol.
@@ -58,7 +61,8 @@ class PolicyServerError(RuntimeError):
         reason: short snake_case cause (a counter key): ``server_error``, ``bad_response``.
         detail: what was wrong within ``reason`` (snake_case, a counter key under it; empty for
             ``server_error``): ``undecodable``, ``not_a_map``, ``no_actions``,
-            ``actions_not_real``, ``actions_shape``, ``actions_not_finite``, ``unsolicited_flood``.
+            ``actions_not_real``, ``actions_shape``, ``actions_size``, ``actions_not_finite``,
+            ``unsolicited_flood``.
     """
 
     def __init__(self, reason: str, message: str, detail: str = ""):
@@ -154,9 +158,16 @@ def axis_angle(rotation: np.ndarray) -> np.ndarray:
     return v / (2.0 * np.sin(angle)) * angle
 
 
-#: Components :func:`state_vector` can put in ``observation/state`` and their sizes (None: per robot).
+#: Components :func:`state_vector` can put in a state vector and their sizes (None: per robot):
+#: ``gripper_qpos`` the finger joints [m] (LIBERO's ``robot0_gripper_qpos``), ``gripper`` the first
+#: one, ``gripper_opening`` its fraction of the stroke, 0 closed .. 1 open (ALOHA's normalized
+#: gripper position), ``gripper_closure`` 1 minus that, 0 open .. 1 closed (DROID's
+#: ``gripper_position``), ``joint_pos`` the arm joints [rad].
 STATE_COMPONENTS = {"eef_pos": 3, "eef_axis_angle": 3, "eef_quat": 4, "gripper_qpos": None,
-                    "gripper": 1, "joint_pos": None}
+                    "gripper": 1, "gripper_opening": 1, "gripper_closure": 1, "joint_pos": None}
+
+#: The components read from the gripper joints (an observation waits for them).
+GRIPPER_COMPONENTS = frozenset({"gripper_qpos", "gripper", "gripper_opening", "gripper_closure"})
 
 
 def parse_state_layout(text: str) -> tuple[str, ...]:
@@ -173,8 +184,44 @@ def parse_state_layout(text: str) -> tuple[str, ...]:
     return parts
 
 
-def state_vector(layout, eef_position, eef_rotation, finger_positions, gripper, joint_positions) -> np.ndarray:
-    """The ``observation/state`` vector (float32) in ``layout`` order.
+def state_length(layout, n_arm: int, n_fingers: int) -> int:
+    """Values of a state vector of ``layout`` on a robot of ``n_arm`` arm and ``n_fingers``
+    finger joints."""
+    per_robot = {"gripper_qpos": n_fingers, "joint_pos": n_arm}
+    return sum(STATE_COMPONENTS[c] if STATE_COMPONENTS[c] is not None else per_robot[c] for c in layout)
+
+
+def parse_indices(text: str) -> tuple[int, ...]:
+    """``"0-5,6"`` -> ``(0, 1, 2, 3, 4, 5, 6)``: comma-separated column numbers (from 0) and
+    inclusive ranges ``a-b``, in the order given; ``""`` -> ``()``.
+
+    Raises:
+        ValueError: not numbers, a range running backwards, an index beyond
+            :data:`MAX_ACTION_INDEX`, or one given twice.
+    """
+    if not text.strip():
+        return ()
+    out: list[int] = []
+    for part in text.split(","):
+        a, sep, b = (x.strip() for x in part.partition("-"))
+        if not a.isdigit() or (sep and not b.isdigit()):
+            raise ValueError(f"{text!r}: {part.strip()!r} is not a column number or a range a-b "
+                             f"(comma-separated, from 0, e.g. 0-5,6)")
+        lo, hi = int(a), int(b) if sep else int(a)
+        if hi < lo:
+            raise ValueError(f"{text!r}: range {part.strip()!r} runs backwards")
+        if hi > MAX_ACTION_INDEX:
+            raise ValueError(f"{text!r}: index {hi} is beyond {MAX_ACTION_INDEX}")
+        out.extend(range(lo, hi + 1))
+    twice = sorted({i for i in out if out.count(i) > 1})
+    if twice:
+        raise ValueError(f"{text!r}: column(s) {twice} given twice")
+    return tuple(out)
+
+
+def state_vector(layout, eef_position, eef_rotation, finger_positions, gripper, joint_positions,
+                 opening: float = float("nan")) -> np.ndarray:
+    """A state vector (float32) in ``layout`` order.
 
     Args:
         layout: components (:func:`parse_state_layout`).
@@ -183,6 +230,8 @@ def state_vector(layout, eef_position, eef_rotation, finger_positions, gripper, 
         finger_positions: measured finger joints [m] (LIBERO's ``robot0_gripper_qpos``).
         gripper: the gripper coordinate [m] (first finger joint, or the opening).
         joint_positions: measured arm joints [rad].
+        opening: the gripper's opening as a fraction, 0 closed .. 1 open (``gripper_opening``,
+            ``gripper_closure``).
     """
     parts = []
     for c in layout:
@@ -197,9 +246,60 @@ def state_vector(layout, eef_position, eef_rotation, finger_positions, gripper, 
             parts.append(np.asarray(finger_positions, float))
         elif c == "gripper":
             parts.append(np.array([float(gripper)]))
+        elif c == "gripper_opening":
+            parts.append(np.array([float(opening)]))
+        elif c == "gripper_closure":
+            parts.append(np.array([1.0 - float(opening)]))
         elif c == "joint_pos":
             parts.append(np.asarray(joint_positions, float))
     return np.concatenate(parts).astype(np.float32)
+
+
+def placed(values: np.ndarray, indices: tuple = (), size: int = 0) -> np.ndarray:
+    """``values`` at positions ``indices`` (empty: 0, 1, ...) of a zero vector of ``size``
+    (0: the last position + 1), same dtype: one arm's state in a bimanual layout (ALOHA's 14).
+
+    Raises:
+        ValueError: as many indices as values, all below ``size``, are needed.
+    """
+    idx = list(indices) if indices else list(range(len(values)))
+    if len(idx) != len(values):
+        raise ValueError(f"{len(values)} state values, {len(idx)} state indices")
+    n = int(size) or max(idx) + 1
+    if max(idx) >= n:
+        raise ValueError(f"state index {max(idx)} is beyond a state vector of {n}")
+    out = np.zeros(n, dtype=values.dtype)
+    out[idx] = values
+    return out
+
+
+def key_problems(keys: Mapping[str, str]) -> list[tuple[str, str]]:
+    """What is wrong with observation keys (:func:`put`'s dotted paths), ``{what: key}`` (empty
+    keys are not sent): ``(what, problem)`` for an empty segment, a key given twice, one key
+    inside another's value."""
+    problems = []
+    given = [(what, k) for what, k in keys.items() if k]
+    for what, k in given:
+        if any(not part for part in k.split(".")):
+            problems.append((what, f"{k!r} has an empty segment ('.' nests: images.cam_high)"))
+    for i, (what, k) in enumerate(given):
+        for other, j in given[i + 1:]:
+            if k == j:
+                problems.append((other, f"{k!r} is {what}'s too"))
+            elif j.startswith(k + ".") or k.startswith(j + "."):
+                problems.append((other, f"{j!r} and {what}'s {k!r}: one would hold the other"))
+    return problems
+
+
+def put(observation: dict, key: str, value: Any) -> None:
+    """``observation[key] = value``, a ``.`` in ``key`` nesting maps: ``"images.cam_high"`` is
+    ``observation["images"]["cam_high"]`` (openpi's ALOHA layout). openpi's LIBERO and DROID
+    keys (``observation/image``) have no dot: flat, as they are."""
+    *path, last = key.split(".")
+    d = observation
+    for part in path:
+        d = d.setdefault(part, {})
+    d[last] = value
 
 
 def _quat_wxyz(r: np.ndarray) -> tuple[float, float, float, float]:
@@ -266,29 +366,55 @@ def real_array(value: Any, key: str = "actions") -> np.ndarray:
         raise PolicyServerError("bad_response", f"{key!r} is not an array: {exc}", "actions_shape") from None
 
 
-def action_chunk(result: Mapping, key: str = "actions", dims: int = 7) -> np.ndarray:
-    """The (H, dims) float64 chunk of a server result.
+def action_chunk(result: Mapping, key: str = "actions", size: int = 7, indices: tuple = (),
+                 motion_scale: float = 1.0, gripper_scale: float = 1.0, gripper_offset: float = 0.0) -> np.ndarray:
+    """The (H, ``size``) float64 chunk of a server result, in our action's layout.
 
-    A result of more than ``dims`` columns keeps the first ``dims`` (openpi's raw model
-    output is padded to the model's action width); one action (D,) is a chunk of one.
+    The answer's ``key`` is an (H, D) array (one action (D,) is a chunk of one). Its columns
+    ``indices``, in that order, are our action (an ALOHA server's 14 bimanual values: ``0..6``
+    for its left arm); with no ``indices`` all D columns are, and D must be ``size``. An answer
+    of another width is refused, never padded or truncated: a column taken from the wrong place
+    moves the wrong joint. Then the motion values (all but the last) are multiplied by
+    ``motion_scale`` and the gripper value (the last) becomes ``g * gripper_scale +
+    gripper_offset`` (another gripper convention: ALOHA's 0 closed .. 1 open is ``-2 g + 1`` in
+    ours, -1 open .. +1 closed).
 
     Raises:
         PolicyServerError: ``bad_response``, its ``detail`` saying why: ``no_actions`` (no
             such key), ``actions_not_real`` (not real numbers: see :func:`real_array`),
-            ``actions_shape`` (not (H, >= dims)), ``actions_not_finite``.
+            ``actions_shape`` (not (H >= 1, D >= 1) or (D,)), ``actions_size`` (D is not
+            ``size`` without ``indices``, or too few columns for them), ``actions_not_finite``
+            (in the columns taken, after the scaling).
+        ValueError: ``indices`` are not ``size`` column numbers (the caller's configuration).
     """
+    if indices and len(indices) != size:
+        raise ValueError(f"{len(indices)} action indices for an action of {size} values")
     if not isinstance(result, Mapping) or key not in result:
         keys = sorted(map(str, result)) if isinstance(result, Mapping) else type(result).__name__
         raise PolicyServerError("bad_response", f"the server's answer has no {key!r} (got {keys})", "no_actions")
     a = real_array(result[key], key)
     if a.ndim == 1:
         a = a[None, :]
-    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < dims:
-        raise PolicyServerError("bad_response", f"{key!r} must be (H, >= {dims}); got {a.shape}", "actions_shape")
-    a = a[:, :dims]
-    if not np.all(np.isfinite(a)):
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise PolicyServerError("bad_response", f"{key!r} must be (H, D) or (D,); got {a.shape}", "actions_shape")
+    d = a.shape[1]
+    if indices:
+        if max(indices) >= d:
+            raise PolicyServerError("bad_response", f"{key!r} has {d} values per step; action_indices "
+                                                    f"{list(indices)} need at least {max(indices) + 1}: "
+                                                    f"refused, not padded", "actions_size")
+        a = a[:, list(indices)]
+    elif d != size:
+        raise PolicyServerError("bad_response", f"{key!r} has {d} values per step, the action {size}: refused, "
+                                                f"not {'truncated' if d > size else 'padded'} (action_indices "
+                                                f"picks the columns)", "actions_size")
+    out = np.array(a, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out[:, :-1] *= float(motion_scale)
+        out[:, -1] = out[:, -1] * float(gripper_scale) + float(gripper_offset)
+    if not np.all(np.isfinite(out)):
         raise PolicyServerError("bad_response", f"{key!r} holds non-finite values", "actions_not_finite")
-    return a
+    return out
 
 
 # ---------------------------------------------------------------------- the connection

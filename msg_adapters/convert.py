@@ -570,26 +570,30 @@ def camera_info(width: int, height: int, k: Sequence[float], p: Sequence[float],
     return msg
 
 
-def action_trajectory(actions: np.ndarray, period: float, frame: str, stamp: Time) -> JointTrajectory:
-    """An action chunk (H, 7) as the stamped form :func:`action_chunk_from_trajectory` reads:
-    joint_names :data:`ACTION_NAMES`, point k at ``k * period`` [s] after ``stamp`` (the
+def action_trajectory(actions: np.ndarray, period: float, frame: str, stamp: Time,
+                      names: Sequence[str] = ACTION_NAMES) -> JointTrajectory:
+    """An action chunk (H, N) as the stamped form :func:`action_chunk_from_trajectory` reads:
+    joint_names ``names`` (N of them; default :data:`ACTION_NAMES`, or an interface's
+    ``core.interfaces.action_names``), point k at ``k * period`` [s] after ``stamp`` (the
     observation time the policy acted on).
 
     Raises:
-        AdapterError: ``wrong_size`` (not (H >= 1, 7)), ``bad_timing`` (period <= 0),
+        AdapterError: ``wrong_size`` (not (H >= 1, N)), ``bad_timing`` (period <= 0),
             ``non_finite``, ``wrong_type``.
     """
+    names = list(names)
+    n = len(names)
     a = np.asarray(actions, dtype=np.float64)
-    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] != _N:
-        raise AdapterError("action", "wrong_size", f"a chunk is (H, {_N}); got {a.shape}")
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] != n:
+        raise AdapterError("action", "wrong_size", f"a chunk is (H, {n}); got {a.shape}")
     if not (math.isfinite(period) and period > 0):
         raise AdapterError("action.period", "bad_timing", f"period {period} s must be > 0")
     msg = JointTrajectory()
     msg.header.stamp, msg.header.frame_id = stamp, frame
-    msg.joint_names = list(ACTION_NAMES)
+    msg.joint_names = names
     for k, row in enumerate(a):
         pt = JointTrajectoryPoint()
-        pt.positions = _values(row, f"action[{k}]", _N)
+        pt.positions = _values(row, f"action[{k}]", n)
         sec, nanosec = divmod(round(k * period * 1e9), 1_000_000_000)
         pt.time_from_start.sec, pt.time_from_start.nanosec = int(sec), int(nanosec)
         msg.points.append(pt)

@@ -1,5 +1,7 @@
 """A policy server for the tests that speaks openpi's websocket protocol, serving a scripted
-policy. Written from openpi's server (``openpi/serving/websocket_policy_server.py``) and
+policy (one per openpi layout: :class:`ScriptedPolicy` LIBERO's delta end effector,
+:class:`AlohaPolicy` ALOHA's 14 bimanual joint positions, :class:`DroidPolicy` DROID's 8 joint
+velocities and gripper). Written from openpi's server (``openpi/serving/websocket_policy_server.py``) and
 openpi-client's ``msgpack_numpy``, independently of ``actionground_ros.remote_policy``, so a
 mistake in the client's encoding is not mirrored here:
 
@@ -80,6 +82,87 @@ class ScriptedPolicy:
         chunk[:, :3] = step
         chunk[:, 6] = self.gripper
         return {"actions": chunk}
+
+
+class AlohaPolicy:
+    """A stand-in for an openpi ALOHA server (NOT a model), one Piper as ALOHA's left arm.
+
+    It reads the observation as openpi's ``AlohaInputs`` does (``src/openpi/policies/aloha_policy.py``)
+    and raises where that would fail or misread: ``state`` (14,); ``images`` a map of cameras
+    from ``cam_high``, ``cam_low``, ``cam_left_wrist``, ``cam_right_wrist`` with ``cam_high``
+    among them, each uint8 [channel, height, width] (it rearranges "c h w -> h w c"
+    unconditionally: an (H, W, 3) image would be read as garbage); ``prompt``. It answers an
+    (H, 14) chunk of absolute joint positions as ALOHA's runtime takes them
+    (``examples/aloha_real/real_env.py``): [left 6 joints, left gripper, right 6 joints, right
+    gripper], grippers 0 closed .. 1 open. The left arm steps from the state's left joints to
+    ``target`` over the chunk, its gripper ``gripper``; the right arm is :data:`RIGHT`
+    throughout (never ours). ``width``: answer only that many columns (a broken server)."""
+
+    EXPECTED_CAMERAS = ("cam_high", "cam_low", "cam_left_wrist", "cam_right_wrist")
+    RIGHT = (-0.321, 0.654, -0.987, 0.123, -0.456, 0.789, 0.333)
+
+    def __init__(self, target=(0.1, 1.2, -0.8, 0.1, 0.9, 0.1), gripper: float = 0.25, horizon: int = 50,
+                 width: int = 14):
+        self.target, self.gripper, self.horizon, self.width = np.asarray(target, float), gripper, horizon, width
+
+    def __call__(self, obs: dict) -> dict:
+        state = np.asarray(obs["state"])
+        if state.shape != (14,):
+            raise ValueError(f"state must be (14,), got {state.shape}")
+        images = obs["images"]
+        if set(images) - set(self.EXPECTED_CAMERAS):
+            raise ValueError(f"Expected images to contain {self.EXPECTED_CAMERAS}, got {tuple(images)}")
+        images["cam_high"]  # noqa: B018  AlohaInputs: "Assume that base image always exists."
+        for name, img in images.items():
+            img = np.asarray(img)
+            if img.ndim != 3 or img.shape[0] != 3 or img.dtype != np.uint8:
+                raise ValueError(f"{name}: a uint8 [channel, height, width] image expected, got {img.dtype} {img.shape}")
+        str(obs["prompt"])
+        left = state[:6].astype(float)
+        k = np.arange(1, self.horizon + 1)[:, None] / self.horizon
+        chunk = np.zeros((self.horizon, 14))
+        chunk[:, :6] = left + (self.target - left) * k
+        chunk[:, 6] = self.gripper
+        chunk[:, 7:] = self.RIGHT
+        return {"actions": chunk[:, : self.width]}
+
+
+class DroidPolicy:
+    """A stand-in for an openpi DROID server (NOT a model) on the Panda.
+
+    It reads the observation as openpi's ``DroidInputs`` does (``src/openpi/policies/droid_policy.py``)
+    with the shapes openpi's DROID example sends (``examples/droid/main.py``), raising otherwise:
+    ``observation/exterior_image_1_left`` and ``observation/wrist_image_left`` uint8 (224, 224, 3),
+    ``observation/joint_position`` (7,), ``observation/gripper_position`` (1,) (0 open .. 1
+    closed), ``prompt``. It answers an (H, 8) chunk as DROID's
+    ``RobotEnv(action_space="joint_velocity", gripper_action_space="position")`` takes it:
+    7 normalized joint velocities (0.2 rad per unit per 1/15 s step) toward ``goal``, reaching it
+    at the chunk's end (clipped to [-1, 1]), then the gripper position ``gripper``. ``width``:
+    answer only that many columns (a broken server)."""
+
+    KEYS = {"observation/exterior_image_1_left", "observation/wrist_image_left", "observation/joint_position",
+            "observation/gripper_position", "prompt"}
+
+    def __init__(self, goal=(0.1, -0.3, 0.1, -2.1, 0.1, 2.0, 0.9), gripper: float = 1.0, horizon: int = 10,
+                 width: int = 8):
+        self.goal, self.gripper, self.horizon, self.width = np.asarray(goal, float), gripper, horizon, width
+
+    def __call__(self, obs: dict) -> dict:
+        if set(obs) != self.KEYS:
+            raise ValueError(f"DROID's keys are {sorted(self.KEYS)}, got {sorted(obs)}")
+        for key in ("observation/exterior_image_1_left", "observation/wrist_image_left"):
+            img = np.asarray(obs[key])
+            if img.shape != (224, 224, 3) or img.dtype != np.uint8:
+                raise ValueError(f"{key}: uint8 (224, 224, 3) expected, got {img.dtype} {img.shape}")
+        q = np.asarray(obs["observation/joint_position"], float)
+        g = np.asarray(obs["observation/gripper_position"], float)
+        if q.shape != (7,) or g.shape != (1,):
+            raise ValueError(f"joint_position (7,) and gripper_position (1,) expected, got {q.shape}, {g.shape}")
+        str(obs["prompt"])
+        chunk = np.zeros((self.horizon, 8))
+        chunk[:, :7] = np.clip((self.goal - q) / (0.2 * self.horizon), -1.0, 1.0)
+        chunk[:, 7] = self.gripper
+        return {"actions": chunk[:, : self.width]}
 
 
 class PolicyServer:

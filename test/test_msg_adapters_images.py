@@ -74,3 +74,18 @@ def test_camera_info_and_chunk_round_trip():
     with pytest.raises(AdapterError) as e:
         action_trajectory(chunk, 0.0, "base_link", time_from_sec(1.0))
     assert e.value.reason == "bad_timing"
+
+
+def test_a_chunk_of_another_interface_carries_its_names_and_size():
+    from actionground_ros.core.interfaces import action_names
+
+    names = action_names("joint_velocity", "rotvec", [f"panda_joint{i}" for i in range(1, 8)])
+    chunk = np.random.default_rng(2).normal(size=(4, 8))
+    msg = action_trajectory(chunk, 1 / 15, "panda_link0", time_from_sec(3.5), names)
+    assert list(msg.joint_names) == list(names) and all(len(p.positions) == 8 for p in msg.points)
+    _, _, actions, offsets = action_chunk_from_trajectory(msg, names)
+    np.testing.assert_array_equal(actions, chunk)
+    np.testing.assert_allclose(offsets, np.arange(4) / 15, atol=1e-9)
+    with pytest.raises(AdapterError) as e:  # 7 values named by 8
+        action_trajectory(chunk[:, :7], 1 / 15, "panda_link0", time_from_sec(3.5), names)
+    assert e.value.reason == "wrong_size"

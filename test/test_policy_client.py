@@ -20,8 +20,9 @@ import pytest
 pytest.importorskip("websockets")
 
 from actionground_ros.remote_policy import (PolicyServerClient, PolicyServerError, action_chunk, axis_angle,  # noqa: E402
-                                            packb, parse_state_layout, resize_with_pad, unpackb)
-from policy_server import PolicyServer, ScriptedPolicy, pack, tagged, unpack  # noqa: E402
+                                            key_problems, packb, parse_indices, parse_state_layout, placed, put,
+                                            resize_with_pad, state_length, state_vector, unpackb)
+from policy_server import AlohaPolicy, DroidPolicy, PolicyServer, ScriptedPolicy, pack, tagged, unpack  # noqa: E402
 from waiting import wait_until  # noqa: E402
 
 
@@ -78,13 +79,100 @@ def test_axis_angle_and_state_layout():
 
 
 def test_action_chunk_checks_the_answer():
-    assert action_chunk({"actions": np.zeros((10, 32))}).shape == (10, 7)  # padded model width: first 7
+    assert action_chunk({"actions": np.zeros((10, 7))}).shape == (10, 7)
+    assert action_chunk({"actions": np.zeros((10, 32))}, indices=tuple(range(7))).shape == (10, 7)  # padded: say so
     assert action_chunk({"actions": np.zeros(7)}).shape == (1, 7)
     for bad in ({"action": np.zeros((2, 7))}, {"actions": np.zeros((2, 6))}, {"actions": np.full((2, 7), np.nan)},
                 {"actions": "x"}):
         with pytest.raises(PolicyServerError) as e:
             action_chunk(bad)
         assert e.value.reason == "bad_response"
+
+
+def test_action_indices_are_columns_and_ranges_in_order():
+    assert parse_indices("") == () and parse_indices("  ") == ()
+    assert parse_indices("0-5,6") == (0, 1, 2, 3, 4, 5, 6)
+    assert parse_indices("7-12, 13") == tuple(range(7, 14))
+    assert parse_indices("3,1,2") == (3, 1, 2)  # the order given is the action's
+    for bad, match in (("0-6,6", "twice"), ("-1", "not a column"), ("a", "not a column"), ("5-3", "backwards"),
+                       ("0,,1", "not a column"), ("0-", "not a column"), ("0-100000", "beyond"),
+                       ("1.5", "not a column")):
+        with pytest.raises(ValueError, match=match):
+            parse_indices(bad)
+
+
+def test_action_chunk_takes_the_indexed_columns_never_pads_or_truncates():
+    aloha = np.arange(14.0)[None, :] + np.arange(3.0)[:, None] * 100  # (3, 14), each value its place
+    left = action_chunk({"actions": aloha}, size=7, indices=tuple(range(7)))
+    np.testing.assert_array_equal(left, aloha[:, :7])
+    right = action_chunk({"actions": aloha}, size=7, indices=tuple(range(7, 14)))
+    np.testing.assert_array_equal(right, aloha[:, 7:])
+    np.testing.assert_array_equal(action_chunk({"actions": aloha}, size=3, indices=(5, 0, 13)), aloha[:, [5, 0, 13]])
+    # the wrong width: refused with the reason, whichever way it is wrong
+    for value, size, indices, says in ((aloha, 7, (), "14 values per step, the action 7: refused, not truncated"),
+                                       (np.zeros((2, 7)), 8, (), "7 values per step, the action 8: refused, not padded"),
+                                       (np.zeros((2, 32)), 7, (), "not truncated"),
+                                       (np.zeros((2, 6)), 7, tuple(range(7)), "need at least 7: refused, not padded"),
+                                       (np.zeros(13), 7, tuple(range(7, 14)), "13 values per step")):
+        with pytest.raises(PolicyServerError) as e:
+            action_chunk({"actions": value}, size=size, indices=indices)
+        assert (e.value.reason, e.value.detail) == ("bad_response", "actions_size"), str(e.value)
+        assert says in str(e.value), str(e.value)
+    with pytest.raises(ValueError, match="7 action indices for an action of 8"):
+        action_chunk({"actions": aloha}, size=8, indices=tuple(range(7)))
+    # a NaN in a column not taken is not ours; one in a column taken is refused
+    padded = np.zeros((2, 32))
+    padded[:, 20] = np.nan
+    assert np.all(action_chunk({"actions": padded}, indices=tuple(range(7))) == 0)
+    padded[:, 3] = np.nan
+    with pytest.raises(PolicyServerError, match="non-finite"):
+        action_chunk({"actions": padded}, indices=tuple(range(7)))
+
+
+def test_action_chunk_converts_motion_units_and_the_gripper_convention():
+    droid = np.array([[0.5, -0.5, 0.1, 0.0, 0.2, -1.0, 1.0, 1.0], [0.0] * 7 + [0.0]])
+    a = action_chunk({"actions": droid}, size=8, motion_scale=3.0, gripper_scale=2.0, gripper_offset=-1.0)
+    np.testing.assert_allclose(a[:, :7], 3.0 * droid[:, :7])
+    np.testing.assert_allclose(a[:, 7], [1.0, -1.0])  # DROID closed (1) -> +1, open (0) -> -1
+    aloha = np.zeros((2, 14))
+    aloha[:, 6] = [0.0, 1.0]  # ALOHA: 0 closed, 1 open
+    a = action_chunk({"actions": aloha}, indices=tuple(range(7)), gripper_scale=-2.0, gripper_offset=1.0)
+    np.testing.assert_allclose(a[:, 6], [1.0, -1.0])
+    assert np.all(a[:, :6] == 0.0)
+    with pytest.raises(PolicyServerError) as e:  # scaled beyond float64
+        action_chunk({"actions": np.full((1, 7), 1e308)}, motion_scale=1000.0)
+    assert e.value.detail == "actions_not_finite"
+
+
+def test_state_components_placement_and_nested_keys():
+    import pinocchio as pin
+
+    r = pin.exp3(np.array([0.1, 0.2, 0.3]))
+    q = np.arange(6) * 0.1
+    v = state_vector(("joint_pos", "gripper_opening"), np.zeros(3), r, [0.01, -0.01], 0.01, q, opening=0.25)
+    np.testing.assert_allclose(v, list(q) + [0.25], atol=1e-7)
+    assert v.dtype == np.float32
+    assert state_vector(("gripper_closure",), np.zeros(3), r, [], 0.0, q, opening=0.25)[0] == 0.75
+    assert state_length(("joint_pos", "gripper_opening"), 6, 2) == 7
+    assert state_length(("eef_pos", "eef_axis_angle", "gripper_qpos"), 7, 2) == 8
+    # one arm of ALOHA's 14: ours at 0..6, the other arm 0
+    out = placed(v, tuple(range(7)), 14)
+    assert out.shape == (14,) and out.dtype == np.float32
+    np.testing.assert_array_equal(out[:7], v)
+    assert np.all(out[7:] == 0)
+    np.testing.assert_array_equal(placed(v, tuple(range(7, 14)), 14)[7:], v)
+    assert placed(v) is not v and np.array_equal(placed(v), v)
+    with pytest.raises(ValueError):
+        placed(v, (0, 1), 14)
+    obs = {}
+    put(obs, "images.cam_high", 1)
+    put(obs, "images.cam_left_wrist", 2)
+    put(obs, "observation/state", 3)  # openpi's flat keys stay flat
+    assert obs == {"images": {"cam_high": 1, "cam_left_wrist": 2}, "observation/state": 3}
+    assert key_problems({"a": "images.cam_high", "b": "images.cam_left_wrist", "c": "state", "d": ""}) == []
+    assert [w for w, _ in key_problems({"a": "images", "b": "images.cam_high"})] == ["b"]
+    assert [w for w, _ in key_problems({"a": "state", "b": "state"})] == ["b"]
+    assert [w for w, _ in key_problems({"a": "images..x"})] == ["a"]
 
 
 #: Answers that are not real numbers, as a policy of test/policy_server.py returns them (tagged:
@@ -139,8 +227,9 @@ def test_action_chunk_takes_real_int_and_float_arrays_and_lists():
         a = action_chunk({"actions": value})
         assert a.shape == (3, 7) and a.dtype == np.float64 and np.all(a > 0), value
     # the other faults keep their reason, now with the detail
-    for bad, detail in (({"action": np.zeros((2, 7))}, "no_actions"), ({"actions": np.zeros((2, 6))}, "actions_shape"),
+    for bad, detail in (({"action": np.zeros((2, 7))}, "no_actions"), ({"actions": np.zeros((2, 6))}, "actions_size"),
                         ({"actions": [[0.1] * 7, [0.1] * 6]}, "actions_shape"),
+                        ({"actions": np.zeros((2, 0))}, "actions_shape"),
                         ({"actions": np.full((2, 7), np.inf)}, "actions_not_finite"),
                         ({"actions": [[10 ** 400] * 7]}, "actions_not_finite")):
         with pytest.raises(PolicyServerError) as e:
@@ -378,25 +467,35 @@ class ClientRig:
 
 Q = np.array([0.1, 1.2, -0.9, 0.0, 1.0, 0.05])
 FINGERS = [0.02, -0.02]
+#: The Panda's measured joints and fingers in the DROID tests.
+PANDA_Q = np.array([0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.785])
+PANDA_FINGERS = [0.03, 0.03]
+#: Each robot's joint_states as the feed publishes them: topic, names, positions.
+FEEDS = {"piper": ("joint_states_single", [f"joint{i}" for i in range(1, 9)], Q.tolist() + FINGERS),
+         "panda": ("joint_states",
+                   [f"panda_joint{i}" for i in range(1, 8)] + ["panda_finger_joint1", "panda_finger_joint2"],
+                   PANDA_Q.tolist() + PANDA_FINGERS)}
 
 
-def _feed(rig, stop, image_lag=0.0):
-    """joint_states at ~200 Hz and two cameras at ~20 Hz, stamped with the node's clock
-    (the images `image_lag` [s] older), until `stop` is set."""
+def _feed(rig, stop, image_lag=0.0, robot="piper", joint_states=True):
+    """joint_states at ~200 Hz (of `robot`; not with joint_states=False: another node
+    publishes them) and two cameras at ~20 Hz, stamped with the node's clock (the images
+    `image_lag` [s] older), until `stop` is set."""
     from sensor_msgs.msg import Image, JointState
     from std_msgs.msg import Header
 
     from msg_adapters import image_rgb8, time_from_sec
 
-    js = rig.peer.create_publisher(JointState, "joint_states_single", 10)
+    topic, names, position = FEEDS[robot]
+    js = rig.peer.create_publisher(JointState, topic, 10)
     cams = {c: rig.peer.create_publisher(Image, f"camera/{c}/image_raw", 10) for c in ("front", "wrist")}
     front = np.zeros((96, 128, 3), np.uint8)
     front[:, :64] = 255  # left half white: the resized image must keep it on the left
     k = 0
     while not stop.is_set():
         now = rig.node.get_clock().now().nanoseconds * 1e-9
-        js.publish(JointState(header=Header(stamp=time_from_sec(now)),
-                              name=[f"joint{i}" for i in range(1, 9)], position=Q.tolist() + FINGERS))
+        if joint_states:
+            js.publish(JointState(header=Header(stamp=time_from_sec(now)), name=names, position=position))
         if k % 10 == 0:
             for c, pub in cams.items():
                 pub.publish(image_rgb8(front if c == "front" else front[:, ::-1].copy(), f"{c}_camera_optical_frame",
@@ -531,11 +630,12 @@ def fed_by():
     stop = threading.Event()
     made = []
 
-    def make(policy, **params):
+    def make(policy, robot="piper", joint_states=True, **params):
         server = PolicyServer(policy)
-        rig = ClientRig(server.uri, **params)
+        rig = ClientRig(server.uri, robot=robot, **params)
         made.append((server, rig))
-        threading.Thread(target=_feed, args=(rig, stop), daemon=True).start()
+        threading.Thread(target=_feed, args=(rig, stop), kwargs={"robot": robot, "joint_states": joint_states},
+                         daemon=True).start()
         return server, rig
 
     yield make
@@ -618,6 +718,202 @@ def test_node_never_publishes_an_answer_that_came_after_its_timeout(fed_by):
     assert _poisoned(chunks) == [] and c["unsolicited"] == 0 and c["bad_response"] == 0
 
 
+# ---------------------------------------------------------------------- openpi's layouts
+ROOT = Path(__file__).resolve().parents[1]
+PIPER_ARM = [f"joint{i}" for i in range(1, 7)]
+PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
+
+
+def _layout(name: str, node: str = "policy_client") -> dict:
+    """A node's section of config/openpi_<name>.yaml, flat (the file users give both nodes)."""
+    from actionground_ros.core.params import load_params
+
+    return load_params(ROOT / "config" / f"openpi_{name}.yaml", node=node)
+
+
+def _client_params(name: str) -> tuple[str, dict]:
+    params = _layout(name)
+    return params.pop("robot", "piper"), params
+
+
+@pytest.mark.parametrize("name, robot, interface, n", [("libero", "piper", "ee_delta_normalized", 7),
+                                                        ("aloha_piper", "piper", "joint_absolute", 7),
+                                                        ("droid_panda", "panda", "joint_velocity", 8)])
+def test_layout_files_pair_the_client_with_the_node_interface(name, robot, interface, n):
+    import rclpy
+    from rclpy.context import Context
+
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.nodes.policy_client import PolicyClient
+
+    client, node = _layout(name), _layout(name, node="actionground_node")
+    assert client["action_interface"] == node["action.interface"] == interface
+    assert client["policy_period"] == node["action.policy_period"]
+    assert client.get("robot", "piper") == robot
+    # the node's section on top of the robot's file is a valid corrector configuration
+    _, config, _ = build_from_params({**load_params(ROOT / "config" / f"{robot}.yaml"), **node})
+    assert config.action.interface == interface and config.action.policy_period == client["policy_period"]
+    # and the client's, read by rcl from the file as `--params-file` gives it
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        path = str(ROOT / "config" / f"openpi_{name}.yaml")
+        pc = PolicyClient(context=ctx, cli_args=["--ros-args", "--params-file", path,
+                                                 "-p", "server_uri:=ws://127.0.0.1:9", "-p", "autostart:=false"])
+        try:
+            assert pc.robot.name == robot and pc.interface == interface and pc.action_size == n
+            assert len(pc.action_names) == n and pc.action_names[-1] == "gripper"
+        finally:
+            pc.shutdown()
+            pc.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_node_speaks_openpi_aloha_to_one_piper(fed_by):
+    from trajectory_msgs.msg import JointTrajectory
+
+    from msg_adapters import action_chunk_from_trajectory
+
+    robot, params = _client_params("aloha_piper")
+    policy = AlohaPolicy()
+    server, rig = fed_by(policy, robot=robot, **params)
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    assert wait_until(lambda: len(chunks) >= 2, 20.0), (rig.node.counters, rig.node.bad_responses)
+    obs = server.observations[0]
+    # openpi's ALOHA observation: state (14), images {camera: (3, H, W)}, prompt
+    assert set(obs) == {"state", "images", "prompt"} and set(obs["images"]) == {"cam_high", "cam_left_wrist"}
+    for img in obs["images"].values():
+        assert img.shape == (3, 224, 224) and img.dtype == np.uint8
+    hwc = obs["images"]["cam_high"].transpose(1, 2, 0)  # the same pixels as LIBERO's (H, W, 3)
+    assert np.all(hwc[:28] == 0) and np.all(hwc[196:] == 0)
+    assert hwc[112, 50].min() > 200 and hwc[112, 170].max() < 30
+    state = obs["state"]
+    assert state.shape == (14,) and state.dtype == np.float32
+    np.testing.assert_allclose(state[:6], Q, atol=1e-7)
+    assert state[6] == pytest.approx(0.02 / 0.035, abs=1e-6)  # ALOHA's normalized gripper: 0 closed .. 1 open
+    assert np.all(state[7:] == 0)  # the arm we do not have
+    # published: the left arm's 7 of the 14, named for the node, its gripper in our convention
+    msg = chunks[0]
+    assert list(msg.joint_names) == PIPER_ARM + ["gripper"] and msg.header.frame_id == "base_link"
+    _, _, actions, offsets = action_chunk_from_trajectory(msg, PIPER_ARM + ["gripper"])
+    answer = policy(obs)["actions"]
+    assert actions.shape == (50, 7)
+    np.testing.assert_allclose(actions[:, :6], answer[:, :6], atol=1e-12)
+    np.testing.assert_allclose(actions[:, 6], 1.0 - 2.0 * answer[:, 6], atol=1e-12)  # 0.25 open-ish -> 0.5
+    np.testing.assert_allclose(offsets, 0.02 * np.arange(50), atol=1e-9)
+    assert not np.any(np.isclose(actions[..., None], np.array(AlohaPolicy.RIGHT), atol=1e-9))  # nothing of the right arm
+    assert rig.node.bad_responses == {} and rig.node.counters["bad_response"] == 0
+
+
+def test_node_speaks_openpi_droid_to_the_panda(fed_by):
+    from trajectory_msgs.msg import JointTrajectory
+
+    from msg_adapters import action_chunk_from_trajectory
+
+    robot, params = _client_params("droid_panda")
+    policy = DroidPolicy()
+    server, rig = fed_by(policy, robot=robot, **params)
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    assert wait_until(lambda: len(chunks) >= 2, 20.0), (rig.node.counters, rig.node.bad_responses)
+    obs = server.observations[0]
+    assert set(obs) == DroidPolicy.KEYS
+    for key in ("observation/exterior_image_1_left", "observation/wrist_image_left"):
+        assert obs[key].shape == (224, 224, 3) and obs[key].dtype == np.uint8
+    np.testing.assert_allclose(obs["observation/joint_position"], PANDA_Q, atol=1e-7)
+    # DROID's gripper position: 0 open .. 1 closed (the Panda's fingers: 0 .. 0.04 m open)
+    np.testing.assert_allclose(obs["observation/gripper_position"], [1.0 - 0.03 / 0.04], atol=1e-6)
+    msg = chunks[0]
+    assert list(msg.joint_names) == PANDA_ARM + ["gripper"] and msg.header.frame_id == "panda_link0"
+    _, _, actions, offsets = action_chunk_from_trajectory(msg, PANDA_ARM + ["gripper"])
+    answer = policy(obs)["actions"]
+    assert actions.shape == (10, 8)
+    np.testing.assert_allclose(actions[:, :7], 3.0 * answer[:, :7], atol=1e-12)  # rad/s: 0.2 rad per 1/15 s
+    np.testing.assert_allclose(actions[:, 7], 2.0 * answer[:, 7] - 1.0, atol=1e-12)  # closed: +1
+    np.testing.assert_allclose(offsets, np.arange(10) / 15.0, atol=1e-8)
+    assert rig.node.bad_responses == {}
+
+
+@pytest.mark.parametrize("layout, policy, narrow", [
+    pytest.param("aloha_piper", AlohaPolicy, 6, id="aloha_6_of_14"),  # fewer columns than action_indices 0-6 need
+    pytest.param("droid_panda", DroidPolicy, 7, id="droid_7_not_8"),  # no indices: exactly 8
+])
+def test_node_refuses_an_answer_of_the_wrong_width_and_counts_it(fed_by, layout, policy, narrow):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    robot, params = _client_params(layout)
+    bad, good = policy(width=narrow), policy()
+    answered = []
+
+    def serve(obs):
+        answered.append(len(answered))
+        return bad(obs) if len(answered) <= 2 else good(obs)
+
+    server, rig = fed_by(serve, robot=robot, **params)
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    diags = rig.record(DiagnosticArray, "/diagnostics")
+    assert wait_until(lambda: len(chunks) >= 1, 20.0), (rig.node.counters, rig.node.bad_responses)
+    n = rig.node.action_size
+    assert all(len(p.positions) == n for c in chunks for p in c.points)  # never padded or truncated
+    assert rig.node.bad_responses == {"actions_size": 2} and rig.node.counters["bad_response"] == 2
+    assert rig.node.counters["connects"] == 1  # the connection is kept: the next answer may be fine
+    assert wait_until(lambda: _diag(diags)[2].get("bad_response.actions_size") == 2, 5.0), _diag(diags)
+
+
+@pytest.mark.parametrize("layout", ["aloha_piper", "droid_panda"])
+def test_actionground_node_executes_what_policy_client_publishes(layout):
+    """policy_client and actionground_node, each given the layout's file, over DDS: the node
+    takes every chunk (by name, in the interface's size) and commands the arm toward the
+    server's target."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from node_harness import Harness
+
+    robot, params = _client_params(layout)
+    h = Harness(config=f"{robot}.yaml", overrides=_layout(layout, node="actionground_node"))
+    if robot == "panda":
+        _, h.names, position = FEEDS["panda"]
+        h.q = np.array(position)
+        h.velocity, h.effort = [0.0] * 9, [0.0] * 9
+    h.scene = False  # the server's target alone
+    policy = AlohaPolicy() if robot == "piper" else DroidPolicy()
+    server = PolicyServer(policy)
+    stop = threading.Event()
+    rig = None
+    try:
+        node = h.node
+        assert node.counters.received == 0
+        h.configure_and_activate()
+        assert node.sup.corrector.reader.interface == params["action_interface"]
+        rig = ClientRig(server.uri, robot=robot, **params)
+        chunks = rig.record(JointTrajectory, "policy/action_stamped")
+        threading.Thread(target=_feed, args=(rig, stop), kwargs={"robot": robot, "joint_states": False},
+                         daemon=True).start()  # the cameras; the harness publishes joint_states
+        c = node.counters
+        assert h.wait_for(lambda: len(chunks) >= 3 and c.executed >= 30, 30.0), (c.as_dict(), rig.node.counters)
+        assert sum(c.rejected.values()) == 0, c.as_dict()
+        assert rig.node.bad_responses == {}
+        n = node.robot.n_arm
+        q0 = h.q[:n]
+        cmds, _ = h.stamped_commands()
+        cmd = np.array(cmds[-1][:n])
+        if robot == "piper":  # absolute targets: the command closes on the target from the measured joints
+            toward = policy.target - q0
+        else:  # velocities at the fixed measured joints: the command leads by qd * policy_period
+            toward = policy.goal - q0
+        assert np.dot(cmd - q0, toward) > 0.2 * np.linalg.norm(cmd - q0) * np.linalg.norm(toward), (cmd, q0, toward)
+        assert np.linalg.norm(cmd - q0) > 1e-3, (cmd, q0)
+        finger = cmds[-1][n]  # the gripper closes: ALOHA 0.25 open (ours 0.5), DROID 1.0 closed
+        assert finger < h.q[n] - 1e-3, (finger, h.q[n])
+    finally:
+        stop.set()
+        if rig is not None:
+            rig.close()
+        server.stop()
+        h.close()
+
+
 def test_node_waits_for_missing_images_and_stops_on_stop(fed):
     from std_srvs.srv import Trigger
     from trajectory_msgs.msg import JointTrajectory
@@ -644,9 +940,30 @@ def test_node_refuses_bad_parameters_with_the_name():
     rclpy.init(context=ctx)
     try:
         for name, value, match in (("state_layout", "eef_pos,speed", "state_layout"),
-                                   ("server_uri", "127.0.0.1:8000", "server_uri")):
-            with pytest.raises(ValueError, match=match):
+                                   ("server_uri", "127.0.0.1:8000", "server_uri"),
+                                   ("action_indices", "0-7", "names 8 columns; an action of action_interface "
+                                                             "ee_delta_normalized on the piper has 7"),
+                                   ("action_indices", "0-5,5", "given twice"),
+                                   ("action_interface", "joint_torque", "choose one of"),
+                                   ("state_indices", "0-3", "state_layout gives 8 values"),
+                                   ("state_size", 5, "too short for the 8 state values"),
+                                   ("image_layout", "whc", "choose one of hwc, chw"),
+                                   ("gripper_scale", 0.0, "must not be 0"),
+                                   ("extra_state_layout", "force", "extra_state_layout"),
+                                   ("wrist_image_key", "observation/image", "'observation/image' is image_key's too"),
+                                   ("image_key", "observation/state.x", "one would hold the other"),
+                                   ("image_key", "images..cam_high", "empty segment")):
+            with pytest.raises(ValueError, match=match) as err:
                 PolicyClient(context=ctx, parameter_overrides=[Parameter(name, value=value)])
+            assert [i.parameter for i in err.value.issues] == [name], (name, err.value)
+        # with the joint interfaces the size is the robot's: ALOHA's 7 columns are the Piper's, not the Panda's
+        with pytest.raises(ValueError, match="joint_velocity on the panda has 8 .panda_joint1, .*gripper"):
+            PolicyClient(context=ctx, parameter_overrides=[Parameter("robot", value="panda"),
+                                                           Parameter("action_interface", value="joint_velocity"),
+                                                           Parameter("action_indices", value="0-6")])
+        with pytest.raises(ValueError, match="must be 1 with action_interface ee_absolute"):
+            PolicyClient(context=ctx, parameter_overrides=[Parameter("action_interface", value="ee_absolute"),
+                                                           Parameter("motion_scale", value=2.0)])
         # several at once: one error names them all (a range, a cross-check, the robot's choice)
         with pytest.raises(ValueError) as err:
             PolicyClient(context=ctx, parameter_overrides=[
