@@ -373,14 +373,15 @@ def pose_stamped(frame: str, position: Sequence[float], quaternion_wxyz: Sequenc
     return msg
 
 
-def array_from_action(action: np.ndarray) -> Float64MultiArray:
-    """A 7-D action as a ``std_msgs/Float64MultiArray`` (empty layout, as the input).
+def array_from_action(action: np.ndarray, size: int = _N) -> Float64MultiArray:
+    """One action of ``size`` values (7, or the policy's ``action.interface``'s size) as a
+    ``std_msgs/Float64MultiArray`` (empty layout, as the input).
 
     Raises:
-        AdapterError: ``wrong_size`` (not 7 values), ``non_finite``, ``wrong_type``.
+        AdapterError: ``wrong_size`` (not ``size`` values), ``non_finite``, ``wrong_type``.
     """
     msg = Float64MultiArray()
-    msg.data = _values(action, "action", _N)
+    msg.data = _values(action, "action", int(size))
     return msg
 
 

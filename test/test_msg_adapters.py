@@ -39,6 +39,14 @@ def test_single_action_round_trip(values):
     np.testing.assert_array_equal(out[0], values)
 
 
+def test_an_action_of_another_interface_s_size_round_trips_and_the_size_is_checked():
+    a = np.arange(8.0) / 10.0  # ee_absolute with a quaternion, or a 7-joint arm + gripper
+    np.testing.assert_array_equal(action_chunk_from_array(array_from_action(a, 8), 8)[0], a)
+    with pytest.raises(AdapterError) as err:
+        array_from_action(a)  # 7 by default
+    assert err.value.reason == "wrong_size"
+
+
 @settings(max_examples=100, deadline=None)
 @given(st.integers(1, 20).flatmap(lambda h: st.lists(floats, min_size=7 * h, max_size=7 * h)))
 def test_chunk_round_trip(values):
