@@ -4,6 +4,8 @@
                     description (imports mujoco).
 * :mod:`.policies`  stand-in frozen policies (scripted expert with the paper's failure
                     modes, replay) - clearly NOT a VLA (numpy only).
+* :mod:`.interface_out` the stand-ins' actions written in every action interface
+                    (ee_delta, ee_absolute, joint_absolute, joint_velocity; numpy, Pinocchio).
 * :mod:`.layouts`   the scene's tables: layouts T0-T9, default servo gains, start poses
                     (numpy only).
 * :mod:`.cameras`   offscreen rendering of the scene's cameras.

@@ -5,12 +5,18 @@ topics, so sweeps over modes x layouts x seeds take seconds:
 
     every policy period (20 Hz):
         scene  = sim.scene_state()                 # what joint_states + poses carry
-        a_raw  = policy.act(tcp, object, target)   # the stand-in policy node
+        a_plan = policy.act(tcp, object, target)   # the stand-in policy node (policy units)
+        a_raw  = convert(a_plan, q)                # ... in the config's action.interface
         result = corrector.step(a_raw, scene)      # actionground_node's action callback
         streamer.set_target(result.joint_target)
     every robot period (200 Hz Piper / 1 kHz Panda):
         sim.set_joint_command(streamer.step(), result.gripper_target)
         sim.step(robot period)                     # mujoco_bridge
+
+The policy plans in the default dialect (``ee_delta_normalized``); with another
+``action.interface`` in the config its action is written in that interface at the measured
+state (:class:`~actionground_ros.sim.interface_out.ActionConverter`, as the stand-in node does)
+and the corrector reads it back. The log's ``raw_action`` is the plan in policy units either way.
 
 The ROS path differs only by transport (and its latency): its results on the
 same seeds match this harness within the tolerance that ``test_sim_e2e``
@@ -33,6 +39,7 @@ from ..core import MODES, ActionGroundCorrector, CorrectorConfig, JointCommandSt
 from ..core import metrics as M
 from .episode import (CLOSE_STEPS, MAX_ACTION, PHYSICS_DT, SETTLE_STEPS, SUCCESS_HOLD_TIME,  # noqa: F401
                       EpisodeJudge, EpisodeLog, EpisodeRecorder)
+from .interface_out import ActionConverter
 from .policies import GRASP_OFFSET, FailureModes, ScriptedExpert
 
 
@@ -125,12 +132,16 @@ class Harness:
         """Run one episode and return its log (metrics included).
 
         ``config`` replaces the harness's corrector configuration for this episode (the
-        evaluation's variants); its mode is then ``spec.mode``.
+        evaluation's variants); its mode is then ``spec.mode``. ``policy`` acts in policy units
+        (``ee_delta_normalized``); its action is written in the config's ``action.interface``
+        before the corrector reads it.
         """
         if spec.mode not in MODES:
             raise ValueError(f"mode {spec.mode!r} unknown; choose from {list(MODES)}")
         config = (config or self.config).replace(mode=spec.mode)
         corrector = ActionGroundCorrector(self.robot, config)
+        converter = ActionConverter.from_config(self.robot, config)
+        n_arm = self.robot.n_arm
         streamer = JointCommandStreamer(corrector.envelope, self.period)
         policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size)
         policy.reset(spec.seed)
@@ -148,7 +159,8 @@ class Harness:
             scene = sim.scene_state()
             true_phase = int(sim.status().phase)
             tcp = sim.tcp_position()
-            a_raw = policy.act(tcp, scene.object_position, scene.target_position)
+            a_plan = policy.act(tcp, scene.object_position, scene.target_position)  # policy units
+            a_raw = a_plan if converter.identity else converter.convert(a_plan, scene.q[:n_arm], scene.q[n_arm:])
             t0 = time.perf_counter()
             res = corrector.step(a_raw, scene)
             overhead = (time.perf_counter() - t0) * 1e6
@@ -157,8 +169,8 @@ class Harness:
                 if res.gripper_target is not None:
                     gripper = res.gripper_target
             d = res.diagnostics
-            rec.add(t=scene.time, raw_action=a_raw, refined_action=res.action, tcp=tcp,
-                    tcp_raw_goal=tcp + scale * np.asarray(a_raw[:3]),
+            rec.add(t=scene.time, raw_action=a_plan, refined_action=res.action, tcp=tcp,
+                    tcp_raw_goal=tcp + scale * np.asarray(a_plan[:3]),
                     tcp_refined_goal=tcp + scale * np.asarray(res.action[:3]),
                     phase=int(d.phase) if d is not None else -1,
                     residual_norm=d.residual_norm if d is not None and d.residual_norm is not None else np.nan,
