@@ -317,3 +317,47 @@ def test_policy_refuses_a_bad_failure_spec_with_the_reason(policy):
     res = policy.node.set_parameters([Parameter("failures", value="nois=0.2")])
     assert not res[0].successful and "nois" in res[0].reason
     assert policy.node.p["failures"] == "noise=0.2"
+
+
+def test_policy_speaks_the_action_interface_it_is_given(policy):
+    """``action_interface`` (applied at ~/reset): the same seeded plan, published as the exact
+    conversion at the measured joint state, with the interface's size (sim/interface_out.py)."""
+    from actionground_ros.sim.interface_out import ActionConverter
+
+    actions = policy.record(Float64MultiArray, "policy/action")
+    status = policy.record(DiagnosticStatus, "stand_in_policy/status")
+    stop = threading.Event()
+    observer = threading.Thread(target=_observe, args=(policy, stop), daemon=True)
+    observer.start()
+    node = policy.node
+    q = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])  # what _observe publishes
+    try:
+        clock = PolicyClock(policy)
+        assert wait(lambda: node._q is not None and node._object is not None and node._target is not None)
+        assert policy.call("stand_in_policy/start").success
+        clock.advance(4)
+        assert wait(lambda: len(actions) == 4)
+        plan = np.array([list(m.data) for _, m in actions])  # ee_delta_normalized: the plan itself
+        assert plan.shape == (4, 7) and status_values(status[-1][1])["interface"] == "ee_delta_normalized"
+        for interface, fmt, size in (("joint_absolute", "rotvec", 7), ("ee_absolute", "quaternion", 8),
+                                     ("joint_velocity", "rotvec", 7), ("ee_delta", "rotvec", 7)):
+            res = node.set_parameters([Parameter("action_interface", value=interface),
+                                       Parameter("rotation_format", value=fmt)])
+            assert all(r.successful for r in res)
+            reset = policy.call("stand_in_policy/reset")
+            assert reset.success and f"{interface}" in reset.message and f"{size} values" in reset.message
+            n0 = len(actions)
+            assert policy.call("stand_in_policy/start").success
+            clock.advance(4)
+            assert wait(lambda: len(actions) == n0 + 4)
+            got = np.array([list(m.data) for _, m in actions[n0:]])
+            conv = ActionConverter(node.robot, interface, fmt)
+            expected = np.array([conv.convert(a, q) for a in plan])
+            assert got.shape == (4, size), (interface, got.shape)
+            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12, err_msg=interface)
+            assert wait(lambda: status_values(status[-1][1])["interface"] == interface)
+        res = node.set_parameters([Parameter("action_interface", value="joint_abs")])
+        assert not res[0].successful and "choose one of" in res[0].reason and node.p["action_interface"] == "ee_delta"
+    finally:
+        stop.set()
+        observer.join(2.0)

@@ -1,23 +1,33 @@
 """stand_in_policy: a STAND-IN for a frozen VLA policy (it is not one).
 
-It publishes what a VLA wrapper publishes - a 7-D delta end-effector action
-(``std_msgs/Float64MultiArray``) at the policy rate - from a scripted expert
-with the paper's injectable failure modes, or replays a recorded action
+It publishes what a VLA wrapper publishes - by default a 7-D delta end-effector
+action (``std_msgs/Float64MultiArray``) at the policy rate - from a scripted
+expert with the paper's injectable failure modes, or replays a recorded action
 stream. Observations: ``joint_states`` (the TCP by forward kinematics of the
 same robot description) and the object/target poses. State callbacks store;
 a timer at the policy period (sim time under ``use_sim_time``) acts; both run
 on the node's single-threaded executor.
 
+``action_interface`` (and ``rotation_format``) say which action space it speaks, as
+the corrector's ``action.interface``: the expert plans in policy units and its action
+is converted exactly at the measured joint state it was planned from
+(:class:`~actionground_ros.sim.interface_out.ActionConverter`: metres and radians, the
+goal pose, the joint target of one DLS step, or the joint velocity reaching it in one
+policy period), published as ``action_size`` values. Injected failures (noise, biases)
+act in the expert's policy units, before the conversion.
+
 Services: ``~/reset`` (new episode: re-seeded from ``seed``, the plan
 restarts, publishing stops until ``~/start``), ``~/start``, ``~/stop``.
-``~/status`` (diagnostic_msgs/DiagnosticStatus) says the plan stage, steps
-and whether the plan is done, once per action.
+``~/status`` (diagnostic_msgs/DiagnosticStatus) says the plan stage, steps,
+whether the plan is done and the action interface, once per action.
 
     ros2 run actionground_ros stand_in_policy --ros-args -p failures:="noise=0.2" -p seed:=3
+    ros2 run actionground_ros stand_in_policy --ros-args -p action_interface:=joint_absolute
 """
 
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 import numpy as np
@@ -30,8 +40,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import ConfigIssue, DynamicsOracle, RobotModel
+from actionground_ros.core import ConfigIssue, DynamicsOracle, ExecutionConfig, RobotModel
+from actionground_ros.core.config import ACTION_INTERFACES, ROTATION_FORMATS
 from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
+from actionground_ros.sim.interface_out import ActionConverter
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
 from msg_adapters import AdapterError, array_from_action, diagnostic_status, joint_state_sample, point_from_pose
 
@@ -45,20 +57,27 @@ POLICY_PARAMS = (
               choices=BUILTIN_ROBOTS),
     NodeParam("failures", "none", 'injected failure modes, e.g. "noise=0.2" or "placement_bias=0.03:0,overshoot" (applies at ~/reset)'),
     NodeParam("seed", 0, "seed of the next ~/reset (noise)", "", 0, 2 ** 31 - 1),
-    NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7) instead of the expert", read_only=True),
-    NodeParam("policy_period", 0.05, "time between actions (the corrector's action.policy_period)", "s", 0.01, 1.0, read_only=True),
+    NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7, policy units; converted to action_interface as the expert's) instead of the expert", read_only=True),
+    NodeParam("action_interface", "ee_delta_normalized", "the action space published (the corrector's action.interface): " + ", ".join(ACTION_INTERFACES) + "; the expert's normalized action converted exactly at the measured joint state, failures injected before (applies at ~/reset)", choices=ACTION_INTERFACES),
+    NodeParam("rotation_format", "rotvec", "action_interface ee_absolute: the rotation's layout, " + ", ".join(ROTATION_FORMATS) + " ([x, y, z, w]) (the corrector's action.rotation_format; applies at ~/reset)", choices=ROTATION_FORMATS),
+    NodeParam("policy_period", 0.05, "time between actions (the corrector's action.policy_period; joint_velocity's dt)", "s", 0.01, 1.0, read_only=True),
     NodeParam("position_scale", 0.05, "metres per action unit (the corrector's action.position_scale)", "m", 1e-4, 1.0, read_only=True),
+    NodeParam("rotation_scale", 0.5, "radians per action unit of the rotation (the corrector's action.rotation_scale)", "rad", 1e-6, math.pi, read_only=True),
+    NodeParam("ik_damping", ExecutionConfig().ik_damping, "joint interfaces: damping of the DLS step to the joint target (the corrector's execution.ik_damping)", "m", 1e-6, 1.0, read_only=True),
     NodeParam("close_steps", CLOSE_STEPS, "steps the expert waits while the gripper closes or opens (applies at ~/reset)", "", 0, 100),
     NodeParam("place_height", 0.0225, "TCP height above the plate top + grasp offset when releasing: half the cube + 5 mm (applies at ~/reset)", "m", 0.0, 0.2),
     NodeParam("max_action", MAX_ACTION, "the expert's speed cap per component before noise (applies at ~/reset)", "", 0.01, 1.0),
     NodeParam("grasp_height", float("nan"), "TCP height above the object position at the grasp (NaN: the robot's, Piper -0.005, Panda 0.01)", "m", read_only=True),
     NodeParam("autostart", False, "publish from startup (otherwise from ~/start)", read_only=True),
-    NodeParam("action_topic", "policy/action", "action out: std_msgs/Float64MultiArray (7 values)", read_only=True),
+    NodeParam("action_topic", "policy/action", "action out: std_msgs/Float64MultiArray (the interface's size: 7, 8 for an ee_absolute quaternion, arm joints + 1 for the joint interfaces)", read_only=True),
     NodeParam("joint_states_topic", "", "joint_states in (empty: the robot's, joint_states_single for the Piper)", read_only=True),
     NodeParam("object_pose_topic", "scene/object_pose", "object pose in", read_only=True),
     NodeParam("target_pose_topic", "scene/target_pose", "plate pose in", read_only=True),
     NodeParam("base_frame", "", "frame_id the poses must carry (empty: the robot's base)", read_only=True),
 )
+
+
+_CHOICES = {p.name: p.choices for p in POLICY_PARAMS if p.choices}
 
 
 def _check_params(p: dict) -> list:
@@ -68,6 +87,18 @@ def _check_params(p: dict) -> list:
     except ValueError as exc:
         return [ConfigIssue("failures", p["failures"], str(exc))]
     return []
+
+
+def _refusal(name: str, value) -> Optional[str]:
+    """Why a live change of parameter ``name`` to ``value`` is refused (None: accepted)."""
+    if name == "failures":
+        try:
+            FailureModes.parse(value)
+        except ValueError as exc:
+            return f"failures: {exc}"
+    if name in _CHOICES and value not in _CHOICES[name]:
+        return f"{name}={value!r}: choose one of {', '.join(_CHOICES[name])}"
+    return None
 
 
 class StandInPolicy(Node):
@@ -81,6 +112,7 @@ class StandInPolicy(Node):
         self.oracle = DynamicsOracle(self.robot)
         self.base_frame = self.p["base_frame"] or defaults.base_frame
         self.policy = self._make_policy(self.p["failures"])
+        self.converter = self._make_converter()
         self._q_full = self.robot.neutral_q()
         self._q: Optional[np.ndarray] = None
         self._object: Optional[np.ndarray] = None
@@ -101,7 +133,21 @@ class StandInPolicy(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(float(self.p["policy_period"]), self._on_tick)
         self.get_logger().info(f"STAND-IN policy (not a VLA): {self.policy.label}, "
-                               f"{1 / self.p['policy_period']:.0f} Hz on {self.pub_action.topic_name}")
+                               f"{1 / self.p['policy_period']:.0f} Hz on {self.pub_action.topic_name} "
+                               f"({self._interface_label()})")
+
+    def _make_converter(self) -> ActionConverter:
+        """The policy's action (policy units) in ``action_interface`` (sim/interface_out.py)."""
+        p = self.p
+        ex = ExecutionConfig()
+        return ActionConverter(self.robot, p["action_interface"], p["rotation_format"], float(p["position_scale"]),
+                               float(p["rotation_scale"]), float(p["policy_period"]), float(p["ik_damping"]),
+                               ex.max_linear_speed, ex.max_angular_speed)
+
+    def _interface_label(self) -> str:
+        c = self.converter
+        fmt = f", {c.rotation_format}" if c.interface == "ee_absolute" else ""
+        return f"{c.interface}{fmt}: {c.size} values"
 
     def _make_policy(self, failures: str):
         if self.p["replay_file"]:
@@ -141,11 +187,9 @@ class StandInPolicy(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for p in params:
-            if p.name == "failures":
-                try:
-                    FailureModes.parse(p.value)
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=f"failures: {exc}")
+            reason = _refusal(p.name, p.value)
+            if reason is not None:
+                return SetParametersResult(successful=False, reason=reason)
         for p in params:
             if p.name in self.p:
                 self.p[p.name] = p.value
@@ -160,24 +204,29 @@ class StandInPolicy(Node):
             return  # no observation yet: a policy without an observation says nothing
         self._q_full[self.robot.arm_q_index] = q
         tcp = self.oracle.fk(self._q_full).translation
-        a = self.policy.act(tcp, self._object, self._target)
-        self.pub_action.publish(array_from_action(a))
+        a = self.policy.act(tcp, self._object, self._target)  # policy units (failures injected here)
+        if not self.converter.identity:
+            a = self.converter.convert(a, q)  # at the joint state it was planned from
+        self.pub_action.publish(array_from_action(a, self.converter.size))
         self.steps += 1
         stage = getattr(self.policy, "stage_name", "replay")
         self.pub_status.publish(diagnostic_status("stand_in_policy", self.robot.name, "ok", self.policy.label,
                                                   {"step": self.steps, "stage": stage, "done": self.policy.done,
+                                                   "interface": self.converter.interface,
                                                    **{f"rejected.{k}": v for k, v in self.rejected.items()}}))
 
     def _srv_reset(self, request, response):
         self.running = False
         try:
             self.policy = self._make_policy(self.p["failures"])
+            self.converter = self._make_converter()
         except (ValueError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
         self.policy.reset(int(self.p["seed"]))
         self.steps = 0
-        response.success, response.message = True, f"{self.policy.label}, seed {self.p['seed']}: call ~/start"
+        response.success, response.message = True, (f"{self.policy.label}, seed {self.p['seed']}, "
+                                                     f"{self._interface_label()}: call ~/start")
         return response
 
     def _srv_start(self, request, response):
