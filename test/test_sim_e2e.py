@@ -5,7 +5,10 @@
 * one short episode through the README's main command (bridge, actionground_node and
   policy as separate processes) completes, is judged a success by the bridge, writes
   the plots, summary and an MCAP bag standard readers open, and matches the harness
-  on the same seed within the stated tolerance.
+  on the same seed within the stated tolerance;
+* the stand-in speaks every other action interface over DDS (issue 18): each succeeds on the
+  Piper in actionground_el (joint_absolute in baseline too) and joint_absolute on the Panda,
+  every action of the interface's size accepted by the node, as the harness does.
 """
 
 import json
@@ -66,15 +69,15 @@ def test_harness_is_deterministic_by_seed(piper):
     assert not np.array_equal(a.raw_action[:20], c.raw_action[:20])
 
 
-def lenient_config(tmp_path) -> str:
-    """config/piper.yaml with the joint-state watchdogs relaxed: they are tested in test_node.py;
+def lenient_config(tmp_path, robot_name: str = "piper") -> str:
+    """config/<robot>.yaml with the joint-state watchdogs relaxed: they are tested in test_node.py;
     here a stall of a loaded CI machine must not turn the episode into a (correct) fault."""
     import yaml
 
-    cfg = yaml.safe_load(config_path("piper.yaml").read_text())
+    cfg = yaml.safe_load(config_path(f"{robot_name}.yaml").read_text())
     cfg["actionground_node"]["ros__parameters"].update(
         joint_state_hold_periods=20, joint_state_fault_timeout=1.0, action_timeout=0.5)
-    path = tmp_path / "piper_lenient.yaml"
+    path = tmp_path / f"{robot_name}_lenient.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return str(path)
 
@@ -121,3 +124,65 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
     assert abs(fast.steps - ros["steps"]) <= TOLERANCE["steps_rel"] * fast.steps, (fast.steps, ros["steps"])
     for m in ("precision", "stability"):
         assert abs(fast.metrics[m] - ros["metrics"][m]) <= TOLERANCE[m], (m, fast.metrics[m], ros["metrics"][m])
+
+
+#: Over DDS, one episode each: (robot, action.interface, rotation_format, mode). The default
+#: interface is the test above's; the ROS-free equivalences of every layout are test_sim_interfaces'.
+DDS_INTERFACES = [
+    ("piper", "ee_delta", "rotvec", "actionground_el"),
+    ("piper", "ee_absolute", "quaternion", "actionground_el"),  # 8 values
+    ("piper", "joint_absolute", "rotvec", "actionground_el"),
+    ("piper", "joint_velocity", "rotvec", "actionground_el"),
+    ("piper", "joint_absolute", "rotvec", "baseline"),  # the policy's own targets to the limiter
+    ("panda", "joint_absolute", "rotvec", "actionground_el"),  # 7 joints + gripper
+]
+
+
+@pytest.fixture(scope="module")
+def ros_runners(tmp_path_factory):
+    """One set of the three node processes per robot (one alive at a time: the cases are in
+    robot order), the interface switched between episodes (RosRunner.set_action_interface)."""
+    from actionground_ros.sim_demo import RosRunner
+
+    live: dict = {}
+
+    def get(robot_name: str) -> "RosRunner":
+        if robot_name not in live:
+            for other in list(live):
+                live.pop(other).close()
+            tmp = tmp_path_factory.mktemp(f"interfaces_{robot_name}")
+            # The Panda's bridge and node run at 1 kHz: at a quarter of real time a loaded machine keeps up
+            # (the runner's wall-clock budget scales with it).
+            runner = RosRunner(robot_name, lenient_config(tmp, robot_name), tmp / "run", FailureModes(), record=False,
+                               real_time_factor=0.25 if robot_name == "panda" else 1.0)
+            live[robot_name] = runner
+            runner.start()
+        return live[robot_name]
+
+    yield get
+    for runner in live.values():
+        runner.close()
+
+
+@pytest.mark.parametrize("robot_name, interface, fmt, mode", DDS_INTERFACES)
+def test_every_action_interface_succeeds_over_dds(ros_runners, robot_name, interface, fmt, mode):
+    runner = ros_runners(robot_name)
+    runner.set_action_interface(interface, fmt)
+    spec = EpisodeSpec(mode, 2, 0, FailureModes(), max_steps=200)
+    log = runner.run(spec, record=False)
+    m = log.metrics
+    assert log.success and m["end"] == "success", (interface, fmt, mode, m)
+    assert m["sim_warnings"] == 0 and m["placement_error"] < 0.02, m
+    # Every action the stand-in published had the interface's size and was refined by the node
+    # (matched to its debug record), logged in policy units.
+    assert m["unmatched_actions"] <= 1 and m["unmatched_debug"] == 0, m
+    assert log.raw_action.shape == (log.steps, 7) and np.all(np.abs(log.raw_action[:, :6]) <= 1.0 + 1e-6)
+    counters = runner.node_counters()
+    assert counters.get("rejected.wrong_size", 0.0) == 0.0 and counters.get("rejected.rejected_action", 0.0) == 0.0, counters
+    # As the harness on the same episode (how closely the ROS path follows it: the test above).
+    robot, base, _ = build_from_params(load_params(runner.params_file))
+    fast = Harness(robot, base).run(spec, config=base.replace(
+        **{"action.interface": interface, "action.rotation_format": fmt, "mode": mode}))
+    print(f"{robot_name} {interface} ({fmt}) {mode}: ROS steps {log.steps} (real-time factor "
+          f"{m.get('real_time_factor', float('nan')):.2f}), harness steps {fast.steps}")
+    assert fast.success

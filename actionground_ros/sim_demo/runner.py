@@ -3,6 +3,12 @@
 Per episode it resets the scene (layout, seed), re-activates actionground_node in the
 episode's mode, starts the policy and watches the topics until the bridge reports its
 verdict, the policy gives up, or the step budget is spent (:class:`EpisodeJudge`'s rule).
+
+The stand-in speaks the params file's ``action.interface`` (and ``rotation_format``): the
+runner starts it with them, and :meth:`RosRunner.set_action_interface` switches both nodes
+to another one between episodes. The log's ``raw_action`` is in policy units either way:
+an action of another interface is read back into the corrector's canonical goal at the
+joint state of its step.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from typing import Optional
 import numpy as np
 
 from ..core import Phase
+from ..core.interfaces import ActionReader
 from ..core.params import build_from_params, load_params
 from ..sim.episode import EpisodeJudge, EpisodeLog, EpisodeRecorder
 from ..sim.harness import EpisodeSpec, completed_step, episode_metrics
@@ -72,6 +79,10 @@ class RosRunner:
         self.robot, self.config = robot, config
         self.oracle = DynamicsOracle(robot)
         self._q_full = robot.neutral_q()
+        act = config.action
+        self.reader = ActionReader(act.interface, act.rotation_format, robot, act.position_scale,
+                                   act.rotation_scale, act.policy_period)
+        self._pending_interface: Optional[tuple[str, str]] = None
         self.policy_period = config.action.policy_period
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.procs = NodeProcesses(out / "logs")
@@ -127,8 +138,12 @@ class RosRunner:
                                     "-p", f"policy_period:={period}", "-p", "autostart:=false", *prompt],
                   POLICY_CLIENT)
         else:
+            act, ex = self.config.action, self.config.execution
             start("stand_in_policy", ["-p", f"robot:={self.robot_name}", "-p", f"failures:={self.failures.spec}",
-                                      "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}"])
+                                      "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}",
+                                      "-p", f"rotation_scale:={act.rotation_scale}", "-p", f"ik_damping:={ex.ik_damping}",
+                                      "-p", f"action_interface:={act.interface}",
+                                      "-p", f"rotation_format:={act.rotation_format}"])
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
         n.create_subscription(JointState, js_topic, self._on_js, qos_profile_sensor_data)
@@ -256,7 +271,7 @@ class RosRunner:
         from msg_adapters import AdapterError, action_chunk_from_array
 
         try:
-            action = action_chunk_from_array(msg)[0]
+            action = action_chunk_from_array(msg, self.reader.size)[0]
         except AdapterError:
             return  # the node rejects it too (counted there)
         if self.ep.joint_states and self._object is not None:  # the TCP is found from them in _log
@@ -306,6 +321,19 @@ class RosRunner:
         self.bag.write(topic, data)
 
     # ------------------------------------------------------------------ episodes
+    def set_action_interface(self, interface: str, rotation_format: str = "rotvec") -> None:
+        """Speak ``interface`` from the next episode on: :meth:`start_episode` sets it on
+        actionground_node (``action.interface``, ``rotation_format``: while it is inactive, the
+        only time it may change) and on the stand-in (applied at its ``~/reset``)."""
+        from ..core.config import ACTION_INTERFACES, ROTATION_FORMATS
+
+        if interface not in ACTION_INTERFACES or rotation_format not in ROTATION_FORMATS:
+            raise ValueError(f"action interface {interface!r} / rotation_format {rotation_format!r}: choose from "
+                             f"{list(ACTION_INTERFACES)} / {list(ROTATION_FORMATS)}")
+        if self.policy_uri:
+            raise ValueError("set_action_interface: the stand-in's; a policy server speaks its own")
+        self._pending_interface = (interface, rotation_format)
+
     def start_episode(self, spec: EpisodeSpec, record: bool = False) -> Optional[Path]:
         """Reset the scene and the nodes for ``spec`` and start the policy (the first half of
         :meth:`run`; the fault-injection campaign drives the episode from here). Returns the
@@ -322,6 +350,15 @@ class RosRunner:
             raise RuntimeError(f"mujoco_bridge refused the reset: {reset.message}")
         self._episode_no = int(json.loads(reset.message)["episode"])
         self._set_params("actionground_node", mode=spec.mode)
+        if self._pending_interface is not None:
+            interface, fmt = self._pending_interface
+            self._set_params("actionground_node", **{"action.interface": interface, "action.rotation_format": fmt})
+            self._set_params("stand_in_policy", action_interface=interface, rotation_format=fmt)
+            self.config = self.config.replace(**{"action.interface": interface, "action.rotation_format": fmt})
+            act = self.config.action
+            self.reader = ActionReader(interface, fmt, self.robot, act.position_scale, act.rotation_scale,
+                                           act.policy_period)
+            self._pending_interface = None
         if not self.policy_uri:
             self._set_params("stand_in_policy", seed=spec.seed)
         self._call(Trigger, f"{self.policy_node}/reset")
@@ -400,13 +437,26 @@ class RosRunner:
             self._q_full[self.robot.arm_q_index] = joint_states[n][1]
             return self.oracle.fk(self._q_full).translation.copy()
 
+        reader = self.reader
+
+        def in_policy_units(raw: np.ndarray) -> np.ndarray:
+            """An action of another interface as the canonical goal (policy units) at the joint
+            state tcp_at just read (the node's own reading used the state of its own step)."""
+            if reader.interface == "ee_delta_normalized":
+                return raw
+            pose = self.oracle.fk(self._q_full)
+            q_arm = self._q_full[self.robot.arm_q_index]
+            out = reader.canonical(raw, pose.translation, pose.rotation, self._q_full.copy(),
+                                   reader.joint_target(raw, q_arm))
+            return np.zeros(7) if out is None else out
+
         i, unmatched_debug, step_times = 0, 0, []
         # A server's chunks overlap (the rest of each is replaced by the next): the executed step
         # may lie a chunk further on than the last one matched.
         window = 40 if self.policy_uri else 10
         for dbg in ep.debug:
             raw_seen = dbg.get("raw_action")
-            if not isinstance(raw_seen, np.ndarray) or raw_seen.shape != (7,):
+            if not isinstance(raw_seen, np.ndarray) or raw_seen.shape != (reader.size,):
                 unmatched_debug += 1
                 continue
             for j in range(i, min(i + window, len(ep.raw))):
@@ -417,6 +467,7 @@ class RosRunner:
                 continue
             t, raw, obj = ep.raw[j]
             tcp = tcp_at(j)
+            raw = in_policy_units(raw)
             i = j + 1
             refined = dbg.get("refined_action")
             refined = refined if isinstance(refined, np.ndarray) and refined.shape == (7,) else np.zeros(7)
