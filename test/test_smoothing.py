@@ -245,3 +245,111 @@ def test_bad_slope_noise_is_named():
     from actionground_ros.core.config import ConfigError
     with pytest.raises(ConfigError, match="smoothing.slope_noise"):
         CorrectorConfig.from_dict({"smoothing.slope_noise": float("nan")})
+
+
+# ------------------------------------------------------------------ clean piecewise actions (issue 20, item 6)
+_TASKS = [((0.3, 0.1, 0.0175), (0.25, -0.15, 0.0)), ((0.2, -0.1, 0.0175), (0.35, 0.12, 0.0)),
+          ((0.4, 0.0, 0.0175), (0.2, 0.2, 0.0)), ((0.25, 0.2, 0.0175), (0.3, -0.2, 0.0))]
+
+
+def scripted_loop(smoother, noise=0.0, steps=180, seed=0, track=1.0, gain=0.6):
+    """The scene's stand-in policy (ScriptedExpert: a P-controller through 8 waypoints per
+    pick-and-place, steps capped at 1 unit) doing pick-and-places back to back, on a point
+    'arm' that executes ``track`` of every step; the smoother is not reset between them.
+    Returns (raw position actions, filtered ones, positions [action units])."""
+    from actionground_ros.sim.policies import FailureModes, ScriptedExpert
+
+    scale = 0.05
+    e = ScriptedExpert(scale, FailureModes(noise=noise), seed=seed, gain=gain)
+    tcp = np.array([0.2, 0.0, 0.25])
+    task = 0
+    obj, tgt = (np.array(v) for v in _TASKS[0])
+    raw, out, pos = [], [], []
+    for _ in range(steps):
+        if e.done and raw and np.abs(raw[-1]).max() < 1e-3:
+            task += 1
+            obj, tgt = (np.array(v) for v in _TASKS[task % len(_TASKS)])
+            e.reset()
+        a = e.act(tcp, obj, tgt)
+        f = smoother.filter(a, tcp / scale) if smoother is not None else a
+        raw.append(a[:3].copy()), out.append(f[:3].copy())
+        tcp = tcp + track * scale * f[:3]
+        if 2 <= e.stage <= 6:  # closed on the object until the release
+            obj = tcp.copy()
+        pos.append(tcp / scale)
+    return np.asarray(raw), np.asarray(out), np.asarray(pos)
+
+
+def waypoint_loop(smoother, steps=180, track=1.0, gain=0.4):
+    """A P-controller ``a = clip(gain (w - p), -1, 1)`` toward 4 successive waypoints: a
+    saturated constant, then geometrically decaying steps, then a jump to the next."""
+    p = np.zeros(3)
+    raw, out = [], []
+    for w in ((1.0, 0.5, 0.2), (-0.5, 1.0, 0.0), (0.5, -0.5, 0.5), (0.0, 0.0, 0.0)):
+        for _ in range(steps // 4):
+            a = np.zeros(7)
+            a[:3] = np.clip(gain * (np.asarray(w) - p), -1.0, 1.0)
+            f = smoother.filter(a, p)
+            raw.append(a[:3].copy()), out.append(f[:3].copy())
+            p = p + track * f[:3]
+    return np.asarray(raw), np.asarray(out)
+
+
+def constant_loop(smoother, steps=120):
+    """Constant steps that jump to another constant every 13 steps."""
+    levels = [(0.1, 0.0, -0.2), (-0.3, 0.2, 0.0), (0.5, 0.5, 0.5), (0.0, -0.4, 0.1)]
+    p = np.zeros(3)
+    raw, out = [], []
+    for k in range(steps):
+        a = np.r_[levels[(k // 13) % 4], 0.0, 0.0, 0.0, 1.0]
+        f = smoother.filter(a, p)
+        raw.append(a[:3].copy()), out.append(f[:3].copy())
+        p = p + f[:3]
+    return np.asarray(raw), np.asarray(out)
+
+
+@pytest.mark.parametrize("case", ["constant", "waypoints", "waypoints_gain0.6", "waypoints_track0.7",
+                                  "scripted", "scripted_track0.7", "scripted_track0.5", "scripted_gain0.3"])
+def test_clean_piecewise_actions_pass_unchanged(case):
+    """Issue 20, item 6: a P-controller's steps (saturated, then decaying geometrically, then a
+    jump to the next waypoint) are structure, not noise. The old noise estimate (the median of
+    |second differences|, about a third of a decaying step) smoothed them: up to 0.85 units on
+    the scripted expert, which in closed loop made its next steps irregular too."""
+    s = AdaptiveGoalSmoother()
+    kind, _, opt = case.partition("_")
+    kw = {"track": float(opt[5:])} if opt.startswith("track") else {"gain": float(opt[4:])} if opt else {}
+    if kind == "constant":
+        raw, out = constant_loop(s)
+    elif kind == "waypoints":
+        raw, out = waypoint_loop(s, **kw)
+    else:
+        raw, out, _ = scripted_loop(s, **kw)
+    assert np.abs(out - raw).max() <= 1e-9
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.4])
+def test_noise_on_a_scripted_trajectory_is_still_smoothed(sigma):
+    # The same trajectories with white XY noise: the jerk of the executed path is cut as before
+    # the structure bound (measured, 8 seeds: sigma 0.2 0.169 -> 0.171 of unfiltered, 0.4 0.093 -> 0.103).
+    ratios = [jerk(scripted_loop(AdaptiveGoalSmoother(), sigma, seed=k)[2]) / jerk(scripted_loop(None, sigma, seed=k)[2])
+              for k in range(4)]
+    assert np.mean(ratios) < 0.2
+
+
+def test_white_noise_keeps_the_median_estimate():
+    """The structure bound sits ~3x above the white-noise sigma: on white noise the estimate is
+    the median one (recomputed here) nearly every step."""
+    s = AdaptiveGoalSmoother()
+    rng = np.random.default_rng(5)
+    acts, same = [], []
+    p = np.zeros(3)
+    for k in range(400):
+        a = np.r_[0.3 * rng.standard_normal(3), 0.0, 0.0, 0.0, 1.0]
+        out = s.filter(a, p)
+        p = p + 0.7 * out[:3]
+        acts.append(a[:3])
+        if k >= 20:
+            d2 = np.abs(np.diff(np.asarray(acts[-20:]), n=2, axis=0))
+            median = (np.median(d2, axis=0) / 0.6744897501960817) ** 2 / 6.0
+            same.append(np.allclose(s.noise_variance(), median, rtol=1e-12, atol=0.0))
+    assert np.mean(same) > 0.95

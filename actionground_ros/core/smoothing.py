@@ -4,7 +4,7 @@ Why a new filter (issue 10, item 9): the paper's capped blend lets at least 1 - 
 of the raw action through, so it cannot remove much action noise; uniform EMA smoothing
 of the action (``temporal``) removes more but integrates the policy's own stop commands
 into momentum (the arm overshoots what a closed-loop policy asked for, and clean
-precision drops). This filter is built around three observations:
+precision drops). This filter is built around these observations:
 
 * **Smooth the goal, not the step.** A delta action ``a`` from a closed-loop policy
   means "go to ``p_eef + s a``" (s = ``action.position_scale``). Filtering that goal
@@ -13,11 +13,32 @@ precision drops). This filter is built around three observations:
   overshoot an action-space filter adds in closed loop.
 * **Adapt to the measured noise.** The white part of the action is estimated online from
   the second differences of the raw actions over a window (robust: median absolute
-  value, ``Var(d2 n) = 6 sigma^2`` for white noise, while a smooth intent contributes
-  little). The filter is a Kalman filter (below) with that measurement noise ``r``
-  and fixed process noises (how much the policy's intent may
-  change per step): with clean actions r ~ 0, the gain is 1 and the action passes
-  unchanged; the noisier the policy, the stronger the smoothing.
+  value, ``Var(d2 n) = 6 sigma^2`` for white noise). The filter is a Kalman filter (below)
+  with that measurement noise ``r`` and fixed process noises (how much the policy's intent
+  may change per step): with r = 0 the gain is 1 and the action passes unchanged; the
+  noisier the policy, the stronger the smoothing.
+* **Clean piecewise steps are structure, not noise** (issue 20, item 6). A P-controller's
+  steps decay geometrically toward each waypoint, and their second differences are a large
+  fraction of the step itself (0.36 of it at gain 0.6): the median alone read them as noise
+  and smoothed a clean scripted expert's steps by up to 0.85 units (177 of 180 steps on a
+  point arm; 88 of 91 by up to 0.078 in the MuJoCo scene), and in closed loop a smoothed
+  step made the policy's next steps irregular too. So ``r`` is also bounded by a structure
+  test. Per step and axis its residual is the smaller of ``|d2|`` (zero on constant and on
+  linearly changing steps) and ``|d1_k - beta dp_k|``, the step predicted as affine in the
+  measured position ``p`` with the last step pair's slope ``beta = d1_{k-1} / dp_{k-1}``
+  clipped to [-1, 0] (zero on a P-controller's steps ``a = g (w - p)``, 0 < g <= 1, whatever
+  share of each step the arm executes; ``beta = 0`` where the arm did not move). Clean
+  piecewise steps leave it zero (rounding) except on the 2 steps after each switch; white
+  noise never near zero. The bound is ``(5 sigma_s)^2``, ``sigma_s`` the lower quartile of
+  the window's residuals scaled to white noise (``_STRUCTURE_C``): with a quarter of the
+  window on clean pieces it is 0 and the action passes (within rounding), while on white
+  noise it lies far above the median estimate (cut on under 1 % of the steps). A policy's
+  first steps are switches in quick succession (saturated, then decaying, then the next
+  waypoint), which no window can tell from noise yet: ``r`` stays 0 until 3 residuals are
+  in (the median alone: 2), and on an axis where one of the first ones was exact structure
+  (below 0.1 % of its steps) until ``_MIN_EVIDENCE``; structure can thus delay smoothing,
+  never prevent it. Not covered: a near-deadbeat P-controller (gain about 0.9 or more)
+  makes every window mostly switches, and such steps can still be smoothed.
 * **Let the goal move.** A goal that only jumps (a unity-gain position policy) fits a
   local-level model, but a policy that commands a steady velocity (a VLA trained on
   teleoperation, LIBERO's policies, any policy behind an executor that tracks only part
@@ -46,6 +67,20 @@ import numpy as np
 
 #: Normal-consistency factor of the median absolute value (sigma = median|x| / 0.6745).
 _MAD_TO_SIGMA = 1.0 / 0.6744897501960817
+#: The structure bound (module docstring): the quantile of the window's residuals it reads ...
+_STRUCTURE_QUANTILE = 0.25
+#: ... that quantile's value for unit white noise (Monte Carlo, 18-step windows, the arm at
+#: rest or following the filtered steps: 0.33-0.35) ...
+_STRUCTURE_C = 0.34
+#: ... and how far above the white-noise sigma that quantile reads it lets the median go.
+_STRUCTURE_MARGIN = 5.0
+#: Residuals before the bound is trusted if the first ones held exact structure ...
+_MIN_EVIDENCE = 8
+#: ... and before it is trusted at all.
+_EARLY_EVIDENCE = 3
+#: A residual below this fraction of the steps it came from is exact structure (it can
+#: only delay the start of smoothing, never prevent it).
+_STRUCTURE_TOL = 1e-3
 
 
 class AdaptiveGoalSmoother:
@@ -88,12 +123,18 @@ class AdaptiveGoalSmoother:
 
     def reset(self) -> None:
         """Forget the episode (history, filter state)."""
-        # |second differences| of the last ``window`` raw actions, a ring: their median does not
-        # depend on their order, so nothing is shifted or rebuilt per step (the per-step path).
+        # Per step: |second difference| of the raw actions and the structure residual, each in
+        # a ring of the last ``window - 2`` steps: their quantiles do not depend on the order,
+        # so nothing is shifted or rebuilt per step (the per-step path).
         self._d2 = np.zeros((self.window - 2, 3))
+        self._res = np.zeros((self.window - 2, 3))
         self._n_d2 = 0
-        self._prev: Optional[np.ndarray] = None  # the last raw position action
-        self._prev_d1: Optional[np.ndarray] = None  # its first difference
+        self._prev: Optional[list] = None  # the last raw position action, 3 floats
+        self._prev_d1: Optional[list] = None  # its first difference
+        self._prev_p: Optional[list] = None  # the last measured position (action units)
+        self._prev_dp: Optional[list] = None  # its first difference
+        #: Per axis: one of the first _MIN_EVIDENCE residuals was exact structure.
+        self._structure = np.zeros(3, dtype=bool)
         self._x: Optional[np.ndarray] = None  # stage 1 goal estimate (action units)
         self._y: Optional[np.ndarray] = None  # stage 2 goal estimate
         self._u = np.zeros(3)  # goal velocity estimate [action units / step], shared by both stages
@@ -102,23 +143,54 @@ class AdaptiveGoalSmoother:
         self._p01 = np.zeros(3)
         self._p11 = np.zeros(3)
 
-    def _observe(self, a3: np.ndarray) -> None:
-        if self._prev is not None:
-            d1 = a3 - self._prev
-            if self._prev_d1 is not None:
+    def _observe(self, a3: list, p3: list) -> None:
+        """Record the raw position action ``a3`` and the measured position ``p3`` [action
+        units], 3 floats each (plain floats: for 3 axes faster than numpy's calls)."""
+        prev, prev_d1 = self._prev, self._prev_d1
+        if prev is not None:
+            d1 = [a - b for a, b in zip(a3, prev)]
+            dp = [a - b for a, b in zip(p3, self._prev_p)]
+            if prev_d1 is not None:
+                i = self._n_d2 % len(self._d2)
                 # (a_k - a_{k-1}) - (a_{k-1} - a_{k-2}): np.diff(n=2)'s own arithmetic
-                self._d2[self._n_d2 % len(self._d2)] = np.abs(d1 - self._prev_d1)
+                d2 = [abs(a - b) for a, b in zip(d1, prev_d1)]
+                self._d2[i] = d2
+                # The step predicted as affine in the measured position with the slope of the
+                # last step pair, clipped to [-1, 0] (none across a step the arm did not move).
+                res = []
+                for d1k, d1p, dpk, dpp, d2k in zip(d1, prev_d1, dp, self._prev_dp, d2):
+                    beta = min(max(d1p / dpp, -1.0), 0.0) if dpp != 0.0 else 0.0
+                    res.append(min(d2k, abs(d1k - beta * dpk)))
+                self._res[i] = res
+                if self._n_d2 < _MIN_EVIDENCE:
+                    for axis, (e, a, b) in enumerate(zip(res, a3, prev)):
+                        if e <= _STRUCTURE_TOL * (abs(a) + abs(b)):
+                            self._structure[axis] = True
                 self._n_d2 += 1
-            self._prev_d1 = d1
-        self._prev = a3
+            self._prev_d1, self._prev_dp = d1, dp
+        self._prev, self._prev_p = a3, p3
 
     def noise_variance(self) -> np.ndarray:
-        """Estimated white-noise variance r per position axis [action units^2], (3,)."""
-        n = min(self._n_d2, len(self._d2))
-        if n < 2:
+        """Estimated white-noise variance r per position axis [action units^2], (3,): the
+        median estimate, bounded by the structure test (module docstring)."""
+        if self._n_d2 < _EARLY_EVIDENCE:
             return np.full(3, self.min_noise)
-        sigma = np.median(self._d2[:n], axis=0) * _MAD_TO_SIGMA
-        return np.maximum(sigma * sigma / 6.0, self.min_noise)
+        n = min(self._n_d2, len(self._d2))
+        # np.median's own arithmetic (the mean of the two middle values), on one partition.
+        h = n // 2
+        if n % 2:
+            med = np.partition(self._d2[:n], h, axis=0)[h]
+        else:
+            part = np.partition(self._d2[:n], (h - 1, h), axis=0)
+            med = (part[h - 1] + part[h]) * 0.5
+        sigma = med * _MAD_TO_SIGMA
+        r = sigma * sigma / 6.0
+        j = int(_STRUCTURE_QUANTILE * n)
+        s = np.partition(self._res[:n], j, axis=0)[j] * (_STRUCTURE_MARGIN / _STRUCTURE_C)
+        bound = s * s
+        if self._n_d2 < _MIN_EVIDENCE and self._structure.any():
+            bound[self._structure] = 0.0
+        return np.maximum(np.minimum(r, bound), self.min_noise)
 
     def filter(self, a: np.ndarray, p_eef_units: np.ndarray) -> np.ndarray:
         """The smoothed action for raw action ``a`` at the measured position ``p_eef_units``.
@@ -128,8 +200,9 @@ class AdaptiveGoalSmoother:
         scaled step) is caught up at the policy's speed, not faster. Non-finite inputs are
         the caller's to reject (the corrector does before this).
         """
-        self._observe(np.array(a[:3], dtype=float))
-        goal = np.asarray(p_eef_units, dtype=float) + a[:3]
+        p = np.array(p_eef_units, dtype=float)
+        self._observe([float(v) for v in a[:3]], p.tolist())
+        goal = p + a[:3]
         out = np.array(a, dtype=float)
         if self._x is None:
             self._x, self._y = goal.copy(), goal.copy()
@@ -157,5 +230,5 @@ class AdaptiveGoalSmoother:
         else:
             smoothed = self._x
         bound = max(1.0, float(np.max(np.abs(a[:3]))))
-        out[:3] = np.clip(smoothed - p_eef_units, -bound, bound)
+        out[:3] = np.minimum(np.maximum(smoothed - p, -bound), bound)  # np.clip, without its overhead
         return out
