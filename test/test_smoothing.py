@@ -5,7 +5,7 @@ import pytest
 
 from actionground_ros.core import ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState
 from actionground_ros.core.smoothing import AdaptiveGoalSmoother
-from actionground_ros.core.types import Change
+from actionground_ros.core.types import Change, Phase
 
 
 def closed_loop(smoother, sigma, steps=400, seed=0, gain=0.6, goal=(0.3, -0.2, 0.1)):
@@ -245,6 +245,78 @@ def test_bad_slope_noise_is_named():
     from actionground_ros.core.config import ConfigError
     with pytest.raises(ConfigError, match="smoothing.slope_noise"):
         CorrectorConfig.from_dict({"smoothing.slope_noise": float("nan")})
+
+
+# ------------------------------------------------------------------ place guidance needs a held object
+def _piper_params():
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.paths import config_path
+
+    robot, base, _ = build_from_params(load_params(config_path("piper.yaml")))
+    return robot, base
+
+
+def _place_setup(lift_reference):
+    """The adaptive corrector (piper.yaml) with the end effector 3 cm beside the target."""
+    robot, base = _piper_params()
+    c = ActionGroundCorrector(robot, base.replace(mode="actionground_adaptive",
+                                                  **{"phase.lift_reference": lift_reference}))
+    c.reset()
+    q = np.zeros(robot.n_arm)
+    q[1], q[2] = 0.8, -0.8
+    p_eef = c.oracle.kinematics(np.r_[q, np.zeros(robot.model.nq - robot.n_arm)])[0]
+    target = np.array([p_eef[0] + 0.03, p_eef[1], 0.0])
+    offset = np.asarray(base.correction.grasp_waypoint_offset)
+    return c, q, p_eef, target, offset
+
+
+def _place_step(c, q, obj, target, g, k):
+    a = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, g])
+    return c.step(a, SceneState(q=q, qd=np.zeros(len(q)), effort=np.zeros(len(q)), object_position=obj,
+                                target_position=target, table_height=0.0, time=0.05 * k))
+
+
+@pytest.mark.parametrize("lift_reference", ["grasp", "table"])
+def test_place_guidance_leaves_an_object_that_is_not_held_alone(lift_reference):
+    """Issue 20, item 4: the hand after a release (gripper open), the object resting 3 cm from the
+    target: phase place, but nothing is held, so nothing is guided. The old code pulled the
+    stopped policy's action 0.16 units sideways and flagged place_guidance every step."""
+    c, q, p_eef, target, _ = _place_setup(lift_reference)
+    resting = target + np.array([0.0, 0.03, 0.0175])
+    for k in range(5):
+        res = _place_step(c, q, resting, target, -1.0, k)  # gripper open
+        d = res.diagnostics
+        assert d.phase == Phase.PLACE
+        assert not d.changes & Change.PLACE_GUIDANCE
+        np.testing.assert_array_equal(res.action[:2], [0.0, 0.0])
+    # Commanded closed, but the object is not in the hand (closed on nothing beside it): not held.
+    c.reset()
+    for k in range(5):
+        res = _place_step(c, q, resting, target, 1.0, k)
+        assert not res.diagnostics.changes & Change.PLACE_GUIDANCE
+        np.testing.assert_array_equal(res.action[:2], [0.0, 0.0])
+
+
+def test_place_guidance_acts_while_the_object_is_held():
+    # lift_reference 'table': commanded closed with the object at the hand.
+    c, q, p_eef, target, offset = _place_setup("table")
+    in_hand = p_eef - offset
+    for k in range(3):
+        res = _place_step(c, q, in_hand, target, 1.0, k)
+        assert res.diagnostics.phase == Phase.PLACE
+        assert res.diagnostics.changes & Change.PLACE_GUIDANCE
+        assert res.action[0] > 0.1  # pulled toward the target (+x), at most place_guidance_step
+    # lift_reference 'grasp': the detector's hold, closed on the object and lifted 2 cm.
+    c, q, p_eef, target, offset = _place_setup("grasp")
+    in_hand = p_eef - offset
+    res = _place_step(c, q, in_hand - [0.0, 0.0, 0.02], target, 1.0, 0)  # closing on it, resting
+    assert not res.diagnostics.changes & Change.PLACE_GUIDANCE
+    res = _place_step(c, q, in_hand, target, 1.0, 1)  # lifted with the hand
+    assert c.detector.carrying and res.diagnostics.phase == Phase.PLACE
+    assert res.diagnostics.changes & Change.PLACE_GUIDANCE and res.action[0] > 0.1
+    res = _place_step(c, q, in_hand, target, -1.0, 2)  # released: the command opens
+    res = _place_step(c, q, in_hand, target, -1.0, 3)
+    assert not c.detector.carrying and not res.diagnostics.changes & Change.PLACE_GUIDANCE
 
 
 # ------------------------------------------------------------------ clean piecewise actions (issue 20, item 6)

@@ -201,6 +201,13 @@ class ActionGroundCorrector:
         self._temporal = config.mode == "temporal"
         self._place_guidance = config.mode == "actionground_adaptive" and config.correction.place_guidance > 0.0
         self._place_offset = np.asarray(config.correction.grasp_waypoint_offset, dtype=float)
+        # Place guidance acts only while the object is held (issue 20, item 4): with
+        # lift_reference 'grasp' the phase detector's own hold (PhaseDetector.carrying), otherwise
+        # the gripper commanded closed with the object at the hand (within phase.grasp_radius
+        # of the end effector's grasp point, object + grasp_waypoint_offset, in 3-D).
+        self._grasp_point_offset = tuple(float(v) for v in config.correction.grasp_waypoint_offset)
+        self._held_radius = config.phase.grasp_radius
+        self._grip_cmd = (act.gripper_open, act.gripper_closed - act.gripper_open)
         sm = config.smoothing
         # A new smoother only when its parameters change: a live reconfiguration of
         # anything else keeps the episode's noise estimate.
@@ -375,7 +382,7 @@ class ActionGroundCorrector:
             changes |= ch
         else:
             a_phys, residual, residual_norm, we_residual = a_A, None, None, None
-        a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, tx, ty)
+        a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, ez, tx, ty, ox, oy, oz)
         changes |= ch
         target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef)
         changes |= ch
@@ -474,7 +481,8 @@ class ActionGroundCorrector:
         return a_phys, residual, residual_norm, we_residual, changes
 
     def _blend(self, a_raw: np.ndarray, a_phys: np.ndarray, a_list: list, phase: Phase, scene_known: bool,
-               d_tgt: float, ex: float, ey: float, tx: float, ty: float) -> tuple:
+               d_tgt: float, ex: float, ey: float, ez: float, tx: float, ty: float, ox: float, oy: float,
+               oz: float) -> tuple:
         """The capped blend (or temporal's EMA, or baseline's pass-through), the adaptive
         mode's place guidance and the gripper override; (refined action (7,), changes)."""
         cfg = self.config
@@ -494,7 +502,8 @@ class ActionGroundCorrector:
             changes |= _TEMPORAL_EMA
         else:
             a = a_raw.copy()
-        if self._place_guidance and scene_known and (phase == Phase.TRANSPORT or phase == Phase.PLACE):
+        if (self._place_guidance and scene_known and (phase == Phase.TRANSPORT or phase == Phase.PLACE)
+                and self._held(ex, ey, ez, ox, oy, oz, a_list[6])):
             cc = cfg.correction
             radius = cc.place_guidance_radius
             if d_tgt < radius:
@@ -518,6 +527,22 @@ class ActionGroundCorrector:
             a[6] = g_raw
             changes |= _GRIPPER_OVERRIDE
         return a, changes
+
+    def _held(self, ex: float, ey: float, ez: float, ox: float, oy: float, oz: float, g_raw: float) -> bool:
+        """Whether the gripper holds the object (what place guidance needs): with
+        lift_reference 'grasp' the phase detector's hold (commanded closed, fingers stopped on
+        the object, the object lifted during this hold: :attr:`PhaseDetector.carrying`);
+        otherwise the gripper commanded closed (the command it is executing: the last one sent,
+        this step's raw ``g_raw`` first) and the object within ``phase.grasp_radius`` of the end
+        effector's grasp point (3-D)."""
+        if self.detector.grasp_mode:
+            return self.detector.carrying
+        g_open, g_span = self._grip_cmd
+        g_cmd = self._last_gripper if self._last_gripper is not None else g_raw
+        if not (g_cmd - g_open) / g_span > 0.5:
+            return False
+        dx, dy, dz = self._grasp_point_offset
+        return math.dist((ex, ey, ez), (ox + dx, oy + dy, oz + dz)) < self._held_radius
 
     def _execute(self, a: np.ndarray, jac: np.ndarray, llt, rot_ref: np.ndarray, q_full: np.ndarray,
                  q_meas: np.ndarray, p_eef: np.ndarray) -> tuple:
