@@ -747,3 +747,104 @@ def test_a_wrong_type_is_an_input_error_naming_the_field(action, scene_kw, field
     with pytest.raises(InputError) as exc:
         corr.step(action, SceneState(**{**base, **scene_kw}))
     assert exc.value.field == field, exc.value
+
+
+# ------------------------------------------------------------------ change flags (issue 20, item 5)
+# The bits that say a stage changed the refined action (types.ACTION_CHANGES; spelled out so
+# that these tests run, and fail, on the code before it).
+_ACTION_BITS = (Change.GRIPPER_VETO | Change.GRASP_GUIDANCE | Change.LIFT_BIAS | Change.TRANSPORT_EMA
+                | Change.PLACE_DECEL | Change.INERTIA_BLEND | Change.TEMPORAL_EMA | Change.GOAL_SMOOTHED
+                | Change.PLACE_GUIDANCE)
+
+
+def _action_flags(mask):
+    return Change(int(mask) & int(_ACTION_BITS))
+
+
+def test_action_changes_are_the_bits_that_change_the_action():
+    from actionground_ros.core.types import ACTION_CHANGES, CHANGE_EPSILON
+
+    assert ACTION_CHANGES == _ACTION_BITS and 0.0 < CHANGE_EPSILON <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("mode", ["baseline", "temporal", "actionground", "actionground_el", "actionground_adaptive"])
+def test_a_change_flag_means_the_action_changed(name, mode):
+    """An action-change flag is set only when its stage moved the refined action: a refined
+    action equal to the raw one carries none. The old code flagged inertia_blend on every
+    actionground_el step and the phase corrections whenever they were proposed, though on these
+    robots the inertia weights let (almost) nothing of them through."""
+    c = corrector(name, mode=mode)
+    rng = np.random.default_rng(11)
+    env = c.envelope
+    unchanged = changed = 0
+    for k in range(120):
+        # Near the object half of the time, so every phase (and its correction) comes up.
+        scene = random_scene(c.robot, rng, env=env)
+        if k % 2:
+            p = c.oracle.kinematics(np.r_[scene.q, np.zeros(c.robot.model.nq - c.robot.n_arm)])[0]
+            scene.object_position = p + rng.uniform(-0.03, 0.03, 3) * (1, 1, 0) - (0, 0, 0.01 * (k % 4))
+        scene.time = 0.05 * k
+        res = c.step(random_action(rng) * rng.choice([0.0, 0.3, 1.0]), scene)
+        d = res.diagnostics
+        moved = float(np.abs(res.action - d.raw_action).max())
+        flags = _action_flags(d.changes)
+        if moved <= 1e-12:
+            unchanged += 1
+            assert not flags, (k, d.phase, flags)
+        elif flags:
+            changed += 1
+    assert unchanged > 0
+    if mode in ("temporal", "actionground", "actionground_adaptive") or (mode, name) == ("actionground_el", "panda"):
+        assert changed > 0  # the flags still say what did change (the Piper's el weights pass ~nothing)
+
+
+def test_phase_corrections_are_flagged_only_with_what_reached_the_action():
+    # actionground (no Branch B): the capped grasp guidance reaches the action and is flagged.
+    rng = np.random.default_rng(12)
+    c = corrector("piper", mode="actionground")
+    scene = random_scene(c.robot, rng)
+    p = c.oracle.kinematics(np.r_[scene.q, np.zeros(c.robot.model.nq - c.robot.n_arm)])[0]
+    scene.object_position = p + np.array([0.02, 0.0, -0.05])
+    a = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+    d = c.step(a, scene).diagnostics
+    assert d.phase == Phase.GRASP and _action_flags(d.changes) == Change.GRASP_GUIDANCE
+    # actionground_el on the Piper: the inertia weights sit on joint6's channel (dyaw), which no
+    # correction touches: nothing reaches the action and nothing is flagged.
+    c = corrector("piper", mode="actionground_el")
+    res = c.step(a, scene)
+    assert res.diagnostics.phase == Phase.GRASP and res.diagnostics.weights[:3].max() < 1e-12
+    np.testing.assert_allclose(res.action, a, rtol=0, atol=1e-12)
+    assert not _action_flags(res.diagnostics.changes)
+    # Transport: the lift bias on the first step, the EMA from the second (it starts at the first input).
+    c = corrector("piper", mode="actionground")
+    scene.object_position = p + np.array([0.0, 0.0, 0.2])  # lifted (table + 1 cm), target far
+    scene.target_position = p + np.array([0.3, 0.3, -0.3])
+    flags = [_action_flags(c.step(a * (1 + k), scene).diagnostics.changes) for k in range(2)]
+    assert flags == [Change.LIFT_BIAS, Change.LIFT_BIAS | Change.TRANSPORT_EMA]
+
+
+def test_temporal_ema_is_not_flagged_on_its_first_step():
+    c = corrector("piper", mode="temporal")
+    rng = np.random.default_rng(13)
+    scene = random_scene(c.robot, rng)
+    first = c.step(np.array([0.2, 0.1, 0.0, 0.0, 0.0, 0.0, 1.0]), scene)
+    assert not _action_flags(first.diagnostics.changes)
+    second = c.step(np.array([-0.2, 0.1, 0.0, 0.0, 0.0, 0.0, 1.0]), scene)
+    assert _action_flags(second.diagnostics.changes) == Change.TEMPORAL_EMA
+
+
+def test_actionground_el_flags_in_a_scene_episode():
+    """The issue's measurement: in a clean actionground_el episode of the scene every step whose
+    refined action equals the raw one carries no action-change flag."""
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.paths import config_path
+    from actionground_ros.sim.harness import EpisodeSpec, Harness
+    from actionground_ros.sim.policies import FailureModes
+
+    r, base, _ = build_from_params(load_params(config_path("piper.yaml")))
+    log = Harness(r, base).run(EpisodeSpec("actionground_el", 0, 0, FailureModes(), 300))
+    same = np.abs(log.refined_action - log.raw_action).max(axis=1) <= 1e-12
+    assert same.mean() > 0.9  # the weights pass (almost) nothing on this robot
+    flags = np.array([int(_action_flags(m)) for m in log.changes])
+    assert not flags[same].any()

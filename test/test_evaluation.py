@@ -247,10 +247,12 @@ def test_rows_say_what_each_mode_changed_and_the_report_tables_it(tmp_path):
            for v in ("baseline", "actionground_adaptive")]
     runner.run(eps, tmp_path, workers=1, progress=False)
     rows = {r["variant"]: r for r in runner.load_rows(tmp_path)}
-    # baseline changes nothing the method does; the adaptive mode smooths every step after the first.
+    # baseline changes nothing the method does; the adaptive mode smooths every step from the 5th
+    # (the first 4 pass unchanged while the noise estimate gathers 3 residuals, and a flag says a
+    # stage changed the action: 56 of these 60 steps).
     assert not set(rows["baseline"]["change_rates"]) & {"goal_smoothed", "inertia_blend", "grasp_guidance"}
     assert rows["baseline"]["action_change"] < rows["actionground_adaptive"]["action_change"]
-    assert rows["actionground_adaptive"]["change_rates"]["goal_smoothed"] > 0.95
+    assert rows["actionground_adaptive"]["change_rates"]["goal_smoothed"] > 0.9
     table = report.changes_table(list(rows.values()), ["baseline", "actionground_adaptive"])
     assert "goal_smoothed" in table and "`actionground_adaptive`" in table
     assert report.changes_table([{k: v for k, v in r.items() if k != "change_rates"} for r in rows.values()],

@@ -134,8 +134,10 @@ def test_transport_ema_with_lift_bias_and_reset_on_leaving():
     a1_raw, a2_raw = raw(0.2, 0.0, 0.1), raw(-0.4, 0.6, 0.0)
     a1, ch = c.apply(Phase.TRANSPORT, a1_raw, EE, OBJ, 0.0, 0.3)
     np.testing.assert_allclose(a1[:3], a1_raw[:3] + bias)  # EMA starts at the first input
-    assert ch & Change.LIFT_BIAS and ch & Change.TRANSPORT_EMA
-    a2, _ = c.apply(Phase.TRANSPORT, a2_raw, EE, OBJ, 0.0, 0.3)
+    # ... so on that step the EMA changed nothing and is not flagged (issue 20, item 5)
+    assert ch == Change.LIFT_BIAS
+    a2, ch = c.apply(Phase.TRANSPORT, a2_raw, EE, OBJ, 0.0, 0.3)
+    assert ch == Change.LIFT_BIAS | Change.TRANSPORT_EMA
     np.testing.assert_allclose(a2[:3], 0.92 * a1[:3] + 0.08 * (a2_raw[:3] + bias), atol=1e-15)
     np.testing.assert_array_equal(a2[3:], a2_raw[3:])
     c.apply(Phase.PLACE, a2_raw, EE, OBJ, 0.0, 0.01)  # leaving transport clears the EMA

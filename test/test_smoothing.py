@@ -124,16 +124,20 @@ def test_adaptive_mode_smooths_and_reports_it():
 
 
 def test_smoothing_switch_works_with_any_mode_and_is_off_by_default():
+    # The flag says the smoother changed the action (issue 20, item 5), so it takes noisy
+    # actions to see it: the first steps after a reset pass unchanged and unflagged.
     robot = RobotModel.piper()
     q = np.zeros(robot.n_arm)
-    a = np.array([0.3, -0.2, 0.1, 0, 0, 0, -1.0])
+    rng = np.random.default_rng(2)
+    actions = [np.r_[0.3 + 0.3 * rng.standard_normal(2), 0.1, 0, 0, 0, -1.0] for _ in range(20)]
     for mode in ("baseline", "temporal", "actionground"):
-        c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode))
-        c.reset()
-        assert not (Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes)
-        c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode).replace(**{"smoothing.enabled": True}))
-        c.reset()
-        assert Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes
+        for enabled in (False, True):
+            c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode).replace(**{"smoothing.enabled": enabled}))
+            c.reset()
+            flags = [bool(Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.05 * k)).diagnostics.changes)
+                     for k, a in enumerate(actions)]
+            assert not flags[0]  # the first step passes
+            assert any(flags) == enabled, (mode, enabled)
 
 
 # ------------------------------------------------------------------ place guidance, in the scene

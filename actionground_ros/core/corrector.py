@@ -40,7 +40,7 @@ from .limits import LimitEnvelope
 from .phase import PhaseCorrection, PhaseDetector
 from .robot import ARMATURE_SOURCES, RobotModel
 from .smoothing import AdaptiveGoalSmoother
-from .types import Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
+from .types import CHANGE_EPSILON, Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
 
 _N_ACTION = 7
 
@@ -70,6 +70,12 @@ _JOINT_STEP_SCALED = int(Change.JOINT_STEP_SCALED)
 _NO_SCENE = int(Change.NO_SCENE)
 _GOAL_SMOOTHED = int(Change.GOAL_SMOOTHED)
 _PLACE_GUIDANCE = int(Change.PLACE_GUIDANCE)
+_VETO = int(Change.GRIPPER_VETO)
+_GUIDANCE_DECEL = int(Change.GRASP_GUIDANCE | Change.PLACE_DECEL)
+_LIFT = int(Change.LIFT_BIAS)
+_EMA = int(Change.TRANSPORT_EMA)
+#: A stage's flag is set only when it moved the refined action by more than this [policy units].
+_EPS = CHANGE_EPSILON
 
 #: The continuity guard scales a step to this fraction of the exact fit: rounding, and
 #: the iterated IK's nonlinearity, then rarely push it back over max_joint_step.
@@ -208,6 +214,8 @@ class ActionGroundCorrector:
         self._grasp_point_offset = tuple(float(v) for v in config.correction.grasp_waypoint_offset)
         self._held_radius = config.phase.grasp_radius
         self._grip_cmd = (act.gripper_open, act.gripper_closed - act.gripper_open)
+        # The lift bias in policy units (what PhaseCorrection adds to dz in transport).
+        self._lift_units = config.correction.lift_bias / act.position_scale
         sm = config.smoothing
         # A new smoother only when its parameters change: a live reconfiguration of
         # anything else keeps the episode's noise estimate.
@@ -365,24 +373,33 @@ class ActionGroundCorrector:
         a_policy = a_raw
         if self._smoother is not None:
             a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
-            changes |= _GOAL_SMOOTHED
+            sx, sy, sz = a_raw[:3].tolist()  # (rotation and gripper pass the smoother as they are)
+            if max(abs(sx - a_list[0]), abs(sy - a_list[1]), abs(sz - a_list[2])) > _EPS:
+                changes |= _GOAL_SMOOTHED
 
         # The stages return their Change bits; plain tuples in and out (a step is ~30 us, and
-        # building named records per step measurably added to it).
+        # building named records per step measurably added to it). Branch A's and B's bits are
+        # proposals: the blend keeps those whose correction reached the refined action.
         if scene_known:
-            phase, a_A, ch = self._branch_a(a_raw, a_list, p_eef, q_grip, ox, oy, oz, tx, ty, table, d_obj, d_tgt)
+            phase, a_A, proposed = self._branch_a(a_raw, a_list, p_eef, q_grip, ox, oy, oz, tx, ty, table,
+                                                  d_obj, d_tgt)
         else:
             # Phase-dependent: nothing to detect from. The last phase is reported, unchanged.
             phase = self.detector.phase if self.detector.phase is not None else Phase.APPROACH
-            a_A, ch = a_raw, _NO_SCENE
-        changes |= ch
+            a_A, proposed = a_raw, 0
+            changes |= _NO_SCENE
+        w_z = 1.0  # the weight Branch A's dz reaches the blend with
         if self._el:
             a_phys, residual, residual_norm, we_residual, ch = self._branch_b(a_raw, a_A, jac, llt, weights, q_full,
                                                                               qd_arm, qd_grip, tau)
-            changes |= ch
+            if ch & _INERTIA_BLEND:
+                w_z = float(weights[2])
+                proposed |= _INERTIA_BLEND
+            changes |= ch & ~_INERTIA_BLEND
         else:
             a_phys, residual, residual_norm, we_residual = a_A, None, None, None
-        a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, ez, tx, ty, ox, oy, oz)
+        a, ch = self._blend(a_raw, a_phys, a_list, phase, scene_known, d_tgt, ex, ey, ez, tx, ty, ox, oy, oz,
+                            proposed, w_z)
         changes |= ch
         target, status, ch = self._execute(a, jac, llt, rot_ref, q_full, q_meas, p_eef)
         changes |= ch
@@ -451,7 +468,8 @@ class ActionGroundCorrector:
         """Branch B (modes with it): the Euler-Lagrange residual of the raw action (with measured
         effort) and the inertia-weighted candidate a_phys (7,); jac, llt, weights from
         :class:`StateTerms`. Returns (a_phys, residual (n_arm,) [N m] or None, ||residual||,
-        work-energy residual, changes)."""
+        work-energy residual, changes); INERTIA_BLEND there says the weights were applied, the
+        step keeps it only if the blended correction reached the refined action."""
         changes = 0
         residual = residual_norm = we_residual = None
         if tau is not None:
@@ -482,15 +500,22 @@ class ActionGroundCorrector:
 
     def _blend(self, a_raw: np.ndarray, a_phys: np.ndarray, a_list: list, phase: Phase, scene_known: bool,
                d_tgt: float, ex: float, ey: float, ez: float, tx: float, ty: float, ox: float, oy: float,
-               oz: float) -> tuple:
+               oz: float, proposed: int, w_z: float) -> tuple:
         """The capped blend (or temporal's EMA, or baseline's pass-through), the adaptive
-        mode's place guidance and the gripper override; (refined action (7,), changes)."""
+        mode's place guidance and the gripper override; (refined action (7,), changes).
+
+        ``a_raw`` is this stage's input (the policy's action, goal-smoothed if on),
+        ``proposed`` Branch A's and B's bits, ``w_z`` the weight Branch A's dz was blended with.
+        A bit is set only when its stage moved the refined action by more than ``_EPS``
+        (:data:`~actionground_ros.core.types.CHANGE_EPSILON`)."""
         cfg = self.config
         changes = 0
         if self._uses_branch_a:
             # a = (1 - c) a_raw + c a_phys: every component moves at most c of
             # the way from the raw action toward the physics candidate.
             a = a_raw + self._cap * (a_phys - a_raw)
+            if proposed & ~_INERTIA_BLEND:  # (the weights alone, with no correction, change nothing)
+                changes |= self._reached(proposed, (a - a_raw).tolist(), w_z)
         elif self._temporal:
             a = a_raw.copy()
             if self._temporal_ema is None:
@@ -499,34 +524,67 @@ class ActionGroundCorrector:
                 alpha = cfg.blend.temporal_alpha
                 self._temporal_ema = alpha * self._temporal_ema + (1.0 - alpha) * a_raw[:3]
             a[:3] = self._temporal_ema
-            changes |= _TEMPORAL_EMA
+            e0, e1, e2 = self._temporal_ema.tolist()
+            r0, r1, r2 = a_raw[:3].tolist()
+            if max(abs(e0 - r0), abs(e1 - r1), abs(e2 - r2)) > _EPS:
+                changes |= _TEMPORAL_EMA
         else:
             a = a_raw.copy()
         if (self._place_guidance and scene_known and (phase == Phase.TRANSPORT or phase == Phase.PLACE)
-                and self._held(ex, ey, ez, ox, oy, oz, a_list[6])):
+                and d_tgt < cfg.correction.place_guidance_radius and self._held(ex, ey, ez, ox, oy, oz, a_list[6])):
             cc = cfg.correction
             radius = cc.place_guidance_radius
-            if d_tgt < radius:
-                # What the phase says is wrong: the held object is near the target but the
-                # policy aims beside it (a placement bias). Pull toward the true place point,
-                # without a velocity jump: the pull fades in over the outer half of the radius
-                # and never asks for a faster step than the policy's own (or, once the policy
-                # has stopped, than place_guidance_step).
-                beta = cc.place_guidance * min(1.0, 2.0 * (radius - d_tgt) / radius)
-                inv = 1.0 / cfg.action.position_scale
-                px = (tx + self._place_offset[0] - ex) * inv
-                py = (ty + self._place_offset[1] - ey) * inv
-                n, cap = math.hypot(px, py), max(math.hypot(a[0], a[1]), cc.place_guidance_step)
-                if n > cap:
-                    px, py = px * cap / n, py * cap / n
-                a[0] = (1.0 - beta) * a[0] + beta * px
-                a[1] = (1.0 - beta) * a[1] + beta * py
+            # What the phase says is wrong: the held object is near the target but the
+            # policy aims beside it (a placement bias). Pull toward the true place point,
+            # without a velocity jump: the pull fades in over the outer half of the radius
+            # and never asks for a faster step than the policy's own (or, once the policy
+            # has stopped, than place_guidance_step).
+            beta = cc.place_guidance * min(1.0, 2.0 * (radius - d_tgt) / radius)
+            inv = 1.0 / cfg.action.position_scale
+            px = (tx + self._place_offset[0] - ex) * inv
+            py = (ty + self._place_offset[1] - ey) * inv
+            a0, a1 = float(a[0]), float(a[1])
+            n, cap = math.hypot(px, py), max(math.hypot(a0, a1), cc.place_guidance_step)
+            if n > cap:
+                px, py = px * cap / n, py * cap / n
+            g0 = (1.0 - beta) * a0 + beta * px
+            g1 = (1.0 - beta) * a1 + beta * py
+            a[0], a[1] = g0, g1
+            if max(abs(g0 - a0), abs(g1 - a1)) > _EPS:
                 changes |= _PLACE_GUIDANCE
         g_raw = a_list[6]
         if abs(g_raw) > self._gripper_override and a[6] != g_raw:
+            # The raw gripper passes: the veto that moved it is refused (not in the action).
+            if abs(float(a[6]) - g_raw) > _EPS:
+                changes |= _GRIPPER_OVERRIDE
+            changes &= ~_VETO
             a[6] = g_raw
-            changes |= _GRIPPER_OVERRIDE
         return a, changes
+
+    def _reached(self, proposed: int, d: list, w_z: float) -> int:
+        """The bits of ``proposed`` (Branch A's correction, Branch B's INERTIA_BLEND) whose
+        correction reached the refined action: ``d`` = capped blend - its input, 7 floats.
+
+        One phase correction acts per step, on the gripper (veto) or on the position: its bit is
+        kept when that part of ``d`` exceeds ``_EPS``. In transport the lift bias (dz only,
+        blended with cap * ``w_z``) and the EMA (the rest) are told apart. INERTIA_BLEND is kept
+        with any of them (the weights let it through)."""
+        eps = _EPS
+        kept = 0
+        if proposed & _VETO and abs(d[6]) > eps:
+            kept = _VETO
+        elif proposed & _GUIDANCE_DECEL:
+            if max(abs(d[0]), abs(d[1]), abs(d[2])) > eps:
+                kept = proposed & _GUIDANCE_DECEL
+        elif proposed & (_LIFT | _EMA):
+            lift = self._cap * w_z * self._lift_units if proposed & _LIFT else 0.0
+            if abs(lift) > eps:
+                kept = _LIFT
+            if proposed & _EMA and max(abs(d[0]), abs(d[1]), abs(d[2] - lift)) > eps:
+                kept |= _EMA
+        if kept and proposed & _INERTIA_BLEND:
+            kept |= _INERTIA_BLEND
+        return kept
 
     def _held(self, ex: float, ey: float, ez: float, ox: float, oy: float, oz: float, g_raw: float) -> bool:
         """Whether the gripper holds the object (what place guidance needs): with

@@ -47,15 +47,24 @@ from typing import Optional
 import numpy as np
 
 from .config import ActionConfig, CorrectionConfig, PhaseConfig
-from .types import Change, Phase
+from .types import CHANGE_EPSILON, Change, Phase
 
 _APPROACH, _GRASP, _TRANSPORT, _PLACE = Phase.APPROACH, Phase.GRASP, Phase.TRANSPORT, Phase.PLACE
 _LIFTED = (_TRANSPORT, _PLACE)
 # Plain ints on the hot path (enum.IntFlag arithmetic costs microseconds).
 _VETO = int(Change.GRIPPER_VETO)
 _GUIDANCE = int(Change.GRASP_GUIDANCE)
-_LIFT_EMA = int(Change.LIFT_BIAS | Change.TRANSPORT_EMA)
+_LIFT = int(Change.LIFT_BIAS)
+_EMA = int(Change.TRANSPORT_EMA)
 _DECEL = int(Change.PLACE_DECEL)
+_EPS = CHANGE_EPSILON
+
+
+def _moved(a: np.ndarray, b: np.ndarray) -> bool:
+    """Some position component of ``a`` differs from ``b``'s by more than ``_EPS``."""
+    x0, x1, x2 = a[:3].tolist()
+    y0, y1, y2 = b[:3].tolist()
+    return max(abs(x0 - y0), abs(x1 - y1), abs(x2 - y2)) > _EPS
 
 
 class PhaseDetector:
@@ -236,7 +245,10 @@ class PhaseCorrection:
             d_tgt: Horizontal end-effector-to-target distance [m].
 
         Returns:
-            (a_A (7,), change mask).
+            (a_A (7,), change mask). A bit is set only when its correction changed a_A (by more
+            than :data:`~actionground_ros.core.types.CHANGE_EPSILON`): no guidance on the
+            waypoint, no EMA bit on a transport segment's first step (the EMA starts there), no
+            lift bit with ``lift_bias`` 0, no deceleration of a zero step.
         """
         cfg = self.cfg
         a = a_raw.copy()
@@ -260,7 +272,8 @@ class PhaseCorrection:
             beta = cfg.grasp_beta
             waypoint_error = (np.asarray(object_position) + self._offset - ee_position) * self._inv_scale
             a[:3] = beta * waypoint_error + (1.0 - beta) * a_raw[:3]
-            changes = _GUIDANCE
+            if _moved(a, a_raw):
+                changes = _GUIDANCE
         elif phase == _TRANSPORT:
             target = a_raw[:3] + self._lift
             if self._ema is None:
@@ -268,11 +281,15 @@ class PhaseCorrection:
             else:
                 alpha = cfg.transport_alpha
                 self._ema = alpha * self._ema + (1.0 - alpha) * target
+                if _moved(self._ema, target):
+                    changes = _EMA
             a[:3] = self._ema
-            changes = _LIFT_EMA
+            if self._lift[2] > _EPS:
+                changes |= _LIFT
         else:  # PLACE
             ramp = d_tgt / cfg.place_d_thresh
             if ramp < 1.0:
                 a[:3] = ramp * a_raw[:3]
-                changes = _DECEL
+                if _moved(a, a_raw):
+                    changes = _DECEL
         return a, changes

@@ -53,27 +53,47 @@ class Change(enum.IntFlag):
     """What the corrector changed in a step, and why (a bit mask).
 
     Kept as plain ints on the hot path; decode with ``Change(mask)`` or
-    :func:`describe_changes`.
+    :func:`describe_changes`. Three kinds of bit:
+
+    * changes of the action (:data:`ACTION_CHANGES`): set only when that stage moved the
+      refined action by more than :data:`CHANGE_EPSILON` (compared before and after it; for
+      Branch A's corrections and the inertia blend, what of them reached the refined action
+      through the weights and the cap). So a refined action equal to the raw one carries none.
+    * changes of the execution (SPEED_CLAMPED, JOINT_STEP_SCALED, POSITION_LIMIT): the joint
+      target, which the refined action does not show.
+    * conditions (VELOCITY_ESTIMATED, NO_EFFORT, NO_SCENE, GATED_OFF) and a refused correction
+      (GRIPPER_OVERRIDE: the raw gripper passed against a veto): what the step saw or decided,
+      whether or not the action changed.
     """
 
     NONE = 0
-    GRIPPER_VETO = 1 << 0  #: approach: premature-grasp veto on g
+    GRIPPER_VETO = 1 << 0  #: approach: premature-grasp veto on g (reached the refined g)
     GRASP_GUIDANCE = 1 << 1  #: grasp: position pulled toward the grasp waypoint p*
     LIFT_BIAS = 1 << 2  #: transport: +dz lift bias
-    TRANSPORT_EMA = 1 << 3  #: transport: EMA on position
+    TRANSPORT_EMA = 1 << 3  #: transport: EMA on position (not on a transport segment's first step)
     PLACE_DECEL = 1 << 4  #: place: deceleration ramp scaled the position
-    INERTIA_BLEND = 1 << 5  #: Branch B weights blended a_A with a_raw
+    INERTIA_BLEND = 1 << 5  #: Branch B weights blended a_A with a_raw, and the blend moved the action
     GATED_OFF = 1 << 6  #: gated variant: residual below eps, Branch B skipped
-    GRIPPER_OVERRIDE = 1 << 7  #: |g_raw| above threshold, raw gripper passed
-    TEMPORAL_EMA = 1 << 8  #: temporal mode EMA on position
+    GRIPPER_OVERRIDE = 1 << 7  #: |g_raw| above threshold: the raw gripper passed against a veto
+    TEMPORAL_EMA = 1 << 8  #: temporal mode EMA on position (not on its first step)
     POSITION_LIMIT = 1 << 9  #: joint target clamped into the position envelope
     NO_EFFORT = 1 << 10  #: no measured effort: EL residual not computed
     VELOCITY_ESTIMATED = 1 << 11  #: joint velocity was not given; estimated by finite difference
     SPEED_CLAMPED = 1 << 12  #: the executed end-effector step was scaled to the speed limits
     JOINT_STEP_SCALED = 1 << 13  #: the executed end-effector step was scaled down to fit execution.max_joint_step
     NO_SCENE = 1 << 14  #: no (fresh) object/target position: Branch A and phase detection skipped
-    GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing replaced the raw position part (actionground_adaptive)
+    GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing changed the position part (actionground_adaptive)
     PLACE_GUIDANCE = 1 << 16  #: object held near the target: horizontal action pulled toward the place point (actionground_adaptive)
+
+
+#: The bits that say a stage changed the refined action (see :class:`Change`).
+ACTION_CHANGES = (Change.GRIPPER_VETO | Change.GRASP_GUIDANCE | Change.LIFT_BIAS | Change.TRANSPORT_EMA
+                  | Change.PLACE_DECEL | Change.INERTIA_BLEND | Change.TEMPORAL_EMA | Change.GOAL_SMOOTHED
+                  | Change.PLACE_GUIDANCE)
+
+#: A stage's action-change bit is set only when it moved the action by more than this
+#: [policy units] (rounding of a stage that changed nothing stays far below it).
+CHANGE_EPSILON = 1e-12
 
 
 def format_value(v: object) -> str:
