@@ -5,7 +5,7 @@ import pytest
 
 from actionground_ros.core import ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState
 from actionground_ros.core.smoothing import AdaptiveGoalSmoother
-from actionground_ros.core.types import Change
+from actionground_ros.core.types import Change, Phase
 
 
 def closed_loop(smoother, sigma, steps=400, seed=0, gain=0.6, goal=(0.3, -0.2, 0.1)):
@@ -124,16 +124,20 @@ def test_adaptive_mode_smooths_and_reports_it():
 
 
 def test_smoothing_switch_works_with_any_mode_and_is_off_by_default():
+    # The flag says the smoother changed the action (issue 20, item 5), so it takes noisy
+    # actions to see it: the first steps after a reset pass unchanged and unflagged.
     robot = RobotModel.piper()
     q = np.zeros(robot.n_arm)
-    a = np.array([0.3, -0.2, 0.1, 0, 0, 0, -1.0])
+    rng = np.random.default_rng(2)
+    actions = [np.r_[0.3 + 0.3 * rng.standard_normal(2), 0.1, 0, 0, 0, -1.0] for _ in range(20)]
     for mode in ("baseline", "temporal", "actionground"):
-        c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode))
-        c.reset()
-        assert not (Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes)
-        c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode).replace(**{"smoothing.enabled": True}))
-        c.reset()
-        assert Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.0)).diagnostics.changes
+        for enabled in (False, True):
+            c = ActionGroundCorrector(robot, CorrectorConfig(mode=mode).replace(**{"smoothing.enabled": enabled}))
+            c.reset()
+            flags = [bool(Change.GOAL_SMOOTHED & c.step(a, _scene(robot, q, 0.05 * k)).diagnostics.changes)
+                     for k, a in enumerate(actions)]
+            assert not flags[0]  # the first step passes
+            assert any(flags) == enabled, (mode, enabled)
 
 
 # ------------------------------------------------------------------ place guidance, in the scene
@@ -245,3 +249,183 @@ def test_bad_slope_noise_is_named():
     from actionground_ros.core.config import ConfigError
     with pytest.raises(ConfigError, match="smoothing.slope_noise"):
         CorrectorConfig.from_dict({"smoothing.slope_noise": float("nan")})
+
+
+# ------------------------------------------------------------------ place guidance needs a held object
+def _piper_params():
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.paths import config_path
+
+    robot, base, _ = build_from_params(load_params(config_path("piper.yaml")))
+    return robot, base
+
+
+def _place_setup(lift_reference):
+    """The adaptive corrector (piper.yaml) with the end effector 3 cm beside the target."""
+    robot, base = _piper_params()
+    c = ActionGroundCorrector(robot, base.replace(mode="actionground_adaptive",
+                                                  **{"phase.lift_reference": lift_reference}))
+    c.reset()
+    q = np.zeros(robot.n_arm)
+    q[1], q[2] = 0.8, -0.8
+    p_eef = c.oracle.kinematics(np.r_[q, np.zeros(robot.model.nq - robot.n_arm)])[0]
+    target = np.array([p_eef[0] + 0.03, p_eef[1], 0.0])
+    offset = np.asarray(base.correction.grasp_waypoint_offset)
+    return c, q, p_eef, target, offset
+
+
+def _place_step(c, q, obj, target, g, k):
+    a = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, g])
+    return c.step(a, SceneState(q=q, qd=np.zeros(len(q)), effort=np.zeros(len(q)), object_position=obj,
+                                target_position=target, table_height=0.0, time=0.05 * k))
+
+
+@pytest.mark.parametrize("lift_reference", ["grasp", "table"])
+def test_place_guidance_leaves_an_object_that_is_not_held_alone(lift_reference):
+    """Issue 20, item 4: the hand after a release (gripper open), the object resting 3 cm from the
+    target: phase place, but nothing is held, so nothing is guided. The old code pulled the
+    stopped policy's action 0.16 units sideways and flagged place_guidance every step."""
+    c, q, p_eef, target, _ = _place_setup(lift_reference)
+    resting = target + np.array([0.0, 0.03, 0.0175])
+    for k in range(5):
+        res = _place_step(c, q, resting, target, -1.0, k)  # gripper open
+        d = res.diagnostics
+        assert d.phase == Phase.PLACE
+        assert not d.changes & Change.PLACE_GUIDANCE
+        np.testing.assert_array_equal(res.action[:2], [0.0, 0.0])
+    # Commanded closed, but the object is not in the hand (closed on nothing beside it): not held.
+    c.reset()
+    for k in range(5):
+        res = _place_step(c, q, resting, target, 1.0, k)
+        assert not res.diagnostics.changes & Change.PLACE_GUIDANCE
+        np.testing.assert_array_equal(res.action[:2], [0.0, 0.0])
+
+
+def test_place_guidance_acts_while_the_object_is_held():
+    # lift_reference 'table': commanded closed with the object at the hand.
+    c, q, p_eef, target, offset = _place_setup("table")
+    in_hand = p_eef - offset
+    for k in range(3):
+        res = _place_step(c, q, in_hand, target, 1.0, k)
+        assert res.diagnostics.phase == Phase.PLACE
+        assert res.diagnostics.changes & Change.PLACE_GUIDANCE
+        assert res.action[0] > 0.1  # pulled toward the target (+x), at most place_guidance_step
+    # lift_reference 'grasp': the detector's hold, closed on the object and lifted 2 cm.
+    c, q, p_eef, target, offset = _place_setup("grasp")
+    in_hand = p_eef - offset
+    res = _place_step(c, q, in_hand - [0.0, 0.0, 0.02], target, 1.0, 0)  # closing on it, resting
+    assert not res.diagnostics.changes & Change.PLACE_GUIDANCE
+    res = _place_step(c, q, in_hand, target, 1.0, 1)  # lifted with the hand
+    assert c.detector.carrying and res.diagnostics.phase == Phase.PLACE
+    assert res.diagnostics.changes & Change.PLACE_GUIDANCE and res.action[0] > 0.1
+    res = _place_step(c, q, in_hand, target, -1.0, 2)  # released: the command opens
+    res = _place_step(c, q, in_hand, target, -1.0, 3)
+    assert not c.detector.carrying and not res.diagnostics.changes & Change.PLACE_GUIDANCE
+
+
+# ------------------------------------------------------------------ clean piecewise actions (issue 20, item 6)
+_TASKS = [((0.3, 0.1, 0.0175), (0.25, -0.15, 0.0)), ((0.2, -0.1, 0.0175), (0.35, 0.12, 0.0)),
+          ((0.4, 0.0, 0.0175), (0.2, 0.2, 0.0)), ((0.25, 0.2, 0.0175), (0.3, -0.2, 0.0))]
+
+
+def scripted_loop(smoother, noise=0.0, steps=180, seed=0, track=1.0, gain=0.6):
+    """The scene's stand-in policy (ScriptedExpert: a P-controller through 8 waypoints per
+    pick-and-place, steps capped at 1 unit) doing pick-and-places back to back, on a point
+    'arm' that executes ``track`` of every step; the smoother is not reset between them.
+    Returns (raw position actions, filtered ones, positions [action units])."""
+    from actionground_ros.sim.policies import FailureModes, ScriptedExpert
+
+    scale = 0.05
+    e = ScriptedExpert(scale, FailureModes(noise=noise), seed=seed, gain=gain)
+    tcp = np.array([0.2, 0.0, 0.25])
+    task = 0
+    obj, tgt = (np.array(v) for v in _TASKS[0])
+    raw, out, pos = [], [], []
+    for _ in range(steps):
+        if e.done and raw and np.abs(raw[-1]).max() < 1e-3:
+            task += 1
+            obj, tgt = (np.array(v) for v in _TASKS[task % len(_TASKS)])
+            e.reset()
+        a = e.act(tcp, obj, tgt)
+        f = smoother.filter(a, tcp / scale) if smoother is not None else a
+        raw.append(a[:3].copy()), out.append(f[:3].copy())
+        tcp = tcp + track * scale * f[:3]
+        if 2 <= e.stage <= 6:  # closed on the object until the release
+            obj = tcp.copy()
+        pos.append(tcp / scale)
+    return np.asarray(raw), np.asarray(out), np.asarray(pos)
+
+
+def waypoint_loop(smoother, steps=180, track=1.0, gain=0.4):
+    """A P-controller ``a = clip(gain (w - p), -1, 1)`` toward 4 successive waypoints: a
+    saturated constant, then geometrically decaying steps, then a jump to the next."""
+    p = np.zeros(3)
+    raw, out = [], []
+    for w in ((1.0, 0.5, 0.2), (-0.5, 1.0, 0.0), (0.5, -0.5, 0.5), (0.0, 0.0, 0.0)):
+        for _ in range(steps // 4):
+            a = np.zeros(7)
+            a[:3] = np.clip(gain * (np.asarray(w) - p), -1.0, 1.0)
+            f = smoother.filter(a, p)
+            raw.append(a[:3].copy()), out.append(f[:3].copy())
+            p = p + track * f[:3]
+    return np.asarray(raw), np.asarray(out)
+
+
+def constant_loop(smoother, steps=120):
+    """Constant steps that jump to another constant every 13 steps."""
+    levels = [(0.1, 0.0, -0.2), (-0.3, 0.2, 0.0), (0.5, 0.5, 0.5), (0.0, -0.4, 0.1)]
+    p = np.zeros(3)
+    raw, out = [], []
+    for k in range(steps):
+        a = np.r_[levels[(k // 13) % 4], 0.0, 0.0, 0.0, 1.0]
+        f = smoother.filter(a, p)
+        raw.append(a[:3].copy()), out.append(f[:3].copy())
+        p = p + f[:3]
+    return np.asarray(raw), np.asarray(out)
+
+
+@pytest.mark.parametrize("case", ["constant", "waypoints", "waypoints_gain0.6", "waypoints_track0.7",
+                                  "scripted", "scripted_track0.7", "scripted_track0.5", "scripted_gain0.3"])
+def test_clean_piecewise_actions_pass_unchanged(case):
+    """Issue 20, item 6: a P-controller's steps (saturated, then decaying geometrically, then a
+    jump to the next waypoint) are structure, not noise. The old noise estimate (the median of
+    |second differences|, about a third of a decaying step) smoothed them: up to 0.85 units on
+    the scripted expert, which in closed loop made its next steps irregular too."""
+    s = AdaptiveGoalSmoother()
+    kind, _, opt = case.partition("_")
+    kw = {"track": float(opt[5:])} if opt.startswith("track") else {"gain": float(opt[4:])} if opt else {}
+    if kind == "constant":
+        raw, out = constant_loop(s)
+    elif kind == "waypoints":
+        raw, out = waypoint_loop(s, **kw)
+    else:
+        raw, out, _ = scripted_loop(s, **kw)
+    assert np.abs(out - raw).max() <= 1e-9
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.4])
+def test_noise_on_a_scripted_trajectory_is_still_smoothed(sigma):
+    # The same trajectories with white XY noise: the jerk of the executed path is cut as before
+    # the structure bound (measured, 8 seeds: sigma 0.2 0.169 -> 0.171 of unfiltered, 0.4 0.093 -> 0.103).
+    ratios = [jerk(scripted_loop(AdaptiveGoalSmoother(), sigma, seed=k)[2]) / jerk(scripted_loop(None, sigma, seed=k)[2])
+              for k in range(4)]
+    assert np.mean(ratios) < 0.2
+
+
+def test_white_noise_keeps_the_median_estimate():
+    """The structure bound sits ~3x above the white-noise sigma: on white noise the estimate is
+    the median one (recomputed here) nearly every step."""
+    s = AdaptiveGoalSmoother()
+    rng = np.random.default_rng(5)
+    acts, same = [], []
+    p = np.zeros(3)
+    for k in range(400):
+        a = np.r_[0.3 * rng.standard_normal(3), 0.0, 0.0, 0.0, 1.0]
+        out = s.filter(a, p)
+        p = p + 0.7 * out[:3]
+        acts.append(a[:3])
+        if k >= 20:
+            d2 = np.abs(np.diff(np.asarray(acts[-20:]), n=2, axis=0))
+            median = (np.median(d2, axis=0) / 0.6744897501960817) ** 2 / 6.0
+            same.append(np.allclose(s.noise_variance(), median, rtol=1e-12, atol=0.0))
+    assert np.mean(same) > 0.95
