@@ -78,6 +78,17 @@ def test_smoke_file_expands_and_shares_episodes():
     assert shared and len(plan.episodes) == len({e.key for e in noise.episodes} | {e.key for e in modes.episodes})
 
 
+
+def test_noise_sweep_keeps_every_other_option_of_its_failure_specs():
+    doc = {"variants": {"a": {"mode": "baseline"}},
+           "protocols": {"q": {"kind": "noise_sweep", "variants": ["a"], "noise": [0, 0.2], "layouts": "0",
+                               "failures": ["placement_bias=0.065:0,coarse_place=0.08",
+                                            "drift=0.9:0.2,chunk_offset=0.1:0.01,chunk_size=16,mode_switch=0.2"]}}}
+    assert protocols.expand(doc).protocol("q").failures == [
+        "placement_bias=0.065:0.0,coarse_place=0.08", "noise=0.2,placement_bias=0.065:0.0,coarse_place=0.08",
+        "drift=0.9:0.2,chunk_offset=0.1:0.01,mode_switch=0.2,chunk_size=16",
+        "noise=0.2,drift=0.9:0.2,chunk_offset=0.1:0.01,mode_switch=0.2,chunk_size=16"]
+
 def test_protocol_errors_are_all_reported_and_named():
     doc = {"variants": {"a": {"mode": "baseline"}, "b": {}},
            "protocols": {"p": {"kind": "bogus", "variants": ["a", "zzz"], "colour": 1},

@@ -29,7 +29,7 @@ sim, robot, layout, seed and failure draw across variants.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
@@ -194,7 +194,8 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             if kind == "noise_sweep":
                 if not noise:
                     problems.append(f"protocols.{name}: a noise_sweep needs 'noise: [levels]'")
-                failures = [FailureModes(**{**_fm_kwargs(f), "noise": s}).spec for f in failures for s in noise]
+                # every other option of the spec kept (coarse_place, the error models, ...)
+                failures = [replace(FailureModes.parse(f), noise=s).spec for f in failures for s in noise]
             proto_sims = [s for s in merged.get("sims", ["scene"]) if not sims or s in sims]
             proto_robots = [r for r in merged.get("robots", list(ROBOTS)) if not robots or r in robots]
             layouts = parse_range(str(merged.get("layouts", "0-9")))
@@ -239,8 +240,3 @@ def variant_overrides(spec: Mapping, robot: str) -> tuple:
 
 def _hashable(v: Any) -> Any:
     return tuple(v) if isinstance(v, list) else v
-
-
-def _fm_kwargs(spec: str) -> dict:
-    f = FailureModes.parse(spec)
-    return {k: getattr(f, k) for k in ("noise", "placement_bias", "grasp_drift", "premature_close", "overshoot")}

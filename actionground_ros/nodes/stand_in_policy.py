@@ -55,8 +55,8 @@ from .runtime import run
 POLICY_PARAMS = (
     NodeParam("robot", "piper", "built-in robot: piper or panda (for the TCP by forward kinematics)", read_only=True,
               choices=BUILTIN_ROBOTS),
-    NodeParam("failures", "none", 'injected failure modes, e.g. "noise=0.2" or "placement_bias=0.03:0,overshoot" (applies at ~/reset)'),
-    NodeParam("seed", 0, "seed of the next ~/reset (noise)", "", 0, 2 ** 31 - 1),
+    NodeParam("failures", "none", 'injected failure modes and error models, e.g. "noise=0.2", "placement_bias=0.03:0,overshoot" or "drift=0.9:0.2,chunk_offset=0.1,mode_switch=0.2" (docs/simulation.md; applies at ~/reset)'),
+    NodeParam("seed", 0, "seed of the next ~/reset (noise and error models)", "", 0, 2 ** 31 - 1),
     NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7, policy units; converted to action_interface as the expert's) instead of the expert", read_only=True),
     NodeParam("action_interface", "ee_delta_normalized", "the action space published (the corrector's action.interface): " + ", ".join(ACTION_INTERFACES) + "; the expert's normalized action converted exactly at the measured joint state, failures injected before (applies at ~/reset)", choices=ACTION_INTERFACES),
     NodeParam("rotation_format", "rotvec", "action_interface ee_absolute: the rotation's layout, " + ", ".join(ROTATION_FORMATS) + " ([x, y, z, w]) (the corrector's action.rotation_format; applies at ~/reset)", choices=ROTATION_FORMATS),

@@ -24,6 +24,34 @@ a GPU. Each failure mode reproduces one the paper attributes to frozen VLAs:
                    its own, biased point. Used with ``placement_bias``.
 =================  ==========================================================
 
+Error models, the action errors of a chunked, late policy (issue 19), added to
+the XY action components like ``noise`` (action units, before the final clip):
+
+=================  ==========================================================
+``drift``          AR(1) drift ``drift=rho:sigma``: x_t = rho x_{t-1} +
+                   sigma sqrt(1 - rho^2) e_t, started stationary, so its std is
+                   sigma and its lag-1 autocorrelation rho at every step.
+``chunk_offset``   per-chunk offsets ``chunk_offset=sigma[:slope_sigma]``: each
+                   chunk of ``chunk_size`` consecutive steps (default 8) carries
+                   its own random offset o + s j (j = 0 .. H-1 within the
+                   chunk; o ~ N(0, sigma^2), s ~ N(0, slope_sigma^2) per axis),
+                   so the actions jump at the chunk seams.
+``mode_switch``    consecutive chunks alternate between two plausible paths: a
+                   lateral detour of +/- amplitude (action units, perpendicular
+                   to the horizontal way to the waypoint, tapering to zero
+                   within ``MODE_SWITCH_TAPER`` of it, so both paths still reach
+                   the goal); the first chunk's side is drawn from the seed.
+=================  ==========================================================
+
+Pairing: every error model draws from its own random stream seeded from the
+episode seed (``noise`` keeps the expert's ``rng``), one fixed number of draws
+per step (drift) or per chunk (offsets), whatever the observations, the
+other failure modes or the corrector mode. Step t of an episode therefore
+carries the same error in every mode, and modes compare on identical errors.
+(The detour of ``mode_switch`` points along the observed way to the waypoint by
+design; its sides are paired.) :attr:`ScriptedExpert.last_errors` holds the
+terms of the last step.
+
 Observations are plain arrays in the robot base frame (metres): the TCP
 position, the object position and the placement target position, the same
 quantities the corrector's :class:`~actionground_ros.core.SceneState` carries.
@@ -33,6 +61,7 @@ the same actions.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Optional, Sequence
@@ -49,6 +78,16 @@ GRASP_OFFSET: dict[str, float] = {"piper": -0.005, "panda": 0.01}
 #: Expert plan stages (index into the waypoint list of :meth:`ScriptedExpert.act`).
 STAGES = ("above_object", "descend", "close", "lift", "above_target", "lower", "release", "retreat")
 
+#: Default chunk length H of ``chunk_offset`` and ``mode_switch`` [policy steps].
+CHUNK_SIZE = 8
+
+#: Horizontal distance to the waypoint [m] within which the ``mode_switch`` detour fades
+#: out (quadratically), so that either path ends at the waypoint.
+MODE_SWITCH_TAPER = 0.05
+
+#: Random stream of each error model (the second word of its seed, after the episode seed).
+_STREAMS = {"drift": 1, "chunk": 2, "mode_switch": 3}
+
 
 @dataclass(frozen=True)
 class FailureModes:
@@ -62,6 +101,14 @@ class FailureModes:
         overshoot: Full-speed descent onto the target (no slow-down near the plate).
         coarse_place: Horizontal arrival tolerance [m] of the stages above and at the plate
             (0 = the expert's reach_tolerance in 3-D).
+        drift_rho: AR(1) drift lag-1 autocorrelation [-] in [0, 1] (spec ``drift=rho:sigma``).
+        drift_sigma: AR(1) drift stationary standard deviation in action units [-] (0-1; 0 = off).
+        chunk_offset: Per-chunk XY offset standard deviation in action units [-] (0-1; 0 = off).
+        chunk_slope: Per-chunk XY slope standard deviation [action units per step] (0-0.25;
+            spec ``chunk_offset=sigma:slope``).
+        chunk_size: Chunk length H [policy steps] of ``chunk_offset`` and ``mode_switch`` (1-1000).
+        mode_switch: Lateral detour amplitude in action units [-] (0-1; 0 = off), its side
+            alternating from chunk to chunk.
     """
 
     noise: float = 0.0
@@ -70,6 +117,12 @@ class FailureModes:
     premature_close: float = 0.0
     overshoot: bool = False
     coarse_place: float = 0.0
+    drift_rho: float = 0.0
+    drift_sigma: float = 0.0
+    chunk_offset: float = 0.0
+    chunk_slope: float = 0.0
+    chunk_size: int = CHUNK_SIZE
+    mode_switch: float = 0.0
 
     def __post_init__(self):
         errors = []
@@ -83,15 +136,32 @@ class FailureModes:
             errors.append(f"premature_close={self.premature_close}: must be in [0, 0.2] m")
         if not (np.isfinite(self.coarse_place) and 0.0 <= self.coarse_place <= 0.3):
             errors.append(f"coarse_place={self.coarse_place}: must be in [0, 0.3] m")
+        for name, hi, unit in (("drift_rho", 1.0, "(lag-1 autocorrelation)"), ("drift_sigma", 1.0, "action units"),
+                               ("chunk_offset", 1.0, "action units"), ("chunk_slope", 0.25, "action units per step"),
+                               ("mode_switch", 1.0, "action units")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (np.isfinite(v) and 0.0 <= v <= hi):
+                errors.append(f"{name}={v}: must be in [0, {hi:g}] {unit}")
+        if (isinstance(self.chunk_size, bool) or not isinstance(self.chunk_size, numbers.Integral)
+                or not 1 <= self.chunk_size <= 1000):
+            errors.append(f"chunk_size={self.chunk_size}: must be an integer in [1, 1000] policy steps")
         if errors:
             raise ValueError("FailureModes: " + "; ".join(errors))
 
     @classmethod
     def parse(cls, spec: str) -> "FailureModes":
         """From a command-line spec: ``"none"``, ``"noise=0.2"``,
-        ``"noise=0.1,placement_bias=0.03:0,overshoot"``."""
+        ``"noise=0.1,placement_bias=0.03:0,overshoot"``, ``"drift=0.9:0.4"`` (rho:sigma),
+        ``"chunk_offset=0.2"`` or ``"chunk_offset=0.2:0.02"`` (offset:slope),
+        ``"chunk_size=16"``, ``"mode_switch=0.2"``."""
         kw: dict = {}
-        names = {f.name for f in fields(cls)}
+        names = {f.name for f in fields(cls)} | {"drift"}
+        forms = {"overshoot": "overshoot or overshoot=true/false",
+                 "placement_bias": "placement_bias=X:Y (metres)",
+                 "grasp_drift": "grasp_drift=X:Y (metres per step)",
+                 "drift": "drift=RHO:SIGMA (lag-1 autocorrelation : action units)",
+                 "chunk_offset": "chunk_offset=SIGMA or chunk_offset=SIGMA:SLOPE (action units : per step)",
+                 "chunk_size": "chunk_size=<integer> (policy steps)"}
         for item in filter(None, (s.strip() for s in spec.split(","))):
             if item in ("none", "expert", "clean"):
                 continue
@@ -110,13 +180,24 @@ class FailureModes:
                     if len(parts) > 2:
                         raise ValueError(value)
                     kw[key] = (parts[0], parts[1] if len(parts) > 1 else 0.0)
+                elif key == "drift":
+                    parts = [float(p) for p in value.split(":")]
+                    if len(parts) != 2:
+                        raise ValueError(value)
+                    kw["drift_rho"], kw["drift_sigma"] = parts
+                elif key == "chunk_offset":
+                    parts = [float(p) for p in value.split(":")]
+                    if len(parts) > 2:
+                        raise ValueError(value)
+                    kw["chunk_offset"] = parts[0]
+                    if len(parts) > 1:
+                        kw["chunk_slope"] = parts[1]
+                elif key == "chunk_size":
+                    kw[key] = int(value.strip())
                 else:
                     kw[key] = float(value)
             except ValueError:
-                form = {"overshoot": "overshoot or overshoot=true/false",
-                        "placement_bias": "placement_bias=X:Y (metres)",
-                        "grasp_drift": "grasp_drift=X:Y (metres per step)"}.get(key, f"{key}=<number>")
-                raise ValueError(f"failure mode {item!r}: write {form}") from None
+                raise ValueError(f"failure mode {item!r}: write {forms.get(key, f'{key}=<number>')}") from None
         return cls(**kw)
 
     def _parts(self, names: dict) -> list[str]:
@@ -132,19 +213,32 @@ class FailureModes:
             parts.append("overshoot")
         if self.coarse_place:
             parts.append(f"{names['coarse_place']}{self.coarse_place!r}")
+        if self.drift_rho or self.drift_sigma:
+            parts.append(f"{names['drift']}{self.drift_rho!r}:{self.drift_sigma!r}")
+        if self.chunk_offset or self.chunk_slope:
+            slope = f":{self.chunk_slope!r}" if self.chunk_slope else ""
+            parts.append(f"{names['chunk_offset']}{self.chunk_offset!r}{slope}")
+        if self.mode_switch:
+            parts.append(f"{names['mode_switch']}{self.mode_switch!r}")
+        if self.chunk_size != CHUNK_SIZE:
+            parts.append(f"{names['chunk_size']}{self.chunk_size!r}")
         return parts
 
     @property
     def spec(self) -> str:
         """The command-line form that :meth:`parse` reads back (``parse(f.spec) == f``)."""
         return ",".join(self._parts({k: f"{k}=" for k in ("noise", "placement_bias", "grasp_drift",
-                                                            "premature_close", "coarse_place")})) or "none"
+                                                            "premature_close", "coarse_place", "drift",
+                                                            "chunk_offset", "mode_switch", "chunk_size")})) or "none"
 
     @property
     def label(self) -> str:
-        """Short name for tables: ``expert``, ``noise0.2``, ``bias0.03:0+overshoot``, ..."""
+        """Short name for tables: ``expert``, ``noise0.2``, ``bias0.03:0+overshoot``, ``ar0.9:0.4``,
+        ``chunk0.2:0.02+H16``, ``switch0.2``, ..."""
         return "+".join(self._parts({"noise": "noise", "placement_bias": "bias", "grasp_drift": "drift",
-                                     "premature_close": "early_close", "coarse_place": "coarse"})) or "expert"
+                                     "premature_close": "early_close", "coarse_place": "coarse", "drift": "ar",
+                                     "chunk_offset": "chunk", "mode_switch": "switch",
+                                     "chunk_size": "H"})) or "expert"
 
 
 class ScriptedExpert:
@@ -154,7 +248,7 @@ class ScriptedExpert:
         position_scale: Metres per action unit of dx, dy, dz (the corrector's
             ``action.position_scale``).
         failures: Injected failure modes (default: none).
-        seed: Seed of the noise generator.
+        seed: Seed of the noise generator and of the error models' streams.
         gain: Fraction of the remaining distance commanded per step (P gain per step).
         grasp_offset: TCP position relative to ``object_position`` at the grasp [m]
             (0 when the object position is its centre, as in the MuJoCo scene; the
@@ -196,10 +290,17 @@ class ScriptedExpert:
         return self.failures.label
 
     def reset(self, seed: Optional[int] = None) -> None:
-        """Start a new episode (re-seeds the noise when a seed is given)."""
+        """Start a new episode (re-seeds the noise and the error models when a seed is given)."""
         if seed is not None:
             self.seed = seed
-        self.rng = np.random.default_rng(self.seed)
+        self.rng = np.random.default_rng(self.seed)  # the noise's (unchanged: old episodes repeat)
+        self._streams = {k: np.random.default_rng([self.seed, i]) for k, i in _STREAMS.items()}
+        self.t = 0  # policy steps since the reset: the error models' clock
+        self._ar: Optional[np.ndarray] = None
+        self._chunk = (np.zeros(2), np.zeros(2))
+        self._side = 1.0 if self._streams["mode_switch"].random() < 0.5 else -1.0
+        #: The XY error terms [action units] of the last :meth:`act` (before the final clip).
+        self.last_errors: dict[str, np.ndarray] = {}
         self.stage = 0
         self.wait = 0
         self._grasp_point: Optional[np.ndarray] = None
@@ -265,11 +366,47 @@ class ScriptedExpert:
             a[2] = -1.0  # full speed down onto the plate, never slowing
             if tcp[2] < waypoint[2] + 0.005:
                 self.stage, self.wait = 6, 0  # it only stops once it has hit/passed the placement height
-        if f.noise:
-            a[:2] += f.noise * self.rng.standard_normal(2)
+        errors = {"noise": f.noise * self.rng.standard_normal(2)} if f.noise else {}
+        errors.update(self._errors(err))
+        for e in errors.values():
+            a[:2] += e
+        self.last_errors = errors
+        self.t += 1
         np.clip(a[:3], -1.0, 1.0, out=a[:3])  # policy units stay in [-1, 1], noise included
         a[6] = g
         return a
+
+    def _errors(self, err: np.ndarray) -> dict[str, np.ndarray]:
+        """The error models' XY terms [action units] at step ``self.t``; ``err`` is the way to the
+        waypoint [m] (only the detour of ``mode_switch`` looks at it)."""
+        f, t, out = self.failures, self.t, {}
+        h = int(f.chunk_size)
+        if f.drift_sigma:
+            z = self._streams["drift"].standard_normal(2)  # two draws per step, whatever else happens
+            if self._ar is None:
+                self._ar = f.drift_sigma * z  # stationary from the first step
+            else:
+                self._ar = f.drift_rho * self._ar + f.drift_sigma * np.sqrt(1.0 - f.drift_rho ** 2) * z
+            out["drift"] = self._ar.copy()
+        if f.chunk_offset or f.chunk_slope:
+            if t % h == 0:  # a new chunk: four draws (offset, slope), whatever sigma and slope are
+                z = self._streams["chunk"].standard_normal(4)
+                self._chunk = (f.chunk_offset * z[:2], f.chunk_slope * z[2:])
+            offset, slope = self._chunk
+            out["chunk_offset"] = offset + slope * (t % h)
+        if f.mode_switch:
+            side = self._side * (1.0 if (t // h) % 2 == 0 else -1.0)
+            d = np.asarray(err[:2], dtype=float)
+            n = float(np.hypot(d[0], d[1]))
+            w = min(1.0, n / MODE_SWITCH_TAPER) ** 2
+            lateral = np.array([-d[1], d[0]]) / n if n > 0 else np.zeros(2)
+            out["mode_switch"] = side * f.mode_switch * w * lateral
+        return out
+
+    @property
+    def chunk_side(self) -> float:
+        """The side (+1 / -1) of the ``mode_switch`` detour at the next step."""
+        return self._side * (1.0 if (self.t // int(self.failures.chunk_size)) % 2 == 0 else -1.0)
 
 
 class ReplayPolicy:
