@@ -33,7 +33,7 @@ if not os.environ.get("MUJOCO_GL"):
 LAYERS = {
     "core": ("test_config", "test_corrector", "test_demo", "test_dynamics", "test_evaluation",
              "test_fuzz_codec", "test_isolation", "test_libero", "test_limits", "test_metrics",
-             "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver",
+             "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver", "test_piper_supervisor",
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
              "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
              "test_smoothing", "test_streaming", "test_supervisor", "test_workspace", "test_interfaces",

@@ -49,14 +49,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import JointCommandStreamer, RobotModel, RobotModelError
+from actionground_ros.core import RobotModel, RobotModelError
 from actionground_ros.core.descriptions.piper import FIRMWARE_MAX_JOINT_ACC, JOINT_NAMES_ARM as ARM, JOINT_NAMES_GRIPPER as GRIPPER
 from actionground_ros.core.limits import LimitEnvelope, exclude, limit_provenance, parse_exclusions
 from actionground_ros.core.robot import piper_vendor_limit_source
-from actionground_ros.core.safety import MotionLimitChecker
 from actionground_ros.piper.codec import CodecError
 from actionground_ros.piper.driver import (POSITION_TOLERANCE, PiperConnectionError, PiperDriver, PiperFault,
                                            arm_limit_source)
+from actionground_ros.piper.supervisor import RESUME_HINT, BridgeConfig, BridgeSupervisor
 from msg_adapters import AdapterError, diagnostic_status, joint_state_sample, measured_joint_state
 
 from .parameters import NodeParam, declare_params
@@ -97,12 +97,13 @@ LIMIT_SOURCES = ("vendor", "urdf", "arm")
 ENVELOPE_KEYS = ("position_margin", "velocity_fraction", "acceleration_fraction")
 
 
-#: The way out of an e-stop, said wherever one refuses something.
-RESUME_HINT = "call ~/resume (0x150 0x02 drops arm power: support the arm first)"
-
-
 class PiperCanBridge(AutostartMixin, LifecycleNode):
-    """Lifecycle node between joint commands and the Piper's CAN bus."""
+    """Lifecycle node between joint commands and the Piper's CAN bus.
+
+    A thin adapter over :class:`~actionground_ros.piper.supervisor.BridgeSupervisor` (``sup``):
+    the supervisor decides (commands, hold, e-stop, faults, status, counters, the stream and the
+    limit monitor) on the times this node passes it; the node owns the driver, the threads,
+    the services and what is published."""
 
     def __init__(self, node_name: str = "piper_can_bridge", **kwargs):
         super().__init__(node_name, **kwargs)
@@ -110,17 +111,12 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self.driver: Optional[PiperDriver] = None
         self.robot: Optional[RobotModel] = None  # the gripper's finger <-> stroke conversion (configure)
         self.sim = None
-        self.streamer: Optional[JointCommandStreamer] = None
-        self.monitor: Optional[MotionLimitChecker] = None
-        self.fault: Optional[str] = None
+        self.sup = BridgeSupervisor(BridgeConfig(command_hold_timeout=float(self.p["command_hold_timeout"]),
+                                                 command_estop_timeout=float(self.p["command_estop_timeout"])))
+        # The supervisor is the bridge's state; the node takes its lock around every call (the
+        # tick runs on the watch thread, commands and services on the node's executor).
         self._lock = threading.RLock()
-        self._command = None  # (arm q, gripper stroke, receive time)
-        self._hold_q = None
-        self._fresh_since_hold = False
-        self._active = False
         self._published_stamp: Optional[float] = None
-        self.counters = {"commands": 0, "rejected": 0, "sent_sets": 0, "tx_failures": 0, "holds": 0, "estops": 0,
-                         "limit_violations": 0, "unpublished_states": 0}
         # What configure creates and cleanup destroys. Own names: Node keeps its entities in
         # _services, _timers, ... (overwriting one hides rclpy's lifecycle and parameter services).
         self._bridge_services: list = []
@@ -145,6 +141,31 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self._start_autostart()
 
     @property
+    def fault(self) -> Optional[str]:
+        """Why nothing is commanded until an enable (a fault's reason, or the message of a
+        disable, a re-enable under way, a resume), or None."""
+        return self.sup.stop_message()
+
+    @property
+    def counters(self) -> dict:
+        """The supervisor's counters (assignable: a recording mapping in the campaign)."""
+        return self.sup.counters
+
+    @counters.setter
+    def counters(self, value) -> None:
+        self.sup.counters = value
+
+    @property
+    def streamer(self):
+        """The command stream (the supervisor's), None until an enable."""
+        return self.sup.streamer
+
+    @property
+    def monitor(self):
+        """The limit monitor (the supervisor's), None without ``monitor_limits``."""
+        return self.sup.monitor
+
+    @property
     def estopped(self) -> bool:
         """An e-stop this bridge sent stands (until ~/resume): the driver's latch, the one
         record of it (a new driver, at configure, starts without one)."""
@@ -157,11 +178,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         p = self.p
-        if not p["command_estop_timeout"] > p["command_hold_timeout"]:
-            self.get_logger().error(
-                f"configure refused: command_estop_timeout = {p['command_estop_timeout']} s must be longer than "
-                f"command_hold_timeout = {p['command_hold_timeout']} s (the hold comes before the e-stop): "
-                "raise command_estop_timeout")
+        why = self.sup.config.issue()
+        if why is not None:
+            self.get_logger().error(f"configure refused: {why}")
             return TransitionCallbackReturn.FAILURE
         robot = self.robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
         # Until the arm has answered its limit query, the envelope of the other sources judges
@@ -208,9 +227,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self._close()
             return TransitionCallbackReturn.FAILURE
         with self._lock:
-            self.fault, self.streamer = None, None
+            self.sup.reset()  # a new driver: no fault, no stream, no command, no e-stop latch
             self._logged_frames = {}  # the new driver counts from zero
-            self._command, self._hold_q, self._published_stamp = None, None, None
+            self._published_stamp = None
             # Reliable: reaches both reliable and best-effort subscribers.
             self._pub_js = self.create_lifecycle_publisher(JointState, p["joint_states_topic"],
                                                            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
@@ -251,14 +270,15 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.get_logger().error(f"activate refused: {why}")
             return TransitionCallbackReturn.FAILURE
         ret = super().on_activate(state)
-        self._active = True
+        with self._lock:
+            self.sup.active = True
         self.get_logger().info("active: motors enabled, holding the measured position")
         return ret
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         with self._lock:
             streaming = self._streaming()
-            self._active = False  # the tick stops commanding; the halt below is the last motion
+            self.sup.active = False  # the tick stops commanding; the halt below is the last motion
             if streaming:
                 self.streamer.halt()
         if streaming:
@@ -272,7 +292,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         with self._lock:
             streaming = self._streaming()
-            self._active = False
+            self.sup.active = False
             if streaming:
                 self.streamer.halt()
         if streaming:
@@ -284,8 +304,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         # A tick (or the e-stop service) that raised is a defect: as when the one executor ran
         # them, the process ends (the arm holds the firmware's last target) rather than live
         # on without its tick, its watchdogs and its e-stop service.
-        self.fault = f"the command tick stopped: {type(exc).__name__}: {exc}"
-        self.get_logger().fatal(f"FAULT: {self.fault}; shutting down\n"
+        why = f"the command tick stopped: {type(exc).__name__}: {exc}"
+        self.sup.set_fault(why)
+        self.get_logger().fatal(f"FAULT: {why}; shutting down\n"
                                 + "".join(traceback.format_exception(exc)))
         rclpy.try_shutdown(context=self.context)
 
@@ -307,7 +328,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         (one command timer, one subscription)."""
         self._stop_watch()
         with self._lock:
-            self._active = False
+            self.sup.active = False
             for srv in self._bridge_services:
                 self.destroy_service(srv)
             for sub in self._bridge_subscriptions:
@@ -317,8 +338,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                     self.destroy_lifecycle_publisher(pub)
             self._bridge_services, self._bridge_subscriptions = [], []
             self._pub_js = self._pub_diag = None
-            self.streamer = self.monitor = None
-            self._command = None
+            self.sup.end_stream()
             self._close()
 
     # ------------------------------------------------------------------ limits
@@ -384,8 +404,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     # ------------------------------------------------------------------ enabling
     def _streaming(self) -> bool:
         """The streamer's commands reach the arm (under the lock)."""
-        return (self._active and self.fault is None and not self.estopped and self.streamer is not None
-                and self.driver is not None)
+        return self.sup.commanding and not self.estopped and self.driver is not None
 
     def _enable(self) -> Optional[str]:
         """Enable the motors and start a stream (the caller has made sure nothing streams).
@@ -398,9 +417,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         """
         drv = self.driver
         with self._lock:
-            go_on = (self.streamer is not None and self.fault is None and not self.estopped
-                     and all(drv.enabled()) and not np.any(self.streamer.velocity))
-            last = self.streamer.command.copy() if go_on else None
+            last = self.sup.can_continue(all(drv.enabled()) and not self.estopped)
         if last is None:
             why = self._wait_for_rest(min(float(self.p["enable_timeout"]), 2.0))
             if why is not None:
@@ -421,20 +438,12 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         with self._lock:
             if last is not None:  # the same stream (and monitor) goes on, from rest
                 first = last
-            else:
-                streamer = JointCommandStreamer(self.envelope, self.period)
-                first = streamer.reset(drv.enable_target(state.q))  # = the target the enable left the arm at
-                self.monitor = None
-                if self.p["monitor_limits"]:
-                    self.monitor = MotionLimitChecker(self.envelope, self.period)
-                    self.monitor.check(first, measured=np.array(state.q))
-                self.streamer = streamer
+            else:  # from the target the enable left the arm at
+                first = self.sup.start_stream(self.envelope, self.period, drv.enable_target(state.q), state.q,
+                                              monitor=bool(self.p["monitor_limits"]))
             if self.estopped:  # ~/emergency_stop came during the enable (its own thread): it stands
                 return f"e-stopped during the enable: {RESUME_HINT}"
-            self._hold_q = first
-            self._fresh_since_hold = False
-            self._command = None
-            self.fault = None
+            self.sup.enabled(first)  # holding first until a command comes
         return None
 
     def _wait_for_rest(self, timeout: float) -> Optional[str]:
@@ -456,30 +465,31 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
 
     def _stream_to_rest(self, timeout: float = 5.0) -> None:
         """Stream a halt (already requested on the streamer) until it is at rest, paced at the
-        command period. The tick does not command meanwhile (``_active`` is false); the lock
+        command period. The tick does not command meanwhile (``sup.active`` is false); the lock
         is taken per step so that joint states keep flowing."""
         next_t = time.monotonic()
         deadline = next_t + timeout
         while time.monotonic() < deadline:
             with self._lock:
                 drv = self.driver
-                if drv is None or self.fault is not None or self.estopped or self.streamer is None:
+                if drv is None or self.sup.stopped is not None or self.estopped or self.streamer is None:
                     return
                 self._publish_state(drv.latest())
-                why = drv.health()
-                if why is not None:
-                    self._set_fault(why)
+                out = self.sup.halt_step(drv.health())
+                if out.fault is not None:
+                    self._set_fault(out.fault)
                     return
-                if not self._send(self.streamer.step(), None):
+                if out.command is None or not self._send(out.command, None):
                     return
-                if not np.any(self.streamer.velocity):
+                if self.sup.at_rest():
                     return  # the last set sent is the rest position
             next_t += self.period
             time.sleep(max(0.0, next_t - time.monotonic()))
         self.get_logger().error(f"deactivate: the halt did not reach rest within {timeout} s")
 
     def _set_fault(self, why: str) -> None:
-        self.fault = why
+        """Every fault comes here once (the supervisor's or the node's): recorded, logged."""
+        self.sup.set_fault(why)
         self.get_logger().error(f"FAULT: {why}; commanding stopped, call ~/enable after fixing it")
 
     # ------------------------------------------------------------------ commands in
@@ -487,7 +497,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         try:
             sample = joint_state_sample(msg, ARM, GRIPPER[:1])
         except AdapterError as exc:
-            self.counters["rejected"] += 1
+            with self._lock:
+                self.sup.count_rejected()
             self.rejected_commands[exc.reason] += 1
             self.get_logger().warning(f"joint command rejected ({exc.reason}): {exc}; the arm goes on with the "
                                       f"last good command, then holds ({sum(self.rejected_commands.values())} "
@@ -500,9 +511,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         # Under the lock: the tick (the watch thread) reads the command and the hold latch
         # together; a command landing between its two reads would leave a stale hold latched.
         with self._lock:
-            self.counters["commands"] += 1
-            self._fresh_since_hold = True
-            self._command = (sample.position[:6].copy(), grip, time.monotonic())
+            self.sup.take_command(sample.position[:6], grip, time.monotonic())
 
     # ------------------------------------------------------------------ cycle
     def _on_tick(self) -> None:
@@ -514,47 +523,26 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self._publish_state(latest)
             if not self._streaming():
                 return
-            why = drv.health()
-            if why is not None:
-                self._set_fault(why)
+            health = drv.health()
+            out = self.sup.tick(time.monotonic(), latest, health)
+            if out.fault is not None:  # the driver's health, or the limit monitor
+                self._set_fault(out.fault)
                 return
-            now = time.monotonic()
-            command = self._command  # once: _on_command may replace it meanwhile (another thread)
-            age = now - command[2] if command is not None else None
-            if age is not None and age > float(self.p["command_estop_timeout"]):
+            if out.estop:
                 drv.emergency_stop()  # damped descent; never the 0x02 reset (latched: estopped)
-                self.counters["estops"] += 1
-                self.get_logger().error(f"no joint command for {age:.2f} s: damped e-stop (0x150 0x01)")
+                self.get_logger().error(f"no joint command for {out.age:.2f} s: damped e-stop (0x150 0x01)")
                 return
-            if age is None or age > float(self.p["command_hold_timeout"]):
-                # Commands went stale: hold where the arm is now (latched once per stale
-                # spell; re-reading the measured position every cycle would let it sag).
-                if (self._hold_q is None or self._fresh_since_hold) and latest is not None:
-                    self._hold_q = np.array(latest.q)
-                    self._fresh_since_hold = False
-                    self.counters["holds"] += 1
-                target, grip = self._hold_q, None
-            else:
-                target, grip = command[0], command[1]
-            if target is None:
-                return
-            self.streamer.set_target(target, 0.0)
-            self._send(self.streamer.step(), grip)  # inside the envelope, velocity/acceleration limited
+            if out.command is not None:  # inside the envelope, velocity/acceleration limited, monitored
+                self._send(out.command, out.gripper)
 
     def _send(self, q: np.ndarray, grip: Optional[float]) -> bool:
-        """One command set to the arm (under the lock): checked by the monitor first."""
-        if self.monitor is not None:
-            why = self.monitor.check(q)
-            if why is not None:
-                self.counters["limit_violations"] += 1
-                self._set_fault(f"limit monitor: {why}")
-                return False
+        """One command set (the supervisor's, monitored) to the arm (under the lock)."""
         try:
             ok = self.driver.send_command(q, gripper=grip, gripper_effort=float(self.p["gripper_effort"]))
         except CodecError as exc:  # cannot happen for envelope values; never a partial set
             self._set_fault(f"encoding failed: {exc}")
             return False
-        self.counters["sent_sets" if ok else "tx_failures"] += 1
+        self.sup.sent(ok)
         return True
 
     def _publish_state(self, s) -> None:
@@ -583,9 +571,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     def _publish_diagnostics(self) -> None:
         if self._pub_diag is None or self.driver is None:
             return
-        level = "error" if (self.fault or self.estopped) else ("ok" if self._active else "warn")
-        message = self.fault or (f"e-stop: {RESUME_HINT}, then ~/enable"
-                                 if self.estopped else ("streaming" if self._active else "inactive"))
+        with self._lock:
+            code = self.sup.status()
+            level, message = self.sup.status_level_message()
         rejected = dict(self.driver.rejected)
         new = {k: v - self._logged_frames.get(k, 0) for k, v in rejected.items() if v > self._logged_frames.get(k, 0)}
         if new:  # once a second at most: what the bus brought that could not be used, by reason
@@ -595,7 +583,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                       + " (/diagnostics rejected_frames.* / rejected_states.*)")
         # (copies first: the main thread and the driver's receive thread add reasons meanwhile)
         commands = dict(self.rejected_commands)
-        values = dict(self.counters, **{f"rejected_commands.{k}": v for k, v in commands.items()},
+        values = dict(self.counters, status=code.value, **{f"rejected_commands.{k}": v for k, v in commands.items()},
                       **self._limit_values, torn_feedback=self.driver.torn, tx_failures_total=self.driver.tx_failures,
                       **{f"rejected_states.{k}": v for k, v in rejected.items() if k.startswith("implausible")},
                       **{f"rejected_frames.{k}": v for k, v in rejected.items() if not k.startswith("implausible")})
@@ -616,7 +604,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             drv = self.driver
             if drv is None:
                 return self._refuse_unconfigured(res, "enable")
-            if not self._active:
+            if not self.sup.active:
                 res.success = False
                 res.message = (f"inactive: ~/enable only re-enables an active bridge; activate it "
                                f"(ros2 lifecycle set {self.get_fully_qualified_name()} activate)")
@@ -630,8 +618,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 # A reset to the measured position now would jump back by the tracking lag.
                 res.success, res.message = True, "already enabled and streaming: nothing sent"
                 return res
-            if self.fault is None:
-                self.fault = "re-enabling"  # a driver reports disabled: stop streaming first
+            self.sup.begin_enable()  # (a driver may report disabled): stop streaming first
             bus_off = drv.bus_off
             why = drv.recover()  # a latched bus-off / implausibility, if its cause is gone
         if why is not None:
@@ -652,7 +639,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         with self._lock:
             if self.driver is None:
                 return self._refuse_unconfigured(res, "disable")
-            self.fault = "disabled on request"
+            self.sup.disable()
             res.success = bool(self.driver.disable())
         res.message = ("motors disabled (the arm falls if unsupported); ~/enable to resume" if res.success
                        else "the disable frame could not be sent (bus fault?)")
@@ -663,7 +650,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             if self.driver is None:
                 return self._refuse_unconfigured(res, "emergency_stop")
             res.success = bool(self.driver.emergency_stop())  # latched in the driver: estopped
-            self.counters["estops"] += 1
+            self.sup.estop()  # and in the supervisor (counted)
         res.message = ("damped e-stop sent (0x150 0x01)" if res.success
                        else "the e-stop frame could not be sent (bus fault?): use the arm's e-stop button")
         return res
@@ -680,8 +667,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                "power (the arm falls); it only clears an e-stop. After other faults use ~/enable")
                 return res
             self.driver.resume()  # the firmware drops power: the motors are off from here (latch cleared)
-            self.fault = "e-stop cleared by ~/resume: motors off"
-            active = self._active
+            self.sup.resume()
+            active = self.sup.active
         if not active:
             res.success, res.message = True, "e-stop cleared (0x150 0x02: motors off); activate to enable"
             return res
