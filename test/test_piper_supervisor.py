@@ -281,3 +281,13 @@ def test_a_replaced_counter_mapping_sees_every_change():
     sup.tick(1.0, state(), None)
     sup.tick(1.25, state(), None)
     assert sup.counters.keys_set == ["commands", "holds"]
+
+
+def test_the_supervisor_imports_no_ros():
+    import subprocess
+    import sys
+
+    code = ("import sys, actionground_ros.piper.supervisor\n"
+            "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'mujoco', 'can'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"piper.supervisor imported {out.stdout.strip()}"
