@@ -317,8 +317,8 @@ class Bench:
             self.relay = LossyRelay(arm, self.rig.channel, seed).start()
             self.tap = Tap(self.rig.channel)
             b = self.rig.bridge
-            b.counters = StampedCounters(b.counters)
-            set_fault = b._set_fault
+            b.counters = StampedCounters(b.counters)  # (the bridge's supervisor counts into it)
+            set_fault = b._set_fault  # every fault passes it (the supervisor's tick ones too), once
 
             def noted(why: str) -> None:
                 self.faults.append((time.time(), why))

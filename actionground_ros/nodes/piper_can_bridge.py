@@ -17,6 +17,11 @@ the feedback IDs, failing transmission or an arm status other than normal ->
 stop commanding, fault; ``~/enable`` recovers (a bus-off once the bus works
 again, without dropping power; a second sender once it is gone).
 
+The decisions (command watchdog, hold latch, e-stop, enable and fault state, the stream, the
+limit monitor, the status and the counters) are :class:`~actionground_ros.piper.supervisor.BridgeSupervisor`'s,
+ROS-free and driven with the times this node passes it (``time.monotonic()``); the node keeps
+the driver calls, the threads (the watch), the services and the publishing.
+
 The limit envelope is the intersection of three sources, minus the margin:
 ``vendor`` (piper_sdk's joint table, 0x474/0x475 speed and acceleration
 ranges), ``urdf`` (the built-in description) and ``arm`` (what the arm
