@@ -1,8 +1,8 @@
 """BridgeSupervisor (actionground_ros.piper.supervisor): the Piper bridge's watchdog, hold,
 e-stop, enable and fault logic on an injected clock, without ROS, a bus or threads.
 
-Times are binary-exact (multiples of 1/64 s and the 5 ms period's neighbours are avoided where
-a boundary is judged) so "exactly at the timeout" means exactly.
+The timeouts, the tick period (1/256 s) and the times are binary fractions, so "at the timeout"
+is exact: a command exactly command_hold_timeout old still counts, the first tick past it holds.
 """
 
 from __future__ import annotations
