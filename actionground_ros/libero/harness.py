@@ -7,11 +7,25 @@ scene (``sim.harness.Harness.run``), so the evaluation treats both sims alike::
         state  = scene.joint_state(), bowl, plate  (robot base frame)
         a_raw  = policy.act(tcp, bowl, target)     # LiberoExpert: ScriptedExpert on the bowl rim
         result = corrector.step(a_raw, state)      # ActionGroundCorrector, Panda, env's armature
-        env.step(result.action)                    # OSC_POSE executes the refined delta action
+        a_exec = result.action                     # no execution clamp fired: the refined action
+               | action_of_target(q, result.joint_target)  # a clamp fired: the joint target's motion
+        env.step(a_exec)                           # OSC_POSE executes the delta action
 
-LIBERO's OSC_POSE controller executes delta actions itself, so the corrector's joint target (and
-the joint command streamer of our scene) is not used; a hold status sends zero motion with the
-last gripper command.
+LIBERO's OSC_POSE controller executes delta end-effector actions itself, not joint targets, so the
+execution layer's clamps (the speed clamp, the workspace guard, the continuity guard's scaling, the
+position clamp: :data:`EXECUTION_CLAMPS`), which shape the corrector's joint target, reach the
+simulator only through the action: on a step where one of them fired, the OSC executes the motion of
+the corrector's end-effector frame that the joint step from the measured q to the joint target
+makes, to first order, in the action's units (:class:`ActionOfTarget`); on every other step it
+executes the refined action itself, bit for bit, so a run in which no clamp fires executes what it
+did before the clamps were in the loop. A hold status sends zero motion with the last gripper
+command. The log's ``refined_action`` is what the
+OSC executed; the corrector's own refined actions are :attr:`LiberoHarness.corrector_actions`, and
+the metrics count per episode the steps each clamp fired on (``exec_<clamp>_steps``,
+``exec_clamped_steps``), those whose executed action carried it (``exec_clamp_carried_steps``),
+those whose executed motion is still beyond the speed limit by more than 1 % (``exec_over_speed_steps``:
+the position clamp cut a joint of the step, and the others' motion it cancelled remains) and the measured joints'
+largest excursion outside the corrector's position envelope (``q_outside_envelope`` [rad]).
 
 Episode spec: ``layout`` = task index 0-9, ``seed`` = index of the benchmark's official init
 state (also the seed of the fixture placement and of the policy noise). Success: LIBERO's goal
@@ -25,6 +39,8 @@ the hand; it is kept as the metric ``libero_success``).
 from __future__ import annotations
 
 import argparse
+import functools
+import operator
 import sys
 import time
 from typing import Iterable, Optional, Sequence
@@ -32,7 +48,7 @@ from typing import Iterable, Optional, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ..core import MODES, ActionGroundCorrector, CorrectorConfig, RobotModel, SceneState, StepStatus
+from ..core import MODES, ActionGroundCorrector, Change, CorrectorConfig, RobotModel, SceneState, StepStatus
 from ..sim.episode import EpisodeLog, EpisodeRecorder
 from ..sim.episode import EpisodeJudge
 from ..sim.harness import EpisodeSpec, finish_log, parse_range, sweep
@@ -48,6 +64,15 @@ ROBOT_NAME = "libero_panda"
 #: Largest distance [m] between the env's grip site and the corrector's end-effector frame
 #: accepted at the start of an episode; more means the joint mapping or the model is wrong.
 MAX_TCP_OFFSET = 0.02
+#: The execution layer's clamps, by metric name: the corrector's joint target moves less than, or
+#: elsewhere than, the refined action asks (``core.corrector``'s ``_execute``). LIBERO's OSC executes
+#: an action, not the joint target, so a step with one of these executes the target's motion.
+EXECUTION_CLAMPS = (("speed_clamped", Change.SPEED_CLAMPED), ("workspace_clamped", Change.WORKSPACE_CLAMPED),
+                    ("joint_step_scaled", Change.JOINT_STEP_SCALED), ("position_limit", Change.POSITION_LIMIT))
+_CLAMPED = int(functools.reduce(operator.or_, (bit for _, bit in EXECUTION_CLAMPS)))
+#: An executed step counts as beyond the speed limit above this multiple of it (the Jacobian map of
+#: a clamped step can shift up to ~0.1 % between translation and rotation: :class:`ActionOfTarget`).
+OVER_SPEED = 1.01
 
 
 def libero_panda(armature: dict[str, float]) -> RobotModel:
@@ -63,6 +88,56 @@ def libero_panda(armature: dict[str, float]) -> RobotModel:
             raise ValueError(f"armature: {name!r} is not a LIBERO arm joint (robot0_joint1..7)")
         mapping["panda_joint" + name[len("robot0_joint"):]] = value
     return RobotModel.panda(armature=mapping)
+
+
+class ActionOfTarget:
+    """The delta action (policy units) that LIBERO's OSC_POSE controller executes for a joint step:
+    the end-effector motion the step makes to first order, ``J(q) (target - q)``.
+
+    robosuite's OSC_POSE (``controllers/osc.py``) clips each component of an action to +-1, scales it
+    by ``output_max`` (LIBERO: 0.05 m, 0.5 rad) and sets its goal to the end effector's position
+    plus the translation, and to ``exp(rotation vector) @`` its rotation, in the world frame; the
+    robot's base is not rotated, so that is the corrector's base-frame delta pose (``core.corrector``:
+    goal rotation ``exp3(dx[3:]) @ R``). The corrector turns the clamped delta pose ``dx`` into its
+    joint step by damped least squares on the Jacobian at the measured q (the continuity guard
+    scales that step, the position clamp cuts joints of it); the Jacobian (world-aligned, as the
+    corrector's) maps the step back: ``J J^T (J J^T + lambda^2 I)^-1 dx``, which is ``dx`` up to the
+    damping and no longer (in the 6-D norm; the damping can move a fraction of a percent between
+    translation and rotation), so a speed-clamped step executes the speed limit, a scaled one its
+    fraction, and a cut joint the motion the remaining joints make. Forward kinematics of the target
+    instead (where the joint target puts the end effector) adds the one-step IK's second-order error
+    to the executed motion: measured at noise 0.4 on tasks 0, 1, 9 (``docs/simulation.md``), up to
+    23 % beyond the speed limit on 2-27 steps per episode that no position clamp touched, where this
+    map's largest was 0.1 %. The result is clipped to +-1 as the controller would.
+
+    Args:
+        robot: The corrector's robot model.
+        position_scale, rotation_scale: The action's scales [m/unit], [rad/unit].
+    """
+
+    def __init__(self, robot: RobotModel, position_scale: float, rotation_scale: float):
+        self.robot = robot
+        self._data = robot.model.createData()
+        self._q = robot.neutral_q()  # the fingers do not move the end-effector frame
+        self._inv = np.array([1.0 / position_scale] * 3 + [1.0 / rotation_scale] * 3)
+
+    def jacobian(self, q_arm: np.ndarray) -> np.ndarray:
+        """Arm Jacobian (6, n_arm) of the end-effector frame at arm joints ``q_arm``, base frame."""
+        robot = self.robot
+        self._q[robot.arm_q_index] = q_arm
+        jac = pin.computeFrameJacobian(robot.model, self._data, self._q, robot.ee_frame_id,
+                                       pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        return jac[:, robot.arm_q_index]
+
+    def __call__(self, q_arm: np.ndarray, target: np.ndarray, gripper: float) -> np.ndarray:
+        """The 7-D action of the joint step from ``q_arm`` to ``target``, with the gripper
+        command ``gripper``."""
+        a = np.empty(7)
+        a[:6] = self.jacobian(q_arm) @ (np.asarray(target, dtype=float) - q_arm)
+        a[:6] *= self._inv
+        np.clip(a[:6], -1.0, 1.0, out=a[:6])
+        a[6] = gripper
+        return a
 
 
 class LiberoHarness:
@@ -88,6 +163,9 @@ class LiberoHarness:
         self.first_observation: Optional[dict] = None
         #: Last episode's grip-site offset from the corrector's end-effector frame [m] (3,), base frame.
         self.tcp_offset: Optional[np.ndarray] = None
+        #: Last episode's refined actions as the corrector returned them (K, 7), before the execution
+        #: layer's clamps were carried into them (the log's ``refined_action`` is what the OSC executed).
+        self.corrector_actions: Optional[np.ndarray] = None
 
     def scene(self, task: int) -> LiberoScene:
         """The scene of ``task`` (one is kept; building one takes ~0.5-1 s)."""
@@ -169,6 +247,15 @@ class LiberoHarness:
         corrector = ActionGroundCorrector(robot, config)
         corrector.reset()
         scale = config.action.position_scale
+        action_of_target = ActionOfTarget(robot, scale, config.action.rotation_scale)
+        lower, upper = corrector.envelope.lower, corrector.envelope.upper
+        clamp_steps = dict.fromkeys((name for name, _ in EXECUTION_CLAMPS), 0)
+        clamped_steps = carried_steps = over_speed_steps = 0
+        ex = config.execution
+        max_lin = ex.max_linear_speed * config.action.policy_period / scale  # [units]
+        max_ang = ex.max_angular_speed * config.action.policy_period / config.action.rotation_scale
+        outside = 0.0  # largest excursion of a measured arm joint outside the position envelope [rad]
+        corrector_actions = []
         table = TABLE_TOP_Z - BASE_POSITION[2]
         rec = EpisodeRecorder(robot=ROBOT_NAME, mode=spec.mode, layout=spec.layout, seed=spec.seed,
                               policy=getattr(policy, "label", "policy"), policy_period=self.policy_period)
@@ -195,13 +282,30 @@ class LiberoHarness:
             t0 = time.perf_counter()
             res = corrector.step(a_raw, state)
             overhead = (time.perf_counter() - t0) * 1e6
+            d = res.diagnostics
+            corrector_actions.append(res.action)
+            outside = max(outside, float(np.max(np.maximum(lower - q, q - upper))))
             if res.status == StepStatus.OK:
-                a_exec = res.action
                 gripper = float(res.action[6])
+                clamps = int(d.changes) & _CLAMPED
+                if clamps:
+                    # The OSC executes actions: the execution layer's clamps reach it as the motion
+                    # of the joint target they shaped.
+                    a_exec = action_of_target(q, res.joint_target, gripper)
+                    clamped_steps += 1
+                    carried_steps += not np.array_equal(a_exec, res.action)
+                    # A joint step the position clamp cut can move the end effector farther than
+                    # the speed clamp let the step ask for (the cut joint no longer cancels the
+                    # others' motion): counted, not hidden.
+                    over_speed_steps += bool(np.linalg.norm(a_exec[:3]) > max_lin * OVER_SPEED
+                                             or np.linalg.norm(a_exec[3:6]) > max_ang * OVER_SPEED)
+                    for name, bit in EXECUTION_CLAMPS:
+                        clamp_steps[name] += bool(clamps & bit)
+                else:
+                    a_exec = res.action
             else:  # as actionground_node: a hold keeps the arm where it is and the gripper as it was
                 a_exec = np.zeros(7)
                 a_exec[6] = gripper
-            d = res.diagnostics
             if d is not None:
                 fk_error = max(fk_error, float(np.linalg.norm(tcp - d.ee_position - offset)))
             rec.add(t=t, raw_action=a_raw, refined_action=a_exec, tcp=tcp,
@@ -228,6 +332,15 @@ class LiberoHarness:
         log.metrics["libero_success_step"] = float(libero_step) if libero_step is not None else float("nan")
         log.metrics["tcp_offset"] = float(np.linalg.norm(offset))
         log.metrics["tcp_fk_error"] = fk_error
+        # The execution layer in the loop: steps each clamp fired on, steps any did, steps whose
+        # executed action differs from the corrector's refined action because of one.
+        for name, n in clamp_steps.items():
+            log.metrics[f"exec_{name}_steps"] = float(n)
+        log.metrics["exec_clamped_steps"] = float(clamped_steps)
+        log.metrics["exec_clamp_carried_steps"] = float(carried_steps)
+        log.metrics["exec_over_speed_steps"] = float(over_speed_steps)
+        log.metrics["q_outside_envelope"] = max(0.0, outside)
+        self.corrector_actions = np.array(corrector_actions).reshape(-1, 7)
         return log
 
     def sweep(self, specs: Iterable[EpisodeSpec], progress=None) -> list[EpisodeLog]:
@@ -286,6 +399,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for mode in dict.fromkeys(g.mode for g in logs):
         mean, half, n = report.mean_ci95([g.metrics["cumulative_jerk"] for g in logs if g.mode == mode])
         print(f"  {mode:<22} cumulative end-effector jerk {mean:.4g} ±{half:.2g} (n={n})")
+    for mode in dict.fromkeys(g.mode for g in logs):
+        mine = [g for g in logs if g.mode == mode]
+        n = {k: int(sum(g.metrics[f"exec_{k}_steps"] for g in mine)) for k, _ in EXECUTION_CLAMPS}
+        total = int(sum(g.metrics["exec_clamped_steps"] for g in mine))
+        carried = int(sum(g.metrics["exec_clamp_carried_steps"] for g in mine))
+        over = int(sum(g.metrics["exec_over_speed_steps"] for g in mine))
+        out = max(g.metrics["q_outside_envelope"] for g in mine)
+        print(f"  {mode:<22} execution clamps on {total} of {sum(g.steps for g in mine)} steps ("
+              + ", ".join(f"{k} {v}" for k, v in n.items()) + f"), executed by the OSC on {carried}; "
+              f"beyond the speed limit still {over}; joints outside the envelope by up to {out:.4f} rad")
     print()
     print("success per task (episodes):")
     print(per_task_table(logs))
