@@ -83,7 +83,14 @@ def dls_target(c, scene, a, clamp=True, guard=None):
     peak = np.abs(dq).max()
     if (clamp if guard is None else guard) and peak > ex.max_joint_step:  # the continuity guard: the whole step scaled to fit, 1 % margin
         dq *= 0.99 * ex.max_joint_step / peak
-    return np.clip(scene.q + dq, c.envelope.lower, c.envelope.upper), dq
+    target = np.clip(scene.q + dq, c.envelope.lower, c.envelope.upper)
+    if clamp and np.any(target != scene.q + dq):  # the speed clamp again after the position clamp
+        v = jac @ (target - scene.q)
+        s = min(1.0, ex.max_linear_speed * act.policy_period / max(np.linalg.norm(v[:3]), 1e-300),
+                ex.max_angular_speed * act.policy_period / max(np.linalg.norm(v[3:]), 1e-300))
+        if s < 1.0:
+            target = np.clip(scene.q + s * (target - scene.q), c.envelope.lower, c.envelope.upper)
+    return target, dq
 
 
 @pytest.mark.parametrize("name", ["piper", "panda"])
@@ -865,3 +872,34 @@ def test_actionground_el_flags_in_a_scene_episode():
     assert same.mean() > 0.9  # the weights pass (almost) nothing on this robot
     flags = np.array([int(_action_flags(m)) for m in log.changes])
     assert not flags[same].any()
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_the_position_clamp_does_not_release_a_faster_end_effector_step(name):
+    """Found in LIBERO (the OSC executing the clamped target): cutting one joint at its limit
+    released the motion the other joints were cancelling, and the tool point moved up to 1.56x
+    (there) and 5-6x (random steps near a limit, by forward kinematics) faster than the speed
+    clamp. The clamped step's end-effector motion, by the step's Jacobian, keeps the limit."""
+    r = robot(name)
+    c = corrector(name, mode="baseline", **{"workspace.enabled": False})
+    oracle = DynamicsOracle(r)
+    env = c.envelope
+    ex, act = c.config.execution, c.config.action
+    rng = np.random.default_rng(0)
+    clamped = 0
+    for _ in range(600):
+        q = rng.uniform(env.lower, env.upper)
+        j = rng.integers(r.n_arm)
+        q[j] = env.upper[j] - rng.uniform(0, 0.02) if rng.random() < 0.5 else env.lower[j] + rng.uniform(0, 0.02)
+        res = c.step(np.concatenate([rng.uniform(-1, 1, 6), [-1.0]]),
+                     SceneState(q=q, qd=np.zeros(r.n_arm), object_position=None, target_position=None,
+                                table_height=-10.0, time=0.0))
+        if res.status != StepStatus.OK or not res.diagnostics.changes & Change.POSITION_LIMIT:
+            continue
+        clamped += 1
+        qf = r.neutral_q()
+        qf[r.arm_q_index] = q
+        v = oracle.jacobian(qf)[:, r.arm_q_index] @ (res.joint_target - q)
+        assert np.linalg.norm(v[:3]) <= ex.max_linear_speed * act.policy_period * (1 + 1e-9)
+        assert np.linalg.norm(v[3:]) <= ex.max_angular_speed * act.policy_period * (1 + 1e-9)
+    assert clamped > 100

@@ -620,6 +620,26 @@ class ActionGroundCorrector:
         self._last_target = target
         return target, StepStatus.OK, changes
 
+    def _respeed(self, target: np.ndarray, q_meas: np.ndarray, jac: np.ndarray) -> tuple:
+        """The speed clamp again after the position clamp: cutting one joint at its limit
+        releases the motion the other joints were cancelling, and the tool point then moves
+        faster than the step was clamped to (found in LIBERO: 1.56x; random steps near a limit:
+        up to 6x by forward kinematics). The clamped joint step is scaled toward ``q_meas``
+        until its end-effector motion (by the step's Jacobian) is within the speed limits.
+        (target, changes)."""
+        dq = target - q_meas
+        v = jac @ dq
+        lin = math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+        ang = math.sqrt(float(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
+        s = 1.0
+        if lin > self._max_lin:
+            s = self._max_lin / lin
+        if ang > self._max_ang:
+            s = min(s, self._max_ang / ang)
+        if s >= 1.0:
+            return target, 0
+        return np.minimum(np.maximum(q_meas + s * dq, self._lo), self._hi), _SPEED_CLAMPED
+
     def _execute_seeded(self, q_policy: np.ndarray, dx: np.ndarray, rot_ref: np.ndarray, q_full: np.ndarray,
                         q_meas: np.ndarray, p_eef: np.ndarray, table: float, hang: float, changes: int) -> tuple:
         """A joint policy's refined goal (``p_eef + dx``, within a step's reach): IK seeded at the
@@ -727,6 +747,8 @@ class ActionGroundCorrector:
             target = np.minimum(np.maximum(raw_target, self._lo), self._hi)
             if target.tolist() != raw_target.tolist():
                 changes |= _POSITION_LIMIT
+                target, ch = self._respeed(target, q_meas, jac)
+                changes |= ch
             if self._workspace is not None:
                 # (after the position clamp, which moves the tool point too)
                 guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang)
