@@ -117,8 +117,8 @@ def test_scripts_test_under_load_runs_two_cpu_bound_processes_meanwhile():
     files = {line.split("::")[0] for line in out.stdout.splitlines() if "::" in line}
     assert "test/test_corrector.py" in files and "test/test_node.py" not in files
     pids = [int(p) for p in out.stderr.split("(pids")[1].split(")")[0].split()]
-    for pid in pids:  # ended with the run
-        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+    for pid in pids:  # ended and reaped with the run
+        assert not Path(f"/proc/{pid}").exists(), Path(f"/proc/{pid}/status").read_text()[:200]
 
 
 def test_scripts_demo_runs_episodes_and_writes_the_results(tmp_path):
