@@ -155,3 +155,26 @@ def test_command_monitor_accepts_a_restart_at_the_held_command_of_a_lagging_arm(
     lagging = q - 0.15  # the arm still 0.15 rad behind the command its driver held
     assert m.check(q, 0.5, measured=lagging) is None  # restarts where it was being held
     assert m.check(q + 0.2, 1.0, measured=lagging) is not None  # neither where held nor where it is
+
+
+def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup):
+    """Found by the reliability campaign (property run, Piper seed 0): a tick exactly
+    max_command_gap late, which the supervisor caught up (its gap a hair below, by the stamps'
+    float round-off) while the checker read a hold (a hair above). At the boundary (within 1 us)
+    either reading that keeps the invariant passes; a command neither reading allows still fails."""
+    robot, env, dt = setup
+    q0 = mid(env)
+    s = JointCommandStreamer(env, dt)
+    cmds, stamps = [s.reset(q0)], [0.0]
+    s.set_target(env.upper - 1e-3, 10.0)
+    for k in range(1, 60):
+        cmds.append(s.step())
+        stamps.append(k * dt)
+    for _ in range(9):  # 10 periods later: caught up, stamped 10 periods on (+ round-off)
+        q = s.step()
+    cmds.append(s.step())
+    stamps.append(stamps[-1] + 10 * dt + 1e-13)
+    hold = MotionLimitChecker(env, dt, hold_gap=10 * dt)
+    assert hold.check_stream(cmds, measured=q0, stamps=stamps) == []
+    cmds[-1] = cmds[-2] + 10 * dt * np.asarray(env.velocity) * 1.5  # too fast for any reading
+    assert MotionLimitChecker(env, dt, hold_gap=10 * dt).check_stream(cmds, measured=q0, stamps=stamps)

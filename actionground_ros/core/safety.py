@@ -120,11 +120,30 @@ class MotionLimitChecker:
             command becomes the stream's newest either way.
         """
         self.checked += 1
+        if (stamp is not None and self._last_stamp is not None and self._hist and self.restart_gap is None
+                and abs((stamp - self._last_stamp) - self.gap) <= 1e-6):
+            # A gap of hold_gap itself (to stamp round-off): the sender may have taken it either way
+            # (a stall it re-seated from, or lateness it caught up): either reading that keeps the
+            # invariant passes.
+            saved = (list(self._hist), list(self._times), self._out, self.peak_velocity,
+                     self.peak_acceleration, self.streams, len(self.violations))
+            why = self._check(q, measured, stamp, held=False)
+            if why is None:
+                return None
+            (self._hist, self._times, self._out, self.peak_velocity, self.peak_acceleration,
+             self.streams, n) = saved
+            del self.violations[n:]
+            return self._check(q, measured, stamp, held=True)
+        return self._check(q, measured, stamp, held=None)
+
+    def _check(self, q, measured, stamp: Optional[float], held: Optional[bool]) -> Optional[str]:
+        """:meth:`check` of one reading; ``held`` forces the hold reading of a gap (None: by
+        ``hold_gap``)."""
         if stamp is not None and self._last_stamp is not None:
             gap = stamp - self._last_stamp
             if self.restart_gap is not None and gap > self.restart_gap:
                 self.restart()
-            elif gap > self.gap and self._hist:
+            elif (gap > self.gap if held is None else held) and self._hist:
                 # Held: at rest at the last command, up to a period before this one.
                 self._hist = [self._hist[-1]] * 3
                 self._times = [stamp - 3 * self.period, stamp - 2 * self.period, stamp - self.period]
