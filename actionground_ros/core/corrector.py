@@ -794,13 +794,18 @@ class ActionGroundCorrector:
         than 1 mm (and farther out than it is now) is moved halfway back to ``q_meas``, up to
         four times, then the measured position is the target. Far from the boundary, no cost."""
         lo, hi, margin, _ = self._workspace
-        floor = table + margin + hang
-        goal = p_eef + dx[:3]
-        reach = math.sqrt(float(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])) + 0.01
-        low = np.array((lo[0], lo[1], max(lo[2], floor)))
+        x0, x1, x2 = dx[0], dx[1], dx[2]
+        if not always:
+            # Scalars: this runs on every step of every mode (numpy on (3,) cost ~10 us here).
+            px, py, pz = p_eef.tolist()
+            gx, gy, gz = px + x0, py + x1, pz + x2
+            lz = max(lo[2], table + margin + hang)
+            reach = math.sqrt(float(x0 * x0 + x1 * x1 + x2 * x2)) + 0.01
+            if min(gx - lo[0], gy - lo[1], gz - lz, max(hi[0], lo[0]) - gx, max(hi[1], lo[1]) - gy,
+                   max(hi[2], lz) - gz) > reach:
+                return target
+        low = np.array((lo[0], lo[1], max(lo[2], table + margin + hang)))
         high = np.maximum(hi, low)
-        if not always and np.all(goal - low > reach) and np.all(high - goal > reach):
-            return target
         now_out = float(np.max(np.maximum(low - p_eef, p_eef - high)))
         model, data, fid = self.robot.model, self._ws_data, self.robot.ee_frame_id
         q = q_full.copy()
