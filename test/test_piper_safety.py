@@ -64,6 +64,10 @@ def rig():
 
 
 # ------------------------------------------------------------------ 2: plausibility
+#: [s] how long a stage of the flood below may take: a deadline, not a pace (wait returns early).
+FLOOD_DEADLINE = 90.0
+
+
 def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_commands():
     # The tester's run: 10^4 random payloads on the feedback IDs gave 755-1304 states with a
     # joint outside its limits, and an enable then sent J1 = 30 rad.
@@ -107,10 +111,13 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
         # While the garbage flows: a lifecycle round trip (the stream goes on from the last
         # command), motors off and on again (enable from the measured position, which must be
         # a plausible one), and a pause of the commands (hold at the measured position).
-        assert wait(lambda: sent[0] >= 2000, 10.0)
+        # The flood's progress is awaited with a deadline far beyond its pace (1.25 s per 2000):
+        # on a machine loaded four-fold (a CI run beside a fresh-clone check) its thread got
+        # 2000 frames out in more than 10 s, a slower flood, not a fault.
+        assert wait(lambda: sent[0] >= 2000, FLOOD_DEADLINE)
         assert change_state(r, Transition.TRANSITION_DEACTIVATE)
         assert change_state(r, Transition.TRANSITION_ACTIVATE)
-        assert wait(lambda: sent[0] >= 4000, 10.0)
+        assert wait(lambda: sent[0] >= 4000, FLOOD_DEADLINE)
         stream.set()
         assert trigger(r, "disable").success
         assert r.bridge.sim.wait_cycles(10)
@@ -120,9 +127,9 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
         after = n_sets()
         held = r.bridge.counters["sent_sets"]
         assert wait(lambda: r.bridge.counters["sent_sets"] >= held + 40, 5.0)  # no commands: holding
-        assert wait(lambda: sent[0] >= 7000, 10.0)
+        assert wait(lambda: sent[0] >= 7000, FLOOD_DEADLINE)
         stream = r.stream(moving)
-        assert done.wait(20.0) and sent[0] >= 10_000
+        assert done.wait(FLOOD_DEADLINE) and sent[0] >= 10_000
         n = len(r.joint_frames())
         assert wait(lambda: len(r.joint_frames()) >= n + 60), (r.bridge.fault, r.bridge.counters)
         stream.set()
