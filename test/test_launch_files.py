@@ -227,3 +227,25 @@ def test_the_demo_starts_what_the_sim_launch_file_starts(setup_kwargs):
     scripts = dict(e.replace(" ", "").split("=") for e in setup_kwargs["entry_points"]["console_scripts"])
     for exe, (module, _) in {**SIM_IN_THE_LOOP, "policy_client": POLICY_CLIENT}.items():
         assert scripts[exe].split(":")[0] == module, exe
+
+
+def test_sim_launch_file_gives_the_node_and_the_stand_in_one_action_interface(context):
+    # Set apart, the stand-in could publish joint targets the node reads as end-effector deltas.
+    pytest.importorskip("mujoco")
+    from actionground_ros.core import parameter_table
+    from actionground_ros.nodes.stand_in_policy import POLICY_PARAMS
+
+    info = analyse((ROOT / "launch" / "sim_in_the_loop.launch.py").read_text())
+    assert problems(info, **context) == []
+    by_exe = {n["executable"]: n for n in info["nodes"]}
+    pairs = {"action_interface": ("action.interface", "action_interface"),
+             "rotation_format": ("action.rotation_format", "rotation_format")}
+    corrector_defaults = {r["name"]: r["default"] for r in parameter_table()}
+    policy_defaults = {p.name: p.default for p in POLICY_PARAMS}
+    for argument, (node_param, policy_param) in pairs.items():
+        for exe, param in (("actionground_node", node_param), ("stand_in_policy", policy_param)):
+            given = [item for item in by_exe[exe]["parameters"].elts if isinstance(item, ast.Dict)]
+            values = {_const(k): ast.unparse(v) for d in given for k, v in zip(d.keys, d.values)}
+            assert values.get(param) == f"LaunchConfiguration('{argument}')", (exe, param, values)
+        default = _const(info["arguments"][argument])
+        assert default == corrector_defaults[node_param] == policy_defaults[policy_param], argument
