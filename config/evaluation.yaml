@@ -46,6 +46,20 @@ variants:
   el_cap_0.2: {mode: actionground_el, blend.cap: 0.2}
   el_cap_0.5: {mode: actionground_el, blend.cap: 0.5}
   el_cap_1.0: {mode: actionground_el, blend.cap: 1.0}
+  # The same modes on every action interface the node reads (issue 18): the stand-in's action is
+  # written in the interface at the measured state (sim/interface_out.py), as a policy of that space would.
+  baseline_ee_delta: {mode: baseline, action.interface: ee_delta}
+  el_ee_delta: {mode: actionground_el, action.interface: ee_delta}
+  adaptive_ee_delta: {mode: actionground_adaptive, action.interface: ee_delta}
+  baseline_ee_absolute: {mode: baseline, action.interface: ee_absolute}
+  el_ee_absolute: {mode: actionground_el, action.interface: ee_absolute}
+  adaptive_ee_absolute: {mode: actionground_adaptive, action.interface: ee_absolute}
+  baseline_joint_absolute: {mode: baseline, action.interface: joint_absolute}
+  el_joint_absolute: {mode: actionground_el, action.interface: joint_absolute}
+  adaptive_joint_absolute: {mode: actionground_adaptive, action.interface: joint_absolute}
+  baseline_joint_velocity: {mode: baseline, action.interface: joint_velocity}
+  el_joint_velocity: {mode: actionground_el, action.interface: joint_velocity}
+  adaptive_joint_velocity: {mode: actionground_adaptive, action.interface: joint_velocity}
 protocols:
   modes:
     kind: modes
@@ -100,6 +114,17 @@ protocols:
     title: "5. Sensitivity to the blend cap c (XY noise 0.2)"
     variants: [baseline, actionground_el, el_cap_0.1, el_cap_0.2, el_cap_0.5, el_cap_1.0]
     failures: [noise=0.2]
+    seeds: "0-1"
+  interfaces:
+    kind: noise_sweep
+    title: "10. Every action interface: jerk growth and success from XY noise 0 to 0.2, per interface"
+    description: >
+      The modes on each action space the node reads (action.interface): the expert's action written in
+      that space at the measured joint state, the noise added before (in policy units, as on the default
+      interface). Each mode is compared with baseline on the same interface (its reference column).
+    variants: [baseline, actionground_el, actionground_adaptive, baseline_ee_delta, el_ee_delta, adaptive_ee_delta, baseline_ee_absolute, el_ee_absolute, adaptive_ee_absolute, baseline_joint_absolute, el_joint_absolute, adaptive_joint_absolute, baseline_joint_velocity, el_joint_velocity, adaptive_joint_velocity]
+    baselines: {el_ee_delta: baseline_ee_delta, adaptive_ee_delta: baseline_ee_delta, el_ee_absolute: baseline_ee_absolute, adaptive_ee_absolute: baseline_ee_absolute, el_joint_absolute: baseline_joint_absolute, adaptive_joint_absolute: baseline_joint_absolute, el_joint_velocity: baseline_joint_velocity, adaptive_joint_velocity: baseline_joint_velocity}
+    noise: [0, 0.2]
     seeds: "0-1"
   # LIBERO-Spatial (Panda, its 10 tasks; seeds are official init-state indices), the paper's own
   # benchmark: the same protocols, run in .venv-libero (scripts/install_libero) by the same code.

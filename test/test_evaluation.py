@@ -131,7 +131,7 @@ def test_evaluate_pool_resume_and_report(tmp_path):
     text = (out / "report.md").read_text()
     for part in ("Modes (smoke)", "Noise sweep (smoke)", "Jerk growth", "Speed of the evaluation", "processes:2"):
         assert part in text
-    assert (out / "noise_scene_piper.png").stat().st_size > 10_000
+    assert (out / "noise_noise_sweep_scene_piper.png").stat().st_size > 10_000
     csv_lines = (out / "episodes.csv").read_text().splitlines()
     assert len(csv_lines) == 1 + len(plan.episodes)
     summary = json.loads((out / "summary.json").read_text())
@@ -268,3 +268,30 @@ def test_rows_say_what_each_mode_changed_and_the_report_tables_it(tmp_path):
     assert "goal_smoothed" in table and "`actionground_adaptive`" in table
     assert report.changes_table([{k: v for k, v in r.items() if k != "change_rates"} for r in rows.values()],
                                 ["baseline"]) == ""
+
+
+def test_a_noise_sweep_compares_each_variant_with_its_own_reference(tmp_path):
+    # The interfaces protocol: adaptive on joint targets is judged against baseline on joint
+    # targets, not against baseline on end-effector deltas. Rows built so that each variant's
+    # jerk grows by a known factor: adaptive_joint's growth is 0.25 of baseline_joint's and 0.5
+    # of baseline's; the report must print the former.
+    doc = {"variants": {v: {"mode": "baseline"} for v in ("baseline", "baseline_joint", "adaptive_joint")},
+           "protocols": {"q": {"kind": "noise_sweep", "variants": ["baseline", "baseline_joint", "adaptive_joint"],
+                               "noise": [0, 0.2], "layouts": "0-5", "seeds": "0", "robots": ["piper"],
+                               "baselines": {"adaptive_joint": "baseline_joint"}}}}
+    plan = protocols.expand(doc)
+    proto = plan.protocol("q")
+    assert proto.baseline_of("adaptive_joint") == "baseline_joint" and proto.baseline_of("baseline_joint") == "baseline"
+    growth = {"baseline": 2.0, "baseline_joint": 4.0, "adaptive_joint": 1.0}  # jerk x (1 + growth)
+    rows = []
+    for e in plan.episodes:
+        sigma = 0.2 if "noise=0.2" in e.failures else 0.0
+        jerk = (10.0 + e.layout) * (1.0 + growth[e.variant] * (sigma > 0))
+        rows.append(dict(e.as_dict(), success=True, mean_jerk=jerk, precision=1.0, phase_accuracy=1.0))
+    lines = "\n".join(report.noise_section(proto, rows, tmp_path, []))
+    line = next(x for x in lines.splitlines() if x.startswith("| `adaptive_joint`") and "%" in x)
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2].startswith("0.25") and cells[4] == "`baseline_joint`", cells
+    assert (tmp_path / "noise_q_scene_piper.png").is_file()
+    with pytest.raises(protocols.ProtocolError, match="baselines: reference 'nope'"):
+        protocols.expand({**doc, "protocols": {"q": {**doc["protocols"]["q"], "baselines": {"adaptive_joint": "nope"}}}})

@@ -20,6 +20,8 @@ smoke) has three parts::
         variants: [baseline, actionground_adaptive]
         noise: [0, 0.1, 0.4]  # noise_sweep: one failures cell per level
         failures: [none]      # other kinds: the failure specs (sim.policies.FailureModes.parse)
+        baselines:            # noise_sweep: a variant's own reference where it is not `baseline`
+          adaptive_joint: baseline_joint   # (e.g. the same action interface in baseline mode)
 
 An :class:`Episode` is one run; its :attr:`Episode.key` names it uniquely, so protocols
 that need the same episode share it (run once) and an interrupted evaluation resumes by
@@ -42,7 +44,7 @@ KINDS = ("modes", "noise_sweep", "placement_bias", "variants")
 SIMS = ("scene", "libero")
 ROBOTS = ("piper", "panda")
 _PROTOCOL_KEYS = {"kind", "title", "description", "variants", "noise", "failures", "sims", "robots",
-                  "layouts", "seeds", "max_steps", "baseline"}
+                  "layouts", "seeds", "max_steps", "baseline", "baselines"}
 
 
 class ProtocolError(ValueError):
@@ -113,6 +115,16 @@ class Protocol:
     max_steps: int
     baseline: str
     episodes: list = field(default_factory=list)
+    #: variant -> the variant its growth and success are compared with, where not ``baseline``
+    baselines: dict = field(default_factory=dict)
+
+    def baseline_of(self, variant: str) -> str:
+        """The variant ``variant`` is compared with (itself for a reference)."""
+        return self.baselines.get(variant, self.baseline)
+
+    def is_reference(self, variant: str) -> bool:
+        """A variant others are compared with (``baseline`` or a value of ``baselines``)."""
+        return variant == self.baseline or variant in self.baselines.values()
 
 
 @dataclass
@@ -188,6 +200,16 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             if v not in variants:
                 problems.append(f"protocols.{name}.variants: {v!r} is not defined under 'variants'")
         base = merged.get("baseline", "baseline")
+        baselines = merged.get("baselines") or {}
+        if not isinstance(baselines, Mapping):
+            problems.append(f"protocols.{name}.baselines: must map a variant to its reference variant")
+            baselines = {}
+        elif baselines and kind != "noise_sweep":
+            problems.append(f"protocols.{name}.baselines: only a noise_sweep reads it (kind is {kind!r})")
+        for v, ref in baselines.items():
+            for which, x in (("variant", v), ("reference", ref)):
+                if x not in names:
+                    problems.append(f"protocols.{name}.baselines: {which} {x!r} is not one of the protocol's variants")
         try:
             failures = [FailureModes.parse(str(f)).spec for f in (merged.get("failures") or ["none"])]
             noise = [float(x) for x in (merged.get("noise") or [])]
@@ -211,7 +233,8 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             if r not in ROBOTS:
                 problems.append(f"protocols.{name}.robots: {r!r}; choose from {list(ROBOTS)}")
         protocols.append(Protocol(name, kind, str(merged.get("title", name)), str(merged.get("description", "")),
-                                  names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base))
+                                  names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base,
+                                  baselines={str(k): str(v) for k, v in baselines.items()}))
     if problems:
         raise ProtocolError(f"{where}:\n  - " + "\n  - ".join(problems))
     seen: dict[str, Episode] = {}

@@ -118,26 +118,34 @@ def noise_section(proto: Protocol, rows: list[dict], out: Path, plots: list) -> 
             st.append([f"`{v}`"] + [stats.wilson([r["success"] for r in per[s]]).fmt(2) for s in levels])
         lines += ["Mean end-effector jerk [m/s³], mean [95 % t interval]:\n", _table(header, jt),
                   "\nSuccess [Wilson 95 %]:\n", _table(header, st)]
-        # Growth from the lowest to the highest level, per variant, and relative to baseline's.
-        base = by.get((proto.baseline,), [])
-        b0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == lo}
-        b1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == hi}
+        # Growth from the lowest to the highest level, per variant, and relative to its reference's
+        # (the protocol's baseline, or the variant's own under ``baselines``).
         gl = []
         for v in proto.variants:
             gv = by.get((v,), [])
             if not gv:
                 continue
+            ref = proto.baseline_of(v)
+            base = by.get((ref,), [])
             m0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == lo}
             m1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == hi}
             growth = stats.growth(m0, m1)
-            ratio = stats.growth_ratio(m0, m1, b0, b1) if v != proto.baseline else None
-            s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
-                                           {k: r["success"] for k, r in _kv(base, hi)}, bounds=_PM1) if v != proto.baseline else None
-            gl.append([f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if ratio else "-",
-                       s_hi.fmt(2) if s_hi else "-"])
+            compared = not proto.is_reference(v) and bool(base)
+            if compared:
+                b0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == lo}
+                b1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == hi}
+                ratio = stats.growth_ratio(m0, m1, b0, b1)
+                s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
+                                               {k: r["success"] for k, r in _kv(base, hi)}, bounds=_PM1)
+            row = [f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if compared else "-",
+                   s_hi.fmt(2) if compared else "-"]
+            gl.append(row + ([f"`{ref}`" if compared else "-"] if proto.baselines else []))
+        ref_name = "the reference" if proto.baselines else f"`{proto.baseline}`"
+        header = ["variant", "jerk growth", f"growth / {'reference' if proto.baselines else proto.baseline}'s",
+                  f"Δ success at σ={hi:g} (paired)"] + (["reference"] if proto.baselines else [])
         lines += [f"\nJerk growth from σ={lo:g} to σ={hi:g} (bootstrap 95 %, cells resampled whole) and its "
-                  f"ratio to `{proto.baseline}`'s growth (< 0.2 is the issue's bar, 0.1 its goal):\n",
-                  _table(["variant", "jerk growth", f"growth / {proto.baseline}'s", f"Δ success at σ={hi:g} (paired)"], gl)]
+                  f"ratio to {ref_name}'s growth (< 0.2 is the issue's bar, 0.1 its goal):\n",
+                  _table(header, gl)]
         plots.append(_plot_noise(proto, sim, robot, g, levels, out))
         lines.append(f"\n![{sim} {robot} noise sweep]({plots[-1].name})\n")
     return lines
@@ -165,7 +173,8 @@ def _plot_noise(proto: Protocol, sim: str, robot: str, rows: list[dict], levels:
     ax_s.set(xlabel="XY action noise σ [action units]", ylabel="success", ylim=(-0.05, 1.05), title="success")
     ax_j.legend(fontsize=7)
     fig.tight_layout()
-    path = out / f"noise_{sim}_{robot}.png"
+    # One file per protocol: two sweeps of the same sim and robot must not overwrite each other's.
+    path = out / f"noise_{proto.name}_{sim}_{robot}.png"
     fig.savefig(path, dpi=110)
     return path
 
