@@ -236,3 +236,30 @@ def test_the_joint_params_file_layers_over_the_piper_s():
     assert r.name == "piper" and cfg.action.interface == "joint_absolute"
     assert (cfg.action.gripper_open, cfg.action.gripper_closed) == (1.0, 0.0)
     assert cfg.workspace.enabled and cfg.workspace.box_max == (0.65, 0.65, 0.75)
+
+
+@pytest.mark.parametrize("interface", ["ee_absolute", "joint_absolute"])
+def test_a_goal_out_of_reach_is_executed_to_the_envelope_and_counted(interface):
+    # Inside the workspace box but beyond the arm (ee_absolute), or past a joint limit
+    # (joint_absolute): the stream stops at the envelope, never beyond, and the diagnostics
+    # count the clamped steps so an operator sees the policy asks for the impossible.
+    w = World("piper", params={"mode": "actionground_el", "action.interface": interface})
+    w.activate()
+    env = w.corrector.envelope
+    if interface == "ee_absolute":
+        p0 = pose("piper", START_Q["piper"])
+        a = np.concatenate([[0.6, 0.55, 0.7], pin.log3(p0.rotation), [-1.0]])  # |p| 1.09 m
+    else:
+        a = np.concatenate([START_Q["piper"] + np.array([0.0, 0.0, 0.0, 3.0, 0.0, 0.0]), [-1.0]])  # joint4 past its limit
+    for i in range(1500):
+        w.k += 1
+        w.feed()
+        if i % 10 == 0:
+            w.act(a)
+        w.tick()
+    assert w.checker.violations == [], w.checker.violations[:3]
+    q = np.array([c for _, c in w.commands])
+    assert np.all(q >= env.lower - 1e-12) and np.all(q <= env.upper + 1e-12)
+    values = w.sup.values()
+    assert values["position_limited"] > 50, values
+    assert w.sup.counters.executed == 150 and not w.sup.counters.rejected

@@ -131,15 +131,19 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
         (fast.metrics["stability"], ros["metrics"]["stability"])
 
 
-#: Over DDS, one episode each: (robot, action.interface, rotation_format, mode). The default
-#: interface is the test above's; the ROS-free equivalences of every layout are test_sim_interfaces'.
+#: Over DDS, one episode each: (robot, action.interface, rotation_format, mode). A covering set:
+#: every interface (and ee_absolute's three rotation layouts) and every mode at least once on a
+#: non-default interface, both robots; the default interface is the test above's.
+#: benchmarks/dds_interfaces.py runs the whole matrix (every interface x every mode x both robots).
 DDS_INTERFACES = [
-    ("piper", "ee_delta", "rotvec", "actionground_el"),
-    ("piper", "ee_absolute", "quaternion", "actionground_el"),  # 8 values
+    ("piper", "ee_delta", "rotvec", "temporal"),
+    ("piper", "ee_absolute", "quaternion", "actionground_adaptive"),  # 8 values
+    ("piper", "ee_absolute", "rpy", "actionground"),
     ("piper", "joint_absolute", "rotvec", "actionground_el"),
-    ("piper", "joint_velocity", "rotvec", "actionground_el"),
     ("piper", "joint_absolute", "rotvec", "baseline"),  # the policy's own targets to the limiter
-    ("panda", "joint_absolute", "rotvec", "actionground_el"),  # 7 joints + gripper
+    ("piper", "joint_velocity", "rotvec", "actionground_adaptive"),
+    ("panda", "joint_absolute", "rotvec", "actionground_adaptive"),  # 7 joints + gripper
+    ("panda", "ee_absolute", "rotvec", "actionground_el"),
 ]
 
 
@@ -176,7 +180,7 @@ def test_every_action_interface_succeeds_over_dds(ros_runners, robot_name, inter
     spec = EpisodeSpec(mode, 2, 0, FailureModes(), max_steps=200)
     log = runner.run(spec, record=False)
     m = log.metrics
-    assert log.success and m["end"] == "success", (interface, fmt, mode, m)
+    assert log.success and m["end"] == "success", (interface, fmt, mode, m["end"], m.get("real_time_factor"), log.steps, m)
     assert m["sim_warnings"] == 0 and m["placement_error"] < 0.02, m
     # Every action the stand-in published had the interface's size and was refined by the node
     # (matched to its debug record), logged in policy units.

@@ -271,6 +271,10 @@ class ExecutionSupervisor:
         self.catch_up_steps = 0
         #: Refined steps whose end-effector goal the workspace guard clamped.
         self.workspace_clamped = 0
+        #: Refined steps whose joint target was clamped into the position envelope: a goal beyond
+        #: what the arm reaches inside its limits (an absolute pose out of reach, a joint target
+        #: past a limit), executed as far as the envelope allows.
+        self.position_limited = 0
         self.active = False
         self.fault: Optional[str] = None
         self.hold = False
@@ -749,6 +753,8 @@ class ExecutionSupervisor:
         d = result.diagnostics
         if d.changes & Change.WORKSPACE_CLAMPED:
             self.workspace_clamped += 1
+        if d.changes & Change.POSITION_LIMIT:
+            self.position_limited += 1
         self.compute_us.append(d.compute_time_us)
         self.last_phase = d.phase.name.lower()
         self.last_residual = d.residual_norm if d.residual_norm is not None else float("nan")
@@ -1173,6 +1179,7 @@ class ExecutionSupervisor:
                                      "executor_stalls": self.executor_stalls, "stall_restarts": self.stall_restarts,
                                      "clock_steps": self.clock_steps, "catch_up_steps": self.catch_up_steps,
                                      "workspace_clamped": self.workspace_clamped,
+                                     "position_limited": self.position_limited,
                                      **self.counters.as_dict()}
         if self.compute_us:
             c = np.array(self.compute_us)
