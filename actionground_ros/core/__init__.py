@@ -12,7 +12,7 @@ Public API::
 """
 
 from .config import (ActionConfig, BlendConfig, CorrectionConfig, CorrectorConfig, DynamicsConfig,
-                     ExecutionConfig, MODES, PhaseConfig, parameter_table)
+                     ExecutionConfig, MODE_FEATURES, MODES, ModeFeatures, PhaseConfig, parameter_table)
 from .corrector import ActionGroundCorrector, softmax
 from .dynamics import DynamicsOracle, work_energy_residual
 from .errors import (ActionGroundError, ConfigError, ConfigIssue, InputError,
@@ -31,7 +31,7 @@ __all__ = [
     "TickOutput", "WatchdogConfig", "ActionGroundError", "BUILTIN_ROBOTS", "BlendConfig",
     "Change", "ConfigError", "ConfigIssue", "CorrectionConfig", "CorrectorConfig", "Diagnostics",
     "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer",
-    "LimitEnvelope", "LimitSource", "MODES", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
+    "LimitEnvelope", "LimitSource", "MODE_FEATURES", "MODES", "ModeFeatures", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
     "STATUS_MESSAGES", "SceneState", "StepResult", "StepStatus", "describe_changes", "efficiency",
     "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",
 ]

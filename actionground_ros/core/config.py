@@ -14,15 +14,53 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 from dataclasses import dataclass, field
 from typing import Any, Iterator, Mapping, get_type_hints
 
 from .errors import ConfigError, ConfigIssue
 
-#: Refinement modes. The first four are the paper's (baseline, its uniform-smoothing control,
-#: Branch A, Branch A + B); ``actionground_adaptive`` is ours (issue 10 item 9): actionground_el
-#: on a noise-adaptive smoothing of the policy's goal (core.smoothing, config group ``smoothing``).
-MODES = ("baseline", "temporal", "actionground", "actionground_el", "actionground_adaptive")
+@dataclass(frozen=True)
+class ModeFeatures:
+    """What a refinement mode runs (one row of :data:`MODE_FEATURES`).
+
+    Attributes:
+        branch_a: The phase corrections, from the object and target poses: without a fresh
+            scene they are skipped (``Change.NO_SCENE``) and the supervisor reports status
+            ``no_scene``.
+        branch_b: The Euler-Lagrange residual and the inertia-weighted capped blend.
+        temporal_ema: The uniform EMA on the position components (``blend.temporal_alpha``).
+        goal_smoothing: The noise-adaptive goal smoothing, always (any other mode only with
+            ``smoothing.enabled``).
+        place_guidance: The pull toward the place point while the object is held
+            (``correction.place_guidance``).
+    """
+
+    branch_a: bool = False
+    branch_b: bool = False
+    temporal_ema: bool = False
+    goal_smoothing: bool = False
+    place_guidance: bool = False
+
+
+#: Refinement modes and what each runs: the one place a mode's features are decided (the
+#: corrector, the supervisor's status and the docs read it). The first four are the paper's
+#: (baseline, its uniform-smoothing control, Branch A, Branch A + B); ``actionground_adaptive``
+#: is ours (issue 10 item 9): actionground_el on a noise-adaptive smoothing of the policy's goal
+#: (core.smoothing, config group ``smoothing``), with place guidance.
+MODE_FEATURES: Mapping[str, ModeFeatures] = types.MappingProxyType({
+    "baseline": ModeFeatures(),
+    "temporal": ModeFeatures(temporal_ema=True),
+    "actionground": ModeFeatures(branch_a=True),
+    "actionground_el": ModeFeatures(branch_a=True, branch_b=True),
+    "actionground_adaptive": ModeFeatures(branch_a=True, branch_b=True, goal_smoothing=True, place_guidance=True),
+})
+MODES = tuple(MODE_FEATURES)
+
+
+def modes_with(feature: str) -> tuple[str, ...]:
+    """The modes that run ``feature`` (a :class:`ModeFeatures` field), in :data:`MODES` order."""
+    return tuple(m for m, f in MODE_FEATURES.items() if getattr(f, feature))
 WEIGHTINGS = ("inertia", "lambda", "constant")
 LIFT_REFERENCES = ("table", "object_rest", "grasp")
 VETO_GRIPPER = ("open", "zero")

@@ -46,6 +46,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .config import MODE_FEATURES
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
@@ -174,9 +175,6 @@ class WatchdogConfig:
                                                           f"- scene_table_tolerance {self.scene_table_tolerance:g} m)"))
         return out
 
-
-#: The modes whose Branch A reads the scene (status ``no_scene`` without it).
-BRANCH_A_MODES = ("actionground", "actionground_el")
 
 #: Values of ``chunk_seam``.
 CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
@@ -1147,7 +1145,7 @@ class ExecutionSupervisor:
             return "waiting_for_action"
         if self.halted:
             return "action_timeout"
-        if self.scene_source == "none" and self.corrector.config.mode in BRANCH_A_MODES:
+        if self.scene_source == "none" and MODE_FEATURES[self.corrector.config.mode].branch_a:
             return "no_scene"
         return "ok"
 
