@@ -32,7 +32,7 @@ import eigenpy
 import numpy as np
 import pinocchio as pin
 
-from .config import CorrectorConfig
+from .config import MODE_FEATURES, CorrectorConfig
 from .dynamics import DynamicsOracle, work_energy_residual
 from .errors import ConfigError, ConfigIssue, InputError
 from .ik import solve_ik
@@ -117,7 +117,7 @@ def _point(field: str, value) -> list:
 
 def _uses_branch_b(config: CorrectorConfig) -> bool:
     """The mode runs Branch B (the Euler-Lagrange residual and the inertia blend)."""
-    return config.mode in ("actionground_el", "actionground_adaptive")
+    return MODE_FEATURES[config.mode].branch_b
 
 
 def softmax(x) -> np.ndarray:
@@ -214,9 +214,10 @@ class ActionGroundCorrector:
         # robots), slice instead of fancy-index on the hot path.
         self._arm_slice = slice(0, n) if np.array_equal(robot.arm_q_index, np.arange(n)) else robot.arm_q_index
         self._el = _uses_branch_b(config)
-        self._uses_branch_a = config.mode in ("actionground", "actionground_el", "actionground_adaptive")
-        self._temporal = config.mode == "temporal"
-        self._place_guidance = config.mode == "actionground_adaptive" and config.correction.place_guidance > 0.0
+        features = MODE_FEATURES[config.mode]
+        self._uses_branch_a = features.branch_a
+        self._temporal = features.temporal_ema
+        self._place_guidance = features.place_guidance and config.correction.place_guidance > 0.0
         self._place_offset = np.asarray(config.correction.grasp_waypoint_offset, dtype=float)
         # Place guidance acts only while the object is held (issue 20, item 4): with
         # lift_reference 'grasp' the phase detector's own hold (PhaseDetector.carrying), otherwise
@@ -231,7 +232,7 @@ class ActionGroundCorrector:
         # A new smoother only when its parameters change: a live reconfiguration of
         # anything else keeps the episode's noise estimate.
         key = (sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise)
-        if sm.enabled or config.mode == "actionground_adaptive":
+        if sm.enabled or features.goal_smoothing:
             if getattr(self, "_smoother_key", None) != key:
                 self._smoother = AdaptiveGoalSmoother(sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise)
                 self._smoother_key = key
