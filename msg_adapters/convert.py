@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
@@ -16,7 +15,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from actionground_ros.core import InputError
-from actionground_ros.core.types import format_value
+from actionground_ros.core.types import JointStateSample, format_value
 
 #: Names of the 7 action components, in order (the stamped form's joint_names).
 ACTION_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper")
@@ -219,25 +218,6 @@ def action_chunk_from_trajectory(msg: JointTrajectory, names: Sequence[str] = AC
 
 
 # ------------------------------------------------------------------ state in
-@dataclass(frozen=True)
-class JointStateSample:
-    """A joint state mapped by name to a robot's layout.
-
-    Attributes:
-        stamp: header stamp [s].
-        position: values for the required then the optional joints found [rad or m].
-        velocity: same layout, or None when the message has no velocities.
-        effort: same layout, or None when the message has no efforts.
-        has_optional: whether every optional joint was present.
-    """
-
-    stamp: float
-    position: np.ndarray
-    velocity: Optional[np.ndarray]
-    effort: Optional[np.ndarray]
-    has_optional: bool
-
-
 @_typed("joint_states")
 def joint_state_sample(msg: JointState, required: Sequence[str], optional: Sequence[str] = (),
                        partial_fields: bool = False) -> JointStateSample:

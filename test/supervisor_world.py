@@ -15,7 +15,7 @@ import numpy as np
 from actionground_ros.core import ActionGroundCorrector, ExecutionSupervisor, MotionLimitChecker, WatchdogConfig
 from actionground_ros.core.params import build_from_params, load_params
 from actionground_ros.nodes.parameters import NODE_PARAMS
-from msg_adapters import JointStateSample
+from actionground_ros.core import JointStateSample
 
 ROOT = Path(__file__).resolve().parents[1]
 START_Q = {"piper": np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0]),

@@ -23,14 +23,14 @@ from .robot import ARMATURE_SOURCES, BUILTIN_ROBOTS, RobotModel
 from .safety import CommandMonitor, MotionLimitChecker
 from .streaming import JointCommandStreamer
 from .supervisor import ActionCounters, ExecutionSupervisor, TickOutput, WatchdogConfig
-from .types import (Change, Diagnostics, Phase, SceneState, STATUS_MESSAGES, StepResult,
+from .types import (Change, Diagnostics, JointStateSample, Phase, SceneState, STATUS_MESSAGES, StepResult,
                     StepStatus, describe_changes)
 
 __all__ = [
     "ARMATURE_SOURCES", "ActionConfig", "ActionCounters", "ActionGroundCorrector", "CommandMonitor", "ExecutionSupervisor", "MotionLimitChecker",
     "TickOutput", "WatchdogConfig", "ActionGroundError", "BUILTIN_ROBOTS", "BlendConfig",
     "Change", "ConfigError", "ConfigIssue", "CorrectionConfig", "CorrectorConfig", "Diagnostics",
-    "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer",
+    "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer", "JointStateSample",
     "LimitEnvelope", "LimitSource", "MODE_FEATURES", "MODES", "ModeFeatures", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
     "STATUS_MESSAGES", "SceneState", "StepResult", "StepStatus", "describe_changes", "efficiency",
     "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",

@@ -79,10 +79,14 @@ def param(
     lt: float | None = None,
     choices: tuple | None = None,
     length: int | None = None,
+    live: bool = True,
 ) -> Any:
-    """Declare a config field with its documentation and bounds."""
+    """Declare a config field with its documentation and bounds.
+
+    ``live=False``: a safety figure a node does not change while it is active (it applies at
+    the next activation)."""
     meta = dict(description=description, unit=unit, ge=ge, le=le, gt=gt, lt=lt,
-                choices=choices, length=length)
+                choices=choices, length=length, live=live)
     if isinstance(default, (list, tuple)):
         return field(default_factory=lambda d=tuple(default): d, metadata=meta)
     return field(default=default, metadata=meta)
@@ -185,8 +189,8 @@ class ActionConfig(_Validated):
     gripper_closed: float = param(1.0, "policy gripper value meaning fully closed", "unit")
     policy_period: float = param(0.05, "time between policy actions (dt of the implied acceleration)", "s", gt=1e-4, le=2.0)
     max_abs_action: float = param(10.0, "actions with any component beyond this magnitude are rejected as corrupt (interface ee_delta_normalized; the gripper value of every interface)", "unit", gt=0.0)
-    interface: str = param("ee_delta_normalized", "the policy's action space (docs/method.md, 'Action interfaces'): 'ee_delta_normalized' [dx, dy, dz, droll, dpitch, dyaw] in policy units scaled by position_scale / rotation_scale (LIBERO, OpenVLA); 'ee_delta' the same in m and rad (LeRobot's Piper delta schema); 'ee_absolute' the target pose in the base frame, [x, y, z] m then the rotation in rotation_format; 'joint_absolute' the arm joint targets [rad] in the model's joint order (ACT, pi0 ALOHA-style, LeRobot's Piper joint schema); 'joint_velocity' arm joint velocities [rad/s] (DROID); each followed by the gripper value (gripper_open / gripper_closed)", choices=ACTION_INTERFACES)
-    rotation_format: str = param("rotvec", "interface ee_absolute: the rotation's layout, 'rotvec' (rotation vector [rad], 3 values), 'rpy' (roll, pitch, yaw [rad], fixed axes x-y-z, 3 values) or 'quaternion' ([x, y, z, w], 4 values)", choices=ROTATION_FORMATS)
+    interface: str = param("ee_delta_normalized", "the policy's action space (docs/method.md, 'Action interfaces'): 'ee_delta_normalized' [dx, dy, dz, droll, dpitch, dyaw] in policy units scaled by position_scale / rotation_scale (LIBERO, OpenVLA); 'ee_delta' the same in m and rad (LeRobot's Piper delta schema); 'ee_absolute' the target pose in the base frame, [x, y, z] m then the rotation in rotation_format; 'joint_absolute' the arm joint targets [rad] in the model's joint order (ACT, pi0 ALOHA-style, LeRobot's Piper joint schema); 'joint_velocity' arm joint velocities [rad/s] (DROID); each followed by the gripper value (gripper_open / gripper_closed)", choices=ACTION_INTERFACES, live=False)
+    rotation_format: str = param("rotvec", "interface ee_absolute: the rotation's layout, 'rotvec' (rotation vector [rad], 3 values), 'rpy' (roll, pitch, yaw [rad], fixed axes x-y-z, 3 values) or 'quaternion' ([x, y, z, w], 4 values)", choices=ROTATION_FORMATS, live=False)
 
     def _rules(self, prefix: str) -> list[ConfigIssue]:
         if self.gripper_open == self.gripper_closed:
@@ -247,11 +251,11 @@ class ExecutionConfig(_Validated):
     max_angular_speed: float = param(2.5, "execution clamp on the end-effector rotation speed a step asks for (direction kept)", "rad/s", gt=0.0, le=20.0)
     max_joint_step: float = param(0.5, "continuity guard: no joint moves more than this per policy step; a larger IK step is scaled down (the Cartesian step, direction kept) until it fits", "rad", gt=0.0, le=math.pi)
     min_step_fraction: float = param(0.01, "continuity guard: smallest fraction of the Cartesian step it scales down to; a step that fits only below it (or not at all: the iterated IK left the branch) is rejected and the arm holds; 1 = never scale, hold on any oversized step", gt=0.0, le=1.0)
-    position_margin: float = param(0.05, "margin inside the intersected position limits", "rad", ge=0.0, le=0.5)
-    velocity_fraction: float = param(0.9, "fraction of the intersected velocity limit used", gt=0.0, le=1.0)
-    acceleration_fraction: float = param(0.9, "fraction of the intersected acceleration limit used", gt=0.0, le=1.0)
-    jerk_fraction: float = param(0.9, "fraction of the intersected jerk limit used (robots with a jerk limit)", gt=0.0, le=1.0)
-    default_acceleration: float = param(0.0, "acceleration limit for joints no limit source gives one for (a user URDF has none; scaled by acceleration_fraction like any source); 0 = none, such a robot is refused", "rad/s^2", ge=0.0, le=100.0)
+    position_margin: float = param(0.05, "margin inside the intersected position limits", "rad", ge=0.0, le=0.5, live=False)
+    velocity_fraction: float = param(0.9, "fraction of the intersected velocity limit used", gt=0.0, le=1.0, live=False)
+    acceleration_fraction: float = param(0.9, "fraction of the intersected acceleration limit used", gt=0.0, le=1.0, live=False)
+    jerk_fraction: float = param(0.9, "fraction of the intersected jerk limit used (robots with a jerk limit)", gt=0.0, le=1.0, live=False)
+    default_acceleration: float = param(0.0, "acceleration limit for joints no limit source gives one for (a user URDF has none; scaled by acceleration_fraction like any source); 0 = none, such a robot is refused", "rad/s^2", ge=0.0, le=100.0, live=False)
 
 
 @dataclass(frozen=True)
@@ -261,11 +265,11 @@ class WorkspaceConfig(_Validated):
     above the table plane, whatever the mode and whatever asked for the motion (the policy, a
     phase correction, guidance toward a reported pose)."""
 
-    enabled: bool = param(True, "keep every step's end-effector goal inside box_min..box_max and at least table_margin above the table plane (scene.table_height, the node's table_height); a goal outside is clamped onto the boundary (Change.WORKSPACE_CLAMPED, counted workspace_clamped); an end effector already outside is only moved back toward inside")
-    table_margin: float = param(0.005, "least height of the end effector (the tool point of the robot's ee_frame) and, while an object is held, of the object's reported position above the table plane", "m", ge=0.0, le=0.5)
-    box_min: tuple = param((-1.0, -1.0, -1.0), "lower corner of the workspace box, base frame (x, y, z)", "m", length=3)
-    box_max: tuple = param((1.0, 1.0, 1.5), "upper corner of the workspace box, base frame (x, y, z)", "m", length=3)
-    held_radius: float = param(0.05, "an object reported within this distance of the end effector while the gripper is commanded closed counts as held: the end effector's floor rises by how far the object hangs below it", "m", gt=0.0, le=0.5)
+    enabled: bool = param(True, "keep every step's end-effector goal inside box_min..box_max and at least table_margin above the table plane (scene.table_height, the node's table_height); a goal outside is clamped onto the boundary (Change.WORKSPACE_CLAMPED, counted workspace_clamped); an end effector already outside is only moved back toward inside", live=False)
+    table_margin: float = param(0.005, "least height of the end effector (the tool point of the robot's ee_frame) and, while an object is held, of the object's reported position above the table plane", "m", ge=0.0, le=0.5, live=False)
+    box_min: tuple = param((-1.0, -1.0, -1.0), "lower corner of the workspace box, base frame (x, y, z)", "m", length=3, live=False)
+    box_max: tuple = param((1.0, 1.0, 1.5), "upper corner of the workspace box, base frame (x, y, z)", "m", length=3, live=False)
+    held_radius: float = param(0.05, "an object reported within this distance of the end effector while the gripper is commanded closed counts as held: the end effector's floor rises by how far the object hangs below it", "m", gt=0.0, le=0.5, live=False)
 
     def _rules(self, prefix: str) -> list[ConfigIssue]:
         if all(a < b for a, b in zip(self.box_min, self.box_max)):

@@ -46,7 +46,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .config import MODE_FEATURES
+from .config import MODE_FEATURES, param
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
@@ -69,67 +69,37 @@ STATUS = {
 
 @dataclass(frozen=True)
 class WatchdogConfig:
-    """The supervisor's figures; field names are the node parameters of the same name
-    (declared once, with units and bounds, in ``actionground_ros.nodes.parameters``).
-
-    Attributes:
-        action_timeout: No new action for this long: smooth halt, hold [s].
-        max_future_stamp: Stamped actions dated further ahead are rejected [s].
-        joint_state_period: Expected joint_states period [s].
-        joint_state_hold_periods: joint_states older than this many periods: hold.
-        joint_state_fault_timeout: joint_states older than this: fault [s].
-        clock_tolerance: joint_states stamps this far from the clock (at activation;
-            ahead at any time) mean a clock mismatch [s].
-        max_joint_jump: Sample-to-sample motion beyond the velocity limit allowed [rad].
-        max_measured_overshoot: Measured joints beyond the hard limits by more: fault [rad].
-        max_chunk_horizon: A chunk spanning longer than this is rejected whole [s].
-        policy_timeout: No message from the policy for this long: a running chunk is
-            dropped and the arm halts [s].
-        max_command_gap: A control tick this much later than the one before (this process
-            stalled; the robot's driver held the last command meanwhile, and the arm settled
-            there) restarts the motion from rest at that command, instead of resuming at the
-            old speed [s].
-        table_height: Table top height in the base frame [m].
-        scene_timeout: Object/target poses older than this (by their stamps) count as absent [s].
-        scene_table_tolerance: An object/target pose lower than this below the table plane is
-            rejected (``<what>_below_table``) [m].
-        scene_reach_margin: A pose farther than the robot's reach plus this from the base is
-            rejected (``<what>_out_of_reach``) [m].
-        scene_max_speed: A pose moving faster than this from the last one taken is rejected
-            (``<what>_jump``; three in a row that agree with each other are taken: the object
-            was moved) [m/s].
-        static_scene: Use the static positions below when no fresh pose is there (a fixed setup).
-        static_object_position: Object position [m], (3,), base frame.
-        static_target_position: Placement target position [m], (3,), base frame.
-        chunk_seam: How a newer chunk takes over the overlapping steps of the older one:
-            ``replace``, ``ensemble`` (ACT's temporal ensembling) or ``crossfade``.
-        chunk_seam_steps: ``crossfade``: the first this many overlapping steps are faded.
-        chunk_ensemble_decay: ``ensemble``: the k-th prediction of a step weighs exp(-decay k)
-            (ACT's m; 0: plain mean, the oldest dominating as it grows).
+    """The supervisor's figures, each declared once here with its unit and bounds
+    (:func:`~actionground_ros.core.config.param`): the node declares its parameters of the
+    same names from these fields (``nodes.parameters.watchdog_params``), and docs/parameters.md
+    is generated from them. Ranges are enforced where the node declares them; :meth:`issues`
+    checks the figures against each other. ``live=False``: not changed while active.
     """
 
-    action_timeout: float
-    max_future_stamp: float
-    joint_state_period: float
-    joint_state_hold_periods: int
-    joint_state_fault_timeout: float
-    clock_tolerance: float
-    max_joint_jump: float
-    max_measured_overshoot: float
-    max_chunk_horizon: float
-    policy_timeout: float
-    max_command_gap: float
-    table_height: float
-    scene_timeout: float = 0.2
-    scene_table_tolerance: float = 0.02
-    scene_reach_margin: float = 0.1
-    scene_max_speed: float = 2.0
-    static_scene: bool = False
-    static_object_position: tuple = (0.0, 0.0, 0.0)
-    static_target_position: tuple = (0.0, 0.0, 0.0)
-    chunk_seam: str = "replace"
-    chunk_seam_steps: int = 3
-    chunk_ensemble_decay: float = 0.01
+    action_timeout: float = param(0.1, "no new action for this long: smooth halt, then hold", "s", ge=0.001, le=10.0, live=False)
+    max_future_stamp: float = param(0.05, "stamped actions dated further ahead than this are rejected (clock skew)", "s", ge=0.0, le=10.0, live=False)
+    joint_state_period: float = param(0.005, "expected joint_states period", "s", ge=0.0001, le=1.0, live=False)
+    joint_state_hold_periods: int = param(3, "joint_states older than this many periods: hold (no new targets)", "", ge=1, le=1000, live=False)
+    joint_state_fault_timeout: float = param(0.05, "joint_states older than this: fault (stop commanding until reset)", "s", ge=0.001, le=10.0, live=False)
+    # (and a joint_states sample stamped further ahead than this, at any time, is rejected)
+    clock_tolerance: float = param(1.0, "at activation, joint_states stamps this far from the node clock mean a use_sim_time mismatch", "s", ge=0.001, le=1e6, live=False)
+    max_joint_jump: float = param(0.2, "a joint_states sample moving a joint more than this beyond what its velocity limit allows is rejected", "rad", ge=0.001, le=10.0, live=False)
+    max_measured_overshoot: float = param(0.0087, "measured joints beyond the hard limits by more than this: fault (ros2_control's tolerance)", "rad", ge=0.0, le=1.0, live=False)
+    max_chunk_horizon: float = param(2.0, "a chunk whose steps span longer than this is rejected whole (reason chunk_too_long): one message never commits the arm to more", "s", ge=0.001, le=60.0, live=False)
+    policy_timeout: float = param(1.0, "no message from the policy for this long while a chunk runs: the rest of the chunk is dropped (rejected.policy_timeout), smooth halt, hold", "s", ge=0.001, le=60.0, live=False)
+    max_command_gap: float = param(0.05, "a control tick this much later than the one before (this process stalled, the robot's driver held the last command) restarts the stream from rest at the last command instead of resuming at the old speed; a shorter lateness is caught up (the stream advances by the periods that passed); a clock step while the process ticks on (monotonic clock) is neither", "s", ge=0.005, le=10.0, live=False)
+    table_height: float = param(0.0, "table top height in the base frame", "m", ge=-5.0, le=5.0)
+    scene_timeout: float = param(0.2, "object/target poses older than this (by their stamps) count as absent: the corrector runs without Branch A (status no_scene in the modes with Branch A)", "s", ge=0.001, le=3600.0, live=False)
+    scene_table_tolerance: float = param(0.02, "object/target poses lower than this below the table plane (table_height) are rejected and counted (<what>_below_table): guidance toward one would drive the tool point into the table", "m", ge=0.0, le=1.0, live=False)
+    scene_reach_margin: float = param(0.1, "object/target poses farther from the base than the robot's reach plus this are rejected and counted (<what>_out_of_reach)", "m", ge=0.0, le=10.0, live=False)
+    scene_max_speed: float = param(2.0, "object/target poses moving faster than this from the last one taken are rejected and counted (<what>_jump); three such in a row that agree with each other are taken (the object was moved)", "m/s", ge=0.01, le=100.0, live=False)
+    static_scene: bool = param(False, "a fixed setup: use static_object_position / static_target_position whenever no fresh pose is there")
+    static_object_position: tuple = param((0.0, 0.0, 0.0), "object position for static_scene, base_frame", "m")
+    static_target_position: tuple = param((0.0, 0.0, 0.0), "placement target position for static_scene, base_frame", "m")
+    chunk_seam: str = param("replace", "how a newer chunk takes over the older one's overlapping steps: replace, ensemble (ACT temporal ensembling) or crossfade (over chunk_seam_steps)", live=False)
+    chunk_seam_steps: int = param(3, "crossfade: the first this many overlapping steps fade from the older chunk to the newer", "", ge=1, le=100, live=False)
+    # (0: plain mean, the oldest dominating as it grows)
+    chunk_ensemble_decay: float = param(0.01, "ensemble: the k-th prediction of a step weighs exp(-decay k) (ACT's m)", "", ge=0.0, le=10.0, live=False)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "WatchdogConfig":
@@ -340,7 +310,8 @@ class ExecutionSupervisor:
 
     # ------------------------------------------------------------------ inputs
     def take_joint_state(self, sample, now: float, clock_follows_stamps: bool = False) -> None:
-        """One joint state sample (``msg_adapters.JointStateSample``), received at ``now`` [s].
+        """One joint state sample (:class:`~actionground_ros.core.types.JointStateSample`),
+        received at ``now`` [s].
 
         Args:
             clock_follows_stamps: Simulated time taken by the same loop as the samples: a

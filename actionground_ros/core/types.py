@@ -113,6 +113,27 @@ def describe_changes(mask: int) -> list[str]:
     return [c.name.lower() for c in Change if c and (mask & c)]
 
 
+@dataclass(frozen=True)
+class JointStateSample:
+    """A joint state mapped by name to a robot's layout (``msg_adapters.joint_state_sample``
+    builds it from a ``sensor_msgs/JointState``; the supervisor takes it).
+
+    Attributes:
+        stamp: Header stamp [s] (0: the driver does not stamp).
+        position: Values for the required then the optional joints found [rad or m], shape
+            (n,): the arm joints in model order, then the gripper joints when all were present.
+        velocity: Same layout [rad/s or m/s], or None when the message has no velocities.
+        effort: Same layout [N m or N], or None when the message has no efforts.
+        has_optional: Whether every optional (gripper) joint was present.
+    """
+
+    stamp: float
+    position: np.ndarray
+    velocity: Optional[np.ndarray]
+    effort: Optional[np.ndarray]
+    has_optional: bool
+
+
 @dataclass(slots=True)
 class SceneState:
     """Everything the corrector reads at one policy step.

@@ -2,8 +2,9 @@
 
 A :class:`NodeParam` carries type (its default's), unit, bounds, choices and a
 description. actionground_node's corrector parameters come from the core's config
-metadata (:func:`actionground_ros.core.parameter_table`), its own (robot, topics,
-rates, watchdogs) are listed here; the other nodes list theirs beside their code.
+metadata (:func:`actionground_ros.core.parameter_table`), its watchdogs from the core's
+:class:`~actionground_ros.core.WatchdogConfig` (:func:`watchdog_params`), its own (robot,
+topics, rates) are listed here; the other nodes list theirs beside their code.
 Declaration never stops at the first problem: a value from a params file with the
 wrong type, out of range or not one of the choices, and an override of a parameter
 the node does not have (a typo), are each recorded as a :class:`ConfigIssue` and the
@@ -14,13 +15,14 @@ all, with the node's own cross-checks (:func:`declare_params`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from actionground_ros.core import ConfigError, ConfigIssue, parameter_table
+from actionground_ros.core import ConfigError, ConfigIssue, WatchdogConfig, parameter_table
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,27 @@ class NodeParam:
     read_only: bool = False
     live: bool = True
     choices: tuple = ()
+
+
+def config_params(cls) -> tuple[NodeParam, ...]:
+    """The node parameters of a core config dataclass whose fields are declared with
+    :func:`actionground_ros.core.config.param` (bounds: the inclusive ROS range from ge/gt
+    and le/lt; a tuple default becomes a list, a ROS array)."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        low = meta.get("ge") if meta.get("ge") is not None else meta.get("gt")
+        high = meta.get("le") if meta.get("le") is not None else meta.get("lt")
+        rows.append(NodeParam(f.name, list(default) if isinstance(default, tuple) else default,
+                              meta["description"], meta.get("unit", ""), low, high,
+                              live=meta.get("live", True), choices=tuple(meta.get("choices") or ())))
+    return tuple(rows)
+
+
+def watchdog_params() -> tuple[NodeParam, ...]:
+    """actionground_node's watchdog parameters, from :class:`WatchdogConfig`'s fields."""
+    return config_params(WatchdogConfig)
 
 
 #: Node-level parameters (not corrector ones). Topic names are relative: remap or set them.
@@ -69,44 +92,20 @@ NODE_PARAMS = (
     NodeParam("gripper_stroke_joint", "gripper", "name of the stroke joint for gripper_interface stroke", read_only=True),
     NodeParam("joint_states_partial_fields", False, "accept joint_states whose velocity/effort are shorter than name but cover the arm joints (piper_ros publishes 6 velocities for 7 names)", read_only=True),
     NodeParam("debug_topic", "actionground/debug", "per-step debug out: diagnostic_msgs/DiagnosticStatus", read_only=True),
-    NodeParam("table_height", 0.0, "table top height in the base frame", "m", -5.0, 5.0),
     NodeParam("command_rate", 0.0, "joint command rate; 0 = the robot's (Piper 200, Panda 1000)", "Hz", 0.0, 2000.0, read_only=True),
-    NodeParam("action_timeout", 0.1, "no new action for this long: smooth halt, then hold", "s", 0.001, 10.0, live=False),
-    NodeParam("max_future_stamp", 0.05, "stamped actions dated further ahead than this are rejected (clock skew)", "s", 0.0, 10.0, live=False),
-    NodeParam("joint_state_period", 0.005, "expected joint_states period", "s", 0.0001, 1.0, live=False),
-    NodeParam("joint_state_hold_periods", 3, "joint_states older than this many periods: hold (no new targets)", "", 1, 1000, live=False),
-    NodeParam("joint_state_fault_timeout", 0.05, "joint_states older than this: fault (stop commanding until reset)", "s", 0.001, 10.0, live=False),
-    NodeParam("clock_tolerance", 1.0, "at activation, joint_states stamps this far from the node clock mean a use_sim_time mismatch", "s", 0.001, 1e6, live=False),
     NodeParam("activation_timeout", 2.0, "activate waits this long for fresh joint_states, else fails", "s", 0.0, 60.0),
-    NodeParam("max_joint_jump", 0.2, "a joint_states sample moving a joint more than this beyond what its velocity limit allows is rejected", "rad", 0.001, 10.0, live=False),
-    NodeParam("max_measured_overshoot", 0.0087, "measured joints beyond the hard limits by more than this: fault (ros2_control's tolerance)", "rad", 0.0, 1.0, live=False),
-    NodeParam("max_chunk_horizon", 2.0, "a chunk whose steps span longer than this is rejected whole (reason chunk_too_long): one message never commits the arm to more", "s", 0.001, 60.0, live=False),
-    NodeParam("policy_timeout", 1.0, "no message from the policy for this long while a chunk runs: the rest of the chunk is dropped (rejected.policy_timeout), smooth halt, hold", "s", 0.001, 60.0, live=False),
-    NodeParam("max_command_gap", 0.05, "a control tick this much later than the one before (this process stalled, the robot's driver held the last command) restarts the stream from rest at the last command instead of resuming at the old speed; a shorter lateness is caught up (the stream advances by the periods that passed); a clock step while the process ticks on (monotonic clock) is neither", "s", 0.005, 10.0, live=False),
-    NodeParam("scene_timeout", 0.2, "object/target poses older than this (by their stamps) count as absent: the corrector runs without Branch A (status no_scene in the actionground modes)", "s", 0.001, 3600.0, live=False),
-    NodeParam("scene_table_tolerance", 0.02, "object/target poses lower than this below the table plane (table_height) are rejected and counted (<what>_below_table): guidance toward one would drive the tool point into the table", "m", 0.0, 1.0, live=False),
-    NodeParam("scene_reach_margin", 0.1, "object/target poses farther from the base than the robot's reach plus this are rejected and counted (<what>_out_of_reach)", "m", 0.0, 10.0, live=False),
-    NodeParam("scene_max_speed", 2.0, "object/target poses moving faster than this from the last one taken are rejected and counted (<what>_jump); three such in a row that agree with each other are taken (the object was moved)", "m/s", 0.01, 100.0, live=False),
-    NodeParam("static_scene", False, "a fixed setup: use static_object_position / static_target_position whenever no fresh pose is there"),
-    NodeParam("static_object_position", [0.0, 0.0, 0.0], "object position for static_scene, base_frame", "m"),
-    NodeParam("static_target_position", [0.0, 0.0, 0.0], "placement target position for static_scene, base_frame", "m"),
-    NodeParam("chunk_seam", "replace", "how a newer chunk takes over the older one's overlapping steps: replace, ensemble (ACT temporal ensembling) or crossfade (over chunk_seam_steps)", live=False),
-    NodeParam("chunk_seam_steps", 3, "crossfade: the first this many overlapping steps fade from the older chunk to the newer", "", 1, 100, live=False),
-    NodeParam("chunk_ensemble_decay", 0.01, "ensemble: the k-th prediction of a step weighs exp(-decay k) (ACT's m)", "", 0.0, 10.0, live=False),
+    # The supervisor's figures: declared once, on the core's WatchdogConfig.
+    *watchdog_params(),
     NodeParam("diagnostics_period", 1.0, "period of /diagnostics", "s", 0.05, 60.0, read_only=True),
     NodeParam("shadow", False, "dry run: compute and publish everything except joint commands"),
     NodeParam("hold", False, "hold the current position; new actions are rejected with reason 'hold'"),
 )
 
 
-#: Corrector parameters that shape the limit envelope: like the watchdogs, not changed while active.
-# The corrector parameters that cannot change while active: the envelope, the workspace guard
-# (safety limits), and the action interface (queued chunk steps are read in it at their time).
-ENVELOPE_PARAMS = frozenset({"execution.position_margin", "execution.velocity_fraction",
-                             "execution.acceleration_fraction", "execution.jerk_fraction",
-                             "execution.default_acceleration", "action.interface", "action.rotation_format",
-                             "workspace.enabled", "workspace.table_margin", "workspace.box_min",
-                             "workspace.box_max", "workspace.held_radius"})
+#: The corrector parameters that cannot change while active (declared ``live=False`` in
+#: core/config.py): the envelope, the workspace guard (safety limits), and the action interface
+#: (queued chunk steps are read in it at their time).
+ENVELOPE_PARAMS = frozenset(row["name"] for row in parameter_table() if not row["live"])
 
 
 def _descriptor(description: str, unit: str, low, high, value, read_only: bool, live: bool = True) -> ParameterDescriptor:
