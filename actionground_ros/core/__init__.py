@@ -23,8 +23,9 @@ from .robot import ARMATURE_SOURCES, BUILTIN_ROBOTS, RobotModel
 from .safety import CommandMonitor, MotionLimitChecker
 from .streaming import JointCommandStreamer
 from .supervisor import ActionCounters, ExecutionSupervisor, TickOutput, WatchdogConfig
-from .types import (Change, Diagnostics, JointStateSample, Phase, SceneState, STATUS_MESSAGES, StepResult,
-                    StepStatus, describe_changes)
+from .types import (REJECTION_REASONS, SUPERVISOR_STATUS_MESSAGES, Change, Diagnostics, JointStateSample, Phase,
+                    ReceivedJointState, SceneState, STATUS_MESSAGES, StepResult, StepStatus, SupervisorStatus,
+                    describe_changes)
 
 __all__ = [
     "ARMATURE_SOURCES", "ActionConfig", "ActionCounters", "ActionGroundCorrector", "CommandMonitor", "ExecutionSupervisor", "MotionLimitChecker",
@@ -32,6 +33,6 @@ __all__ = [
     "Change", "ConfigError", "ConfigIssue", "CorrectionConfig", "CorrectorConfig", "Diagnostics",
     "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer", "JointStateSample",
     "LimitEnvelope", "LimitSource", "MODE_FEATURES", "MODES", "ModeFeatures", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
-    "STATUS_MESSAGES", "SceneState", "StepResult", "StepStatus", "describe_changes", "efficiency",
+    "REJECTION_REASONS", "ReceivedJointState", "STATUS_MESSAGES", "SUPERVISOR_STATUS_MESSAGES", "SceneState", "SupervisorStatus", "StepResult", "StepStatus", "describe_changes", "efficiency",
     "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",
 ]

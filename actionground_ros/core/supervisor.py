@@ -50,21 +50,11 @@ from .config import MODE_FEATURES, param
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
-from .types import Change, SceneState, StepResult, StepStatus
+from .types import (SUPERVISOR_STATUS_MESSAGES, Change, ReceivedJointState, SceneState, StepResult, StepStatus,
+                    SupervisorStatus)
 
 #: Status codes with their (diagnostics level, message).
-STATUS = {
-    "ok": ("ok", "streaming joint commands"),
-    "inactive": ("warn", "not active: no joint commands"),
-    "waiting_for_action": ("ok", "active, holding: no action yet"),
-    "no_scene": ("warn", "no_scene: Branch A off (no object/target pose within scene_timeout): "
-                         "streaming refined actions without the phase corrections"),
-    "action_timeout": ("warn", "no fresh action within action_timeout: halted, holding"),
-    "joint_states_stale": ("warn", "joint_states older than joint_state_hold_periods: holding"),
-    "hold": ("warn", "hold switch on: holding, actions rejected"),
-    "shadow": ("warn", "shadow (dry-run): everything computed and published except joint commands"),
-    "fault": ("error", "fault: no joint commands until ~/reset"),
-}
+STATUS = SUPERVISOR_STATUS_MESSAGES
 
 
 @dataclass(frozen=True)
@@ -152,6 +142,9 @@ CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
 
 class ActionCounters:
     """Every action received is executed, rejected (with a reason), superseded or skipped late.
+
+    Reasons: ``rejected`` is keyed by :data:`~actionground_ros.core.types.REJECTION_REASONS`,
+    ``state_rejected`` by :func:`~actionground_ros.core.types.state_rejection_keys`.
 
     ``received == executed + superseded + skipped_late + sum(rejected) + pending + queued``
     where ``pending`` is an accepted target not yet streamed, ``queued`` are chunk steps
@@ -253,7 +246,7 @@ class ExecutionSupervisor:
 
     # ------------------------------------------------------------------ state
     def _reset_inputs(self) -> None:
-        self.js = None  # (sample, receive time [s]) of the newest accepted joint state
+        self.js: Optional[ReceivedJointState] = None  # the newest accepted joint state
         self._js_prev = None  # the one accepted before it (a stream starts only where two agree)
         self._order_ref = None  # (stamp, receive time) stamps are ordered against; None: no reference
         self._stamp_run: list = []  # consecutive samples rejected for their stamps: (stamp, receive time)
@@ -300,7 +293,7 @@ class ExecutionSupervisor:
 
     def state_age(self, now: float) -> float:
         """Age [s] of the newest accepted joint state (inf when none)."""
-        return math.inf if self.js is None else now - self.js[1]
+        return math.inf if self.js is None else now - self.js.received
 
     def fresh_state(self, now: float) -> bool:
         return self.state_age(now) <= self.watchdog.hold_window
@@ -378,16 +371,16 @@ class ExecutionSupervisor:
         # (moved by hand, or an episode reset of a simulator) and starts from there, from two
         # samples that agree (see _start_from_measured).
         if self.js is not None and self.active:
-            dt = max(now - self.js[1], wd.joint_state_period)
+            dt = max(now - self.js.received, wd.joint_state_period)
             allowed = self.corrector.envelope.hard_velocity * dt + wd.max_joint_jump
-            if np.any(np.abs(q - self.js[0].position[: self.robot.n_arm]) > allowed):
+            if np.any(np.abs(q - self.js.sample.position[: self.robot.n_arm]) > allowed):
                 self.counters.state_rejected["jump"] += 1
                 self._jump_streak += 1
                 if self._jump_streak >= 5:
                     self.set_fault("joint_states jump persistently (sensor fault?)")
                 return
         self._jump_streak = 0
-        self._js_prev, self.js = self.js, (sample, now)
+        self._js_prev, self.js = self.js, ReceivedJointState(sample, now)
         self._order_ref = (stamp, now)
         over = self._overshoot(q)
         if over is not None and self.active:
@@ -744,7 +737,7 @@ class ExecutionSupervisor:
         """Compute ahead the state-only part of the next refinement (see
         :meth:`ActionGroundCorrector.prepare`) for the newest joint state."""
         if self.js is not None and self.active:
-            self.corrector.prepare(self.js[0].position)
+            self.corrector.prepare(self.js.sample.position)
 
     # ------------------------------------------------------------------ the stream
     def _start_from_measured(self, now: float) -> tuple[Optional[np.ndarray], Optional[str]]:
@@ -784,7 +777,7 @@ class ExecutionSupervisor:
         """None when a stream could start now (fresh, consistent, inside the limits), else why not."""
         if self.js is None or not self.fresh_state(now):
             return "no fresh joint_states (never assuming a position)"
-        return self._overshoot(self.js[0].position[: self.robot.n_arm]) or self._consistent()
+        return self._overshoot(self.js.sample.position[: self.robot.n_arm]) or self._consistent()
 
     def activate(self, now: float) -> tuple[Optional[TickOutput], Optional[str]]:
         """Start commanding: (output with the first command, None) or (None, why not).
@@ -793,9 +786,9 @@ class ExecutionSupervisor:
         inactive apply from here."""
         if self.js is None or not self.fresh_state(now):
             return None, "no fresh joint_states (never assuming a position)"
-        skew = now - float(self.js[0].stamp)
+        skew = now - float(self.js.sample.stamp)
         # An unstamped driver (stamp 0) is judged by receive times alone.
-        if float(self.js[0].stamp) != 0.0 and abs(skew) > self.watchdog.clock_tolerance:
+        if float(self.js.sample.stamp) != 0.0 and abs(skew) > self.watchdog.clock_tolerance:
             return None, (f"joint_states stamps are {skew:+.3f} s from this node's clock "
                           "(use_sim_time mismatch? the simulator publishes /clock)")
         self.streamer = JointCommandStreamer(self.corrector.envelope, self.period)
@@ -887,7 +880,7 @@ class ExecutionSupervisor:
             return True, "episode reset (inactive: nothing commanded)"
         if self.fault is not None or not self.publishing:
             if self.js is not None:
-                why = self._overshoot(self.js[0].position[: self.robot.n_arm])
+                why = self._overshoot(self.js.sample.position[: self.robot.n_arm])
                 if why is not None:
                     self.fault = why
                     return False, f"reset refused: {why}"
@@ -942,7 +935,7 @@ class ExecutionSupervisor:
         skip = late and not self._skipped_judgement
         self._skipped_judgement = skip
         if self.js is not None and not skip:
-            age = now - self.js[1]
+            age = now - self.js.received
             if age > wd.joint_state_fault_timeout and self.fault is None:
                 self.set_fault(f"joint_states stale for {age:.3f} s (> joint_state_fault_timeout)")
             stale = age > wd.hold_window
@@ -1028,9 +1021,9 @@ class ExecutionSupervisor:
             return t if t is None or abs(t - before) >= abs(t - now) else t + delta
 
         if self.js is not None:
-            self.js = (self.js[0], moved(self.js[1]))
+            self.js = self.js._replace(received=moved(self.js.received))
         if self._js_prev is not None:
-            self._js_prev = (self._js_prev[0], moved(self._js_prev[1]))
+            self._js_prev = self._js_prev._replace(received=moved(self._js_prev.received))
         if self._order_ref is not None:
             self._order_ref = (self._order_ref[0], moved(self._order_ref[1]))
         for name in ("last_action_time", "_last_policy_msg", "_last_stamp", "step_time", "_grid_t"):
@@ -1101,30 +1094,30 @@ class ExecutionSupervisor:
         self._action_late = late
 
     # ------------------------------------------------------------------ status
-    def status_code(self) -> str:
+    def status_code(self) -> SupervisorStatus:
         if self.fault is not None:
-            return "fault"
+            return SupervisorStatus.FAULT
         if not self.active:
-            return "inactive"
+            return SupervisorStatus.INACTIVE
         if self.hold:
-            return "hold"
+            return SupervisorStatus.HOLD
         if self.shadow:
-            return "shadow"
+            return SupervisorStatus.SHADOW
         if self.state_stale:
-            return "joint_states_stale"
+            return SupervisorStatus.JOINT_STATES_STALE
         if self.last_action_time is None:
-            return "waiting_for_action"
+            return SupervisorStatus.WAITING_FOR_ACTION
         if self.halted:
-            return "action_timeout"
+            return SupervisorStatus.ACTION_TIMEOUT
         if self.scene_source == "none" and MODE_FEATURES[self.corrector.config.mode].branch_a:
-            return "no_scene"
-        return "ok"
+            return SupervisorStatus.NO_SCENE
+        return SupervisorStatus.OK
 
-    def status(self) -> tuple[str, str, str]:
+    def status(self) -> tuple[SupervisorStatus, str, str]:
         """(code, diagnostics level, message)."""
         code = self.status_code()
         level, message = STATUS[code]
-        if code == "fault":
+        if code == SupervisorStatus.FAULT:
             message = f"{message}: {self.fault}"
         return code, level, message
 

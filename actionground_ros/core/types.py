@@ -10,7 +10,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -47,6 +47,130 @@ STATUS_MESSAGES = {
     StepStatus.HOLD_JOINT_JUMP: ("IK step exceeds execution.max_joint_step even scaled down to execution.min_step_fraction "
                                  "(singularity or branch change); holding"),
 }
+
+
+class SupervisorStatus(enum.StrEnum):
+    """Status of the execution supervisor (``ExecutionSupervisor.status_code``, ``status`` in
+    /diagnostics; a str, so ``== "ok"`` holds), listed in the order it is decided: the first
+    that applies. Level and message: :data:`SUPERVISOR_STATUS_MESSAGES`, or ``.level`` /
+    ``.message``."""
+
+    FAULT = "fault"
+    INACTIVE = "inactive"
+    HOLD = "hold"
+    SHADOW = "shadow"
+    JOINT_STATES_STALE = "joint_states_stale"
+    WAITING_FOR_ACTION = "waiting_for_action"
+    ACTION_TIMEOUT = "action_timeout"
+    #: Streaming in a mode with Branch A (``MODE_FEATURES``) without a fresh scene: Branch A off.
+    NO_SCENE = "no_scene"
+    OK = "ok"
+
+    @property
+    def level(self) -> str:
+        """Diagnostics level: ``ok``, ``warn`` or ``error``."""
+        return SUPERVISOR_STATUS_MESSAGES[self][0]
+
+    @property
+    def message(self) -> str:
+        return SUPERVISOR_STATUS_MESSAGES[self][1]
+
+
+#: (diagnostics level, message) of every :class:`SupervisorStatus`.
+SUPERVISOR_STATUS_MESSAGES = {
+    SupervisorStatus.OK: ("ok", "streaming joint commands"),
+    SupervisorStatus.INACTIVE: ("warn", "not active: no joint commands"),
+    SupervisorStatus.WAITING_FOR_ACTION: ("ok", "active, holding: no action yet"),
+    SupervisorStatus.NO_SCENE: ("warn", "no_scene: Branch A off (no object/target pose within scene_timeout): "
+                                        "streaming refined actions without the phase corrections"),
+    SupervisorStatus.ACTION_TIMEOUT: ("warn", "no fresh action within action_timeout: halted, holding"),
+    SupervisorStatus.JOINT_STATES_STALE: ("warn", "joint_states older than joint_state_hold_periods: holding"),
+    SupervisorStatus.HOLD: ("warn", "hold switch on: holding, actions rejected"),
+    SupervisorStatus.SHADOW: ("warn", "shadow (dry-run): everything computed and published except joint commands"),
+    SupervisorStatus.FAULT: ("error", "fault: no joint commands until ~/reset"),
+}
+
+
+# Closed lists of reasons, each a counter key (as ``CODEC_ERROR_REASONS``): what /diagnostics
+# can carry, docs/nodes.md lists (generated, reason_markdown), and a test finds every literal
+# the supervisor and the node count in them.
+
+#: Why a message could not be read: every ``msg_adapters.AdapterError.reason`` (a core check of
+#: a library caller's input uses the same words).
+INPUT_REASONS = (
+    "wrong_type",        # not numbers / not the message type expected
+    "wrong_size",        # wrong number of values (an action is 7, or the interface's size)
+    "bad_layout",        # a Float64MultiArray chunk whose layout is not [H, 7]
+    "non_finite",        # NaN or +-inf where a value is used
+    "bad_timing",        # a stamp or time_from_start that is negative, not increasing or not a time
+    "bad_names",         # a stamped action whose joint_names are not the action's names
+    "duplicate_names",   # a name twice in joint_names / name
+    "length_mismatch",   # joint_states position/velocity/effort not as long as name
+    "missing_joint",     # joint_states without one of the arm joints
+    "wrong_frame",       # a pose not in base_frame
+    "bad_encoding",      # an image not in rgb8
+)
+
+#: Why an action was not executed: the keys of ``ActionCounters.rejected`` (``rejected.<reason>``).
+REJECTION_REASONS = INPUT_REASONS + (
+    "wrong_interface",     # a pose target while action.interface is not ee_absolute
+    "not_a_rotation",      # a pose target whose quaternion is no rotation
+    "duplicate",           # a stamped message with the stamp of the one before
+    "out_of_order",        # a stamped message older than the one before
+    "future_stamp",        # stamped further ahead than max_future_stamp
+    "stale",               # even the last step of the message is older than action_timeout
+    "chunk_too_long",      # a chunk spanning more than max_chunk_horizon
+    "inactive",            # not active (or deactivating)
+    "fault",               # faulted: no commands until ~/reset
+    "hold",                # the hold switch is on
+    "shadow",              # refined and published, deliberately not executed (dry run)
+    "stale_joint_states",  # no joint state within the hold window to refine from
+    "policy_timeout",      # the rest of a chunk, dropped: no policy message for policy_timeout
+) + tuple(s.name.lower() for s in StepStatus if s != StepStatus.OK)  # the corrector's holds
+
+#: Why a joint_states sample was not taken (``ActionCounters.state_rejected``,
+#: ``joint_states_rejected.<reason>``), the scene poses' as ``object_<r>`` / ``target_<r>``.
+JOINT_STATE_REJECTION_REASONS = INPUT_REASONS + (
+    "future_stamp",                 # stamped more than clock_tolerance ahead of the clock
+    "repeated_stamp",               # the stamp of the sample in use (a frozen driver)
+    "out_of_order",                 # older than the sample in use
+    "stamp_jump",                   # stamps advancing faster than time passes
+    "accepted_after_stamp_rebase",  # taken: the third in a row consistent with each other
+    "jump",                         # a joint moved more than its velocity limit allows (active)
+    "beyond_limits",                # a joint beyond its hard limit by max_measured_overshoot: fault
+)
+
+#: Why a scene pose was not taken (counted as ``object_<reason>`` / ``target_<reason>`` in
+#: ``ActionCounters.state_rejected``).
+POSE_REJECTION_REASONS = INPUT_REASONS + (
+    "future_stamp",          # stamped more than clock_tolerance ahead of the clock
+    "below_table",           # lower than scene_table_tolerance below the table plane
+    "out_of_reach",          # farther than the robot's reach plus scene_reach_margin
+    "jump",                  # faster than scene_max_speed from the last pose taken
+    "accepted_after_jump",   # taken: the third jump in a row agreeing with each other (moved)
+)
+
+
+def state_rejection_keys() -> tuple[str, ...]:
+    """Every key of ``ActionCounters.state_rejected``: the joint states' reasons, then each
+    scene pose's."""
+    return JOINT_STATE_REJECTION_REASONS + tuple(
+        f"{what}_{r}" for what in ("object", "target") for r in POSE_REJECTION_REASONS)
+
+
+def reason_markdown() -> str:
+    """The counters' reasons as Markdown (docs/nodes.md is this text; a test keeps it so)."""
+    def names(reasons):
+        return ", ".join(f"`{r}`" for r in reasons if r not in INPUT_REASONS)
+
+    return "\n".join([
+        "| counter | reasons |", "|---|---|",
+        "| every counter below: the message could not be read | " + ", ".join(f"`{r}`" for r in INPUT_REASONS) + " |",
+        f"| `rejected.<reason>` (actions) | {names(REJECTION_REASONS)} |",
+        f"| `joint_states_rejected.<reason>` | {names(JOINT_STATE_REJECTION_REASONS)} |",
+        "| `joint_states_rejected.object_<reason>`, `joint_states_rejected.target_<reason>` (scene poses) "
+        f"| {names(POSE_REJECTION_REASONS)} |",
+    ])
 
 
 class Change(enum.IntFlag):
@@ -132,6 +256,14 @@ class JointStateSample:
     velocity: Optional[np.ndarray]
     effort: Optional[np.ndarray]
     has_optional: bool
+
+
+class ReceivedJointState(NamedTuple):
+    """A joint state the supervisor took, with when it arrived (``ExecutionSupervisor.js``)."""
+
+    sample: JointStateSample
+    #: Receive time [s] on the supervisor's clock (the node's; sim time with use_sim_time).
+    received: float
 
 
 @dataclass(slots=True)

@@ -99,7 +99,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     @property
     def joint_state(self):
-        """(JointStateSample, receive time [s]) of the newest accepted joint state, or None."""
+        """The newest accepted joint state (``ReceivedJointState``: sample, receive time [s]), or None."""
         return self.sup.js if self.sup is not None else None
 
     @property
@@ -626,7 +626,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         if js is None or js is self._ee_js or self.pub_ee_pose.get_subscription_count() == 0:
             return
         self._ee_js = js
-        sample = js[0]
+        sample = js.sample
         n = self.robot.n_arm
         finger0 = float(sample.position[n]) if sample.has_optional and self.robot.gripper_joint_names else None
         p, quat = self.sup.ee_pose(sample.position[:n], finger0)
