@@ -26,10 +26,11 @@ class AdapterError(InputError):
     """A message cannot be converted.
 
     Attributes:
-        reason: Short snake_case cause, used as a rejection counter key
-            (``wrong_size``, ``bad_layout``, ``non_finite``, ``length_mismatch``,
-            ``missing_joint``, ``duplicate_names``, ``wrong_frame``, ``bad_names``,
-            ``bad_timing``, ``wrong_type``).
+        reason: Short snake_case cause, used as a rejection counter key: one of
+            ``actionground_ros.core.types.INPUT_REASONS`` (``wrong_size``, ``bad_layout``,
+            ``non_finite``, ``length_mismatch``, ``missing_joint``, ``duplicate_names``,
+            ``wrong_frame``, ``bad_names``, ``bad_timing``, ``wrong_type``, ``bad_encoding``;
+            a test keeps the two in step).
     """
 
     def __init__(self, field: str, reason: str, message: str):

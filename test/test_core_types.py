@@ -190,3 +190,17 @@ def test_the_supervisor_keeps_its_joint_state_as_a_named_tuple():
     assert isinstance(js, core_types.ReceivedJointState) and js.received == w.t and js.sample is js[0]
     w.sup._shift_clock(0.5, w.t + 0.5)  # a clock step keeps the type (and moves the receive time)
     assert isinstance(w.sup.js, core_types.ReceivedJointState) and w.sup.js.received == js.received + 0.5
+
+
+def test_ticks_and_status_return_named_tuples():
+    w = World("piper")
+    w.activate()
+    out = w.sup.take_actions(np.atleast_2d(ACTION), w.t)
+    (step,) = out.steps
+    assert isinstance(step, core_types.RefinedStep) and step.result.ok
+    np.testing.assert_array_equal(step.raw_action, ACTION)
+    report = w.sup.status()
+    assert isinstance(report, core_types.StatusReport)
+    assert report.code == SupervisorStatus.OK and report.level == "ok" and report.message == SupervisorStatus.OK.message
+    w.sup.set_fault("test")
+    assert w.sup.status().message.endswith(": test") and w.sup.status().level == "error"

@@ -24,7 +24,7 @@ from .safety import CommandMonitor, MotionLimitChecker
 from .streaming import JointCommandStreamer
 from .supervisor import ActionCounters, ExecutionSupervisor, TickOutput, WatchdogConfig
 from .types import (REJECTION_REASONS, SUPERVISOR_STATUS_MESSAGES, Change, Diagnostics, JointStateSample, Phase,
-                    ReceivedJointState, SceneState, STATUS_MESSAGES, StepResult, StepStatus, SupervisorStatus,
+                    ReceivedJointState, RefinedStep, SceneState, STATUS_MESSAGES, StatusReport, StepResult, StepStatus, SupervisorStatus,
                     describe_changes)
 
 __all__ = [
@@ -33,6 +33,6 @@ __all__ = [
     "Change", "ConfigError", "ConfigIssue", "CorrectionConfig", "CorrectorConfig", "Diagnostics",
     "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer", "JointStateSample",
     "LimitEnvelope", "LimitSource", "MODE_FEATURES", "MODES", "ModeFeatures", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
-    "REJECTION_REASONS", "ReceivedJointState", "STATUS_MESSAGES", "SUPERVISOR_STATUS_MESSAGES", "SceneState", "SupervisorStatus", "StepResult", "StepStatus", "describe_changes", "efficiency",
+    "REJECTION_REASONS", "ReceivedJointState", "RefinedStep", "STATUS_MESSAGES", "StatusReport", "SUPERVISOR_STATUS_MESSAGES", "SceneState", "SupervisorStatus", "StepResult", "StepStatus", "describe_changes", "efficiency",
     "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",
 ]

@@ -50,8 +50,8 @@ from .config import MODE_FEATURES, param
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
-from .types import (SUPERVISOR_STATUS_MESSAGES, Change, ReceivedJointState, SceneState, StepResult, StepStatus,
-                    SupervisorStatus)
+from .types import (SUPERVISOR_STATUS_MESSAGES, Change, ReceivedJointState, RefinedStep, SceneState, StatusReport,
+                    StepResult, StepStatus, SupervisorStatus)
 
 #: Status codes with their (diagnostics level, message).
 STATUS = SUPERVISOR_STATUS_MESSAGES
@@ -183,7 +183,8 @@ class TickOutput:
     Attributes:
         command: Arm joint command [rad], shape (n_arm,), to publish now; None: publish nothing.
         gripper: Gripper coordinate target [m] to publish with it, or None (the robot's default).
-        steps: (result, raw action) of every refinement run (publish refined/debug).
+        steps: A :class:`~actionground_ros.core.types.RefinedStep` (result, raw action) per
+            refinement run (publish refined/debug).
         first: ``command`` starts a new stream (at the measured position, from rest).
         stamp: The time [s, the supervisor's clock] ``command`` is the position for: a point of
             the stream's own grid (multiples of the control period from the stream's start, re-
@@ -708,7 +709,7 @@ class ExecutionSupervisor:
                            effort=None if sample.effort is None else sample.effort[:n],
                            object_position=obj, target_position=tgt, table_height=self.watchdog.table_height, time=sample.stamp)
         result: StepResult = self.corrector.step(a_raw, scene)
-        out.steps.append((result, a_raw))
+        out.steps.append(RefinedStep(result, a_raw))
         if result.status != StepStatus.OK:
             c.rejected[result.status.name.lower()] += 1
             return
@@ -1113,13 +1114,13 @@ class ExecutionSupervisor:
             return SupervisorStatus.NO_SCENE
         return SupervisorStatus.OK
 
-    def status(self) -> tuple[SupervisorStatus, str, str]:
+    def status(self) -> StatusReport:
         """(code, diagnostics level, message)."""
         code = self.status_code()
         level, message = STATUS[code]
         if code == SupervisorStatus.FAULT:
             message = f"{message}: {self.fault}"
-        return code, level, message
+        return StatusReport(code, level, message)
 
     def ee_pose(self, q_arm: np.ndarray, finger0: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
         """End-effector pose of the arm at ``q_arm`` [rad] (n_arm,): (position [m] (3,),

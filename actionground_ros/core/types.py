@@ -368,3 +368,22 @@ class StepResult:
     @property
     def message(self) -> str:
         return STATUS_MESSAGES[self.status]
+
+
+class RefinedStep(NamedTuple):
+    """One refinement the supervisor ran (``TickOutput.steps``): publish it as the refined
+    action and the debug record."""
+
+    result: StepResult
+    #: The policy's action as received [policy units], shape (interface size,).
+    raw_action: np.ndarray
+
+
+class StatusReport(NamedTuple):
+    """``ExecutionSupervisor.status()``: what /diagnostics says."""
+
+    code: SupervisorStatus
+    #: ``ok``, ``warn`` or ``error``.
+    level: str
+    #: The status message, with the fault's reason on a fault.
+    message: str
