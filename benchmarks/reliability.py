@@ -16,9 +16,15 @@ Sections, each against reference/fault_cases.md ("Figures to set"):
    outside, over several trials.
 4. Load and soak over DDS: actions at 10x the policy rate and joint states at 1 kHz for a
    bounded time: memory, refinement latency and counters.
-5. piper_can_bridge on the simulated Piper over the virtual CAN bus (_EXTRA_SECTIONS;
-   benchmarks/reliability_piper.py): commands stop, feedback frames lost, bus-off, feedback
+5. piper_can_bridge on the simulated Piper over the virtual CAN bus
+   (benchmarks/reliability_piper.py): commands stop, feedback frames lost, bus-off, feedback
    frozen, random feedback payloads.
+6. Process-level fault injection on the MuJoCo sim (benchmarks/reliability_process.py).
+7. Safety round 3 on injected clocks: clock steps, late ticks, the workspace, a second sender.
+
+Each section is a ``run(table, full)`` adding its rows to one ``campaign.CampaignTable``
+(:data:`SECTIONS`: this module's sections 1-4 and 7, then 5 and 6); the table module imports no
+section and no section imports another.
 
 Exit status 1 when a gating figure is not met (a violation, unbalanced counters, a
 detection on the injected clock beyond its figure); wall-clock figures over DDS are
@@ -45,22 +51,15 @@ if not os.environ.get("ROS_DOMAIN_ID"):
 
     os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
+import reliability_piper  # noqa: E402  (sections 5 and 6: they import campaign, never this module)
+import reliability_process  # noqa: E402
+from campaign import CampaignTable  # noqa: E402
+
 ACTION = [0.4, 0.6, -0.4, 0.0, 0.0, 0.0, -1.0]
-rows: list[tuple[str, str, str, str, bool]] = []  # (section, what, figure, measured, met)
-failed_gates: list[str] = []
-
-
-def row(section: str, what: str, figure: str, measured: str, met: bool, gating: bool = True) -> None:
-    """One figure. ``gating``: a miss fails the run (safety invariants, injected-clock timings);
-    wall-clock timings on a shared machine are reported, not gated (a benchmark, not a flaky test)."""
-    rows.append((section, what, figure, measured + ("" if gating else " (reported)"), met))
-    if gating and not met:
-        failed_gates.append(what)
-    print(f"  [{'ok' if met else 'NOT MET'}] {what}: {measured} (figure: {figure})", flush=True)
 
 
 # ------------------------------------------------------------------ 1. property run
-def property_section(steps: int, seeds) -> None:
+def property_section(row, steps: int, seeds) -> None:
     from supervisor_world import property_run
     print(f"1. property run: {steps} policy steps per robot and seed", flush=True)
     for robot in ("piper", "panda"):
@@ -77,7 +76,7 @@ def property_section(steps: int, seeds) -> None:
 
 
 # ------------------------------------------------------------------ 2. injected clock
-def detection_section() -> None:
+def detection_section(row) -> None:
     from supervisor_world import World
     print("2. detection on an injected clock", flush=True)
     for robot in ("piper", "panda"):
@@ -117,7 +116,7 @@ def detection_section() -> None:
 
 
 # ------------------------------------------------------------------ 3. DDS
-def dds_section(trials: int) -> None:
+def dds_section(row, trials: int) -> None:
     from rclpy.lifecycle import TransitionCallbackReturn
 
     from node_harness import Harness
@@ -174,7 +173,7 @@ def _stats(xs) -> str:
 
 
 # ------------------------------------------------------------------ 4. load and soak
-def soak_section(seconds: float) -> None:
+def soak_section(row, seconds: float) -> None:
     from rclpy.lifecycle import TransitionCallbackReturn
 
     from actionground_ros.core import MotionLimitChecker
@@ -248,7 +247,7 @@ def soak_section(seconds: float) -> None:
         h.close()
 
 
-def round3_section() -> None:
+def round3_section(row) -> None:
     """7. Safety round 3 (issue 20), on injected clocks (exact, gating): a clock step while moving,
     late ticks judged at the stamps, the workspace attacks, a second sender on the Piper bus."""
     from actionground_ros.core import MotionLimitChecker
@@ -321,10 +320,10 @@ def round3_section() -> None:
                 f"lowest commanded tool point z = {z * 1e3:.1f} mm; rejected poses "
                 f"{w.sup.counters.state_rejected['object_below_table']}, workspace_clamped {w.sup.workspace_clamped}",
                 z > 0.0 and not w.checker.violations)
-    _second_sender_rows()
+    _second_sender_rows(row)
 
 
-def _second_sender_rows() -> None:
+def _second_sender_rows(row) -> None:
     from actionground_ros.piper.sim import SimulatedPiper  # noqa: F401 (the simulated arm's module)
     try:
         from test_piper_sim import second_sender_detection  # the sim test's scenario, when it offers one
@@ -340,23 +339,30 @@ def _second_sender_rows() -> None:
             t_fault is not None and t_fault <= 0.1 and worst < 0.05)
 
 
+def run(table: CampaignTable, full: bool) -> None:
+    """Sections 1-4 and 7 (the execution path on injected clocks and over DDS)."""
+    steps, seeds, trials, soak = (100_000, (0,), 5, 120.0) if full else (3000, (0,), 2, 5.0)
+    property_section(table.row, steps, seeds)
+    detection_section(table.row)
+    dds_section(table.row, trials)
+    soak_section(table.row, soak)
+    round3_section(table.row)
+
+
+#: The campaign, in the order its sections run: each a ``run(table, full)``.
+SECTIONS = (run, reliability_piper.run, reliability_process.run)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--full", action="store_true", help="10^5 policy steps per robot, 5 DDS trials, a 120 s soak")
     ap.add_argument("--write", type=Path, help="also write the table as Markdown to this file")
     args = ap.parse_args(argv)
-    steps, seeds, trials, soak = (100_000, (0,), 5, 120.0) if args.full else (3000, (0,), 2, 5.0)
     t0 = time.perf_counter()
-    property_section(steps, seeds)
-    detection_section()
-    dds_section(trials)
-    soak_section(soak)
-    round3_section()
-    for ext in _EXTRA_SECTIONS:
-        ext(args.full)
-    lines = ["| section | what | figure | measured | met |", "|---|---|---|---|---|"]
-    lines += [f"| {s} | {w} | {f} | {m} | {'yes' if ok else '**no**'} |" for s, w, f, m, ok in rows]
-    table = "\n".join(lines)
+    campaign = CampaignTable()
+    for section in SECTIONS:
+        section(campaign, args.full)
+    table = campaign.markdown()
     print()
     print(table)
     print(f"\n{'full' if args.full else 'short'} form, {time.perf_counter() - t0:.0f} s")
@@ -367,29 +373,10 @@ def main(argv=None) -> int:
                   "for what each row measures.\n\n")
         args.write.parent.mkdir(parents=True, exist_ok=True)
         args.write.write_text(header + table + "\n")
-    if failed_gates:
-        print(f"NOT MET: {'; '.join(failed_gates)}")
-    return 1 if failed_gates else 0
+    if campaign.failed_gates:
+        print(f"NOT MET: {'; '.join(campaign.failed_gates)}")
+    return 1 if campaign.failed_gates else 0
 
-
-#: Further sections (the Piper bridge's) register here: callables taking ``full`` (bool).
-_EXTRA_SECTIONS: list = []
-
-# Run as a script this module is __main__: the sections import it as "reliability", which must be
-# this module (its rows), not a second copy.
-sys.modules.setdefault("reliability", sys.modules[__name__])
-
-
-def _piper_section(full: bool) -> None:
-    """5. piper_can_bridge on the simulated Piper over the virtual CAN bus (benchmarks/reliability_piper.py)."""
-    from reliability_piper import piper_section  # imported when run: it imports this module's row
-    piper_section(full)
-
-
-_EXTRA_SECTIONS.append(_piper_section)
-# 6. process-level fault injection on the MuJoCo sim (benchmarks/reliability_process.py)
-_EXTRA_SECTIONS.append(lambda full=None: __import__("reliability_process").process_section(
-    ("--full" in sys.argv) if full is None else full, row=row))
 
 if __name__ == "__main__":
     sys.exit(main())

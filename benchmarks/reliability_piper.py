@@ -1,7 +1,7 @@
 """The Piper bridge's section of the reliability campaign (issue 9): faults on the CAN path.
 
-Registered in ``benchmarks/reliability.py`` (``_EXTRA_SECTIONS``); ``piper_section(full)``
-adds its rows to that table. Alone (same table, this section only)::
+One section of the campaign (``benchmarks/reliability.py``'s ``SECTIONS``): ``run(table, full)``
+adds its rows to the campaign's ``campaign.CampaignTable``. Alone (same table, this section only)::
 
     .venv/bin/python benchmarks/reliability_piper.py [--full]
 
@@ -74,7 +74,7 @@ if not os.environ.get("ROS_DOMAIN_ID"):
 
     os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
-from reliability import row  # noqa: E402  (the campaign's table; see reliability.py's bottom)
+from campaign import CampaignTable  # noqa: E402  (the campaign's table; no other section imported)
 
 SECTION = "piper"
 Q0 = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])  # the simulator's resting pose
@@ -550,7 +550,7 @@ def _command_stop_trial(kind: str) -> dict:
         bench.close()
 
 
-def command_stop_section(trials: int) -> None:
+def command_stop_section(row, trials: int) -> None:
     hold_to = float(_bridge_default("command_hold_timeout"))
     estop_to = float(_bridge_default("command_estop_timeout"))
     kinds = _commanders(trials)
@@ -602,7 +602,7 @@ def _origin_text(origins: collections.Counter) -> str:
             f"farther apart" + (f", {origins[None]} from frames the arm never sent" if origins.get(None) else ""))
 
 
-def loss_section(cycles: int, lossy_cycles: int) -> None:
+def loss_section(row, cycles: int, lossy_cycles: int) -> None:
     from actionground_ros.piper import protocol as P
 
     fault_to = float(_bridge_default("fault_timeout"))
@@ -704,7 +704,7 @@ def loss_section(cycles: int, lossy_cycles: int) -> None:
 
 
 # ------------------------------------------------------------------ 3. bus-off
-def bus_off_section(trials: int) -> None:
+def bus_off_section(row, trials: int) -> None:
     from actionground_ros.piper import protocol as P
 
     print(f"  piper: bus-off ({trials} trials, each recovered through ~/enable)", flush=True)
@@ -834,7 +834,7 @@ def _watch_node(bench: Bench) -> dict:
     return seen
 
 
-def frozen_section(trials: int) -> None:
+def frozen_section(row, trials: int) -> None:
     from actionground_ros.piper import protocol as P
 
     fault_to = float(_bridge_default("fault_timeout"))
@@ -923,7 +923,7 @@ def frozen_section(trials: int) -> None:
 
 
 # ------------------------------------------------------------------ 5. random feedback payloads
-def garbage_section(frames: int) -> None:
+def garbage_section(row, frames: int) -> None:
     import can
 
     from actionground_ros.piper import protocol as P
@@ -989,8 +989,9 @@ def garbage_section(frames: int) -> None:
 
 
 # ------------------------------------------------------------------ the section
-def piper_section(full: bool) -> None:
+def run(table: CampaignTable, full: bool) -> None:
     """The Piper bridge's rows (short form: ~25 s; full: more trials, longer runs, a few minutes)."""
+    row = table.row
     t0 = time.perf_counter()
     print(f"5. piper_can_bridge on the simulated Piper over the virtual CAN bus ({'full' if full else 'short'})",
           flush=True)
@@ -1001,7 +1002,7 @@ def piper_section(full: bool) -> None:
              (garbage_section, (10_000,) if full else (2_000,)))
     for fn, args in parts:
         try:
-            fn(*args)
+            fn(row, *args)
         except Exception as exc:  # noqa: BLE001 - a case that cannot run is a failed figure, not a crash
             row(SECTION, f"{fn.__name__}{args}", "runs to the end", f"failed: {type(exc).__name__}: {exc}", False)
     print(f"  piper section: {time.perf_counter() - t0:.0f} s", flush=True)
@@ -1010,14 +1011,11 @@ def piper_section(full: bool) -> None:
 if __name__ == "__main__":
     import argparse
 
-    import reliability
-
     ap = argparse.ArgumentParser(description="the Piper bridge's section of the reliability campaign alone")
     ap.add_argument("--full", action="store_true")
     args = ap.parse_args()
-    piper_section(args.full)
+    alone = CampaignTable()
+    run(alone, args.full)
     print()
-    print("| section | what | figure | measured | met |\n|---|---|---|---|---|")
-    for s, w, f, m, ok in reliability.rows:
-        print(f"| {s} | {w} | {f} | {m} | {'yes' if ok else '**no**'} |")
-    sys.exit(1 if reliability.failed_gates else 0)
+    print(alone.markdown())
+    sys.exit(1 if alone.failed_gates else 0)

@@ -52,6 +52,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from campaign import CampaignTable
+
 SECTION = "process"
 DIAG_PERIOD = 0.05  # the node's diagnostics_period here (its minimum): the status sampling
 #: A restarted stream's first command against the arm as the runner last saw it [rad]: another
@@ -945,12 +947,15 @@ class ProcessFaults:
         return short + (full if self.full else [])
 
 
+def run(table: CampaignTable, full: bool) -> None:
+    """Section 6 of the campaign (``benchmarks/reliability.py``'s ``SECTIONS``): adds its rows to
+    ``table``."""
+    process_section(full, row=table.row)
+
+
 def process_section(full: bool, row=None) -> None:
-    """Fault injection on the three sim processes over DDS; adds rows to the campaign's table
-    through ``row`` (reliability.row; a printer when run alone)."""
-    if row is None:
-        campaign_module = sys.modules.get("reliability")
-        row = getattr(campaign_module, "row", None)
+    """Fault injection on the three sim processes over DDS; adds rows through ``row`` (a
+    ``CampaignTable.row``; None: printed only)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if not os.environ.get("ROS_DOMAIN_ID"):
         from actionground_ros.processes import free_domain_id
@@ -990,13 +995,8 @@ if __name__ == "__main__":
         from actionground_ros.processes import free_domain_id
 
         os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
-    rows: list = []
-
-    def _row(*a, **k):
-        rows.append((a, k))
-        _print_row(*a, **k)
-
-    process_section("--full" in sys.argv[1:], row=_row)
-    bad = [a[1] for a, k in rows if not a[4] and k.get("gating", True)]
+    alone = CampaignTable()
+    run(alone, "--full" in sys.argv[1:])
+    bad = alone.failed_gates
     print("NOT MET: " + "; ".join(bad) if bad else "all gating rows met")
     sys.exit(1 if bad else 0)

@@ -180,6 +180,20 @@ def test_the_package_imports_have_no_cycle():
     assert import_cycles(import_graph(_ROOT, ("actionground_ros", "msg_adapters"))) == []
 
 
+def test_the_benchmarks_import_no_cycle_and_reach_no_module_through_sys_modules():
+    """The reliability sections import the campaign's table module, never each other (they
+    used to import reliability.py back through sys.modules)."""
+    graph = import_graph(_ROOT)
+    assert import_cycles(graph) == []
+    sections = ("reliability_piper", "reliability_process")
+    assert all("campaign" in graph[s] and "reliability" not in graph[s] for s in sections), \
+        {s: sorted(graph[s]) for s in sections}
+    assert not graph["campaign"] & {"reliability", *sections}
+    sneaky = [p.name for p in (_ROOT / "benchmarks").glob("*.py")
+              if "sys.modules" in p.read_text() or "__import__(" in p.read_text()]
+    assert sneaky == []
+
+
 def test_the_import_graph_check_can_fail(tmp_path):
     pkg = tmp_path / "actionground_ros" / "core"
     pkg.mkdir(parents=True)
