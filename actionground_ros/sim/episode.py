@@ -21,7 +21,7 @@ class EpisodeLog:
 
     Attributes:
         robot: Robot name ("piper", "panda").
-        mode: Corrector mode ("baseline", "temporal", "actionground", "actionground_el").
+        mode: Corrector mode, one of ``core.config.MODES`` (what each runs: ``MODE_FEATURES``).
         layout: Layout index (0-9).
         seed: Episode seed (layout jitter and policy noise).
         policy: Stand-in policy / failure-mode label (e.g. "expert", "noise0.2").
