@@ -204,3 +204,19 @@ def test_ticks_and_status_return_named_tuples():
     assert report.code == SupervisorStatus.OK and report.level == "ok" and report.message == SupervisorStatus.OK.message
     w.sup.set_fault("test")
     assert w.sup.status().message.endswith(": test") and w.sup.status().level == "error"
+
+
+def test_watchdog_figures_are_checked_against_their_declared_bounds():
+    """A library caller's figures are judged by the bounds the node declares (one declaration):
+    every problem at once, a cross-check not repeated for a figure already out of range."""
+    from actionground_ros.core import WatchdogConfig
+    from actionground_ros.nodes.parameters import NODE_PARAMS
+
+    assert WatchdogConfig().issues(0.05) == []
+    declared = {p.name: p for p in NODE_PARAMS}
+    assert (declared["action_timeout"].low, declared["action_timeout"].high) == (0.001, 10.0)
+    bad = WatchdogConfig(action_timeout=20.0, joint_state_hold_periods=0, static_scene=1,
+                         joint_state_fault_timeout=0.0).issues(0.05)
+    assert [i.parameter for i in bad] == ["action_timeout", "joint_state_hold_periods",
+                                          "joint_state_fault_timeout", "static_scene"], bad
+    assert "must be <= 10.0 s" in str(bad[0]) and "true or false" in bad[3].rule

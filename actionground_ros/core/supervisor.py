@@ -46,7 +46,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .config import MODE_FEATURES, param
+from .config import MODE_FEATURES, _Validated, param
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
@@ -58,7 +58,7 @@ STATUS = SUPERVISOR_STATUS_MESSAGES
 
 
 @dataclass(frozen=True)
-class WatchdogConfig:
+class WatchdogConfig(_Validated):
     """The supervisor's figures, each declared once here with its unit and bounds
     (:func:`~actionground_ros.core.config.param`): the node declares its parameters of the
     same names from these fields (``nodes.parameters.watchdog_params``), and docs/parameters.md
@@ -107,8 +107,11 @@ class WatchdogConfig:
         return self.joint_state_period * self.joint_state_hold_periods
 
     def issues(self, policy_period: Optional[float] = None) -> list[ConfigIssue]:
-        """Cross-checks between the figures (ranges are checked where they are declared):
-        the same at configure and for a live change."""
+        """Every field against its declared bounds (a library caller's values; the node's come
+        range-checked from ROS), then the cross-checks between the figures that passed: the
+        same at configure and for a live change."""
+        fields = self._issues("")
+        bad = {i.parameter for i in fields}
         out = []
         if policy_period is not None and self.action_timeout < policy_period:
             out.append(ConfigIssue("action_timeout", self.action_timeout,
@@ -127,13 +130,15 @@ class WatchdogConfig:
             out.append(ConfigIssue("chunk_seam", self.chunk_seam, f"must be one of {', '.join(CHUNK_SEAMS)}"))
         for name in ("static_object_position", "static_target_position"):
             value = getattr(self, name)
+            if name in bad:
+                continue
             if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
                 out.append(ConfigIssue(name, list(value), "must be 3 finite numbers [m] (x, y, z in base_frame)"))
             elif self.static_scene and value[2] < self.table_height - self.scene_table_tolerance:
                 # Guidance toward it would drive the tool point into the table.
                 out.append(ConfigIssue(name, list(value), f"is below the table plane (table_height {self.table_height:g} m "
                                                           f"- scene_table_tolerance {self.scene_table_tolerance:g} m)"))
-        return out
+        return fields + [i for i in out if i.parameter not in bad]
 
 
 #: Values of ``chunk_seam``.
