@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", default="piper,panda")
     ap.add_argument("--layouts", default="2")
     ap.add_argument("--seeds", default="0")
-    ap.add_argument("--max-steps", type=int, default=200)
+    ap.add_argument("--max-steps", type=int, default=300)
     ap.add_argument("--panda-rtf", type=float, default=0.25,
                     help="the Panda's real-time factor (its bridge and node stream at 1 kHz)")
     args = ap.parse_args(argv)
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
                 for interface, fmt in INTERFACES:
                     runner.set_action_interface(interface, fmt)
                     for mode in MODES:
-                        ok, steps, t0 = 0, [], time.monotonic()
+                        ok, steps, rtf, t0 = 0, [], [], time.monotonic()
                         before = runner.node_counters()
                         for layout in layouts:
                             for seed in seeds:
@@ -83,21 +83,25 @@ def main(argv=None) -> int:
                                                              max_steps=args.max_steps), record=False)
                                 ok += bool(log.success)
                                 steps.append(log.steps)
+                                rtf.append(log.metrics.get("real_time_factor", float("nan")))
                         after = runner.node_counters()
                         rejected = sum(after.get(k, 0.0) - before.get(k, 0.0)
                                        for k in ("rejected.wrong_size", "rejected.rejected_action"))
                         n = len(layouts) * len(seeds)
                         bad += (ok < n) + (rejected > 0)
                         rows.append((robot_name, interface, fmt, mode, f"{ok}/{n}", sum(steps) / n, int(rejected),
-                                     time.monotonic() - t0))
+                                     min(rtf), time.monotonic() - t0))
                         print(f"{robot_name:6s} {interface:20s} {fmt:10s} {mode:22s} success {ok}/{n}  "
-                              f"steps {sum(steps) / n:6.1f}  rejected {int(rejected)}  ({rows[-1][-1]:.0f} s)",
+                              f"steps {sum(steps) / n:6.1f}  rejected {int(rejected)}  real-time factor >= {min(rtf):.2f}  "
+                              f"({rows[-1][-1]:.0f} s)",
                               flush=True)
             finally:
                 runner.close()
-    print("\n| robot | interface | rotation | mode | success | steps | rejected |\n|---|---|---|---|---|---|---|")
+    print("\n| robot | interface | rotation | mode | success | steps | rejected | real-time factor (min) |\n"
+          "|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2] if r[1] == 'ee_absolute' else '-'} | {r[3]} | {r[4]} | {r[5]:.0f} | {r[6]} |")
+        print(f"| {r[0]} | {r[1]} | {r[2] if r[1] == 'ee_absolute' else '-'} | {r[3]} | {r[4]} | {r[5]:.0f} | {r[6]} "
+              f"| {r[7]:.2f} |")
     print(f"\n{len(rows)} cells, {bad} with a failure or a rejection")
     return 1 if bad else 0
 

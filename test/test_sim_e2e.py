@@ -177,7 +177,10 @@ def ros_runners(tmp_path_factory):
 def test_every_action_interface_succeeds_over_dds(ros_runners, robot_name, interface, fmt, mode):
     runner = ros_runners(robot_name)
     runner.set_action_interface(interface, fmt)
-    spec = EpisodeSpec(mode, 2, 0, FailureModes(), max_steps=200)
+    # 300 steps (the evaluation's): in lockstep the episode takes 87, over DDS on a loaded machine
+    # 90-160 (the expert's P control behind the loop's delay), and 200 cut a few of them short
+    # (benchmarks/dds_interfaces.py beside five other jobs: 5 of 21 time-outs at 200).
+    spec = EpisodeSpec(mode, 2, 0, FailureModes(), max_steps=300)
     log = runner.run(spec, record=False)
     m = log.metrics
     assert log.success and m["end"] == "success", (interface, fmt, mode, m["end"], m.get("real_time_factor"), log.steps, m)
