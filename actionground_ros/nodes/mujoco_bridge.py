@@ -319,12 +319,15 @@ class MujocoBridge(Node):
 
     def _publish_state(self, poses: bool = True) -> None:
         stamp = time_from_sec(self._clock_offset + self.sim.time)
-        self.pub_clock.publish(Clock(clock=stamp))
         q, qd, effort = self.sim.joint_state()
         self.pub_js.publish(measured_joint_state(self.names, q, qd, effort, stamp))
         if poses:
             self.pub_object.publish(pose_stamped(self.base_frame, *self.sim.object_pose(), stamp))
             self.pub_target.publish(pose_stamped(self.base_frame, *self.sim.target_pose(), stamp))
+        # The clock last: a subscriber's sim time reaches this stamp only after the state of the
+        # same instant was sent, so its joint-state watchdog does not see the state as late by the
+        # order of two publishes.
+        self.pub_clock.publish(Clock(clock=stamp))
 
     def _judge_episode(self) -> None:
         if self._result_sent:
