@@ -827,3 +827,73 @@ def test_the_stamped_checker_catches_one_period_per_late_tick():
     c = MotionLimitChecker(w.corrector.envelope, w.period)
     c.check_stream(cmds, measured=q0, stamps=stamps)
     assert c.violations and "acceleration" in c.violations[0] and "command 102" in c.violations[0], c.violations
+
+
+# ------------------------------------------------------------------ a fault while moving
+def _moving_then_stale(robot):
+    """A stream at speed whose joint states then stop: the hold window halts it, the fault
+    timeout faults it while it still brakes (Piper: 15 ms, 50 ms; the brake takes ~0.2 s)."""
+    w = World(robot)
+    w.activate()
+    every = int(round(0.05 / w.period))
+    for i in range(int(0.6 / w.period)):
+        w.run(1, action=ACTION if i % every == 0 else None)
+    assert w.speed() > 0.3, w.speed()  # moving
+    for _ in range(int(0.2 / w.period)):  # joint states stop; ticks go on
+        w.run(1, feed=False)
+        if w.sup.fault is not None:
+            break
+    assert w.sup.fault is not None and "stale" in w.sup.fault
+    return w
+
+
+@pytest.mark.parametrize("robot", ["piper", "panda"])
+def test_a_fault_while_moving_brakes_to_rest_through_the_limiter(robot):
+    # Before: the fault stopped the stream at speed (the driver held a target ahead of the arm:
+    # its own controller stopped it as hard as it could). Now the halt streams on to rest.
+    w = _moving_then_stale(robot)
+    assert w.speed() > 0.05 and w.sup.fault_braking, w.speed()  # faulted mid-brake
+    n = len(w.commands)
+    w.run(int(1.0 / w.period), feed=False)
+    assert len(w.commands) > n + 5  # the brake went on after the fault
+    last = np.array([q for _, q in w.commands[-2:]])
+    np.testing.assert_array_equal(last[0], last[1])  # ... to rest
+    assert not w.sup.fault_braking and not w.sup.publishing
+    m = len(w.commands)
+    w.run(50, feed=False)
+    assert len(w.commands) == m  # then quiet
+    assert w.checker.violations == [], w.checker.violations[:3]
+    assert w.sup.values()["fault_brakes"] == 1 and w.sup.status_code() == "fault"
+
+
+def test_a_reset_during_a_fault_brake_lets_the_brake_end_and_holds():
+    w = _moving_then_stale("piper")
+    assert w.sup.fault_braking
+    w.feed()  # the states are back
+    ok, why = w.sup.reset(w.t)
+    assert ok and "halting" in why and w.sup.fault is None, why
+    started = w.streams_started
+    w.run(int(0.5 / w.period))
+    last = np.array([q for _, q in w.commands[-2:]])
+    np.testing.assert_array_equal(last[0], last[1])  # braked to rest and held there
+    assert w.streams_started == started  # not restarted from the measured position mid-brake
+    assert w.sup.publishing and w.checker.violations == []
+
+
+def test_a_stall_during_a_fault_brake_ends_it_quietly():
+    w = _moving_then_stale("piper")
+    assert w.sup.fault_braking
+    n = len(w.commands)
+    w.k += int(0.1 / w.period)  # this process stalled for 100 ms: the driver held the last command
+    w.run(20, feed=False)
+    assert len(w.commands) == n and not w.sup.publishing and not w.sup.fault_braking
+    assert w.checker.violations == []
+
+
+def test_a_deactivation_during_a_fault_brake_waits_for_rest():
+    w = _moving_then_stale("piper")
+    ticks = w.deactivate()
+    assert ticks > 5 and not w.sup.active
+    last = np.array([q for _, q in w.commands[-2:]])
+    np.testing.assert_array_equal(last[0], last[1])
+    assert w.checker.violations == []

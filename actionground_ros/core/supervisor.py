@@ -288,6 +288,10 @@ class ExecutionSupervisor:
         self.publishing = False  # the last command went out: the stream to the robot is live
         self._restart_pending = False
         self.deactivating = False
+        #: A fault came while the stream moved: it brakes to rest through the limiter, then goes quiet.
+        self.fault_braking = False
+        #: Faults that came while moving (each braked to rest rather than stopped at speed).
+        self.fault_brakes = 0
 
     @property
     def hard_lower(self) -> np.ndarray:
@@ -807,6 +811,7 @@ class ExecutionSupervisor:
         self._last_stamp = None
         self.step_time = None
         self.deactivating = False
+        self.fault_braking = False
         self._restart_pending = False
         if self.shadow:
             # Dry run from the start: the streamer starts (for the dry run) but nothing goes out
@@ -827,8 +832,8 @@ class ExecutionSupervisor:
         """Stop taking actions; brake to rest (streamed by the ticks), then :attr:`active` goes False."""
         self._drop_chunk()
         self.deactivating = True
-        if self.publishing and self.fault is None:
-            self.streamer.halt()
+        if self.publishing and (self.fault is None or self.fault_braking):
+            self.streamer.halt()  # (a fault's brake goes on to rest)
         else:
             self.stop()  # nothing goes out: inactive at once
 
@@ -838,15 +843,29 @@ class ExecutionSupervisor:
         self.active = False
         self.deactivating = False
         self.publishing = False
+        self.fault_braking = False
         self._discard_pending()
 
     def set_fault(self, why: str) -> None:
-        """Stop commanding (the stream goes quiet) until :meth:`reset`."""
+        """Stop commanding until :meth:`reset`: a moving stream first brakes to rest through the
+        limiter (the ticks stream the halt), a stream at rest goes quiet at once.
+
+        Stopping at speed would leave a position-controlled arm its last command as a step
+        target: the drive's own controller stops it as hard as it can. The halt needs no
+        measurement (it is the command stream's own trajectory, inside the envelope), so it is
+        safe for every fault, a stale or implausible joint state included."""
         self.fault = why
         self._drop_chunk()
         self._discard_pending()
-        self.publishing = False
         self._restart_pending = False
+        if self.publishing and self.streamer.started and not self.at_rest():
+            if not self.fault_braking:
+                self.fault_brakes += 1
+            self.fault_braking = True
+            self.streamer.halt()
+        else:
+            self.publishing = False
+            self.fault_braking = False
 
     def set_hold(self, on: bool) -> None:
         self.hold = bool(on)
@@ -884,6 +903,12 @@ class ExecutionSupervisor:
         if not self.active:
             self.fault = None
             return True, "episode reset (inactive: nothing commanded)"
+        if self.fault is not None and self.fault_braking:
+            # Braking after a fault: the brake goes on to rest, then the stream holds there (as
+            # a reset of a moving arm); restarting from the measured position mid-brake would
+            # step back by the tracking lag.
+            self.fault, self.fault_braking = None, False
+            return True, "fault cleared: halting smoothly, then holding"
         if self.fault is not None or not self.publishing:
             if self.js is not None:
                 why = self._overshoot(self.js.sample.position[: self.robot.n_arm])
@@ -951,6 +976,12 @@ class ExecutionSupervisor:
                 self._discard_pending()
             self.state_stale = stale
         if self.fault is not None:
+            if self.fault_braking and reseat:
+                # The brake itself stalled: the driver held the last command and the arm settled
+                # there, so resuming the brake at its old speed would be a step: quiet now.
+                self.publishing = self.fault_braking = False
+            elif self.fault_braking:
+                return self._brake_after_fault(now, out)
             if self.deactivating:
                 self.stop()
             return out
@@ -994,6 +1025,22 @@ class ExecutionSupervisor:
                 self.publishing = False  # at rest: the last command of this stream
                 if self.deactivating:
                     self.stop()
+        return out
+
+    def _brake_after_fault(self, now: float, out: TickOutput) -> TickOutput:
+        """A faulted stream's halt, streamed on its grid to rest; then it goes quiet."""
+        steps = self._grid_steps(now)
+        if steps == 0:
+            return out
+        for _ in range(steps):
+            command = self.streamer.step()
+        self.catch_up_steps += steps - 1
+        out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
+        if self.at_rest():
+            self.publishing = False  # at rest: the last command of this stream
+            self.fault_braking = False
+            if self.deactivating:
+                self.stop()
         return out
 
     def _elapsed(self, now: float, monotonic: Optional[float]) -> float:
@@ -1148,6 +1195,7 @@ class ExecutionSupervisor:
                                      "clock_steps": self.clock_steps, "catch_up_steps": self.catch_up_steps,
                                      "workspace_clamped": self.workspace_clamped,
                                      "position_limited": self.position_limited,
+                                     "fault_brakes": self.fault_brakes,
                                      **self.counters.as_dict()}
         if self.compute_us:
             c = np.array(self.compute_us)

@@ -567,7 +567,8 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         _, level, message = self.sup.status()
         text = f"status {previous} -> {code}: {message}"
         if level == "error":
-            self.get_logger().error(f"FAULT: {self.sup.fault}; joint commands stopped until ~/reset")
+            braking = "braking to rest through the limiter, then " if self.sup.fault_braking else ""
+            self.get_logger().error(f"FAULT: {self.sup.fault}; {braking}no joint commands until ~/reset")
         elif level == "warn" and code not in ("hold", "shadow"):  # the switches log their own call
             self.get_logger().warning(text)
         elif previous in ("fault", "joint_states_stale", "action_timeout"):
