@@ -37,7 +37,7 @@ LAYERS = {
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
              "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
              "test_smoothing", "test_streaming", "test_supervisor", "test_workspace", "test_interfaces",
-             "test_sim_interfaces"),
+             "test_sim_interfaces", "test_corrector_corpus"),
     "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
     "node": ("test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
              "test_piper_bridge", "test_piper_safety", "test_policy_client", "test_sim_nodes",
