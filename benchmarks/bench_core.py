@@ -8,6 +8,13 @@ Jacobian). Prints p50 / p99 in microseconds and the ratio of each mode's p50
 to the floor's p50. Timings on a shared machine are noisy: read the ratios,
 which are measured in the same run.
 
+Then, in a pass of its own (its timers cost about 0.1 us per stage, so it is not
+the timed run above), each stage's share of a step per mode: the stages of
+``ActionGroundCorrector.step`` (reading the scene, the configuration's terms:
+kinematics, the damped factor and M(q) with the weights, the goal smoother,
+Branch A, Branch B, the blend, the execution layer) and what is left (the step's
+own input checks and bookkeeping), in percent of the summed step time.
+
     python benchmarks/bench_core.py [--steps N] [--repeats R] [--json FILE]
 """
 
@@ -94,6 +101,50 @@ def bench_robot(robot: RobotModel, steps: int, repeats: int) -> dict:
     return out
 
 
+#: (label, the corrector's attribute holding the stage, or the smoother's filter).
+STAGES = (("read_scene", "_read_scene"), ("state_terms", "_compute_state_terms"), ("smoothing", None),
+          ("branch_a", "_branch_a"), ("branch_b", "_branch_b"), ("blend", "_blend"), ("execute", "_execute"))
+
+
+def stage_shares(robot: RobotModel, steps: int) -> dict:
+    """Per mode, each stage's share of the step time [%] ("rest": the step's own work)."""
+    acts, scenes = _workload(robot, steps, seed=1)
+    perf = time.perf_counter
+    out = {}
+    for mode in MODES:
+        corr = ActionGroundCorrector(robot, CorrectorConfig(mode=mode))
+        spent = dict.fromkeys([label for label, _ in STAGES], 0.0)
+
+        def timed(label, fn):
+            def wrapper(*args, **kwargs):
+                t0 = perf()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    spent[label] += perf() - t0
+            return wrapper
+
+        for label, attr in STAGES:
+            if attr is not None:
+                setattr(corr, attr, timed(label, getattr(corr, attr)))  # the instance's shadows the method
+            elif corr._smoother is not None:
+                corr._smoother.filter = timed(label, corr._smoother.filter)
+        total = 0.0
+        gc.disable()
+        try:
+            for i in range(steps):
+                t0 = perf()
+                corr.step(acts[i], scenes[i])
+                total += perf() - t0
+        finally:
+            gc.enable()
+        shares = {label: 100.0 * v / total for label, v in spent.items()}
+        shares["rest"] = 100.0 - sum(shares.values())
+        shares["step_mean_us"] = 1e6 * total / steps
+        out[mode] = shares
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=2000, help="distinct states per repeat")
@@ -103,15 +154,24 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     results = []
     for name in args.robots.split(","):
-        r = bench_robot(RobotModel.builtin(name), args.steps, args.repeats)
+        robot = RobotModel.builtin(name)
+        r = bench_robot(robot, args.steps, args.repeats)
+        r["stage_share_percent"] = shares = stage_shares(robot, args.steps)
         results.append(r)
         print(f"\n{name}: {r['steps']} steps per quantity")
-        print(f"  {'quantity':<18}{'p50 [us]':>10}{'p99 [us]':>10}{'p50 / floor':>13}")
+        print(f"  {'quantity':<22}{'p50 [us]':>10}{'p99 [us]':>10}{'p50 / floor':>13}")
         for k in ("crba", "nle", "fk", "jacobian", "floor", *MODES):
             row = r[k]
-            print(f"  {k:<18}{row['p50_us']:>10.2f}{row['p99_us']:>10.2f}{row['ratio_to_floor']:>13.2f}")
+            print(f"  {k:<22}{row['p50_us']:>10.2f}{row['p99_us']:>10.2f}{row['ratio_to_floor']:>13.2f}")
+        labels = [label for label, _ in STAGES] + ["rest"]
+        print(f"\n  share of the step [%] ({args.steps} steps, timers on)")
+        print(f"  {'mode':<22}" + "".join(f"{label:>12}" for label in labels) + f"{'mean [us]':>11}")
+        for mode in MODES:
+            row = shares[mode]
+            print(f"  {mode:<22}" + "".join(f"{row[label]:>12.1f}" for label in labels)
+                  + f"{row['step_mean_us']:>11.1f}")
     print("\nfloor = crba + nonLinearEffects + forwardKinematics/updateFramePlacement + computeFrameJacobian")
-    print("bar: actionground_el p50 <= 10 x floor; goal 3 x")
+    print("bar (issue 21): every mode p50 <= 5 x floor; goal 3 x")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

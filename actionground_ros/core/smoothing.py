@@ -61,6 +61,7 @@ failure mode here perturbs it).
 
 from __future__ import annotations
 
+from bisect import bisect_left, insort
 from typing import Optional
 
 import numpy as np
@@ -74,6 +75,7 @@ _STRUCTURE_QUANTILE = 0.25
 _STRUCTURE_C = 0.34
 #: ... and how far above the white-noise sigma that quantile reads it lets the median go.
 _STRUCTURE_MARGIN = 5.0
+_STRUCTURE_SCALE = _STRUCTURE_MARGIN / _STRUCTURE_C
 #: Residuals before the bound is trusted if the first ones held exact structure ...
 _MIN_EVIDENCE = 8
 #: ... and before it is trusted at all.
@@ -123,25 +125,32 @@ class AdaptiveGoalSmoother:
 
     def reset(self) -> None:
         """Forget the episode (history, filter state)."""
-        # Per step: |second difference| of the raw actions and the structure residual, each in
-        # a ring of the last ``window - 2`` steps: their quantiles do not depend on the order,
-        # so nothing is shifted or rebuilt per step (the per-step path).
-        self._d2 = np.zeros((self.window - 2, 3))
-        self._res = np.zeros((self.window - 2, 3))
+        # Per step and axis: |second difference| of the raw actions and the structure residual,
+        # each in a ring of the last ``window - 2`` steps and, per axis, in a sorted list of the
+        # same values: the median and the quantile the estimate needs are then read by index
+        # (the ring says which value leaves the window), where a partition of the window each
+        # step cost ~15 us. The sorted list holds exactly the window's values, so the estimate
+        # is the partition's, bit for bit.
+        size = self.window - 2
+        self._ring: list = [None] * size  # (d2 (3 floats), res (3 floats)) per step
+        self._d2_sorted: list = [[], [], []]
+        self._res_sorted: list = [[], [], []]
         self._n_d2 = 0
         self._prev: Optional[list] = None  # the last raw position action, 3 floats
         self._prev_d1: Optional[list] = None  # its first difference
         self._prev_p: Optional[list] = None  # the last measured position (action units)
         self._prev_dp: Optional[list] = None  # its first difference
         #: Per axis: one of the first _MIN_EVIDENCE residuals was exact structure.
-        self._structure = np.zeros(3, dtype=bool)
-        self._x: Optional[np.ndarray] = None  # stage 1 goal estimate (action units)
-        self._y: Optional[np.ndarray] = None  # stage 2 goal estimate
-        self._u = np.zeros(3)  # goal velocity estimate [action units / step], shared by both stages
+        self._structure = [False, False, False]
+        # Filter state per axis, plain floats (numpy's calls cost more than 3 axes of arithmetic;
+        # the operations are the same IEEE ones, so the results are numpy's, bit for bit).
+        self._x: Optional[list] = None  # stage 1 goal estimate (action units)
+        self._y: Optional[list] = None  # stage 2 goal estimate
+        self._u = [0.0, 0.0, 0.0]  # goal velocity estimate [action units / step], shared by both stages
         # Covariance of (level, slope) per axis: P00, P01, P11.
-        self._p = np.zeros(3)
-        self._p01 = np.zeros(3)
-        self._p11 = np.zeros(3)
+        self._p = [0.0, 0.0, 0.0]
+        self._p01 = [0.0, 0.0, 0.0]
+        self._p11 = [0.0, 0.0, 0.0]
 
     def _observe(self, a3: list, p3: list) -> None:
         """Record the raw position action ``a3`` and the measured position ``p3`` [action
@@ -151,17 +160,25 @@ class AdaptiveGoalSmoother:
             d1 = [a - b for a, b in zip(a3, prev)]
             dp = [a - b for a, b in zip(p3, self._prev_p)]
             if prev_d1 is not None:
-                i = self._n_d2 % len(self._d2)
+                ring = self._ring
+                i = self._n_d2 % len(ring)
                 # (a_k - a_{k-1}) - (a_{k-1} - a_{k-2}): np.diff(n=2)'s own arithmetic
                 d2 = [abs(a - b) for a, b in zip(d1, prev_d1)]
-                self._d2[i] = d2
                 # The step predicted as affine in the measured position with the slope of the
                 # last step pair, clipped to [-1, 0] (none across a step the arm did not move).
                 res = []
                 for d1k, d1p, dpk, dpp, d2k in zip(d1, prev_d1, dp, self._prev_dp, d2):
                     beta = min(max(d1p / dpp, -1.0), 0.0) if dpp != 0.0 else 0.0
                     res.append(min(d2k, abs(d1k - beta * dpk)))
-                self._res[i] = res
+                old = ring[i]
+                ring[i] = (d2, res)
+                for axis in range(3):
+                    d2s, ress = self._d2_sorted[axis], self._res_sorted[axis]
+                    if old is not None:  # the value leaving the window (any equal one is the same)
+                        del d2s[bisect_left(d2s, old[0][axis])]
+                        del ress[bisect_left(ress, old[1][axis])]
+                    insort(d2s, d2[axis])
+                    insort(ress, res[axis])
                 if self._n_d2 < _MIN_EVIDENCE:
                     for axis, (e, a, b) in enumerate(zip(res, a3, prev)):
                         if e <= _STRUCTURE_TOL * (abs(a) + abs(b)):
@@ -170,29 +187,33 @@ class AdaptiveGoalSmoother:
             self._prev_d1, self._prev_dp = d1, dp
         self._prev, self._prev_p = a3, p3
 
+    def _noise3(self) -> list:
+        """:meth:`noise_variance` as 3 floats."""
+        floor = self.min_noise
+        if self._n_d2 < _EARLY_EVIDENCE:
+            return [floor, floor, floor]
+        n = len(self._d2_sorted[0])  # min(n_d2, window - 2)
+        h = n // 2
+        j = int(_STRUCTURE_QUANTILE * n)
+        early = self._n_d2 < _MIN_EVIDENCE
+        out = []
+        for axis in range(3):
+            d2s = self._d2_sorted[axis]
+            # np.median's own arithmetic (the mean of the two middle values).
+            med = d2s[h] if n % 2 else (d2s[h - 1] + d2s[h]) * 0.5
+            sigma = med * _MAD_TO_SIGMA
+            r = sigma * sigma / 6.0
+            s = self._res_sorted[axis][j] * _STRUCTURE_SCALE
+            bound = 0.0 if early and self._structure[axis] else s * s
+            out.append(max(min(r, bound), floor))
+        return out
+
     def noise_variance(self) -> np.ndarray:
         """Estimated white-noise variance r per position axis [action units^2], (3,): the
         median estimate, bounded by the structure test (module docstring)."""
-        if self._n_d2 < _EARLY_EVIDENCE:
-            return np.full(3, self.min_noise)
-        n = min(self._n_d2, len(self._d2))
-        # np.median's own arithmetic (the mean of the two middle values), on one partition.
-        h = n // 2
-        if n % 2:
-            med = np.partition(self._d2[:n], h, axis=0)[h]
-        else:
-            part = np.partition(self._d2[:n], (h - 1, h), axis=0)
-            med = (part[h - 1] + part[h]) * 0.5
-        sigma = med * _MAD_TO_SIGMA
-        r = sigma * sigma / 6.0
-        j = int(_STRUCTURE_QUANTILE * n)
-        s = np.partition(self._res[:n], j, axis=0)[j] * (_STRUCTURE_MARGIN / _STRUCTURE_C)
-        bound = s * s
-        if self._n_d2 < _MIN_EVIDENCE and self._structure.any():
-            bound[self._structure] = 0.0
-        return np.maximum(np.minimum(r, bound), self.min_noise)
+        return np.array(self._noise3())
 
-    def filter(self, a: np.ndarray, p_eef_units: np.ndarray) -> np.ndarray:
+    def filter(self, a: np.ndarray, p_eef_units) -> np.ndarray:
         """The smoothed action for raw action ``a`` at the measured position ``p_eef_units``.
 
         Returns a new (7,) array; its position part stays within the policy's own range
@@ -200,35 +221,40 @@ class AdaptiveGoalSmoother:
         scaled step) is caught up at the policy's speed, not faster. Non-finite inputs are
         the caller's to reject (the corrector does before this).
         """
-        p = np.array(p_eef_units, dtype=float)
-        self._observe([float(v) for v in a[:3]], p.tolist())
-        goal = p + a[:3]
-        out = np.array(a, dtype=float)
+        out = a.tolist() if type(a) is np.ndarray else [float(v) for v in a]
+        p = p_eef_units.tolist() if type(p_eef_units) is np.ndarray else [float(v) for v in p_eef_units]
+        a3 = out[:3]
+        self._observe(a3, p)
+        goal = [pk + ak for pk, ak in zip(p, a3)]
         if self._x is None:
-            self._x, self._y = goal.copy(), goal.copy()
-            return out
-        r = self.noise_variance()
+            self._x, self._y = goal, list(goal)
+            return np.array(out)
+        r = self._noise3()
         # Local linear trend, F = [[1, 1], [0, 1]], Q = diag(q, q_u), H = [1, 0]. With q_u = 0 the
         # slope terms stay exactly 0 and this is the local-level filter, bit for bit.
-        p00 = self._p + 2.0 * self._p01 + self._p11 + self.q
-        p01 = self._p01 + self._p11
-        p11 = self._p11 + self.q_u
-        s = p00 + r
-        k, k_u = p00 / s, p01 / s
-        self._p = (1.0 - k) * p00
-        self._p01 = (1.0 - k) * p01
-        # Round-off when r ~ 0 (gain ~ 1) could leave P11 slightly negative: keep it PSD.
-        self._p11 = np.maximum(p11 - k_u * p01, 0.0)
-        x_pred = self._x + self._u
-        innovation = goal - x_pred
-        self._x = x_pred + k * innovation
-        self._u = self._u + k_u * innovation
-        if self.stages == 2:
-            y_pred = self._y + self._u
-            self._y = y_pred + k * (self._x - y_pred)
-            smoothed = self._y
-        else:
-            smoothed = self._x
-        bound = max(1.0, float(np.max(np.abs(a[:3]))))
-        out[:3] = np.minimum(np.maximum(smoothed - p, -bound), bound)  # np.clip, without its overhead
-        return out
+        q, q_u, two = self.q, self.q_u, self.stages == 2
+        x, y, u, P, P01, P11 = self._x, self._y, self._u, self._p, self._p01, self._p11
+        bound = max(1.0, abs(a3[0]), abs(a3[1]), abs(a3[2]))
+        for i in range(3):
+            p11 = P11[i]
+            p00 = P[i] + 2.0 * P01[i] + p11 + q
+            p01 = P01[i] + p11
+            p11 = p11 + q_u
+            s = p00 + r[i]
+            k, k_u = p00 / s, p01 / s
+            P[i] = (1.0 - k) * p00
+            P01[i] = (1.0 - k) * p01
+            # Round-off when r ~ 0 (gain ~ 1) could leave P11 slightly negative: keep it PSD.
+            P11[i] = max(p11 - k_u * p01, 0.0)
+            x_pred = x[i] + u[i]
+            innovation = goal[i] - x_pred
+            x[i] = x_pred + k * innovation
+            u[i] = u[i] + k_u * innovation
+            if two:
+                y_pred = y[i] + u[i]
+                y[i] = y_pred + k * (x[i] - y_pred)
+                smoothed = y[i]
+            else:
+                smoothed = x[i]
+            out[i] = min(max(smoothed - p[i], -bound), bound)
+        return np.array(out)
