@@ -196,6 +196,8 @@ class ActionGroundCorrector:
         self._workspace = (None if not ws.enabled else
                            (np.asarray(ws.box_min, dtype=float), np.asarray(ws.box_max, dtype=float),
                             ws.table_margin, ws.held_radius))
+        self._ws_lo = None if not ws.enabled else tuple(float(v) for v in ws.box_min)
+        self._ws_hi = None if not ws.enabled else tuple(float(v) for v in ws.box_max)
         # The guard's own check of a target by forward kinematics, on Data of its own (the
         # step's kinematics are views into the oracle's, cached for prepare()).
         self._ws_data = robot.model.createData()
@@ -209,6 +211,8 @@ class ActionGroundCorrector:
         self._grip = None if rng is None else (act.gripper_open, act.gripper_closed - act.gripper_open, rng[0], rng[1])
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
+        self._lo_list, self._hi_list = self._lo.tolist(), self._hi.tolist()
+        self._scale_list = self._scale.tolist()
         n = robot.n_arm
         # When the arm joints are the leading model coordinates (both built-in
         # robots), slice instead of fancy-index on the hot path.
@@ -712,26 +716,35 @@ class ActionGroundCorrector:
         (n_arm,) [rad] or None, status, changes). ``table`` is the table plane's height [m],
         ``hang`` how far a held object hangs below the end effector [m]."""
         changes = 0
-        dx = a[:6] * self._scale
+        # Scalars up to the IK (numpy's calls on (3,) and (6,) arrays cost more than the
+        # arithmetic; the operations are the same IEEE ones, so the values are numpy's).
+        s0, s1, s2, s3, s4, s5 = self._scale_list
+        a0, a1, a2, a3, a4, a5 = a.tolist()[:6]
+        x0, x1, x2, x3, x4, x5 = a0 * s0, a1 * s1, a2 * s2, a3 * s3, a4 * s4, a5 * s5
         # Over-large steps are scaled, direction kept (translation and rotation apart).
-        x0, x1, x2, x3, x4, x5 = dx.tolist()
         lin = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         ang = math.sqrt(x3 * x3 + x4 * x4 + x5 * x5)
         if lin > self._max_lin:
-            dx[:3] *= self._max_lin / lin
+            c = self._max_lin / lin
+            x0, x1, x2 = x0 * c, x1 * c, x2 * c
             changes |= _SPEED_CLAMPED
         if ang > self._max_ang:
-            dx[3:] *= self._max_ang / ang
+            c = self._max_ang / ang
+            x3, x4, x5 = x3 * c, x4 * c, x5 * c
             changes |= _SPEED_CLAMPED
+        px, py, pz = p_eef.tolist()
         if self._workspace is not None:
-            changes |= self._guard_workspace(dx, p_eef, table, hang)
+            x0, x1, x2, ch = self._guard_workspace(x0, x1, x2, px, py, pz, table, hang)
+            changes |= ch
+        dx = np.array((x0, x1, x2, x3, x4, x5))
         if q_policy is not None and not changes & _SPEED_CLAMPED:
             return self._execute_seeded(q_policy, dx, rot_ref, q_full, q_meas, p_eef, table, hang, changes)
         dq_lin = dq = jac.T @ llt.solve(dx)
         if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
         status = StepStatus.OK
-        peak = _peak(dq)
+        dq_list = dq.tolist()
+        peak = max(max(dq_list), -min(dq_list))
         if not peak <= self._max_joint_step:  # (a NaN peak takes this branch too)
             # The continuity guard: a policy that keeps asking for more than the arm can
             # take in one step must still make progress (holding instead was a livelock:
@@ -739,71 +752,96 @@ class ActionGroundCorrector:
             dq = self._fit_joint_step(dx, dq_lin, dq, peak, q_full, p_eef, rot_ref)
             if dq is not None:
                 changes |= _JOINT_STEP_SCALED
+                dq_list = dq.tolist()
         if dq is None:
             status = StepStatus.HOLD_JOINT_JUMP
             target = self._hold_target(q_meas)
         else:
-            raw_target = q_meas + dq
-            target = np.minimum(np.maximum(raw_target, self._lo), self._hi)
-            if target.tolist() != raw_target.tolist():
+            raw = [m + d for m, d in zip(q_meas.tolist(), dq_list)]
+            clamped = [min(max(v, lo), hi) for v, lo, hi in zip(raw, self._lo_list, self._hi_list)]
+            target = np.array(clamped)
+            if clamped != raw:
                 changes |= _POSITION_LIMIT
                 target, ch = self._respeed(target, q_meas, jac)
                 changes |= ch
             if self._workspace is not None:
                 # (after the position clamp, which moves the tool point too)
-                guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang)
+                guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang,
+                                                  goal=(px + x0, py + x1, pz + x2, x0, x1, x2))
                 if guarded is not target:
                     target, changes = guarded, changes | _WORKSPACE_CLAMPED
             self._last_target = target
         return target, status, changes
 
-    def _guard_workspace(self, dx: np.ndarray, p_eef: np.ndarray, table: float, hang: float) -> int:
+    def _guard_workspace(self, x0: float, x1: float, x2: float, px: float, py: float, pz: float,
+                         table: float, hang: float) -> tuple:
         """Keep the step's end-effector goal ``p_eef + dx[:3]`` inside the workspace box and
         ``table_margin`` above the table plane (plus ``hang`` while an object is held, so the
-        object stays above it too); ``dx`` is changed in place. Whatever asked for the motion
+        object stays above it too). Whatever asked for the motion
         (the policy, a phase correction, guidance toward a reported pose), the goal is clamped
         here, after the speed clamp, and the clamped step keeps the speed limit. An end
         effector already outside is moved back inside at most at the speed limit. The continuity
         guard scales the step toward ``p_eef`` (inside when ``p_eef`` is), and the IK's
         linearisation error over one step (second order, sub-millimetre) is what the margin
-        is for. Returns the Change bits."""
-        lo, hi, margin, _ = self._workspace
-        px, py, pz = p_eef.tolist()
+        is for. ``x0, x1, x2`` is the step's translation [m], ``px, py, pz`` the end effector's
+        position [m]. Returns the translation (3 floats) and the Change bits."""
+        lo, hi, margin = self._ws_lo, self._ws_hi, self._workspace[2]
         floor = table + margin + hang
         changed = 0
-        for i, p, low, high in ((0, px, lo[0], hi[0]), (1, py, lo[1], hi[1]), (2, pz, max(lo[2], floor), max(hi[2], floor))):
-            goal = p + dx[i]
-            if goal < low:
-                dx[i], changed = low - p, _WORKSPACE_CLAMPED
-            elif goal > high:
-                dx[i], changed = high - p, _WORKSPACE_CLAMPED
+        low, high = lo[0], hi[0]
+        goal = px + x0
+        if goal < low:
+            x0, changed = low - px, _WORKSPACE_CLAMPED
+        elif goal > high:
+            x0, changed = high - px, _WORKSPACE_CLAMPED
+        low, high = lo[1], hi[1]
+        goal = py + x1
+        if goal < low:
+            x1, changed = low - py, _WORKSPACE_CLAMPED
+        elif goal > high:
+            x1, changed = high - py, _WORKSPACE_CLAMPED
+        low, high = max(lo[2], floor), max(hi[2], floor)
+        goal = pz + x2
+        if goal < low:
+            x2, changed = low - pz, _WORKSPACE_CLAMPED
+        elif goal > high:
+            x2, changed = high - pz, _WORKSPACE_CLAMPED
         if changed:
             # Outside already (the IK's error of the last step, a start outside): the way back in
             # keeps the speed limit.
-            lin = math.sqrt(float(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]))
+            lin = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
             if lin > self._max_lin:
-                dx[:3] *= self._max_lin / lin
-        return changed
+                c = self._max_lin / lin
+                x0, x1, x2 = x0 * c, x1 * c, x2 * c
+        return x0, x1, x2, changed
 
     def _keep_in_workspace(self, target: np.ndarray, q_meas: np.ndarray, q_full: np.ndarray, p_eef: np.ndarray,
-                           dx: np.ndarray, table: float, hang: float, always: bool = False) -> np.ndarray:
+                           dx: np.ndarray, table: float, hang: float, always: bool = False,
+                           goal: Optional[tuple] = None) -> np.ndarray:
         """The joint target checked by forward kinematics where the step's goal comes near the
         workspace boundary: one linearised step of a few centimetres lands centimetres off near
         a singularity, and the position clamp moves the tool point too (the Piper stretched
         upward overshot box_max by 3.3 cm). A target whose tool point lands outside by more
         than 1 mm (and farther out than it is now) is moved halfway back to ``q_meas``, up to
-        four times, then the measured position is the target. Far from the boundary, no cost."""
+        four times, then the measured position is the target. Far from the boundary, no cost.
+        ``goal``: the step's goal and translation as floats (gx, gy, gz, dx, dy, dz) [m], if
+        the caller has them."""
         lo, hi, margin, _ = self._workspace
-        x0, x1, x2 = dx[0], dx[1], dx[2]
         if not always:
             # Scalars: this runs on every step of every mode (numpy on (3,) cost ~10 us here).
-            px, py, pz = p_eef.tolist()
-            gx, gy, gz = px + x0, py + x1, pz + x2
+            if goal is None:
+                x0, x1, x2 = dx[:3].tolist()
+                px, py, pz = p_eef.tolist()
+                gx, gy, gz = px + x0, py + x1, pz + x2
+            else:
+                gx, gy, gz, x0, x1, x2 = goal
+            lo, hi = self._ws_lo, self._ws_hi
             lz = max(lo[2], table + margin + hang)
-            reach = math.sqrt(float(x0 * x0 + x1 * x1 + x2 * x2)) + 0.01
+            reach = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 0.01
             if min(gx - lo[0], gy - lo[1], gz - lz, max(hi[0], lo[0]) - gx, max(hi[1], lo[1]) - gy,
                    max(hi[2], lz) - gz) > reach:
                 return target
+        lo, hi = self._workspace[:2]
         low = np.array((lo[0], lo[1], max(lo[2], table + margin + hang)))
         high = np.maximum(hi, low)
         now_out = float(np.max(np.maximum(low - p_eef, p_eef - high)))
