@@ -633,8 +633,9 @@ class ActionGroundCorrector:
         (target, changes)."""
         dq = target - q_meas
         v = jac @ dq
-        lin = math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
-        ang = math.sqrt(float(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
+        v0, v1, v2, v3, v4, v5 = v.tolist()
+        lin = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        ang = math.sqrt(v3 * v3 + v4 * v4 + v5 * v5)
         s = 1.0
         if lin > self._max_lin:
             s = self._max_lin / lin
@@ -841,18 +842,20 @@ class ActionGroundCorrector:
             if min(gx - lo[0], gy - lo[1], gz - lz, max(hi[0], lo[0]) - gx, max(hi[1], lo[1]) - gy,
                    max(hi[2], lz) - gz) > reach:
                 return target
-        lo, hi = self._workspace[:2]
-        low = np.array((lo[0], lo[1], max(lo[2], table + margin + hang)))
-        high = np.maximum(hi, low)
-        now_out = float(np.max(np.maximum(low - p_eef, p_eef - high)))
+        lo, hi = self._ws_lo, self._ws_hi
+        l0, l1, l2 = lo[0], lo[1], max(lo[2], table + margin + hang)
+        h0, h1, h2 = max(hi[0], l0), max(hi[1], l1), max(hi[2], l2)
+        px, py, pz = p_eef.tolist()
+        # How far the end effector is outside now (<= 0 inside), and the target's tool point.
+        tolerated = max(1e-3, max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2))
         model, data, fid = self.robot.model, self._ws_data, self.robot.ee_frame_id
         q = q_full.copy()
         arm = self._arm_slice
         for _ in range(5):
             q[arm] = target
             pin.forwardKinematics(model, data, q)
-            p = pin.updateFramePlacement(model, data, fid).translation
-            if float(np.max(np.maximum(low - p, p - high))) <= max(1e-3, now_out):
+            px, py, pz = pin.updateFramePlacement(model, data, fid).translation.tolist()
+            if max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2) <= tolerated:
                 return target
             target = np.minimum(np.maximum(q_meas + 0.5 * (target - q_meas), self._lo), self._hi)
         return np.minimum(np.maximum(q_meas, self._lo), self._hi)
@@ -904,8 +907,9 @@ class ActionGroundCorrector:
         weights = None
         if self._el:
             weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
-        # Copies: the oracle's Data is overwritten by the next Pinocchio call.
-        self._state_terms = StateTerms(xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
+        # The rotation copied: the oracle's Data is overwritten by the next Pinocchio call. The
+        # Jacobian is not in Data (getFrameJacobian returns a matrix of its own): its view is kept.
+        self._state_terms = StateTerms(xyz, rot_ref.copy(), jac, eigenpy.LLT(jjt), weights)
         self._state_key = key
         return self._state_terms
 
