@@ -155,34 +155,35 @@ class AdaptiveGoalSmoother:
     def _observe(self, a3: list, p3: list) -> None:
         """Record the raw position action ``a3`` and the measured position ``p3`` [action
         units], 3 floats each (plain floats: for 3 axes faster than numpy's calls)."""
-        prev, prev_d1 = self._prev, self._prev_d1
+        prev = self._prev
         if prev is not None:
-            d1 = [a - b for a, b in zip(a3, prev)]
-            dp = [a - b for a, b in zip(p3, self._prev_p)]
+            prev_p, prev_d1, prev_dp = self._prev_p, self._prev_d1, self._prev_dp
+            d1 = [a3[0] - prev[0], a3[1] - prev[1], a3[2] - prev[2]]
+            dp = [p3[0] - prev_p[0], p3[1] - prev_p[1], p3[2] - prev_p[2]]
             if prev_d1 is not None:
                 ring = self._ring
                 i = self._n_d2 % len(ring)
-                # (a_k - a_{k-1}) - (a_{k-1} - a_{k-2}): np.diff(n=2)'s own arithmetic
-                d2 = [abs(a - b) for a, b in zip(d1, prev_d1)]
-                # The step predicted as affine in the measured position with the slope of the
-                # last step pair, clipped to [-1, 0] (none across a step the arm did not move).
-                res = []
-                for d1k, d1p, dpk, dpp, d2k in zip(d1, prev_d1, dp, self._prev_dp, d2):
-                    beta = min(max(d1p / dpp, -1.0), 0.0) if dpp != 0.0 else 0.0
-                    res.append(min(d2k, abs(d1k - beta * dpk)))
                 old = ring[i]
-                ring[i] = (d2, res)
+                evidence = self._n_d2 < _MIN_EVIDENCE
+                d2, res = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
                 for axis in range(3):
+                    d1k, d1p, dpp = d1[axis], prev_d1[axis], prev_dp[axis]
+                    # (a_k - a_{k-1}) - (a_{k-1} - a_{k-2}): np.diff(n=2)'s own arithmetic
+                    d2k = abs(d1k - d1p)
+                    # The step predicted as affine in the measured position with the slope of the
+                    # last step pair, clipped to [-1, 0] (none across a step the arm did not move).
+                    beta = min(max(d1p / dpp, -1.0), 0.0) if dpp != 0.0 else 0.0
+                    e = min(d2k, abs(d1k - beta * dp[axis]))
+                    d2[axis], res[axis] = d2k, e
                     d2s, ress = self._d2_sorted[axis], self._res_sorted[axis]
                     if old is not None:  # the value leaving the window (any equal one is the same)
                         del d2s[bisect_left(d2s, old[0][axis])]
                         del ress[bisect_left(ress, old[1][axis])]
-                    insort(d2s, d2[axis])
-                    insort(ress, res[axis])
-                if self._n_d2 < _MIN_EVIDENCE:
-                    for axis, (e, a, b) in enumerate(zip(res, a3, prev)):
-                        if e <= _STRUCTURE_TOL * (abs(a) + abs(b)):
-                            self._structure[axis] = True
+                    insort(d2s, d2k)
+                    insort(ress, e)
+                    if evidence and e <= _STRUCTURE_TOL * (abs(a3[axis]) + abs(prev[axis])):
+                        self._structure[axis] = True
+                ring[i] = (d2, res)
                 self._n_d2 += 1
             self._prev_d1, self._prev_dp = d1, dp
         self._prev, self._prev_p = a3, p3
@@ -196,16 +197,19 @@ class AdaptiveGoalSmoother:
         h = n // 2
         j = int(_STRUCTURE_QUANTILE * n)
         early = self._n_d2 < _MIN_EVIDENCE
-        out = []
+        out = [floor, floor, floor]
+        odd = n % 2
         for axis in range(3):
             d2s = self._d2_sorted[axis]
             # np.median's own arithmetic (the mean of the two middle values).
-            med = d2s[h] if n % 2 else (d2s[h - 1] + d2s[h]) * 0.5
+            med = d2s[h] if odd else (d2s[h - 1] + d2s[h]) * 0.5
             sigma = med * _MAD_TO_SIGMA
             r = sigma * sigma / 6.0
             s = self._res_sorted[axis][j] * _STRUCTURE_SCALE
             bound = 0.0 if early and self._structure[axis] else s * s
-            out.append(max(min(r, bound), floor))
+            v = r if r < bound else bound
+            if v > floor:
+                out[axis] = v
         return out
 
     def noise_variance(self) -> np.ndarray:
