@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from .config import CorrectorConfig
-from .dynamics import DynamicsOracle, work_energy_residual
+from .dynamics import DynamicsOracle
 from .errors import ConfigError, ConfigIssue, InputError
 from .ik import solve_ik
 from .interfaces import ActionReader
@@ -44,6 +44,7 @@ from .smoothing import AdaptiveGoalSmoother
 from .types import CHANGE_EPSILON, Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
 
 _N_ACTION = 7
+_F64 = np.dtype(np.float64)
 
 
 class StateTerms(NamedTuple):
@@ -212,6 +213,7 @@ class ActionGroundCorrector:
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
         self._lo_list, self._hi_list = self._lo.tolist(), self._hi.tolist()
+        self._arm_shape = (robot.n_arm,)
         self._scale_list = self._scale.tolist()
         n = robot.n_arm
         # When the arm joints are the leading model coordinates (both built-in
@@ -406,7 +408,8 @@ class ActionGroundCorrector:
         # the diagnostics keep the policy's own.
         a_policy = a_raw
         if self._smoother is not None:
-            a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
+            s0, s1, s2 = self._scale_list[:3]
+            a_raw = self._smoother.filter(a_raw, (ex / s0, ey / s1, ez / s2))
             sx, sy, sz = a_raw[:3].tolist()  # (rotation and gripper pass the smoother as they are)
             if max(abs(sx - a_list[0]), abs(sy - a_list[1]), abs(sz - a_list[2])) > _EPS:
                 changes |= _GOAL_SMOOTHED
@@ -461,15 +464,23 @@ class ActionGroundCorrector:
         qd_arm [rad/s] or None, qd_grip or None, tau (n_arm,) [N m] or None, scene_known,
         object x, y, z [m], target x, y [m], table height [m])."""
         names = scene.joint_names
-        layout, n_names = None, 0
-        if names is not None:
-            layout, n_names = self._layout_index(names), len(names)
-        q_arm, q_grip = self._read_vector("scene.q", scene.q, layout, n_names)
-        qd_arm = qd_grip = tau = None
-        if scene.qd is not None:
-            qd_arm, qd_grip = self._read_vector("scene.qd", scene.qd, layout, n_names)
-        if scene.effort is not None:
-            tau, _ = self._read_vector("scene.effort", scene.effort, layout, n_names)
+        q, qd, effort = scene.q, scene.qd, scene.effort
+        shape = self._arm_shape
+        if (names is None and type(q) is np.ndarray and q.shape == shape and q.dtype == _F64
+                and type(qd) is np.ndarray and qd.shape == shape and qd.dtype == _F64
+                and type(effort) is np.ndarray and effort.shape == shape and effort.dtype == _F64):
+            # The common case, arm-only vectors in model order (_read_vector's fast path, inline).
+            q_arm, q_grip, qd_arm, qd_grip, tau = q, None, qd, None, effort
+        else:
+            layout, n_names = None, 0
+            if names is not None:
+                layout, n_names = self._layout_index(names), len(names)
+            q_arm, q_grip = self._read_vector("scene.q", q, layout, n_names)
+            qd_arm = qd_grip = tau = None
+            if qd is not None:
+                qd_arm, qd_grip = self._read_vector("scene.qd", qd, layout, n_names)
+            if effort is not None:
+                tau, _ = self._read_vector("scene.effort", effort, layout, n_names)
         # No object perception (a VLA alone): Branch A, which reads the scene, is skipped and
         # flagged; everything else (Branch B, the blend, the execution layers) runs.
         scene_known = scene.object_position is not None and scene.target_position is not None
@@ -522,16 +533,21 @@ class ActionGroundCorrector:
             model, data = self.oracle.model, self.oracle.data
             dt = self._dt
             dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
-            qdd_arm = (dq_vla - qd_arm * dt) * (2.0 / (dt * dt))
+            # (numpy's elementwise arithmetic, in floats: fewer calls on (n_arm,) vectors)
+            c = 2.0 / (dt * dt)
             qdd_full = self._qdd_full
-            qdd_full[arm] = qdd_arm
+            qdd_full[arm] = [(d - v * dt) * c for d, v in zip(dq_vla.tolist(), qd_arm.tolist())]
             qd_full = self._qd_full
             qd_full[arm] = qd_arm
             if qd_grip is not None:
                 qd_full[self.robot.gripper_q_index] = qd_grip
-            residual = pin.rnea(model, data, q_full, qd_full, qdd_full)[arm] - tau
-            residual_norm = math.sqrt(residual @ residual)
-            we_residual = work_energy_residual(dq_vla, residual)
+            rnea = pin.rnea(model, data, q_full, qd_full, qdd_full)
+            if type(arm) is slice:  # the leading coordinates: zip stops after the arm's
+                residual = np.array([r - t for r, t in zip(rnea.tolist(), tau.tolist())])
+            else:
+                residual = rnea[arm] - tau
+            residual_norm = math.sqrt(residual.dot(residual))
+            we_residual = float(dq_vla.dot(residual))  # dynamics.work_energy_residual, inline
         else:
             changes |= _NO_EFFORT
         if self._gated and (residual_norm is None or residual_norm <= self._residual_eps):
