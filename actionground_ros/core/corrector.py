@@ -212,7 +212,6 @@ class ActionGroundCorrector:
         self._grip = None if rng is None else (act.gripper_open, act.gripper_closed - act.gripper_open, rng[0], rng[1])
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
-        self._lo_list, self._hi_list = self._lo.tolist(), self._hi.tolist()
         self._arm_shape = (robot.n_arm,)
         self._scale_list = self._scale.tolist()
         n = robot.n_arm
@@ -774,10 +773,9 @@ class ActionGroundCorrector:
             status = StepStatus.HOLD_JOINT_JUMP
             target = self._hold_target(q_meas)
         else:
-            raw = [m + d for m, d in zip(q_meas.tolist(), dq_list)]
-            clamped = [min(max(v, lo), hi) for v, lo, hi in zip(raw, self._lo_list, self._hi_list)]
-            target = np.array(clamped)
-            if clamped != raw:
+            raw_target = q_meas + dq
+            target = np.minimum(np.maximum(raw_target, self._lo), self._hi)
+            if target.tolist() != raw_target.tolist():
                 changes |= _POSITION_LIMIT
                 target, ch = self._respeed(target, q_meas, jac)
                 changes |= ch

@@ -172,8 +172,16 @@ class AdaptiveGoalSmoother:
                     d2k = abs(d1k - d1p)
                     # The step predicted as affine in the measured position with the slope of the
                     # last step pair, clipped to [-1, 0] (none across a step the arm did not move).
-                    beta = min(max(d1p / dpp, -1.0), 0.0) if dpp != 0.0 else 0.0
-                    e = min(d2k, abs(d1k - beta * dp[axis]))
+                    # (conditional expressions: the builtins min/max cost ~0.1 us a call; the
+                    # same choices, so the same values)
+                    if dpp != 0.0:
+                        beta = d1p / dpp
+                        beta = -1.0 if -1.0 > beta else beta
+                        beta = 0.0 if 0.0 < beta else beta
+                    else:
+                        beta = 0.0
+                    e = abs(d1k - beta * dp[axis])
+                    e = d2k if d2k < e else e
                     d2[axis], res[axis] = d2k, e
                     d2s, ress = self._d2_sorted[axis], self._res_sorted[axis]
                     if old is not None:  # the value leaving the window (any equal one is the same)
@@ -239,6 +247,7 @@ class AdaptiveGoalSmoother:
         q, q_u, two = self.q, self.q_u, self.stages == 2
         x, y, u, P, P01, P11 = self._x, self._y, self._u, self._p, self._p01, self._p11
         bound = max(1.0, abs(a3[0]), abs(a3[1]), abs(a3[2]))
+        low = -bound
         for i in range(3):
             p11 = P11[i]
             p00 = P[i] + 2.0 * P01[i] + p11 + q
@@ -249,7 +258,8 @@ class AdaptiveGoalSmoother:
             P[i] = (1.0 - k) * p00
             P01[i] = (1.0 - k) * p01
             # Round-off when r ~ 0 (gain ~ 1) could leave P11 slightly negative: keep it PSD.
-            P11[i] = max(p11 - k_u * p01, 0.0)
+            p11 = p11 - k_u * p01
+            P11[i] = 0.0 if 0.0 > p11 else p11
             x_pred = x[i] + u[i]
             innovation = goal[i] - x_pred
             x[i] = x_pred + k * innovation
@@ -260,5 +270,7 @@ class AdaptiveGoalSmoother:
                 smoothed = y[i]
             else:
                 smoothed = x[i]
-            out[i] = min(max(smoothed - p[i], -bound), bound)
+            v = smoothed - p[i]
+            v = low if low > v else v
+            out[i] = bound if bound < v else v
         return np.array(out)
