@@ -531,7 +531,7 @@ class ActionGroundCorrector:
             arm = self._arm_slice
             model, data = self.oracle.model, self.oracle.data
             dt = self._dt
-            dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
+            dq_vla = jac.T.dot(llt.solve(a_raw[:6] * self._scale))
             # (numpy's elementwise arithmetic, in floats: fewer calls on (n_arm,) vectors)
             c = 2.0 / (dt * dt)
             qdd_full = self._qdd_full
@@ -647,7 +647,7 @@ class ActionGroundCorrector:
         until its end-effector motion (by the step's Jacobian) is within the speed limits.
         (target, changes)."""
         dq = target - q_meas
-        v = jac @ dq
+        v = jac.dot(dq)
         v0, v1, v2, v3, v4, v5 = v.tolist()
         lin = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         ang = math.sqrt(v3 * v3 + v4 * v4 + v5 * v5)
@@ -755,7 +755,7 @@ class ActionGroundCorrector:
         dx = np.array((x0, x1, x2, x3, x4, x5))
         if q_policy is not None and not changes & _SPEED_CLAMPED:
             return self._execute_seeded(q_policy, dx, rot_ref, q_full, q_meas, p_eef, table, hang, changes)
-        dq_lin = dq = jac.T @ llt.solve(dx)
+        dq_lin = dq = jac.T.dot(llt.solve(dx))
         if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
         status = StepStatus.OK
@@ -916,14 +916,14 @@ class ActionGroundCorrector:
         jac = jac_full[:, self._arm_slice]
         # One factorisation of J J^T + lambda^2 I serves the implied motion of
         # the raw action (Branch B) and the refined action's IK step.
-        jjt = jac @ jac.T
+        jjt = jac.dot(jac.T)  # (ndarray.dot: the same product as @, with less call overhead)
         jjt += self._damping_eye
         weights = None
         if self._el:
             weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
-        # The rotation copied: the oracle's Data is overwritten by the next Pinocchio call. The
-        # Jacobian is not in Data (getFrameJacobian returns a matrix of its own): its view is kept.
-        self._state_terms = StateTerms(xyz, rot_ref.copy(), jac, eigenpy.LLT(jjt), weights)
+        # Copies: the oracle's Data is overwritten by the next Pinocchio call; the Jacobian
+        # contiguous (J^T v by ndarray.dot on it is J^T @ v, bit for bit, and cheaper).
+        self._state_terms = StateTerms(xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
         self._state_key = key
         return self._state_terms
 
