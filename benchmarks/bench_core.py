@@ -13,7 +13,8 @@ the timed run above), each stage's share of a step per mode: the stages of
 ``ActionGroundCorrector.step`` (reading the scene, the configuration's terms:
 kinematics, the damped factor and M(q) with the weights, the goal smoother,
 Branch A, Branch B, the blend, the execution layer) and what is left (the step's
-own input checks and bookkeeping), in percent of the summed step time.
+own input checks and bookkeeping), in percent of the summed step time over the
+steps up to the 90th percentile (a load spike would otherwise decide the shares).
 
     python benchmarks/bench_core.py [--steps N] [--repeats R] [--json FILE]
 """
@@ -107,13 +108,16 @@ STAGES = (("read_scene", "_read_scene"), ("state_terms", "_compute_state_terms")
 
 
 def stage_shares(robot: RobotModel, steps: int) -> dict:
-    """Per mode, each stage's share of the step time [%] ("rest": the step's own work)."""
+    """Per mode, each stage's share of the step time [%] ("rest": the step's own work), over
+    the steps up to the 90th percentile of the step time (a load spike on a shared machine
+    would otherwise decide the shares), and the step's p50 with the timers on [us]."""
     acts, scenes = _workload(robot, steps, seed=1)
     perf = time.perf_counter
+    labels = [label for label, _ in STAGES]
     out = {}
     for mode in MODES:
         corr = ActionGroundCorrector(robot, CorrectorConfig(mode=mode))
-        spent = dict.fromkeys([label for label, _ in STAGES], 0.0)
+        spent = dict.fromkeys(labels, 0.0)
 
         def timed(label, fn):
             def wrapper(*args, **kwargs):
@@ -129,18 +133,23 @@ def stage_shares(robot: RobotModel, steps: int) -> dict:
                 setattr(corr, attr, timed(label, getattr(corr, attr)))  # the instance's shadows the method
             elif corr._smoother is not None:
                 corr._smoother.filter = timed(label, corr._smoother.filter)
-        total = 0.0
+        rows = np.zeros((steps, len(labels) + 1))  # per step: each stage, then the whole step
         gc.disable()
         try:
             for i in range(steps):
+                for label in labels:
+                    spent[label] = 0.0
                 t0 = perf()
                 corr.step(acts[i], scenes[i])
-                total += perf() - t0
+                rows[i, -1] = perf() - t0
+                rows[i, :-1] = [spent[label] for label in labels]
         finally:
             gc.enable()
-        shares = {label: 100.0 * v / total for label, v in spent.items()}
+        kept = rows[rows[:, -1] <= np.percentile(rows[:, -1], 90)]
+        total = kept[:, -1].sum()
+        shares = {label: 100.0 * kept[:, k].sum() / total for k, label in enumerate(labels)}
         shares["rest"] = 100.0 - sum(shares.values())
-        shares["step_mean_us"] = 1e6 * total / steps
+        shares["step_p50_us"] = 1e6 * float(np.median(rows[:, -1]))
         out[mode] = shares
     return out
 
@@ -164,12 +173,12 @@ def main(argv=None) -> int:
             row = r[k]
             print(f"  {k:<22}{row['p50_us']:>10.2f}{row['p99_us']:>10.2f}{row['ratio_to_floor']:>13.2f}")
         labels = [label for label, _ in STAGES] + ["rest"]
-        print(f"\n  share of the step [%] ({args.steps} steps, timers on)")
-        print(f"  {'mode':<22}" + "".join(f"{label:>12}" for label in labels) + f"{'mean [us]':>11}")
+        print(f"\n  share of the step [%] ({args.steps} steps up to their p90, timers on)")
+        print(f"  {'mode':<22}" + "".join(f"{label:>12}" for label in labels) + f"{'p50 [us]':>11}")
         for mode in MODES:
             row = shares[mode]
             print(f"  {mode:<22}" + "".join(f"{row[label]:>12.1f}" for label in labels)
-                  + f"{row['step_mean_us']:>11.1f}")
+                  + f"{row['step_p50_us']:>11.1f}")
     print("\nfloor = crba + nonLinearEffects + forwardKinematics/updateFramePlacement + computeFrameJacobian")
     print("bar (issue 21): every mode p50 <= 5 x floor; goal 3 x")
     if args.json:

@@ -258,7 +258,7 @@ class ActionGroundCorrector:
         """Start a new episode: clear filters, phase memory and the last target."""
         self.detector.reset()
         self.correction.reset()
-        self._temporal_ema: Optional[np.ndarray] = None
+        self._temporal_ema: Optional[list] = None
         if self._smoother is not None:
             self._smoother.reset()
         self._last_target: Optional[np.ndarray] = None
@@ -578,14 +578,16 @@ class ActionGroundCorrector:
                 changes |= self._reached(proposed, (a - a_raw).tolist(), w_z)
         elif self._temporal:
             a = a_raw.copy()
+            r0, r1, r2 = a_list_in = a_raw[:3].tolist()
             if self._temporal_ema is None:
-                self._temporal_ema = a_raw[:3].copy()
+                self._temporal_ema = a_list_in  # 3 floats (numpy's elementwise arithmetic, in floats)
             else:
                 alpha = cfg.blend.temporal_alpha
-                self._temporal_ema = alpha * self._temporal_ema + (1.0 - alpha) * a_raw[:3]
+                beta = 1.0 - alpha
+                e0, e1, e2 = self._temporal_ema
+                self._temporal_ema = [alpha * e0 + beta * r0, alpha * e1 + beta * r1, alpha * e2 + beta * r2]
             a[:3] = self._temporal_ema
-            e0, e1, e2 = self._temporal_ema.tolist()
-            r0, r1, r2 = a_raw[:3].tolist()
+            e0, e1, e2 = self._temporal_ema
             if max(abs(e0 - r0), abs(e1 - r1), abs(e2 - r2)) > _EPS:
                 changes |= _TEMPORAL_EMA
         else:
