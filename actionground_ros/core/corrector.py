@@ -843,7 +843,7 @@ class ActionGroundCorrector:
         four times, then the measured position is the target. Far from the boundary, no cost.
         ``goal``: the step's goal and translation as floats (gx, gy, gz, dx, dy, dz) [m], if
         the caller has them."""
-        lo, hi, margin, _ = self._workspace
+        lo, hi, margin = self._ws_lo, self._ws_hi, self._workspace[2]
         if not always:
             # Scalars: this runs on every step of every mode (numpy on (3,) cost ~10 us here).
             if goal is None:
@@ -852,17 +852,16 @@ class ActionGroundCorrector:
                 gx, gy, gz = px + x0, py + x1, pz + x2
             else:
                 gx, gy, gz, x0, x1, x2 = goal
-            lo, hi = self._ws_lo, self._ws_hi
             lz = max(lo[2], table + margin + hang)
             reach = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 0.01
             if min(gx - lo[0], gy - lo[1], gz - lz, max(hi[0], lo[0]) - gx, max(hi[1], lo[1]) - gy,
                    max(hi[2], lz) - gz) > reach:
                 return target
-        lo, hi = self._ws_lo, self._ws_hi
         l0, l1, l2 = lo[0], lo[1], max(lo[2], table + margin + hang)
         h0, h1, h2 = max(hi[0], l0), max(hi[1], l1), max(hi[2], l2)
         px, py, pz = p_eef.tolist()
-        # How far the end effector is outside now (<= 0 inside), and the target's tool point.
+        # How far outside the box the target's tool point may land: 1 mm, or as far as the end
+        # effector is now (the largest of the six distances, <= 0 inside).
         tolerated = max(1e-3, max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2))
         model, data, fid = self.robot.model, self._ws_data, self.robot.ee_frame_id
         q = q_full.copy()
