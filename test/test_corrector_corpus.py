@@ -13,7 +13,8 @@ the action as read, a_A, a_phys, weights, residual and its norms, distances, end
 from the code before the optimisation of issue 21 into ``data/corrector_corpus.npz``.
 
 The check: every value equal within 1e-12 (relative to its magnitude, at least 1e-12
-absolute), the discrete ones (status, phase, change bits, which values are None) exactly.
+absolute), the discrete ones (status, phase, change bits, which values are None) exactly;
+with ``AG_CORPUS_EXACT=1`` every value bit for bit.
 Re-record only for a change that is meant to change results, and say so in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python test/test_corrector_corpus.py --record
@@ -35,7 +36,8 @@ from actionground_ros.core import (ActionGroundCorrector, CorrectorConfig, Dynam
 
 CORPUS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "corrector_corpus.npz")
 STEPS = 90
-TOL = 1e-12
+#: AG_CORPUS_EXACT=1: bit for bit (what a change that keeps every operation must give).
+TOL = 0.0 if os.environ.get("AG_CORPUS_EXACT") == "1" else 1e-12
 
 #: (label, config, reconfiguration at step STEPS // 2 or None). Every mode, then the variants.
 CASES = [
