@@ -197,12 +197,19 @@ def derivatives(commands, dt):
 
 
 def assert_within_envelope(h, commands):
+    """``commands``: the first len(commands) recorded (h.commands' order, their header stamps
+    in h.command_stamps). Judged at their stamps (MotionLimitChecker): a late tick of the node
+    advances its stream by the periods that passed in one command, so a per-command step
+    against one period's velocity budget (the old check here) misreads a loaded machine."""
+    from actionground_ros.core import MotionLimitChecker
+
     env = h.node.corrector.envelope
-    q, v, a = derivatives(commands, h.node.command_period)
+    q = np.array(commands)[:, :6]
     assert np.all(q >= env.lower - 1e-9) and np.all(q <= env.upper + 1e-9)
-    # Commands are timed by the node's timer, observed through DDS: check the
-    # per-command change against the per-cycle velocity budget.
-    assert np.all(np.abs(np.diff(q, axis=0)) <= env.velocity * h.node.command_period * (1 + 1e-6))
+    stamps = h.snapshot(h.command_stamps)[: len(commands)]
+    assert len(stamps) == len(commands)
+    c = MotionLimitChecker(env, h.node.command_period, hold_gap=h.node._p("max_command_gap"))
+    assert c.check_stream(q, stamps=stamps) == [], c.violations[:3]
 
 
 # ------------------------------------------------------------------ basics

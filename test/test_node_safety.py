@@ -137,7 +137,12 @@ def test_item5_reset_refused_while_beyond_the_hard_limit(h):
     n = len(rec)
     r = call(h, Trigger, "/actionground_node/reset", Trigger.Request())
     assert not r.success and "beyond" in r.message
-    assert not h.wait_for(lambda: len(rec) > n, 0.3), "commands at a position beyond the hard limit"
+    # A fault while the stream moved brakes it to rest inside the envelope (then quiet); no
+    # command restarts at the measured position beyond the limit.
+    assert h.wait_for(lambda: not h.node.sup.fault_braking, 2.0)
+    n = len(rec)
+    assert not h.wait_for(lambda: len(rec) > n, 0.3), "commands after the brake, while beyond the hard limit"
+    assert max(q[0] for _, q in list(rec)) <= hard + 1e-9
     assert h.node.status_code() == "fault"
 
 

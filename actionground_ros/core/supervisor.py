@@ -903,6 +903,12 @@ class ExecutionSupervisor:
         if not self.active:
             self.fault = None
             return True, "episode reset (inactive: nothing commanded)"
+        if self.fault is not None or not self.publishing:
+            if self.js is not None:
+                why = self._overshoot(self.js.sample.position[: self.robot.n_arm])
+                if why is not None:
+                    self.fault = why  # (a fault's brake, if any, goes on)
+                    return False, f"reset refused: {why}"
         if self.fault is not None and self.fault_braking:
             # Braking after a fault: the brake goes on to rest, then the stream holds there (as
             # a reset of a moving arm); restarting from the measured position mid-brake would
@@ -910,11 +916,6 @@ class ExecutionSupervisor:
             self.fault, self.fault_braking = None, False
             return True, "fault cleared: halting smoothly, then holding"
         if self.fault is not None or not self.publishing:
-            if self.js is not None:
-                why = self._overshoot(self.js.sample.position[: self.robot.n_arm])
-                if why is not None:
-                    self.fault = why
-                    return False, f"reset refused: {why}"
             if not self.fresh_state(now):
                 return False, (f"reset refused: no fresh joint_states (newest {self.state_age(now):.3f} s old): "
                                "commanding cannot restart from a measured position")
