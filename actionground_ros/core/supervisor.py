@@ -17,12 +17,12 @@ timeouts) or, on a fault, by going quiet (the robot's driver holds on its own
 watchdog). Whatever is quiet restarts from the measured position, never from an
 old command.
 
-Chunks live on a timeline: a stamped chunk's steps are placed at its
-observation stamp plus their offsets (an unstamped one at its arrival), so a
-chunk that arrives late (inference latency) starts at the step that is due now;
-the steps whose time has passed are skipped (``skipped_late``). A newer chunk
-replaces what is left of the older one from its own first step on, optionally
-blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
+Chunks live on a timeline (:mod:`~actionground_ros.core.chunks`): a stamped chunk's
+steps are placed at its observation stamp plus their offsets (an unstamped one at
+its arrival), so a chunk that arrives late (inference latency) starts at the step
+that is due now; the steps whose time has passed are skipped (``skipped_late``). A
+newer chunk replaces what is left of the older one from its own first step on,
+optionally blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
 overlapping steps, or a cross-fade over ``chunk_seam_steps``).
 
 Scene poses (object, target) age by their stamps: older than ``scene_timeout``
@@ -46,6 +46,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .chunks import CHUNK_SEAMS, ChunkTimeline, SeamRule, step_times
 from .config import MODE_FEATURES, _Validated, param
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
@@ -102,6 +103,11 @@ class WatchdogConfig(_Validated):
         return cls(**values)
 
     @property
+    def seam(self) -> SeamRule:
+        """The chunk seam rule of ``chunk_seam``, ``chunk_seam_steps``, ``chunk_ensemble_decay``."""
+        return SeamRule(self.chunk_seam, self.chunk_seam_steps, self.chunk_ensemble_decay)
+
+    @property
     def hold_window(self) -> float:
         """joint_states older than this [s]: hold."""
         return self.joint_state_period * self.joint_state_hold_periods
@@ -139,10 +145,6 @@ class WatchdogConfig(_Validated):
                 out.append(ConfigIssue(name, list(value), f"is below the table plane (table_height {self.table_height:g} m "
                                                           f"- scene_table_tolerance {self.scene_table_tolerance:g} m)"))
         return fields + [i for i in out if i.parameter not in bad]
-
-
-#: Values of ``chunk_seam``.
-CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
 
 
 class ActionCounters:
@@ -263,12 +265,10 @@ class ExecutionSupervisor:
         self._target_time: Optional[float] = None
         self._pose_jumps: dict = {"object": [], "target": []}  # poses rejected for a jump in a row
         self.scene_source = "none"  # of the last refinement (see scene())
-        self.step_time: Optional[float] = None  # timeline time [s] of the last chunk step refined
+        self.timeline = ChunkTimeline()  # the chunk steps not yet due, and the last one's time
         self.last_action_time: Optional[float] = None
         self._last_policy_msg: Optional[float] = None
         self._last_stamp: Optional[float] = None
-        self.chunk: collections.deque = collections.deque()
-        self._chunk_taken: Optional[float] = None  # receive time of the last chunk placed
         self.halted = True
         self.gripper_target: Optional[float] = None
         self.state_stale = False
@@ -292,6 +292,20 @@ class ExecutionSupervisor:
         self.fault_braking = False
         #: Faults that came while moving (each braked to rest rather than stopped at speed).
         self.fault_brakes = 0
+
+    @property
+    def chunk(self) -> ChunkTimeline:
+        """The chunk timeline (empty: no chunk step queued)."""
+        return self.timeline
+
+    @property
+    def step_time(self) -> Optional[float]:
+        """Timeline time [s] of the last policy step refined (None: none since a reset)."""
+        return self.timeline.step_time
+
+    @step_time.setter
+    def step_time(self, t: Optional[float]) -> None:
+        self.timeline.step_time = t
 
     @property
     def hard_lower(self) -> np.ndarray:
@@ -589,7 +603,7 @@ class ExecutionSupervisor:
             if not (math.isfinite(stamp) and stamp >= 0.0):
                 self.reject_input("bad_timing", n)
                 return out
-        times = (now if stamp is None else stamp) + offsets
+        times = step_times(offsets, now, stamp)
         reason = None
         if stamp is not None:
             if not frame_ok:
@@ -620,76 +634,37 @@ class ExecutionSupervisor:
             self.step_time = float(times[0])
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
             return out
-        self._merge_chunk(times.tolist(), actions, now, stamped=stamp is not None)
-        self._chunk_taken = now
+        self._merge_chunk(times, actions, now, stamped=stamp is not None)
         self._run_due(now, out)
         return out
 
-    def _merge_chunk(self, times: list, actions: np.ndarray, now: float, stamped: bool) -> None:
-        """Place a chunk on the timeline: its late steps skipped, what is left of the older
-        chunk replaced from its first remaining step on (blended at the seam per
-        ``chunk_seam``), the older steps due before that kept."""
+    def _merge_chunk(self, times: np.ndarray, actions: np.ndarray, now: float, stamped: bool) -> None:
+        """Place a chunk on the timeline (:meth:`ChunkTimeline.merge`) and count what it did."""
         c = self.counters
-        wd = self.watchdog
-        half = 0.5 * self.corrector.config.action.policy_period
-        eps = 1e-9
-        start = 0
-        # The step due now is the last one whose time has come; the ones before it are past.
-        while start + 1 < len(times) and times[start + 1] <= now + eps:
-            start += 1
-        if stamped and self.step_time is not None:
-            # A step at (or before) one already executed: that slot was served; executing it
-            # now would run the timeline backwards.
-            while start < len(times) and times[start] <= self.step_time + half:
-                start += 1
-        c.skipped_late += start
-        new = list(zip(times[start:], actions[start:]))
-        if not new:
-            return
-        take_over = new[0][0] - half
-        kept = [e for e in self.chunk if e[0] < take_over]  # due before the newer chunk starts
-        rest = [e for e in self.chunk if e[0] >= take_over]
-        c.superseded += len(rest)  # replaced, or merged into the newer step at their time
-        seam, k = wd.chunk_seam, wd.chunk_seam_steps
-        entries, i = [], 0
-        for j, (t, a) in enumerate(new):
-            while i < len(rest) and rest[i][0] < t - half:
-                i += 1
-            old = rest[i] if i < len(rest) and abs(rest[i][0] - t) <= half else None
-            a = np.asarray(a, dtype=float)
-            if old is not None and seam == "ensemble":
-                # ACT temporal ensembling: the k-th prediction of this step weighs exp(-m k).
-                w = math.exp(-wd.chunk_ensemble_decay * old[3])
-                entries.append([t, (old[2] * old[1] + w * a) / (old[2] + w), old[2] + w, old[3] + 1])
-            elif old is not None and seam == "crossfade" and j < k:
-                alpha = (j + 1) / (k + 1)
-                entries.append([t, (1.0 - alpha) * old[1] + alpha * a, 1.0, 1])
-            else:
-                entries.append([t, a, 1.0, 1])
-        self.chunk = collections.deque(kept + entries)
-        c.queued = len(self.chunk)
+        merge = self.timeline.merge(times, actions, now, self.corrector.config.action.policy_period,
+                                    self.watchdog.seam, stamped=stamped)
+        c.skipped_late += merge.skipped
+        c.superseded += merge.superseded  # replaced, or merged into the newer step at their time
+        c.queued = len(self.timeline)
 
     def _drop_chunk(self, reason: Optional[str] = None) -> None:
-        if self.chunk:
+        dropped = self.timeline.clear()
+        if dropped:
             if reason is None:
-                self.counters.superseded += len(self.chunk)
+                self.counters.superseded += dropped
             else:
-                self.counters.rejected[reason] += len(self.chunk)
-            self.chunk.clear()
+                self.counters.rejected[reason] += dropped
             self.counters.queued = 0
 
     def _run_due(self, now: float, out: TickOutput) -> None:
         """The chunk step due now, if any; the due ones before it (this process was late:
         a stall) are past, skipped rather than caught up."""
-        chunk, c = self.chunk, self.counters
-        while chunk and chunk[0][0] <= now + 1e-9:
-            entry = chunk.popleft()
-            c.queued = len(chunk)
-            if chunk and chunk[0][0] <= now + 1e-9:
-                c.skipped_late += 1
-                continue
-            self.step_time = entry[0]
-            self._refine(entry[1], now, out)
+        due = self.timeline.pop_due(now)
+        c = self.counters
+        c.skipped_late += due.skipped
+        c.queued = len(self.timeline)
+        if due.step is not None:
+            self._refine(due.step.action, now, out)
 
     def _refine(self, a_raw: np.ndarray, now: float, out: TickOutput) -> None:
         """One policy step: refine; retarget the stream."""
@@ -1082,9 +1057,8 @@ class ExecutionSupervisor:
             self._order_ref = (self._order_ref[0], moved(self._order_ref[1]))
         for name in ("last_action_time", "_last_policy_msg", "_last_stamp", "step_time", "_grid_t"):
             setattr(self, name, moved(getattr(self, name)))
-        if self.chunk and moved(self._chunk_taken) != self._chunk_taken:
-            for entry in self.chunk:  # the queue as it was placed on the old clock
-                entry[0] += delta
+        if self.timeline and moved(self.timeline.taken) != self.timeline.taken:
+            self.timeline.shift(delta)  # the queue as it was placed on the old clock
 
     @property
     def _grid_t(self) -> Optional[float]:
@@ -1127,7 +1101,7 @@ class ExecutionSupervisor:
 
     def _watch_policy(self, now: float) -> None:
         wd = self.watchdog
-        if (self.chunk and self._last_policy_msg is not None
+        if (self.timeline and self._last_policy_msg is not None
                 and now - self._last_policy_msg > wd.policy_timeout):
             # A long chunk keeps the arm moving with no policy watching: stop it.
             if self._policy_silent:
@@ -1139,7 +1113,7 @@ class ExecutionSupervisor:
             self._policy_silent = True
         else:
             self._policy_silent = False
-        late = (not self.halted and self.last_action_time is not None and not self.chunk
+        late = (not self.halted and self.last_action_time is not None and not self.timeline
                 and now - self.last_action_time > wd.action_timeout)
         if late and self._action_late:
             self.streamer.halt()

@@ -1,0 +1,217 @@
+"""The chunk timeline: policy steps placed at their times, merged at seams, taken when due.
+
+A policy message of H steps (a chunk) is placed on one timeline [s, the supervisor's clock]:
+step i is due at the chunk's stamp (the time of the observation it was computed from; an
+unstamped chunk: its arrival) plus its offset ``time_from_start``. Three rules make a late,
+overlapping stream of chunks one forward-moving sequence of steps:
+
+1. **Latency skip.** A chunk that arrives late (inference took time) starts at the step due
+   now: the steps before it are past (``skipped``). A stamped chunk also never re-runs a slot
+   already served: a step within half a policy period of the last one executed, or before it,
+   is skipped too (the timeline only moves forward).
+2. **Seam.** A newer chunk takes over the older one's steps from its own first remaining step
+   on (half a period of tolerance: a step of each at about the same time is the same slot).
+   The older steps due before that are kept; the overlapping ones are ``superseded``, replaced
+   by the newer step at their time or blended with it per :class:`SeamRule`.
+3. **Due.** At a time ``now`` the last step whose time has come is the one to execute; the
+   due ones before it (this process was late: a stall) are skipped, not caught up.
+
+No ROS, no robot: times, actions and counts. :class:`~actionground_ros.core.ExecutionSupervisor`
+owns one timeline (it counts what the timeline reports and refines the due step); the
+evaluation's lockstep harness runs the same supervisor, so both execute chunks by these rules.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from typing import Iterator, NamedTuple, Optional, Sequence
+
+import numpy as np
+
+#: Values of ``chunk_seam``: how a newer chunk takes over the overlapping steps of the older one.
+CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
+
+#: Two step times this close [s] are the same instant (the timeline's float round-off).
+TIME_EPS = 1e-9
+
+
+class ChunkStep(NamedTuple):
+    """One policy step on the timeline.
+
+    Attributes:
+        time: When the step is due [s] (its chunk's stamp plus its offset).
+        action: The raw action to refine then, shape (7,), policy units (a blend of several
+            chunks' predictions of this step at an ``ensemble`` or ``crossfade`` seam).
+        weight: ``ensemble``: the sum of the weights of the predictions averaged into
+            ``action`` [-] (1 otherwise).
+        count: Predictions of this step merged into ``action`` (ACT's k; 1: one chunk's).
+    """
+
+    time: float
+    action: np.ndarray
+    weight: float = 1.0
+    count: int = 1
+
+
+class SeamRule(NamedTuple):
+    """How a newer chunk takes over the overlapping steps of an older one.
+
+    Attributes:
+        kind: ``replace`` (the newer step alone), ``ensemble`` (ACT's temporal ensembling:
+            the k-th prediction of a step weighs exp(-ensemble_decay k)) or ``crossfade``.
+        steps: ``crossfade``: the first this many overlapping steps fade linearly from the
+            older chunk to the newer one.
+        ensemble_decay: ``ensemble``: ACT's m [-] (0: plain mean).
+    """
+
+    kind: str = "replace"
+    steps: int = 3
+    ensemble_decay: float = 0.01
+
+
+class Merge(NamedTuple):
+    """What placing one chunk did.
+
+    Attributes:
+        skipped: Steps of the new chunk whose time had passed (or whose slot was served).
+        superseded: Steps of the older chunk the new one took over (replaced or blended).
+    """
+
+    skipped: int
+    superseded: int
+
+
+class Due(NamedTuple):
+    """What :meth:`ChunkTimeline.pop_due` took off the timeline.
+
+    Attributes:
+        step: The step to execute now, or None (nothing due).
+        skipped: Due steps before it that were passed over (a late caller).
+    """
+
+    step: Optional[ChunkStep]
+    skipped: int
+
+
+def step_times(offsets: Sequence[float], now: float, stamp: Optional[float] = None) -> np.ndarray:
+    """Where a chunk's steps go on the timeline [s], shape (H,): ``stamp + offsets`` (the
+    observation's time; ROS's meaning of ``time_from_start``), or ``now + offsets`` for an
+    unstamped chunk (it starts when it arrives)."""
+    return (now if stamp is None else float(stamp)) + np.asarray(offsets, dtype=float)
+
+
+class ChunkTimeline:
+    """The queue of policy steps not yet due, and the time of the last one executed.
+
+    Not thread-safe (the supervisor's caller serialises). Counts are returned, not kept: the
+    owner books them (:class:`~actionground_ros.core.supervisor.ActionCounters`).
+
+    Attributes:
+        step_time: Timeline time [s] of the last step taken for execution (None: none yet
+            since the last :meth:`forget`).
+        taken: Receive time [s] of the last chunk placed (None: none).
+    """
+
+    def __init__(self):
+        self._steps: collections.deque[ChunkStep] = collections.deque()
+        self.step_time: Optional[float] = None
+        self.taken: Optional[float] = None
+
+    def __len__(self) -> int:
+        return len(self._steps)
+
+    def __bool__(self) -> bool:
+        return bool(self._steps)
+
+    def __iter__(self) -> Iterator[ChunkStep]:
+        return iter(self._steps)
+
+    def __getitem__(self, i: int) -> ChunkStep:
+        return self._steps[i]
+
+    @property
+    def next_time(self) -> Optional[float]:
+        """When the next queued step is due [s] (None: nothing queued)."""
+        return self._steps[0].time if self._steps else None
+
+    def merge(self, times: Sequence[float], actions: np.ndarray, now: float, policy_period: float,
+              seam: SeamRule = SeamRule(), stamped: bool = True) -> Merge:
+        """Place a chunk: its late steps skipped, what is left of the older chunk replaced from
+        the new one's first remaining step on (blended per ``seam``), the older steps due before
+        that kept.
+
+        Args:
+            times: Step times [s], shape (H,), increasing (:func:`step_times`).
+            actions: Raw actions, shape (H, 7), policy units.
+            now: The time it is placed at [s].
+            policy_period: Policy period [s]; two steps within half of it share a slot.
+            seam: How the overlap with the older chunk is taken over.
+            stamped: The chunk carries its observation's stamp: a step at (or before) one
+                already executed is skipped (an unstamped chunk starts now, whatever ran).
+        Returns:
+            The counts (:class:`Merge`).
+        """
+        times = [float(t) for t in times]
+        self.taken = now
+        half = 0.5 * policy_period
+        start = 0
+        # The step due now is the last one whose time has come; the ones before it are past.
+        while start + 1 < len(times) and times[start + 1] <= now + TIME_EPS:
+            start += 1
+        if stamped and self.step_time is not None:
+            # A step at (or before) one already executed: that slot was served; executing it
+            # now would run the timeline backwards.
+            while start < len(times) and times[start] <= self.step_time + half:
+                start += 1
+        new = list(zip(times[start:], actions[start:]))
+        if not new:
+            return Merge(start, 0)
+        take_over = new[0][0] - half
+        kept = [e for e in self._steps if e.time < take_over]  # due before the newer chunk starts
+        rest = [e for e in self._steps if e.time >= take_over]
+        entries, i = [], 0
+        for j, (t, a) in enumerate(new):
+            while i < len(rest) and rest[i].time < t - half:
+                i += 1
+            old = rest[i] if i < len(rest) and abs(rest[i].time - t) <= half else None
+            entries.append(_take_over(old, t, np.asarray(a, dtype=float), j, seam))
+        self._steps = collections.deque(kept + entries)
+        return Merge(start, len(rest))
+
+    def pop_due(self, now: float) -> Due:
+        """Take the step due at ``now`` off the timeline (and the due ones before it, skipped);
+        :attr:`step_time` moves to it."""
+        steps, skipped = self._steps, 0
+        while steps and steps[0].time <= now + TIME_EPS:
+            entry = steps.popleft()
+            if steps and steps[0].time <= now + TIME_EPS:
+                skipped += 1
+                continue
+            self.step_time = entry.time
+            return Due(entry, skipped)
+        return Due(None, skipped)
+
+    def clear(self) -> int:
+        """Drop every queued step; how many there were."""
+        n = len(self._steps)
+        self._steps.clear()
+        return n
+
+    def shift(self, delta: float) -> None:
+        """The clock stepped by ``delta`` [s]: the queued steps move with it (they were placed on
+        the old clock)."""
+        self._steps = collections.deque(e._replace(time=e.time + delta) for e in self._steps)
+
+
+def _take_over(old: Optional[ChunkStep], t: float, a: np.ndarray, j: int, seam: SeamRule) -> ChunkStep:
+    """The newer chunk's ``j``-th remaining step at ``t`` over the older chunk's step there
+    (``old``, None: no overlap)."""
+    if old is not None and seam.kind == "ensemble":
+        # ACT temporal ensembling: the k-th prediction of this step weighs exp(-m k).
+        w = math.exp(-seam.ensemble_decay * old.count)
+        return ChunkStep(t, (old.weight * old.action + w * a) / (old.weight + w), old.weight + w, old.count + 1)
+    if old is not None and seam.kind == "crossfade" and j < seam.steps:
+        alpha = (j + 1) / (seam.steps + 1)
+        return ChunkStep(t, (1.0 - alpha) * old.action + alpha * a)
+    return ChunkStep(t, a)
