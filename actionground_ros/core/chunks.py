@@ -111,12 +111,15 @@ class ChunkTimeline:
         step_time: Timeline time [s] of the last step taken for execution (None: none yet
             since the last :meth:`forget`).
         taken: Receive time [s] of the last chunk placed (None: none).
+        start: Time [s] the last chunk placed took the timeline over from (its first step
+            not skipped; None: none, or all its steps were skipped).
     """
 
     def __init__(self):
         self._steps: collections.deque[ChunkStep] = collections.deque()
         self.step_time: Optional[float] = None
         self.taken: Optional[float] = None
+        self.start: Optional[float] = None
 
     def __len__(self) -> int:
         return len(self._steps)
@@ -165,6 +168,7 @@ class ChunkTimeline:
             while start < len(times) and times[start] <= self.step_time + half:
                 start += 1
         new = list(zip(times[start:], actions[start:]))
+        self.start = new[0][0] if new else None
         if not new:
             return Merge(start, 0)
         take_over = new[0][0] - half

@@ -2,6 +2,8 @@
 
 All four lie in [0, 1], higher is better. The paper names them without
 formulas; the formulas here are ours and are stated on each function.
+For chunked execution: :func:`seam_jerk` (jerk near chunk seams and between them) and
+:func:`idle_time` (policy steps with nothing due).
 """
 
 from __future__ import annotations
@@ -83,6 +85,60 @@ def efficiency(steps: int, max_steps: int, succeeded: bool) -> float:
     if not succeeded or max_steps <= 0:
         return 0.0
     return float(max(0.0, 1.0 - steps / max_steps))
+
+
+def jerk_norms(positions: np.ndarray, dt: float) -> np.ndarray:
+    """End-effector jerk norms [m/s^3], shape (T-3,): ``||p[i+3] - 3 p[i+2] + 3 p[i+1] - p[i]|| / dt^3``,
+    the i-th centred on step i+1 (it is the change of acceleration around the motion of step i+1:
+    a step that moves differently shows in the jerk samples i+1-2 .. i+1).
+
+    Args:
+        positions: End-effector positions [m], shape (T, 3), sampled every dt (one per policy step).
+        dt: Sample period [s].
+    """
+    p = np.asarray(positions, dtype=float)
+    if p.ndim != 2 or p.shape[0] < 4:
+        return np.zeros(0)
+    return np.linalg.norm(np.diff(p, n=3, axis=0), axis=1) / dt ** 3
+
+
+def seam_jerk(positions: np.ndarray, dt: float, seams, window: int = 2) -> tuple[float, float]:
+    """Mean end-effector jerk [m/s^3] near chunk seams and between them.
+
+    A jerk sample (:func:`jerk_norms`, centred on step i+1) is near a seam when its step lies
+    within ``window`` policy steps of a seam step (the first step a newer chunk executed).
+
+    Args:
+        positions: End-effector positions [m], shape (T, 3), one per policy step.
+        dt: Policy period [s].
+        seams: Seam steps (indices into ``positions``).
+        window: Half-width [policy steps] (the issue's +-2).
+    Returns:
+        (mean jerk near seams, mean jerk elsewhere); NaN where there is no sample.
+    """
+    j = jerk_norms(positions, dt)
+    centre = np.arange(j.size) + 1
+    near = np.zeros(j.size, dtype=bool)
+    for s in np.asarray(list(seams), dtype=int).reshape(-1):
+        near |= np.abs(centre - s) <= window
+    mean = lambda x: float(x.mean()) if x.size else float("nan")  # noqa: E731
+    return mean(j[near]), mean(j[~near])
+
+
+def idle_time(idle, dt: float) -> tuple[float, float]:
+    """Time the arm had no due policy step [s]: (startup, idle) with startup the idle steps before
+    the first executed one (the first inference) and idle those after it.
+
+    Args:
+        idle: Per policy step, True where no step was due (shape (T,)).
+        dt: Policy period [s].
+    """
+    idle = np.asarray(idle, dtype=bool).reshape(-1)
+    busy = np.flatnonzero(~idle)
+    if busy.size == 0:
+        return float(idle.size * dt), 0.0
+    first = int(busy[0])
+    return float(first * dt), float(idle[first:].sum() * dt)
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,8 @@ class EpisodeLog:
         residual_norm: ``||r_EL||`` per step [N m], NaN where not computed, shape (K,).
         changes: The corrector's ``core.Change`` mask per step (what it did to the action), shape
             (K,), int; 0 where not recorded.
+        idle: 1 where no policy step was due in that slot (a lockstep episode waiting for its
+            next chunk: nothing refined), shape (K,), int; 0 where not recorded.
         overhead_us: Corrector compute time per step [us], shape (K,).
         object_position: Object position per step [m], shape (K, 3).
         target_position: Target (plate top) position [m], shape (3,).
@@ -64,6 +66,7 @@ class EpisodeLog:
     true_phase: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     residual_norm: np.ndarray = field(default_factory=lambda: np.zeros(0))
     changes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    idle: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     overhead_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
     object_position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     target_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -83,7 +86,7 @@ class EpisodeRecorder:
     _FIELDS = ("t", "raw_action", "refined_action", "tcp", "tcp_raw_goal", "tcp_refined_goal", "phase",
                "residual_norm", "overhead_us", "object_position")
     #: Optional per-step fields and their value when a row leaves them out.
-    _OPTIONAL = {"true_phase": -1, "changes": 0}
+    _OPTIONAL = {"true_phase": -1, "changes": 0, "idle": 0}
 
     def __init__(self, **header):
         self.header = header
@@ -101,7 +104,7 @@ class EpisodeRecorder:
     def finish(self, **result) -> EpisodeLog:
         arrays = {}
         for k, v in self.rows.items():
-            dtype = int if k in ("phase", "true_phase", "changes") else float
+            dtype = int if k in ("phase", "true_phase", "changes", "idle") else float
             arrays[k] = np.asarray(v, dtype=dtype) if v else getattr(EpisodeLog, "__dataclass_fields__")[k].default_factory()
         return EpisodeLog(**self.header, **arrays, steps=len(self.rows["t"]), **result)
 

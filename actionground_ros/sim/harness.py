@@ -22,6 +22,13 @@ The ROS path differs only by transport (and its latency): its results on the
 same seeds match this harness within the tolerance that ``test_sim_e2e``
 states.
 
+With a :class:`~actionground_ros.sim.lockstep.ChunkSchedule` in the spec the episode runs the
+node's own execution path instead (``ExecutionSupervisor``: chunk timeline, watchdogs, the
+streamer), in lockstep with the physics: chunk policies of H steps, an inference latency
+(constant or jittered; the chunk stamped with its observation's time), asynchronous replanning
+every k steps or when <= m remain (:mod:`~actionground_ros.sim.lockstep`). Its log has one row
+per policy slot; ``idle`` marks the slots with no due step.
+
     python -m actionground_ros.sim.harness --modes baseline,actionground_el --layouts 0-9 --seeds 0-2
 """
 
@@ -40,7 +47,8 @@ from ..core import metrics as M
 from .episode import (CLOSE_STEPS, MAX_ACTION, PHYSICS_DT, SETTLE_STEPS, SUCCESS_HOLD_TIME,  # noqa: F401
                       EpisodeJudge, EpisodeLog, EpisodeRecorder)
 from .interface_out import ActionConverter
-from .policies import GRASP_OFFSET, FailureModes, ScriptedExpert
+from .lockstep import ChunkSchedule, LockstepRun, MeasuredState, Trace, node_watchdog
+from .policies import GRASP_OFFSET, ChunkedExpert, FailureModes, ScriptedExpert
 
 
 @dataclass(frozen=True)
@@ -53,6 +61,8 @@ class EpisodeSpec:
         seed: Seed of the layout jitter and the policy noise.
         failures: Injected policy failure modes.
         max_steps: Policy steps before the episode is cut (efficiency's denominator).
+        schedule: Run through the node's execution path with this chunk schedule (lockstep);
+            None: the corrector and streamer directly, one action per policy step.
     """
 
     mode: str
@@ -60,6 +70,7 @@ class EpisodeSpec:
     seed: int = 0
     failures: FailureModes = FailureModes()
     max_steps: int = 300
+    schedule: Optional[ChunkSchedule] = None
 
 
 def episode_metrics(log: EpisodeLog, success: bool, max_steps: int) -> dict:
@@ -118,27 +129,35 @@ class Harness:
         sim_config: Scene configuration (``scene.SimConfig``), default if None.
     """
 
-    def __init__(self, robot: RobotModel, config: CorrectorConfig, sim_config=None):
+    def __init__(self, robot: RobotModel, config: CorrectorConfig, sim_config=None,
+                 node_params: Optional[dict] = None):
         from .scene import PickPlaceSim, SimConfig  # mujoco is imported only here
 
         self.robot = robot
         self.config = config
+        #: actionground_node's parameters over its defaults (watchdogs, ``chunk_seam``) for the
+        #: lockstep episodes.
+        self.node_params = dict(node_params or {})
         self.sim = PickPlaceSim(robot, sim_config or SimConfig(physics_dt=PHYSICS_DT))
         self.period = 1.0 / robot.control_rate_hz
         self.policy_period = config.action.policy_period
         self.ticks = max(1, round(self.policy_period / self.period))
 
-    def run(self, spec: EpisodeSpec, policy=None, config: Optional[CorrectorConfig] = None) -> EpisodeLog:
+    def run(self, spec: EpisodeSpec, policy=None, config: Optional[CorrectorConfig] = None,
+            node_params: Optional[dict] = None, trace: Optional[Trace] = None) -> EpisodeLog:
         """Run one episode and return its log (metrics included).
 
         ``config`` replaces the harness's corrector configuration for this episode (the
         evaluation's variants); its mode is then ``spec.mode``. ``policy`` acts in policy units
         (``ee_delta_normalized``); its action is written in the config's ``action.interface``
-        before the corrector reads it.
+        before the corrector reads it. With ``spec.schedule``: see :meth:`run_lockstep`
+        (``node_params``, ``trace``).
         """
         if spec.mode not in MODES:
             raise ValueError(f"mode {spec.mode!r} unknown; choose from {list(MODES)}")
         config = (config or self.config).replace(mode=spec.mode)
+        if spec.schedule is not None:
+            return self.run_lockstep(spec, config, policy, node_params, trace)
         corrector = ActionGroundCorrector(self.robot, config)
         converter = ActionConverter.from_config(self.robot, config)
         n_arm = self.robot.n_arm
@@ -186,6 +205,114 @@ class Harness:
             if over or judge.policy_step(k + 1, policy.done):
                 break
         return self._finish(rec, judge, step_times, spec)
+
+    def run_lockstep(self, spec: EpisodeSpec, config: CorrectorConfig, policy=None,
+                     node_params: Optional[dict] = None, trace: Optional[Trace] = None) -> EpisodeLog:
+        """One episode through the node's execution path (see :mod:`~actionground_ros.sim.lockstep`).
+
+        Args:
+            spec: The episode; ``spec.schedule`` is the chunk schedule.
+            config: Corrector configuration (mode set).
+            policy: A chunk policy (``act_chunk(tcp, object, target, steps_since)`` -> (H, 7)),
+                or a single-step one (``act``) for H = 1; default: the scripted expert, chunked
+                (:class:`~actionground_ros.sim.policies.ChunkedExpert`).
+            node_params: Node parameters over the harness's (``chunk_seam``, watchdogs).
+            trace: Records the supervisor's inputs and outputs (a replay elsewhere).
+        """
+        schedule = spec.schedule
+        robot, sim, n_arm = self.robot, self.sim, self.robot.n_arm
+        corrector = ActionGroundCorrector(robot, config)
+        converter = ActionConverter.from_config(robot, config)
+        if not converter.identity and schedule.horizon > 1:
+            raise ValueError(f"lockstep chunks: action.interface {config.action.interface!r} is not the policy's "
+                             "ee_delta_normalized; a chunk's later steps cannot be converted at the state of "
+                             "its observation (use horizon 1, or the default interface)")
+        if policy is None:
+            policy = ChunkedExpert(make_policy(robot, config, spec.failures, spec.seed, sim.config.object_size),
+                                   schedule.horizon)
+        chunked = hasattr(policy, "act_chunk")
+        if not chunked and schedule.horizon != 1:
+            raise ValueError(f"lockstep: a single-step policy ({type(policy).__name__}) with horizon {schedule.horizon}: "
+                             "give a chunk policy (act_chunk) or horizon 1")
+        policy.reset(spec.seed)
+        sim.reset(layout=spec.layout, seed=spec.seed)
+        corrector.reset()
+        # The scene's table is the node's table_height (the bridge and the node agree on it).
+        params = {"table_height": sim.table_height, **self.node_params, **(node_params or {})}
+        run = LockstepRun(corrector, self.period, node_watchdog(params), schedule, spec.seed, trace)
+        scale = config.action.position_scale
+        rec = EpisodeRecorder(robot=robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
+                              policy=f"{getattr(policy, 'label', 'policy')}/{schedule.label}",
+                              policy_period=self.policy_period)
+        judge = EpisodeJudge(spec.max_steps)
+        step_times: list[float] = []
+
+        def measured(t: float) -> tuple:
+            q, qd, effort = sim.joint_state()
+            scene = sim.scene_state()
+            return MeasuredState(t, q, qd, effort, q.size > n_arm), scene.object_position, scene.target_position
+
+        # Activated one period before the first policy step (the arm at rest, as at t0), so that
+        # step 0 streams from the tick at t0 as every later step from the tick at its time.
+        k = 0
+        t_prev = run.clock(-1)
+        sample, obj, tgt = measured(t_prev)
+        sim.set_joint_command(run.activate(t_prev, sample, obj, tgt), run.sup.gripper_target)
+        for j in range(spec.max_steps):
+            over = False
+            for i in range(self.ticks):
+                t = run.clock(k)
+                run.take_inputs(t_prev, *measured(t))
+                if i == 0:
+                    scene = sim.scene_state()
+                    tcp = sim.tcp_position()
+                    slot = {"t": scene.time, "tcp": tcp, "object_position": scene.object_position,
+                            "true_phase": int(sim.status().phase), "steps": []}
+                    step_times.append(scene.time)
+                    if run.wants_observation(j):
+                        steps_since = 0 if run.last_obs_step is None else j - run.last_obs_step
+                        if chunked:
+                            chunk = policy.act_chunk(tcp, scene.object_position, scene.target_position, steps_since)
+                        else:
+                            a = policy.act(tcp, scene.object_position, scene.target_position)
+                            chunk = (a if converter.identity else converter.convert(a, scene.q[:n_arm], scene.q[n_arm:]))[None]
+                        run.start_inference(j, t, chunk)
+                for out in (run.deliver(t, t_prev), run.tick(t)):
+                    if out is not None:
+                        if out.command is not None:
+                            sim.set_joint_command(out.command, out.gripper)
+                        slot["steps"] += out.steps
+                sim.step(self.period)
+                k += 1
+                t_prev = t
+                st = sim.status()
+                over = judge.scene(sim.time, st.success, st.object_dropped) or over
+            self._add_slot(rec, slot, scale)
+            if over or judge.policy_step(j + 1, policy.done):
+                break
+        log = self._finish(rec, judge, step_times, spec)
+        log.metrics.update(run.figures(log))
+        return log
+
+    @staticmethod
+    def _add_slot(rec: EpisodeRecorder, slot: dict, scale: float) -> None:
+        """One log row for a policy slot of a lockstep episode: its last refinement, or an idle row
+        (no step was due: zero actions, goals at the TCP)."""
+        tcp = slot["tcp"]
+        if slot["steps"]:
+            res, a_raw = slot["steps"][-1]
+            d = res.diagnostics
+            raw = np.asarray(a_raw, dtype=float)
+            refined = np.asarray(res.action, dtype=float) if res.action is not None else raw
+            row = dict(raw_action=raw, refined_action=refined, tcp_raw_goal=tcp + scale * raw[:3],
+                       tcp_refined_goal=tcp + scale * refined[:3], phase=int(d.phase) if d is not None else -1,
+                       residual_norm=d.residual_norm if d is not None and d.residual_norm is not None else np.nan,
+                       changes=int(d.changes) if d is not None else 0,
+                       overhead_us=d.compute_time_us if d is not None else 0.0, idle=0)
+        else:
+            row = dict(raw_action=np.zeros(7), refined_action=np.zeros(7), tcp_raw_goal=tcp, tcp_refined_goal=tcp,
+                       phase=-1, residual_norm=np.nan, changes=0, overhead_us=0.0, idle=1)
+        rec.add(t=slot["t"], tcp=tcp, object_position=slot["object_position"], true_phase=slot["true_phase"], **row)
 
     def _finish(self, rec: EpisodeRecorder, judge: "EpisodeJudge", step_times: list, spec: EpisodeSpec) -> EpisodeLog:
         sim = self.sim

@@ -61,6 +61,7 @@ the same actions.
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -305,6 +306,8 @@ class ScriptedExpert:
         self.wait = 0
         self._grasp_point: Optional[np.ndarray] = None
         self._drift = np.zeros(2)
+        #: The way from the TCP to the current waypoint [m] (3,) at the last :meth:`act`.
+        self.last_waypoint_error = np.zeros(3)
 
     @property
     def done(self) -> bool:
@@ -351,6 +354,7 @@ class ScriptedExpert:
         stage = min(self.stage, len(plan) - 1)
         waypoint, g, hold = plan[stage]
         err = waypoint - tcp
+        self.last_waypoint_error = err
         if f.coarse_place and stage in (4, 5, 6):  # above the plate, lowering, releasing
             reached = abs(err[2]) < self.reach_tolerance and np.hypot(err[0], err[1]) < f.coarse_place
         else:
@@ -396,17 +400,138 @@ class ScriptedExpert:
             out["chunk_offset"] = offset + slope * (t % h)
         if f.mode_switch:
             side = self._side * (1.0 if (t // h) % 2 == 0 else -1.0)
-            d = np.asarray(err[:2], dtype=float)
-            n = float(np.hypot(d[0], d[1]))
-            w = min(1.0, n / MODE_SWITCH_TAPER) ** 2
-            lateral = np.array([-d[1], d[0]]) / n if n > 0 else np.zeros(2)
-            out["mode_switch"] = side * f.mode_switch * w * lateral
+            out["mode_switch"] = mode_switch_detour(err, side, f.mode_switch)
         return out
 
     @property
     def chunk_side(self) -> float:
         """The side (+1 / -1) of the ``mode_switch`` detour at the next step."""
         return self._side * (1.0 if (self.t // int(self.failures.chunk_size)) % 2 == 0 else -1.0)
+
+
+class ChunkedExpert:
+    """The scripted expert as a chunk policy (NOT a VLA): at each observation, its plan over the
+    next H steps.
+
+    The plan is the expert rolled forward from the observation, each step assuming the hand moved
+    by ``tracking`` times the step before (``tcp += tracking * position_scale * a[:3]``), the
+    object and target as observed; its stages advance in the plan as the expert expects them to.
+    At the next observation the expert is its plan's after the policy steps that passed (stage,
+    waits, draws), acting on what it now observes. So its per-step draws (noise, AR(1) drift) are
+    one step's worth per policy step, paired by seed with the single-step expert (at H = 1 it is
+    that expert, bit for bit), and a chunk executed as planned is the expert's own trajectory.
+
+    ``tracking``: a delta action is a motion from where the hand is when the step runs, and the
+    arm covers only part of it in one policy step (the execution layer's limits: on the Piper about
+    0.2-0.3 action units of the expert's 0.5 at full speed). A plan that assumed the whole delta
+    would see its waypoints reached early and move on (descend before it is above the cube).
+    Measured on the Piper, clean, layouts 0-9, H = 16 replanned every 8, successes out of 10 at
+    latency 0 / 100 / 300 ms: tracking 1.0: 0 / - / 0; 0.6: 8 / - / -; 0.5: 10 / 9 / 0;
+    0.4: 10 / - / 4; 0.3 (the default): 10 / 10 / 5. A plan slower than the arm moves on late,
+    which a later observation absorbs; one faster moves on early, which none does. A learned
+    chunk policy has the arm's response from its demonstrations.
+
+    The chunk-level error models act per chunk instead of per block of the expert's clock:
+    ``chunk_offset`` / ``chunk_slope``: each chunk carries its own offset o + s j over its steps
+    j = 0 .. H-1 (four draws per chunk from the ``chunk`` stream), so the overlapping steps of
+    consecutive chunks disagree (seam inconsistency); ``mode_switch``: consecutive chunks take
+    the detour on alternating sides (the first side from the ``mode_switch`` stream). They are
+    added to the expert's XY actions, then clipped to [-1, 1] again.
+
+    Args:
+        expert: The scripted expert (its failures give the error models).
+        horizon: Chunk length H [policy steps] (1: the single-step expert, one step per
+            observation).
+        tracking: Fraction of a delta action the plan expects the hand to cover per step, (0, 1].
+    """
+
+    def __init__(self, expert: "ScriptedExpert", horizon: int, tracking: float = 0.3):
+        if not (np.isfinite(tracking) and 0.0 < tracking <= 1.0):
+            raise ValueError(f"ChunkedExpert: tracking={tracking}: must be in (0, 1]")
+        self.tracking = float(tracking)
+        if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or not 1 <= horizon <= 1000:
+            raise ValueError(f"ChunkedExpert: horizon={horizon}: must be an integer in [1, 1000] policy steps")
+        f = expert.failures
+        self.failures = f
+        self.horizon = int(horizon)
+        # The inner expert makes the per-step errors; the per-chunk ones are drawn here.
+        self.expert = expert
+        expert.failures = dataclasses.replace(f, chunk_offset=0.0, chunk_slope=0.0, mode_switch=0.0)
+        self.reset(expert.seed)
+
+    @property
+    def label(self) -> str:
+        return self.failures.label
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.expert.reset(seed)
+        self._chunk_rng = np.random.default_rng([self.expert.seed, _STREAMS["chunk"]])
+        side_rng = np.random.default_rng([self.expert.seed, _STREAMS["mode_switch"]])
+        self._side = 1.0 if side_rng.random() < 0.5 else -1.0
+        self.chunks = 0  # chunks emitted since the reset
+        self._plan: list = []  # the rollout after j steps of the last chunk (index j = 1 .. H)
+        self._last_tcp = np.zeros(3)
+
+    @property
+    def done(self) -> bool:
+        return self.expert.done
+
+    def act_chunk(self, tcp: np.ndarray, object_position: np.ndarray, target_position: np.ndarray,
+                  steps_since: int = 0) -> np.ndarray:
+        """The chunk for the observation now.
+
+        Args:
+            tcp, object_position, target_position: The observation [m] (3,), base frame.
+            steps_since: Policy steps since the previous observation (0 at the first).
+        Returns:
+            Actions (H, 7), policy units; step j is meant for the observation's time + j policy
+            periods.
+        """
+        import copy
+
+        expert, s = self.expert, int(steps_since)
+        if self._plan and s > 0:
+            # The expert as its plan had it after the s steps that passed (run on if it ran out).
+            src = self._plan[min(s, len(self._plan) - 1)]
+            if s > len(self._plan) - 1:
+                src = copy.deepcopy(src)
+                for _ in range(s - (len(self._plan) - 1)):
+                    src.act(self._last_tcp, object_position, target_position)
+            expert = self.expert = copy.deepcopy(src)
+        f, h = self.failures, self.horizon
+        z = self._chunk_rng.standard_normal(4) if (f.chunk_offset or f.chunk_slope) else np.zeros(4)
+        offset, slope = f.chunk_offset * z[:2], f.chunk_slope * z[2:]
+        side = self._side * (1.0 if self.chunks % 2 == 0 else -1.0)
+        self.chunks += 1
+        out = np.zeros((h, 7))
+        plan: list = [None]
+        p = np.asarray(tcp, dtype=float).copy()
+        rollout = expert
+        for j in range(h):
+            a = rollout.act(p, object_position, target_position)
+            p = p + self.tracking * rollout.scale * a[:3]
+            if f.mode_switch:
+                a[:2] += mode_switch_detour(rollout.last_waypoint_error, side, f.mode_switch)
+            if f.chunk_offset or f.chunk_slope:
+                a[:2] += offset + slope * j
+            np.clip(a[:3], -1.0, 1.0, out=a[:3])
+            out[j] = a
+            if j == 0:
+                rollout = copy.deepcopy(expert)  # the rest is imagined: the expert stays at step 0
+            plan.append(rollout if j == h - 1 else copy.deepcopy(rollout))
+        self._plan, self._last_tcp = plan, p
+        return out
+
+
+def mode_switch_detour(err: np.ndarray, side: float, amplitude: float) -> np.ndarray:
+    """The ``mode_switch`` detour [action units] (2,): ``amplitude`` on ``side`` (+1 / -1) of the
+    horizontal way ``err`` [m] to the waypoint, fading out quadratically within
+    :data:`MODE_SWITCH_TAPER` of it."""
+    d = np.asarray(err[:2], dtype=float)
+    n = float(np.hypot(d[0], d[1]))
+    w = min(1.0, n / MODE_SWITCH_TAPER) ** 2
+    lateral = np.array([-d[1], d[0]]) / n if n > 0 else np.zeros(2)
+    return side * amplitude * w * lateral
 
 
 class ReplayPolicy:
