@@ -31,7 +31,7 @@ if not os.environ.get("MUJOCO_GL"):
 # ``slow`` marks what takes longest (the system layer and the longest DDS tests): ``-m "not slow"``.
 # test_package checks that every test file is in this table.
 LAYERS = {
-    "core": ("test_chunks", "test_config", "test_corrector", "test_demo", "test_dynamics", "test_evaluation",
+    "core": ("test_chunks", "test_config", "test_corrector", "test_lockstep", "test_demo", "test_dynamics", "test_evaluation",
              "test_fuzz_codec", "test_isolation", "test_libero", "test_limits", "test_metrics",
              "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver", "test_piper_supervisor",
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",

@@ -19,6 +19,9 @@ inputs that the bridge publishes with the next one):
         sim.set_joint_command(out.command, out.gripper)
         sim.step(period)
 
+A chunk that arrives while nothing is queued runs the step due at the clock's reading (the
+period before the coming tick) for that one period, as the node on simulated time does.
+
 With H = 1, k = 1 and no latency this is, call for call, the direct path of the harness (the
 action of step j refined from the state at t_j and streamed from the tick at t_j): the same
 commands (``test_lockstep`` checks it).
