@@ -40,7 +40,7 @@ LAYERS = {
              "test_sim_interfaces", "test_corrector_corpus",
              "test_core_types", "test_campaign"),
     "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
-    "node": ("test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
+    "node": ("test_lockstep_node", "test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
              "test_piper_bridge", "test_piper_safety", "test_policy_client", "test_sim_nodes",
              "test_sim_cameras", "test_readme_policy", "test_package", "test_launch_files", "test_runtime"),
     "system": ("test_sim_e2e", "test_sim_no_scene", "test_sim_policy_server", "test_ros2_run", "test_readme_commands"),
