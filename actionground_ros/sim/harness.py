@@ -30,6 +30,7 @@ every k steps or when <= m remain (:mod:`~actionground_ros.sim.lockstep`). Its l
 per policy slot; ``idle`` marks the slots with no due step.
 
     python -m actionground_ros.sim.harness --modes baseline,actionground_el --layouts 0-9 --seeds 0-2
+    python -m actionground_ros.sim.harness --schedule H=16,k=8,latency=0.3 --chunk-seam crossfade
 """
 
 from __future__ import annotations
@@ -311,7 +312,7 @@ class Harness:
                        overhead_us=d.compute_time_us if d is not None else 0.0, idle=0)
         else:
             row = dict(raw_action=np.zeros(7), refined_action=np.zeros(7), tcp_raw_goal=tcp, tcp_refined_goal=tcp,
-                       phase=-1, residual_norm=np.nan, changes=0, overhead_us=0.0, idle=1)
+                       phase=-1, residual_norm=np.nan, changes=0, overhead_us=np.nan, idle=1)
         rec.add(t=slot["t"], tcp=tcp, object_position=slot["object_position"], true_phase=slot["true_phase"], **row)
 
     def _finish(self, rec: EpisodeRecorder, judge: "EpisodeJudge", step_times: list, spec: EpisodeSpec) -> EpisodeLog:
@@ -377,11 +378,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--failures", default="noise=0.2", help='e.g. "none", "noise=0.3,placement_bias=0.03:0"')
     ap.add_argument("--max-steps", type=int, default=300)
+    ap.add_argument("--schedule", help='run through the node\'s execution path with this chunk schedule, e.g. '
+                                       '"H=16,k=8,m=2,latency=0.3,jitter=0.05" ("single": one step per observation)')
+    ap.add_argument("--chunk-seam", help="the node's chunk_seam for --schedule: replace, ensemble or crossfade")
     args = ap.parse_args(argv)
-    robot, base, _ = build_from_params(load_params(args.config or config_path(f"{args.robot}.yaml")))
+    robot, base, rest = build_from_params(load_params(args.config or config_path(f"{args.robot}.yaml")))
     failures = FailureModes.parse(args.failures)
-    h = Harness(robot, base)
-    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps) for m in args.modes.split(",")
+    schedule = ChunkSchedule.parse(args.schedule) if args.schedule else None
+    h = Harness(robot, base, node_params={**rest, **({"chunk_seam": args.chunk_seam} if args.chunk_seam else {})})
+    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps, schedule) for m in args.modes.split(",")
              for lay in parse_range(args.layouts) for s in parse_range(args.seeds)]
     t0 = time.perf_counter()
     logs = h.sweep(specs, progress=lambda g: print(f"  {g.label:<48} success {g.success!s:<5} steps {g.steps}",
