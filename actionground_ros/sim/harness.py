@@ -48,7 +48,8 @@ from ..core import metrics as M
 from .episode import (CLOSE_STEPS, MAX_ACTION, PHYSICS_DT, SETTLE_STEPS, SUCCESS_HOLD_TIME,  # noqa: F401
                       EpisodeJudge, EpisodeLog, EpisodeRecorder)
 from .interface_out import ActionConverter
-from .lockstep import ChunkSchedule, LockstepRun, MeasuredState, Trace, node_watchdog
+from ..core.types import JointStateSample
+from .lockstep import ChunkSchedule, LockstepRun, Trace, node_watchdog
 from .policies import GRASP_OFFSET, ChunkedExpert, FailureModes, ScriptedExpert
 
 
@@ -251,7 +252,7 @@ class Harness:
         def measured(t: float) -> tuple:
             q, qd, effort = sim.joint_state()
             scene = sim.scene_state()
-            return MeasuredState(t, q, qd, effort, q.size > n_arm), scene.object_position, scene.target_position
+            return JointStateSample(t, q, qd, effort, q.size > n_arm), scene.object_position, scene.target_position
 
         # Activated one period before the first policy step (the arm at rest, as at t0), so that
         # step 0 streams from the tick at t0 as every later step from the tick at its time.

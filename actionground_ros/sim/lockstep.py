@@ -46,6 +46,7 @@ from typing import Mapping, NamedTuple, Optional
 import numpy as np
 
 from ..core import ActionGroundCorrector, ExecutionSupervisor, WatchdogConfig
+from ..core.types import JointStateSample
 
 #: The supervisor's clock at the episode start [s]: stamps 0 mean "unstamped" to the node.
 CLOCK_START = 100.0
@@ -120,37 +121,11 @@ class ChunkSchedule:
         return out
 
 
-class MeasuredState(NamedTuple):
-    """One joint_states sample as the supervisor reads it (the fields of
-    ``msg_adapters.JointStateSample``, without the ROS message).
-
-    Attributes:
-        stamp: Its time [s].
-        position: Arm then gripper joints [rad | m], shape (n,).
-        velocity: Same layout [rad/s | m/s].
-        effort: Same layout [N m | N].
-        has_optional: The gripper joints are there.
-    """
-
-    stamp: float
-    position: np.ndarray
-    velocity: Optional[np.ndarray]
-    effort: Optional[np.ndarray]
-    has_optional: bool
-
-
 def node_watchdog(node_params: Optional[Mapping] = None) -> WatchdogConfig:
-    """The supervisor's figures as ``actionground_node`` has them: its declared defaults, then
-    ``node_params`` (a params file's node-only values, e.g. the third of ``build_from_params``).
-
-    The node's declarations are the one source of these figures; they build rclpy parameter
-    descriptors, so this imports ``rclpy`` (the core's own metadata for them: issue 22 item 4).
-    """
-    from ..nodes.parameters import NODE_PARAMS
-
-    values = {p.name: p.default for p in NODE_PARAMS}
-    values.update(node_params or {})
-    return WatchdogConfig.from_params(values)
+    """The supervisor's figures as ``actionground_node`` has them: :class:`WatchdogConfig`'s
+    declared defaults (the node's parameters are generated from them), then ``node_params`` (a
+    params file's node-only values, e.g. the third of ``build_from_params``; other keys ignored)."""
+    return WatchdogConfig.from_params(dict(node_params or {}))
 
 
 class Trace:
@@ -160,7 +135,7 @@ class Trace:
     Attributes:
         events: ``(kind, now, payload)`` with kind ``activate`` (payload None), ``tick``
             (payload: the command [rad] (n_arm,) it produced, or None), ``joint_state``
-            (:class:`MeasuredState`), ``scene`` ((object (3,), target (3,), stamp)) or
+            (:class:`~actionground_ros.core.types.JointStateSample`), ``scene`` ((object (3,), target (3,), stamp)) or
             ``actions`` ((actions (H, 7), offsets (H,), stamp)); ``now`` is the supervisor's
             clock [s].
     """
@@ -231,7 +206,7 @@ class LockstepRun:
         """The time of control tick ``k`` [s] (a product, not a sum: no drift over an episode)."""
         return CLOCK_START + k * self.period
 
-    def activate(self, now: float, sample: MeasuredState, obj, tgt) -> np.ndarray:
+    def activate(self, now: float, sample: JointStateSample, obj, tgt) -> np.ndarray:
         """Start commanding at ``now`` from ``sample`` (stamped ``now``): the first command."""
         self.take_inputs(now, sample, obj, tgt)
         out, why = self.sup.activate(now)
@@ -248,7 +223,7 @@ class LockstepRun:
             self.trace.add("tick", now, None if out.command is None else np.array(out.command))
         return out
 
-    def take_inputs(self, now: float, sample: MeasuredState, obj, tgt) -> None:
+    def take_inputs(self, now: float, sample: JointStateSample, obj, tgt) -> None:
         """joint_states and the poses of time ``sample.stamp``, received while the clock reads
         ``now`` (the sample is credited at its stamp, as the node does on simulated time)."""
         self.sup.take_joint_state(sample, now, clock_follows_stamps=True)
@@ -292,4 +267,4 @@ class LockstepRun:
         return out
 
 
-__all__ = ["CLOCK_START", "ChunkSchedule", "Inference", "LockstepRun", "MeasuredState", "Trace", "node_watchdog"]
+__all__ = ["CLOCK_START", "ChunkSchedule", "Inference", "LockstepRun", "Trace", "node_watchdog"]
