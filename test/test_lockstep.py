@@ -120,19 +120,25 @@ def test_the_chunked_expert_at_h1_is_the_expert():
         np.testing.assert_array_equal(b.act_chunk(tcp, obj, tgt, 0 if k == 0 else 1)[0], a.act(tcp, obj, tgt))
 
 
-def test_each_chunk_carries_its_own_offset():
+def test_each_chunk_is_planned_with_its_own_offset():
     obj, tgt, tcp = np.array([0.3, 0.1, 0.02]), np.array([0.3, -0.1, 0.0]), np.array([0.3, 0.0, 0.3])
-    clean = ChunkedExpert(ScriptedExpert(0.05, FailureModes(), seed=1, max_action=0.3), 8)
-    off = ChunkedExpert(ScriptedExpert(0.05, FailureModes(chunk_offset=0.1, chunk_slope=0.01), seed=1,
-                                       max_action=0.3), 8)
-    diffs = []
-    for k in range(3):
-        d = off.act_chunk(tcp, obj, tgt, 4 * (k > 0)) - clean.act_chunk(tcp, obj, tgt, 4 * (k > 0))
-        # o + s j over the chunk's steps (nothing clipped here: the expert's actions are <= 0.3)
-        np.testing.assert_allclose(d[:, :2], d[0, :2] + np.outer(np.arange(8), d[1, :2] - d[0, :2]), atol=1e-12)
-        assert np.all(d[:, 2:] == 0.0)
-        diffs.append(d[0, :2])
-    assert not np.allclose(diffs[0], diffs[1])  # a new offset per chunk: the seams disagree
+    sigma, seed = 0.2, 1
+    off = ChunkedExpert(ScriptedExpert(0.05, FailureModes(chunk_offset=sigma), seed=seed), 8)
+    z = np.random.default_rng([seed, 2])  # the chunk stream: four draws per chunk
+    o = [sigma * z.standard_normal(4)[:2] for _ in range(2)]
+    # The chunk is the clean expert's plan from where this chunk believes the hand is: its path
+    # offset by position_scale * o (a consistent path; the next chunk's offset is another).
+    seen = tcp.copy()
+    seen[:2] += 0.05 * o[0]
+    clean = ChunkedExpert(ScriptedExpert(0.05, FailureModes(), seed=seed), 8)
+    first = off.act_chunk(tcp, obj, tgt, 0)
+    np.testing.assert_allclose(first, clean.act_chunk(seen, obj, tgt, 0), atol=1e-12)
+    assert not np.allclose(first, ChunkedExpert(ScriptedExpert(0.05, FailureModes(), seed=seed), 8)
+                           .act_chunk(tcp, obj, tgt, 0))
+    assert not np.allclose(o[0], o[1])
+    seen2 = tcp.copy()
+    seen2[:2] += 0.05 * o[1]
+    np.testing.assert_allclose(off.act_chunk(tcp, obj, tgt, 4), clean.act_chunk(seen2, obj, tgt, 4), atol=1e-12)
 
 
 def test_schedule_spec_and_bad_values():

@@ -432,11 +432,15 @@ class ChunkedExpert:
     chunk policy has the arm's response from its demonstrations.
 
     The chunk-level error models act per chunk instead of per block of the expert's clock:
-    ``chunk_offset`` / ``chunk_slope``: each chunk carries its own offset o + s j over its steps
-    j = 0 .. H-1 (four draws per chunk from the ``chunk`` stream), so the overlapping steps of
-    consecutive chunks disagree (seam inconsistency); ``mode_switch``: consecutive chunks take
-    the detour on alternating sides (the first side from the ``mode_switch`` stream). They are
-    added to the expert's XY actions, then clipped to [-1, 1] again.
+    ``chunk_offset`` / ``chunk_slope``: each chunk's plan is made with its own error o + s j
+    (j = 0 .. H-1; four draws per chunk from the ``chunk`` stream, action units) on where the
+    hand is, ``position_scale * (o + s j)`` [m] in XY: the plan's path is offset by it, so the
+    overlapping steps of consecutive chunks disagree (seam inconsistency) while each chunk is a
+    consistent path. (Added to the delta actions instead, as the single-step expert's error is,
+    an offset is a velocity bias a chunk integrates open loop: 0.2 of 0.5 per step over 8 steps
+    put the hand 8 cm off, and no Piper episode of layouts 0-4 succeeded.) ``mode_switch``:
+    consecutive chunks take the detour on alternating sides (the first side from the
+    ``mode_switch`` stream), added to the XY actions, then clipped to [-1, 1] again.
 
     Args:
         expert: The scripted expert (its failures give the error models).
@@ -508,13 +512,13 @@ class ChunkedExpert:
         p = np.asarray(tcp, dtype=float).copy()
         rollout = expert
         for j in range(h):
-            a = rollout.act(p, object_position, target_position)
+            seen = p.copy()
+            seen[:2] += rollout.scale * (offset + slope * j)  # where this chunk believes the hand is
+            a = rollout.act(seen, object_position, target_position)
             p = p + self.tracking * rollout.scale * a[:3]
             if f.mode_switch:
                 a[:2] += mode_switch_detour(rollout.last_waypoint_error, side, f.mode_switch)
-            if f.chunk_offset or f.chunk_slope:
-                a[:2] += offset + slope * j
-            np.clip(a[:3], -1.0, 1.0, out=a[:3])
+                np.clip(a[:3], -1.0, 1.0, out=a[:3])
             out[j] = a
             if j == 0:
                 rollout = copy.deepcopy(expert)  # the rest is imagined: the expert stays at step 0
