@@ -33,8 +33,8 @@ a time. Replanning is every ``replan_every`` policy steps, or as soon as at most
 steps remain queued.
 
 What the node does and this does not: transport (DDS delivery order and delay) and the
-monotonic clock (the simulated one never steps). ``test_lockstep`` feeds the node over DDS the
-inputs an episode here recorded (:class:`Trace`) and compares the commands.
+monotonic clock (the simulated one never steps). ``test_lockstep_node`` feeds the node over DDS
+the inputs an episode here recorded (:class:`Trace`) and compares the commands (bit for bit).
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ def node_watchdog(node_params: Optional[Mapping] = None) -> WatchdogConfig:
 
 class Trace:
     """The inputs and outputs of a lockstep episode, in call order, for a replay elsewhere
-    (``test_lockstep`` feeds them to the node over DDS).
+    (``test_lockstep_node`` feeds them to the node over DDS).
 
     Attributes:
         events: ``(kind, now, payload)`` with kind ``activate`` (payload None), ``tick``
@@ -177,7 +177,6 @@ class LockstepRun:
         self.period = period
         self.schedule = schedule
         self.policy_period = corrector.config.action.policy_period
-        self.ticks_per_step = max(1, round(self.policy_period / period))
         self._rng = np.random.default_rng([seed, 4])  # the latency jitter (after the error models' 1-3)
         self.trace = trace
         self.inflight: Optional[Inference] = None
