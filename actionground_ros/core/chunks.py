@@ -94,6 +94,9 @@ class Due(NamedTuple):
     skipped: int
 
 
+_NOTHING_DUE = Due(None, 0)
+
+
 def step_times(offsets: Sequence[float], now: float, stamp: Optional[float] = None) -> np.ndarray:
     """Where a chunk's steps go on the timeline [s], shape (H,): ``stamp + offsets`` (the
     observation's time; ROS's meaning of ``time_from_start``), or ``now + offsets`` for an
@@ -194,7 +197,7 @@ class ChunkTimeline:
                 continue
             self.step_time = entry.time
             return Due(entry, skipped)
-        return Due(None, skipped)
+        return Due(None, skipped) if skipped else _NOTHING_DUE
 
     def clear(self) -> int:
         """Drop every queued step; how many there were."""

@@ -659,6 +659,8 @@ class ExecutionSupervisor:
     def _run_due(self, now: float, out: TickOutput) -> None:
         """The chunk step due now, if any; the due ones before it (this process was late:
         a stall) are past, skipped rather than caught up."""
+        if not self.timeline:
+            return  # (every tick: nothing queued is the usual case)
         due = self.timeline.pop_due(now)
         c = self.counters
         c.skipped_late += due.skipped
