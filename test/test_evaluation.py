@@ -121,6 +121,38 @@ def test_run_episode_row_is_complete_and_json_safe():
     assert np.isfinite(row["residual_mean"])  # Branch B ran
 
 
+def test_schedules_expand_into_lockstep_cells_and_leave_direct_keys_alone():
+    doc = {"variants": {"baseline": {"mode": "baseline"},
+                        "crossfade": {"mode": "baseline", "chunk_seam": "crossfade"}},
+           "protocols": {"chunks": {"variants": ["baseline", "crossfade"], "robots": ["piper"], "layouts": "0",
+                                    "seeds": "0", "schedules": ["H=16,k=8,latency=0.3", "H=16,k=8"]},
+                         "plain": {"variants": ["baseline"], "robots": ["piper"], "layouts": "0", "seeds": "0"}}}
+    plan = protocols.expand(doc)
+    chunks, plain = plan.protocol("chunks"), plan.protocol("plain")
+    assert {e.schedule for e in chunks.episodes} == {"H=16,k=8,m=-1,latency=0.3,jitter=0", "H=16,k=8,m=-1,latency=0,jitter=0"}
+    assert len(chunks.episodes) == 4 and len({e.cell for e in chunks.episodes}) == 2  # paired across variants
+    (direct,) = plain.episodes
+    assert direct.schedule == "" and direct.key == "scene/piper/baseline[mode=baseline]/L0/s0/none/300"
+    assert "schedule" not in direct.as_dict()
+    ep = chunks.episodes[0]
+    assert protocols.Episode.from_dict(ep.as_dict()) == ep and ep.key.endswith("/" + ep.schedule)
+    bad = {**doc, "protocols": {"x": {"variants": ["baseline"], "sims": ["libero"], "schedules": ["H=0"]}}}
+    with pytest.raises(protocols.ProtocolError, match="horizon=0"):
+        protocols.expand(bad)
+
+
+def test_a_scheduled_episode_runs_the_node_execution_path():
+    over = (("chunk_seam", "crossfade"), ("mode", "baseline"))
+    ep = protocols.Episode("scene", "piper", "crossfade", over, 0, 0, "chunk_offset=0.2", 40, "H=16,k=8,latency=0.1")
+    row = runner.run_episode(ep.as_dict())
+    json.dumps(row)
+    assert row["schedule"] == ep.schedule and row["steps"] == 40
+    assert row["skipped_late"] > 0 and row["seams"] >= 3 and row["idle_time"] == 0.0
+    assert np.isfinite(row["seam_jerk"]) and np.isfinite(row["overhead_p50_us"])
+    with pytest.raises(ValueError, match="schedules"):
+        runner.run_episode(protocols.Episode("scene", "piper", "crossfade", over, 0, 0, "none", 10).as_dict())
+
+
 def test_evaluate_pool_resume_and_report(tmp_path):
     out = tmp_path / "res"
     assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "2", "--no-progress"]) == 0

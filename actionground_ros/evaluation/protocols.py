@@ -20,6 +20,9 @@ smoke) has three parts::
         variants: [baseline, actionground_adaptive]
         noise: [0, 0.1, 0.4]  # noise_sweep: one failures cell per level
         failures: [none]      # other kinds: the failure specs (sim.policies.FailureModes.parse)
+        schedules: ["H=16,k=8,latency=0.3"]  # optional: run through the node's execution path
+                              # (sim.lockstep.ChunkSchedule.parse; a cell per schedule); a variant
+                              # may then set the node's chunk_seam (any WatchdogConfig field)
         baselines:            # noise_sweep: a variant's own reference where it is not `baseline`
           adaptive_joint: baseline_joint   # (e.g. the same action interface in baseline mode)
 
@@ -38,13 +41,14 @@ from typing import Any, Mapping, Optional
 import yaml
 
 from ..sim.harness import parse_range
+from ..sim.lockstep import ChunkSchedule
 from ..sim.policies import FailureModes
 
 KINDS = ("modes", "noise_sweep", "placement_bias", "variants")
 SIMS = ("scene", "libero")
 ROBOTS = ("piper", "panda")
 _PROTOCOL_KEYS = {"kind", "title", "description", "variants", "noise", "failures", "sims", "robots",
-                  "layouts", "seeds", "max_steps", "baseline", "baselines"}
+                  "layouts", "seeds", "max_steps", "baseline", "baselines", "schedules"}
 
 
 class ProtocolError(ValueError):
@@ -64,6 +68,8 @@ class Episode:
         seed: Seed (scene: jitter and noise; LIBERO: init-state index and noise).
         failures: FailureModes spec ("none", "noise=0.2", ...).
         max_steps: Policy steps before the episode is cut.
+        schedule: ``ChunkSchedule.spec`` of a lockstep episode (the node's execution path), or
+            "" (the direct path; keys and rows of such episodes carry no schedule).
     """
 
     sim: str
@@ -74,27 +80,32 @@ class Episode:
     seed: int
     failures: str
     max_steps: int
+    schedule: str = ""
 
     @property
     def key(self) -> str:
         """Unique name of the run (what resume matches on)."""
         over = ",".join(f"{k}={v}" for k, v in self.overrides)
-        return f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/{self.max_steps}"
+        key = f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/{self.max_steps}"
+        return f"{key}/{self.schedule}" if self.schedule else key
 
     @property
     def cell(self) -> tuple:
         """Pairing key: what two variants share when compared on the same draw."""
-        return (self.sim, self.robot, self.layout, self.seed, self.failures)
+        return (self.sim, self.robot, self.layout, self.seed, self.failures, self.schedule)
 
     def as_dict(self) -> dict:
-        return {"sim": self.sim, "robot": self.robot, "variant": self.variant,
-                "overrides": [list(p) for p in self.overrides], "layout": self.layout, "seed": self.seed,
-                "failures": self.failures, "max_steps": self.max_steps, "key": self.key}
+        d = {"sim": self.sim, "robot": self.robot, "variant": self.variant,
+             "overrides": [list(p) for p in self.overrides], "layout": self.layout, "seed": self.seed,
+             "failures": self.failures, "max_steps": self.max_steps, "key": self.key}
+        if self.schedule:
+            d["schedule"] = self.schedule
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "Episode":
         return cls(d["sim"], d["robot"], d["variant"], tuple(tuple(p) for p in d["overrides"]), int(d["layout"]),
-                   int(d["seed"]), d["failures"], int(d["max_steps"]))
+                   int(d["seed"]), d["failures"], int(d["max_steps"]), str(d.get("schedule", "")))
 
 
 @dataclass
@@ -117,6 +128,8 @@ class Protocol:
     episodes: list = field(default_factory=list)
     #: variant -> the variant its growth and success are compared with, where not ``baseline``
     baselines: dict = field(default_factory=dict)
+    #: ``ChunkSchedule.spec`` per cell ("": the direct path)
+    schedules: list = field(default_factory=lambda: [""])
 
     def baseline_of(self, variant: str) -> str:
         """The variant ``variant`` is compared with (itself for a reference)."""
@@ -223,6 +236,7 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             layouts = parse_range(str(merged.get("layouts", "0-9")))
             seeds = parse_range(str(merged.get("seeds", "0")))
             max_steps = int(merged.get("max_steps", 300))
+            schedules = [ChunkSchedule.parse(str(s)).spec for s in (merged.get("schedules") or [])] or [""]
         except (ValueError, TypeError) as e:
             problems.append(f"protocols.{name}: {e}")
             continue
@@ -232,9 +246,11 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
         for r in proto_robots:
             if r not in ROBOTS:
                 problems.append(f"protocols.{name}.robots: {r!r}; choose from {list(ROBOTS)}")
+        if schedules != [""] and "libero" in proto_sims:
+            problems.append(f"protocols.{name}: schedules run in the scene harness only; set sims: [scene]")
         protocols.append(Protocol(name, kind, str(merged.get("title", name)), str(merged.get("description", "")),
                                   names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base,
-                                  baselines={str(k): str(v) for k, v in baselines.items()}))
+                                  baselines={str(k): str(v) for k, v in baselines.items()}, schedules=schedules))
     if problems:
         raise ProtocolError(f"{where}:\n  - " + "\n  - ".join(problems))
     seen: dict[str, Episode] = {}
@@ -246,11 +262,12 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
                 for v in proto.variants:
                     over = variant_overrides(variants[v], robot)
                     for f in proto.failures:
-                        for lay in proto.layouts:
-                            for seed in proto.seeds:
-                                ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps)
-                                proto.episodes.append(ep)
-                                seen.setdefault(ep.key, ep)
+                        for sched in proto.schedules:
+                            for lay in proto.layouts:
+                                for seed in proto.seeds:
+                                    ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps, sched)
+                                    proto.episodes.append(ep)
+                                    seen.setdefault(ep.key, ep)
     return Plan(path, dict(variants), protocols, list(seen.values()))
 
 

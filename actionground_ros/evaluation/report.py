@@ -27,7 +27,8 @@ _UNIT, _PM1 = (0.0, 1.0), (-1.0, 1.0)
 
 
 def _cell(row: dict) -> tuple:
-    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"])
+    """The pairing key of a row (``Episode.cell``; rows of the direct path carry no schedule)."""
+    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"], row.get("schedule", ""))
 
 
 class Results:
@@ -43,7 +44,7 @@ class Results:
 def _group(rows: list[dict], *fields: str) -> dict:
     out: dict = defaultdict(list)
     for r in rows:
-        out[tuple(r[f] for f in fields)].append(r)
+        out[tuple(r.get(f, "") if f == "schedule" else r[f] for f in fields)].append(r)
     return out
 
 
@@ -330,8 +331,10 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
         if proto.kind == "noise_sweep":
             md += noise_section(proto, prow, out, plots)
             continue
-        for (sim, robot, failures), g in sorted(_group(prow, "sim", "robot", "failures").items()):
-            md += [f"\n#### {sim} / {robot} / failures `{failures}`\n", variant_table(g, proto.variants, proto.baseline)]
+        for (sim, robot, failures, sched), g in sorted(_group(prow, "sim", "robot", "failures", "schedule").items()):
+            where = f" / schedule `{sched}`" if sched else ""
+            md += [f"\n#### {sim} / {robot} / failures `{failures}`{where}\n",
+                   variant_table(g, proto.variants, proto.baseline)]
             if proto.kind == "modes":
                 md += ["\nSuccess per layout (k/n):\n", layout_table(g, proto.variants)]
                 table = changes_table(g, proto.variants)
@@ -356,8 +359,8 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
 
 def _summary(proto: Protocol, rows: list[dict]) -> dict:
     out = {}
-    for (sim, robot, failures, v), g in _group(rows, "sim", "robot", "failures", "variant").items():
-        out[f"{sim}/{robot}/{failures}/{v}"] = {
+    for (sim, robot, failures, sched, v), g in _group(rows, "sim", "robot", "failures", "schedule", "variant").items():
+        out[f"{sim}/{robot}/{failures}/{v}" + (f"/{sched}" if sched else "")] = {
             "success": stats.wilson([r["success"] for r in g]).as_dict(),
             "precision": stats.mean_t([r["precision"] for r in g]).as_dict(),
             "mean_jerk": stats.mean_t([r["mean_jerk"] for r in g]).as_dict(),

@@ -78,17 +78,32 @@ _CODE_VERSION: Optional[str] = None
 
 
 def run_episode(episode: dict) -> dict:
-    """Run one episode (an :meth:`Episode.as_dict`) and return its result row (JSON-safe)."""
+    """Run one episode (an :meth:`Episode.as_dict`) and return its result row (JSON-safe).
+
+    A variant's parameters that are the supervisor's (``chunk_seam``, any :class:`WatchdogConfig`
+    field) go to the node's execution path of a scheduled episode; the rest are the corrector's.
+    """
+    import dataclasses
+
+    from ..core import WatchdogConfig
     from ..sim.harness import EpisodeSpec
+    from ..sim.lockstep import ChunkSchedule
     from ..sim.policies import FailureModes
 
     ep = Episode.from_dict(episode)
     robot_over = tuple(p for p in ep.overrides if p[0] in _ROBOT_KEYS)
     harness, base, params = _harness(ep.sim, ep.robot, robot_over)
-    config = base.replace(**{k: (list(v) if isinstance(v, tuple) else v) for k, v in ep.overrides})
-    spec = EpisodeSpec(config.mode, ep.layout, ep.seed, FailureModes.parse(ep.failures), ep.max_steps)
+    node_keys = {f.name for f in dataclasses.fields(WatchdogConfig)}
+    node_over = {k: v for k, v in ep.overrides if k in node_keys}
+    if node_over and not ep.schedule:
+        raise ValueError(f"{ep.key}: {sorted(node_over)} are parameters of the node's execution path: the "
+                         "protocol needs 'schedules' for them to act")
+    config = base.replace(**{k: (list(v) if isinstance(v, tuple) else v) for k, v in ep.overrides
+                             if k not in node_keys})
+    spec = EpisodeSpec(config.mode, ep.layout, ep.seed, FailureModes.parse(ep.failures), ep.max_steps,
+                       ChunkSchedule.parse(ep.schedule) if ep.schedule else None)
     t0, c0 = time.perf_counter(), time.process_time()
-    log = harness.run(spec, config=config)
+    log = harness.run(spec, config=config, node_params=node_over)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return episode_row(ep, log, wall, cpu)
 
@@ -103,6 +118,7 @@ def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
     residual = np.asarray(log.residual_norm, dtype=float)
     residual = residual[np.isfinite(residual)]
     overhead = np.asarray(log.overhead_us, dtype=float)
+    overhead = overhead[np.isfinite(overhead)]  # (a lockstep log's idle slots refined nothing: NaN)
     changes = np.asarray(getattr(log, "changes", ()), dtype=np.int64)
     raw = np.asarray(log.raw_action, dtype=float)
     refined = np.asarray(log.refined_action, dtype=float)
@@ -137,6 +153,11 @@ def episode_row(ep: Episode, log, wall_s: float, cpu_s: float) -> dict:
         host=os.uname().nodename,
         pid=os.getpid(),
     )
+    # Through the node's execution path (sim.lockstep): the chunk figures.
+    for k in ("startup_time", "idle_time", "seams", "seam_jerk", "between_seam_jerk", "skipped_late",
+              "superseded", "action_timeouts"):
+        if k in m:
+            row[k] = _f(m[k])
     return row
 
 

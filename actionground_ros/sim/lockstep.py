@@ -107,6 +107,12 @@ class ChunkSchedule:
         return cls(**kw)
 
     @property
+    def spec(self) -> str:
+        """The canonical form :meth:`parse` reads back (``parse(s.spec) == s``): every field."""
+        return (f"H={self.horizon},k={self.replan_every},m={self.replan_left},"
+                f"latency={self.latency:g},jitter={self.jitter:g}")
+
+    @property
     def label(self) -> str:
         """``H16k8m2L0.3j0.05`` (only what differs from the defaults, ``H1`` for them)."""
         out = f"H{self.horizon}"
