@@ -428,8 +428,10 @@ class ChunkedExpert:
     Measured on the Piper, clean, layouts 0-9, H = 16 replanned every 8, successes out of 10 at
     latency 0 / 100 / 300 ms: tracking 1.0: 0 / - / 0; 0.6: 8 / - / -; 0.5: 10 / 9 / 0;
     0.4: 10 / - / 4; 0.3 (the default): 10 / 10 / 5. A plan slower than the arm moves on late,
-    which a later observation absorbs; one faster moves on early, which none does. A learned
-    chunk policy has the arm's response from its demonstrations.
+    which a later observation absorbs; one faster moves on early, which none does. The Panda is
+    served less well (layouts 0-4, out of 5: tracking 0.3: 3 / 5 / 1; 0.5: 5 / 3 / 0): the stand-in
+    is an open-loop plan of a closed-loop expert. A learned chunk policy has the arm's response
+    from its demonstrations.
 
     The chunk-level error models act per chunk instead of per block of the expert's clock:
     ``chunk_offset`` / ``chunk_slope``: each chunk's plan is made with its own error o + s j
