@@ -886,7 +886,9 @@ def test_a_stall_during_a_fault_brake_ends_it_quietly():
     n = len(w.commands)
     w.k += int(0.1 / w.period)  # this process stalled for 100 ms: the driver held the last command
     w.run(20, feed=False)
-    assert len(w.commands) == n and not w.sup.publishing and not w.sup.fault_braking
+    # the last command once more (the stream ends at rest where the arm settled), then quiet
+    assert len(w.commands) == n + 1 and not w.sup.publishing and not w.sup.fault_braking
+    np.testing.assert_array_equal(w.commands[-1][1], w.commands[-2][1])
     assert w.checker.violations == []
 
 

@@ -956,9 +956,14 @@ class ExecutionSupervisor:
         if self.fault is not None:
             if self.fault_braking and reseat:
                 # The brake itself stalled: the driver held the last command and the arm settled
-                # there, so resuming the brake at its old speed would be a step: quiet now.
+                # there, so resuming the brake at its old speed would be a step. The stream ends
+                # there, at rest (its last command once more), and goes quiet.
+                out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, now
                 self.publishing = self.fault_braking = False
-            elif self.fault_braking:
+                if self.deactivating:
+                    self.stop()
+                return out
+            if self.fault_braking:
                 return self._brake_after_fault(now, out)
             if self.deactivating:
                 self.stop()
