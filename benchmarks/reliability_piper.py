@@ -19,8 +19,8 @@ rounding) and against the envelope.
 
 Times come from the bus timestamps of the frames (the last feedback frame, the error frame, the
 0x150 frame, the first hold set) and from the moment the bridge or the node changes state,
-taken inside it: this instance's ``_set_fault`` and counters (the bridge) and its supervisor's
-``tick`` (the node) are wrapped to note the time; durations of a run are counted in simulator
+taken inside it: the bridge supervisor's fault listener and counters, and the node
+supervisor's ``tick`` (wrapped), note the time; durations of a run are counted in simulator
 cycles (5 ms), never as sleeps. Timings are wall clock on a shared machine, with the arm, the
 bus, the bridge and the node as threads of one interpreter: they are reported (with this run's
 evidence when one is missed: how late the bridge's 5 ms timer ran, the load average), not
@@ -318,13 +318,8 @@ class Bench:
             self.tap = Tap(self.rig.channel)
             b = self.rig.bridge
             b.counters = StampedCounters(b.counters)  # (the bridge's supervisor counts into it)
-            set_fault = b._set_fault  # every fault passes it (the supervisor's tick ones too), once
-
-            def noted(why: str) -> None:
-                self.faults.append((time.time(), why))
-                set_fault(why)
-
-            b._set_fault = noted
+            # every fault, once, as the bridge's supervisor records it (tick, halt or node)
+            b.sup.fault_listeners.append(lambda why: self.faults.append((time.time(), why)))
             if node:
                 self._add_node()
         except BaseException:

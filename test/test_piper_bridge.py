@@ -125,6 +125,9 @@ def test_never_emits_a_frame_outside_the_envelope_under_random_commands():
 
 
 def test_command_watchdog_holds_then_damped_estop():
+    # The wiring: the supervisor's hold and e-stop reach the bus as sets and one damped 0x150
+    # 0x01 (never 0x02), then nothing. When they come (exactly at command_hold_timeout /
+    # command_estop_timeout) is BridgeSupervisor's, on an injected clock (test_piper_supervisor).
     r = counted(Rig(command_hold_timeout=0.1, command_estop_timeout=0.4)).start()
     try:
         for _ in range(20):
@@ -239,6 +242,61 @@ def _diagnostic_values(r: Rig) -> dict:
         r.peer.destroy_subscription(sub)
     (st,) = [s for m in got[-1:] for s in m.status if s.name.endswith(": piper")]
     return {kv.key: kv.value for kv in st.values}
+
+
+def _published_status(r: Rig):
+    """(level byte, message, values) of the bridge's /diagnostics status, published now (the
+    diagnostics callback run once, out of its 1 s timer) and received over DDS."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    got = []
+    sub = r.peer.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    try:
+        assert wait(lambda: sub.get_publisher_count() > 0, 5.0)
+        for _ in range(50):  # (a publish before the match is lost: again until one arrives)
+            r.bridge._publish_diagnostics()
+            if wait(lambda: any(s.name.endswith(": piper") for m in got for s in m.status), 0.1):
+                break
+        (st,) = [s for m in got[-1:] for s in m.status if s.name.endswith(": piper")]
+    finally:
+        r.peer.destroy_subscription(sub)
+    return st.level, st.message, {kv.key: kv.value for kv in st.values}
+
+
+def test_diagnostics_carry_the_supervisors_status_value_and_message():
+    # The wiring only: which status when, and its timing, are BridgeSupervisor's (test_piper_supervisor).
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from actionground_ros.piper.supervisor import STATUS, BridgeStatus
+
+    r = Rig(command_hold_timeout=5.0, command_estop_timeout=10.0).start()
+    try:
+        level, message, values = _published_status(r)
+        assert r.bridge.status() is BridgeStatus.WAITING_FOR_COMMAND
+        assert values["status"] == "waiting_for_command" and message == STATUS[BridgeStatus.WAITING_FOR_COMMAND][1]
+        assert level == DiagnosticStatus.OK
+        stop = r.stream(lambda t: np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0]))
+        assert wait(lambda: r.bridge.status() is BridgeStatus.OK, 5.0), r.bridge.status()
+        level, message, values = _published_status(r)
+        assert values["status"] == "ok" and message == STATUS[BridgeStatus.OK][1] and level == DiagnosticStatus.OK
+        stop.set()
+        assert r.call(Trigger, "piper_can_bridge/emergency_stop").success
+        level, message, values = _published_status(r)
+        assert r.bridge.status() is BridgeStatus.ESTOP and r.bridge.fault is None
+        assert values["status"] == "estop" and message == STATUS[BridgeStatus.ESTOP][1]
+        assert level == DiagnosticStatus.ERROR and values["estops"] == "1"
+    finally:
+        r.close()
+
+
+def test_a_fault_is_published_with_its_reason(rig):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    rig.bridge.sim.set_arm_status(0x07)  # collision
+    assert wait(lambda: rig.bridge.fault is not None, 2.0)
+    level, message, values = _published_status(rig)
+    assert values["status"] == "fault" and message == rig.bridge.fault and "arm status" in message
+    assert level == DiagnosticStatus.ERROR
 
 
 def test_a_rejected_command_and_rejected_feedback_are_logged_with_their_reason_and_counted(rig, capfd):

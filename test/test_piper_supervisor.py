@@ -291,3 +291,20 @@ def test_the_supervisor_imports_no_ros():
             "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'mujoco', 'can'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"piper.supervisor imported {out.stdout.strip()}"
+
+
+def test_each_new_fault_reaches_the_listeners_once_whoever_raised_it():
+    sup = enabled_sup()
+    heard = []
+    sup.fault_listeners.append(heard.append)
+    sup.take_command(Q0, None, 1.0)
+    sup.tick(1.0, state(), None)
+    sup.tick(1.00390625, state(), "CAN bus-off (error frame)")  # the driver's health, in a tick
+    sup.tick(1.0078125, state(), "CAN bus-off (error frame)")  # (no tick while it stands)
+    sup.set_fault("CAN bus-off (error frame)")  # the same again: not news
+    sup.set_fault("encoding failed: x")  # the node's
+    assert heard == ["CAN bus-off (error frame)", "encoding failed: x"]
+    sup.disable()  # a disable, a resume, a re-enable are no faults
+    sup.resume()
+    sup.begin_enable()
+    assert len(heard) == 2 and sup.fault is None

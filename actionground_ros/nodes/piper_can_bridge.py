@@ -118,6 +118,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self.sim = None
         self.sup = BridgeSupervisor(BridgeConfig(command_hold_timeout=float(self.p["command_hold_timeout"]),
                                                  command_estop_timeout=float(self.p["command_estop_timeout"])))
+        self.sup.fault_listeners.append(self._log_fault)  # every fault, whoever raised it, logged once
         # The supervisor is the bridge's state; the node takes its lock around every call (the
         # tick runs on the watch thread, commands and services on the node's executor).
         self._lock = threading.RLock()
@@ -147,9 +148,15 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
 
     @property
     def fault(self) -> Optional[str]:
-        """Why nothing is commanded until an enable (a fault's reason, or the message of a
-        disable, a re-enable under way, a resume), or None."""
-        return self.sup.stop_message()
+        """The reason of the fault that stopped commanding (until an enable), or None. A disable,
+        a re-enable under way or a resume is no fault: :meth:`status` says those."""
+        return self.sup.fault
+
+    def status(self):
+        """What the bridge does now (:class:`~actionground_ros.piper.supervisor.BridgeStatus`,
+        the supervisor's; its value is /diagnostics' ``status``)."""
+        with self._lock:
+            return self.sup.status()
 
     @property
     def counters(self) -> dict:
@@ -481,8 +488,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                     return
                 self._publish_state(drv.latest())
                 out = self.sup.halt_step(drv.health())
-                if out.fault is not None:
-                    self._set_fault(out.fault)
+                if out.fault is not None:  # recorded (and logged) by the supervisor
                     return
                 if out.command is None or not self._send(out.command, None):
                     return
@@ -492,9 +498,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             time.sleep(max(0.0, next_t - time.monotonic()))
         self.get_logger().error(f"deactivate: the halt did not reach rest within {timeout} s")
 
-    def _set_fault(self, why: str) -> None:
-        """Every fault comes here once (the supervisor's or the node's): recorded, logged."""
-        self.sup.set_fault(why)
+    def _log_fault(self, why: str) -> None:
+        """The supervisor's fault listener: each fault once, as it is recorded."""
         self.get_logger().error(f"FAULT: {why}; commanding stopped, call ~/enable after fixing it")
 
     # ------------------------------------------------------------------ commands in
@@ -530,8 +535,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 return
             health = drv.health()
             out = self.sup.tick(time.monotonic(), latest, health)
-            if out.fault is not None:  # the driver's health, or the limit monitor
-                self._set_fault(out.fault)
+            if out.fault is not None:  # the driver's health, or the limit monitor (recorded, logged)
                 return
             if out.estop:
                 drv.emergency_stop()  # damped descent; never the 0x02 reset (latched: estopped)
@@ -545,7 +549,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         try:
             ok = self.driver.send_command(q, gripper=grip, gripper_effort=float(self.p["gripper_effort"]))
         except CodecError as exc:  # cannot happen for envelope values; never a partial set
-            self._set_fault(f"encoding failed: {exc}")
+            self.sup.set_fault(f"encoding failed: {exc}")
             return False
         self.sup.sent(ok)
         return True

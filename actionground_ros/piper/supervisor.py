@@ -122,6 +122,9 @@ class BridgeSupervisor:
         #: that records each change): the supervisor only reads and assigns its items.
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.active = False  #: the lifecycle is active (set by the node)
+        #: Called with the reason of each new fault, once, as it is recorded (the node logs it;
+        #: the reliability campaign notes its time): whoever raised it (tick, halt step, node).
+        self.fault_listeners: list = []
         self.streamer: Optional[JointCommandStreamer] = None
         self.monitor: Optional[MotionLimitChecker] = None
         self.reset()
@@ -198,6 +201,8 @@ class BridgeSupervisor:
         if self._stopped is BridgeStatus.FAULT and self._fault == why:
             return False
         self._stopped, self._fault = BridgeStatus.FAULT, why
+        for listener in self.fault_listeners:
+            listener(why)
         return True
 
     def estop(self) -> None:
