@@ -564,7 +564,7 @@ def command_stop_section(trials: int) -> None:
                       for r in rs)
     late = max(r["late"] for r in rs)
     met = all(hold_to < h <= hold_to + PERIOD + SLACK for h in holds)
-    row(SECTION, f"commands stop ({len(rs)} trials: {', '.join(kinds)}) -> hold the measured position",
+    row(SECTION, f"commands stop ({len(rs)} trials: {', '.join(kinds)}) -> brake to rest and hold",
         f"> {hold_to * 1e3:g} ms (command_hold_timeout), <= +1 period + {SLACK * 1e3:g} ms after the last command received",
         _ms(holds) + " (first hold set on the bus)" + _why(met, late), met, gating=False)
     status_ok = sum(r["arm_status"] == 0x01 for r in rs)

@@ -29,7 +29,8 @@ def generate_launch_description():
         DeclareLaunchArgument("layout", default_value="0", description="scene layout T0..T9"),
         DeclareLaunchArgument("failures", default_value="noise=0.2", description="stand-in policy failure modes"),
         Node(package="actionground_ros", executable="mujoco_bridge", name="mujoco_bridge", output="screen",
-             parameters=[{"robot": robot, "layout": LaunchConfiguration("layout")}]),
+             # the plant's armature: actionground_node's dynamics.armature, from the same file
+             parameters=[{"robot": robot, "layout": LaunchConfiguration("layout"), "node_params_file": params_file}]),
         Node(package="actionground_ros", executable="actionground_node", name="actionground_node", output="screen",
              parameters=[params_file, {"use_sim_time": True}]),
         Node(package="actionground_ros", executable="stand_in_policy", name="stand_in_policy", output="screen",

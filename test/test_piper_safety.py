@@ -110,7 +110,7 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
         threading.Thread(target=flood, daemon=True).start()
         # While the garbage flows: a lifecycle round trip (the stream goes on from the last
         # command), motors off and on again (enable from the measured position, which must be
-        # a plausible one), and a pause of the commands (hold at the measured position).
+        # a plausible one), and a pause of the commands (brake to rest and hold).
         # The flood's progress is awaited with a deadline far beyond its pace (1.25 s per 2000):
         # on a machine loaded four-fold (a CI run beside a fresh-clone check) its thread got
         # 2000 frames out in more than 10 s, a slower flood, not a fault.

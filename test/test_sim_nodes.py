@@ -28,6 +28,8 @@ pytest.importorskip("mujoco")
 from actionground_ros.nodes.mujoco_bridge import MujocoBridge  # noqa: E402
 from actionground_ros.nodes.runtime import SpinThread  # noqa: E402
 from actionground_ros.nodes.stand_in_policy import StandInPolicy  # noqa: E402
+from actionground_ros.core import RobotModel  # noqa: E402
+from node_harness import ROOT  # noqa: E402
 from actionground_ros.sim.scene import get_layout  # noqa: E402
 from msg_adapters import status_values  # noqa: E402
 from waiting import wait_until  # noqa: E402
@@ -215,6 +217,37 @@ def test_bridge_reports_every_bad_parameter_at_once():
         rclpy.shutdown(context=ctx)
     assert [i.parameter for i in err.value.issues] == ["layout", "seed", "pose_decimaton", "actuator"]
     assert "choose one of position, torque" in str(err.value) and "unknown parameter" in str(err.value)
+
+
+def test_bridge_builds_its_plant_with_the_armature_of_the_nodes_params_file(tmp_path):
+    # Issue 22, item 7: the plant took the built-in default whatever dynamics.armature the node had.
+    import yaml
+
+    from actionground_ros.core.params import load_params
+
+    params = load_params(ROOT / "config" / "piper.yaml")
+    assert params["dynamics.armature"] == "menagerie"
+    params["dynamics.armature"] = "robosuite"
+    path = tmp_path / "piper_robosuite.yaml"
+    path.write_text(yaml.safe_dump({"actionground_node": {"ros__parameters": params}}))
+    want = RobotModel.piper(armature="robosuite").armature
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        for file, expected in ((str(path), want), ("", RobotModel.piper().armature)):
+            node = MujocoBridge(context=ctx, parameter_overrides=[Parameter("node_params_file", value=file)])
+            try:
+                model = node.sim.model
+                got = {j: float(model.dof_armature[model.jnt_dofadr[model.joint(j).id]]) for j in expected}
+                assert got == pytest.approx(expected) and node.robot.armature == pytest.approx(expected)
+            finally:
+                node.shutdown()  # (its physics thread first: it must not outlive the node)
+                node.destroy_node()
+        assert want != RobotModel.piper().armature
+        with pytest.raises(ValueError, match="is for robot 'panda'"):
+            MujocoBridge(context=ctx, parameter_overrides=[Parameter("node_params_file", value=str(ROOT / "config" / "panda.yaml"))])
+    finally:
+        rclpy.shutdown(context=ctx)
 
 
 @pytest.fixture

@@ -52,7 +52,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import CommandMonitor, ConfigIssue, RobotModel
+from actionground_ros.core import CommandMonitor, ConfigError, ConfigIssue, RobotModel
+from actionground_ros.core.params import build_from_params, load_params
+from actionground_ros.paths import config_path
 from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from msg_adapters import (AdapterError, camera_info, diagnostic_status, image_rgb8, joint_state_sample,
                           measured_joint_state, pose_stamped, stamp_to_sec, time_from_sec)
@@ -81,8 +83,24 @@ BRIDGE_PARAMS = (
     NodeParam("cameras", "front,wrist", "comma-separated scene cameras to publish (front: agentview-like, wrist: on the hand)", read_only=True),
     NodeParam("camera_width", 224, "camera image width", "px", 16, 1280, read_only=True),
     NodeParam("camera_height", 224, "camera image height", "px", 16, 1024, read_only=True),
+    NodeParam("node_params_file", "", "actionground_node's params file: the plant's joint armature is its dynamics.armature, the node's dynamics model (one source for both; empty: the installed config/<robot>.yaml)", read_only=True),
     NodeParam("monitor_limits", True, "runtime monitor: a joint command outside the robot's hard limits, faster than its velocity limit, or starting a stream away from the measured position faults the simulated arm (it holds; ~/reset clears)", read_only=True),
 )
+
+
+def node_armature(path: str, robot_name: str) -> str:
+    """``dynamics.armature`` of actionground_node's params file ``path`` (validated as the node
+    validates it); ConfigError when the file is for another robot or cannot be read."""
+    try:
+        params = load_params(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError([ConfigIssue("node_params_file", path, f"must be actionground_node's params file: {exc}")],
+                          "mujoco_bridge parameters") from None
+    if str(params.get("robot", robot_name)) != robot_name:
+        raise ConfigError([ConfigIssue("node_params_file", path, f"is for robot {params.get('robot')!r}, "
+                                                                 f"not {robot_name!r}: give the {robot_name}'s")],
+                          "mujoco_bridge parameters")
+    return build_from_params(params)[1].dynamics.armature
 
 
 class MujocoBridge(Node):
@@ -114,7 +132,11 @@ class MujocoBridge(Node):
             ensure_gl_backend()  # before mujoco is imported: it reads MUJOCO_GL then
         from actionground_ros.sim.scene import PickPlaceSim, SimConfig  # mujoco only here
 
-        self.robot = RobotModel.builtin(robot_name)
+        # The plant's armature is the one actionground_node models (its dynamics.armature, from
+        # the same params file): a plant with another armature is a model error the node never
+        # sees (Branch B's weights and the residual follow diag M).
+        self.armature = node_armature(self.p["node_params_file"] or str(config_path(f"{robot_name}.yaml")), robot_name)
+        self.robot = RobotModel.builtin(robot_name, armature=self.armature)
         self.period = 1.0 / self.robot.control_rate_hz
         physics_dt = float(self.p["physics_dt"]) or PHYSICS_DT
         self.sim = PickPlaceSim(self.robot, SimConfig(physics_dt=physics_dt, actuator=self.p["actuator"]))

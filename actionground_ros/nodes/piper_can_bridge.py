@@ -10,9 +10,10 @@ envelope and a per-cycle rate limiter of the bridge's own, on every path
 outside the limits whatever it receives; with ``monitor_limits`` an
 independent checker (core.safety.MotionLimitChecker) judges every set before
 it is sent. Its own watchdog (the Piper has no host-loss protection):
-commands older than ``command_hold_timeout`` -> hold the measured position;
-older than ``command_estop_timeout`` -> damped e-stop (0x150 B0 = 0x01, never
-the reset 0x02). Bus-off, lost or implausible feedback, a second sender on
+commands older than ``command_hold_timeout`` -> brake the last command to rest
+inside the envelope and hold there (never the measured position: mid-motion that
+reverses the arm by its tracking lag); older than ``command_estop_timeout`` ->
+damped e-stop (0x150 B0 = 0x01, never the reset 0x02). Bus-off, lost or implausible feedback, a second sender on
 the feedback IDs, failing transmission or an arm status other than normal ->
 stop commanding, fault; ``~/enable`` recovers (a bus-off once the bus works
 again, without dropping power; a second sender once it is gone).
@@ -78,7 +79,7 @@ BRIDGE_PARAMS = (
     NodeParam("rate", 200.0, "command rate; joint_states go out as feedback arrives, checked at this rate", "Hz", 1.0, 500.0, read_only=True),
     NodeParam("speed_percent", 100, "firmware speed percent (0x151), applied at the next enable", "%", 0, 100),
     NodeParam("gripper_effort", 1.0, "gripper effort", "N m", 0.0, 5.0, read_only=True),
-    NodeParam("command_hold_timeout", 0.1, "joint commands older than this: hold the measured position", "s", 0.001, 10.0, read_only=True),
+    NodeParam("command_hold_timeout", 0.1, "joint commands older than this: brake the last command to rest (within the acceleration limit, inside the envelope) and hold there", "s", 0.001, 10.0, read_only=True),
     NodeParam("command_estop_timeout", 0.5, "joint commands older than this: damped e-stop (longer than command_hold_timeout)", "s", 0.002, 60.0, read_only=True),
     NodeParam("fault_timeout", 0.1, "no plausible feedback / failing transmission for this long: fault", "s", 0.001, 10.0, read_only=True),
     NodeParam("feedback_tolerance", POSITION_TOLERANCE, "a measured joint beyond the hard limits, or moved farther than its velocity limit allows, by more than this is rejected (ros2_control's 0.0087)", "rad", 0.0, 1.0, read_only=True),
@@ -534,7 +535,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             if not self._streaming():
                 return
             health = drv.health()
-            out = self.sup.tick(time.monotonic(), latest, health)
+            out = self.sup.tick(time.monotonic(), health)
             if out.fault is not None:  # the driver's health, or the limit monitor (recorded, logged)
                 return
             if out.estop:

@@ -6,16 +6,19 @@ everything it decides lives here, driven with an injected time ``now`` [s] (the 
 :class:`actionground_ros.core.supervisor.ExecutionSupervisor` under ``actionground_node``.
 
 Inputs: joint commands with their receive time (:meth:`take_command`); per tick the driver's
-latest plausible state and its health (:meth:`tick`); the requests (:meth:`estop`,
+health (:meth:`tick`); the requests (:meth:`estop`,
 :meth:`disable`, :meth:`begin_enable` / :meth:`enabled`, :meth:`resume`, :meth:`set_fault`)
 and the lifecycle (:attr:`active`). Output per tick (:class:`BridgeTick`): the command set to
 send (one limited step of the stream, checked by the limit monitor), the gripper target, whether
 to send a damped e-stop now, a fault that arose in this tick, and the status.
 
 The watchdog (the Piper has no host-loss protection): a command older than
-``command_hold_timeout`` -> hold the measured position, latched once per stale spell (re-reading
-it every cycle would let the arm sag); older than ``command_estop_timeout`` -> damped e-stop,
-once (latched until :meth:`resume`). Driver health not None -> fault: nothing more is
+``command_hold_timeout`` -> the stream brakes from where the last command left it to rest inside
+the envelope (:meth:`JointCommandStreamer.halt`, once per stale spell) and holds there; older
+than ``command_estop_timeout`` -> damped e-stop, once (latched until :meth:`resume`). The hold
+never latches the measured position: mid-motion the arm lags its command, and a target at the
+measured position reversed it by up to that lag; a second sender on the feedback IDs would be
+latched with it (issue 20, item 3). Driver health not None -> fault: nothing more is
 commanded until :meth:`enabled`. The stream itself (:class:`JointCommandStreamer`, inside the
 envelope, rate limited) and the limit monitor (:class:`MotionLimitChecker`) are the
 supervisor's: every set the bridge sends is one :meth:`tick` or :meth:`halt_step`.
@@ -58,8 +61,8 @@ STATUS = {
     BridgeStatus.INACTIVE: ("warn", "inactive"),
     BridgeStatus.WAITING_FOR_COMMAND: ("ok", "streaming: holding the enable target, no joint command yet"),
     BridgeStatus.OK: ("ok", "streaming"),
-    BridgeStatus.HOLDING: ("ok", "streaming: no joint command within command_hold_timeout, holding the measured "
-                                 "position"),
+    BridgeStatus.HOLDING: ("ok", "streaming: no joint command within command_hold_timeout, braked to rest and "
+                                 "holding there"),
     BridgeStatus.ESTOP: ("error", f"e-stop: {RESUME_HINT}, then ~/enable"),
     BridgeStatus.FAULT: ("error", "fault: commanding stopped, call ~/enable after fixing it"),
     BridgeStatus.DISABLED: ("warn", "disabled on request: motors off, ~/enable to resume"),
@@ -136,8 +139,7 @@ class BridgeSupervisor:
         self._stopped: Optional[BridgeStatus] = None  # one of STOPPED, or None
         self._fault: Optional[str] = None
         self._command = None  # (arm q, gripper stroke, receive time)
-        self._hold_q: Optional[np.ndarray] = None
-        self._fresh_since_hold = False
+        self._fresh_since_hold = False  # a command came since the last brake (a new stale spell brakes)
         self._moving = BridgeStatus.WAITING_FOR_COMMAND  # what the last commanding tick did
 
     def end_stream(self) -> None:
@@ -247,17 +249,20 @@ class BridgeSupervisor:
 
     def enabled(self, first: np.ndarray) -> None:
         """The motors report enabled and the stream stands at ``first``: commanding goes on,
-        holding ``first`` until a command comes (older commands are dropped)."""
-        self._hold_q = np.array(first, dtype=float)
+        holding ``first`` (clipped into the envelope) until a command comes (older commands are
+        dropped)."""
+        if self.streamer is not None:
+            self.streamer.set_target(np.asarray(first, dtype=float), 0.0)
         self._fresh_since_hold = False
         self._command = None
         self._stopped, self._fault = None, None
         self._moving = BridgeStatus.WAITING_FOR_COMMAND
 
     # ------------------------------------------------------------------ cycle
-    def tick(self, now: float, state, health: Optional[str]) -> BridgeTick:
-        """One command cycle at ``now``: ``state`` is the driver's latest plausible state (or None:
-        none fresh), ``health`` its verdict (None: the arm can be commanded)."""
+    def tick(self, now: float, health: Optional[str]) -> BridgeTick:
+        """One command cycle at ``now``: ``health`` is the driver's verdict (None: the arm can be
+        commanded). The measured state is not an input: nothing is commanded from it (a hold
+        brakes the last command; an enable starts from the target it was given)."""
         if not self.commanding:
             return BridgeTick(status=self.status())
         if health is not None:
@@ -268,22 +273,21 @@ class BridgeSupervisor:
         if age is not None and age > self.config.command_estop_timeout:
             self.estop()  # damped descent; never the 0x02 reset
             return BridgeTick(estop=True, status=self.status(), age=age)
-        if age is None or age > self.config.command_hold_timeout:
-            # Commands went stale (or none yet): hold where the arm is now, latched once per
-            # stale spell; without a state to latch, the last latch stands.
-            if (self._hold_q is None or self._fresh_since_hold) and state is not None:
-                self._hold_q = np.array(state.q, dtype=float)
+        grip = None
+        if age is None:
+            pass  # none since the enable: waiting, the stream stands at the enable target
+        elif age > self.config.command_hold_timeout:
+            # Commands went stale: brake the last command to rest (inside the envelope, within the
+            # acceleration limit, no reversal), once per stale spell, and hold there.
+            if self._fresh_since_hold:
+                self.streamer.halt()
                 self._fresh_since_hold = False
                 self.counters["holds"] += 1
-            if age is not None:  # (none since the enable: waiting, holding the enable target)
-                self._moving = BridgeStatus.HOLDING
-            target, grip = self._hold_q, None
+            self._moving = BridgeStatus.HOLDING
         else:
-            target, grip = command[0], command[1]
+            self.streamer.set_target(command[0], 0.0)
+            grip = command[1]
             self._moving = BridgeStatus.OK
-        if target is None:
-            return BridgeTick(status=self.status(), age=age)
-        self.streamer.set_target(target, 0.0)
         q, why = self._checked(self.streamer.step())
         if why is not None:
             return BridgeTick(fault=why, status=self.status(), age=age)

@@ -129,7 +129,7 @@ class RosRunner:
 
         cameras = ["-p", f"camera_rate:={self.camera_rate}"] if self.policy_uri else []
         start("mujoco_bridge", ["-p", f"robot:={self.robot_name}", "-p", f"real_time_factor:={self.real_time_factor}",
-                                *cameras])
+                                "-p", f"node_params_file:={self.params_file}", *cameras])  # the node's armature
         start("actionground_node", ["--params-file", self.params_file])
         scale, period = self.config.action.position_scale, self.config.action.policy_period
         if self.policy_uri:
