@@ -434,3 +434,20 @@ def test_envelope_margin_and_fractions_are_parameters():
         np.testing.assert_allclose(env.velocity, 0.5 * env.hard_velocity)
     finally:
         r.close()
+
+
+def test_an_estop_timeout_not_longer_than_the_hold_refuses_the_node_with_every_problem():
+    # Declared with check= like the other nodes: the cross-check is reported with the rest, at once.
+    from actionground_ros.core import ConfigError
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(ConfigError) as err:
+            PiperCanBridge(context=ctx, parameter_overrides=[
+                Parameter("autostart", value=False), Parameter("command_hold_timeout", value=0.5),
+                Parameter("command_estop_timeout", value=0.5), Parameter("rate", value=1000.0)])
+    finally:
+        rclpy.shutdown(context=ctx)
+    assert [i.parameter for i in err.value.issues] == ["rate", "command_estop_timeout"]
+    assert "must be longer than command_hold_timeout" in str(err.value)

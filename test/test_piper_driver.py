@@ -885,3 +885,18 @@ def test_a_glitch_frame_now_and_then_is_no_second_sender(feeder):
         f.state(t, q)
     assert drv._sender_fault is None and drv.rejected["implausible_second_sender"] == 0
     assert drv.rejected["implausible_jump"] == 4 and drv.health() is None
+
+
+def test_bad_limits_are_the_cores_config_error_naming_the_argument():
+    # Issue 22, item 8: the driver's ValueErrors became the core's ConfigError.
+    from actionground_ros.core import ConfigError
+
+    for kwargs, name in ((dict(velocity_limit=[0.0] * 6), "velocity_limit"), (dict(hard_lower=[0.0] * 5), "hard_lower"),
+                         (dict(fault_timeout=float("nan")), "fault_timeout")):
+        with pytest.raises(ConfigError) as err:
+            PiperDriver(interface="virtual", channel="typed_errors", **kwargs)
+        assert [i.parameter for i in err.value.issues] == [name]
+    drv = PiperDriver(interface="virtual", channel="typed_errors")
+    with pytest.raises(ConfigError) as err:
+        drv.set_limits([1.0] * 6, [0.0] * 6, [1.0] * 6)
+    assert err.value.issues[0].parameter == "limits"

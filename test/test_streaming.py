@@ -402,3 +402,23 @@ def test_the_streamer_refuses_a_period_outside_1us_to_10s(period):
 
     with pytest.raises(ValueError, match="period"):
         JointCommandStreamer(RobotModel.piper().envelope(), period)
+
+
+def test_the_streamers_errors_are_the_cores_typed_errors():
+    # Issue 22, item 8: configuration -> ConfigError naming the parameter; a bad per-step input ->
+    # InputError naming its field (both still ValueErrors for callers that catch those).
+    from actionground_ros.core import ConfigError, InputError
+
+    env = RobotModel.piper().envelope()
+    with pytest.raises(ConfigError) as err:
+        JointCommandStreamer(env, 0.0)
+    assert [i.parameter for i in err.value.issues] == ["period"]
+    s = JointCommandStreamer(env, 0.005)
+    with pytest.raises(InputError) as bad:
+        s.reset(np.full(5, 0.1))
+    assert bad.value.field == "q_measured"
+    s.reset(np.zeros(6))
+    for target, horizon, field in ((np.full(6, np.nan), 0.05, "q_target"), (np.zeros(6), "soon", "horizon")):
+        with pytest.raises(InputError) as bad:
+            s.set_target(target, horizon)
+        assert bad.value.field == field

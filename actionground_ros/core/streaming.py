@@ -58,6 +58,7 @@ from typing import Optional
 
 import numpy as np
 
+from .errors import ConfigError, ConfigIssue, InputError
 from .limits import LimitEnvelope
 
 _SHRINK = 1.0 - 1e-8  # headroom for float round-off in measured derivatives
@@ -73,18 +74,20 @@ class JointCommandStreamer:
 
     def __init__(self, envelope: LimitEnvelope, period: float):
         # 1 us .. 10 s: a subnormal period underflows dt * dv to 0 and the planner divides by it
+        where = "JointCommandStreamer"
         if not (math.isfinite(period) and 1e-6 <= period <= 10.0):
-            raise ValueError(f"period must be a finite number in [1e-6, 10] s, got {period}")
+            raise ConfigError([ConfigIssue("period", period, "must be a finite number in [1e-6, 10] s")], where)
         for what in ("lower", "upper", "velocity", "acceleration"):
             v = np.asarray(getattr(envelope, what), dtype=float)
             if v.shape != (len(envelope.joint_names),) or not np.all(np.isfinite(v)):
-                raise ValueError(f"envelope.{what} must be {len(envelope.joint_names)} finite numbers, got {v.tolist()}")
+                raise ConfigError([ConfigIssue(f"envelope.{what}", v.tolist(),
+                                               f"must be {len(envelope.joint_names)} finite numbers")], where)
         if not (np.all(np.asarray(envelope.velocity) > 0) and np.all(np.asarray(envelope.acceleration) > 0)
                 and np.all(np.asarray(envelope.lower) <= np.asarray(envelope.upper))):
             # (0 or negative limits made the planner emit NaN commands)
-            raise ValueError("envelope: velocity and acceleration limits must be > 0 and lower <= upper; got "
-                             f"velocity {np.asarray(envelope.velocity).tolist()}, acceleration "
-                             f"{np.asarray(envelope.acceleration).tolist()}")
+            raise ConfigError([ConfigIssue("envelope", {"velocity": np.asarray(envelope.velocity).tolist(),
+                                                        "acceleration": np.asarray(envelope.acceleration).tolist()},
+                                           "velocity and acceleration limits must be > 0 and lower <= upper")], where)
         self.envelope = envelope
         self.period = dt = float(period)
         self._n = len(envelope.joint_names)
@@ -128,13 +131,12 @@ class JointCommandStreamer:
         try:
             q = np.array(x, dtype=float).reshape(-1)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name} must be {self._n} finite numbers [rad]: {exc}") from None
+            raise InputError(name, f"must be {self._n} finite numbers [rad]: {exc}") from None
         if q.shape != (self._n,):
-            raise ValueError(f"{name} must have {self._n} entries (joints {self.envelope.joint_names}), "
-                             f"got {q.size}")
+            raise InputError(name, f"must have {self._n} entries (joints {self.envelope.joint_names}), got {q.size}")
         if not np.all(np.isfinite(q)):
             bad = [self.envelope.joint_names[i] for i in np.flatnonzero(~np.isfinite(q))]
-            raise ValueError(f"{name} is not finite for joint(s) {bad}: {q.tolist()}")
+            raise InputError(name, f"is not finite for joint(s) {bad}: {q.tolist()}")
         return q
 
     def _clip(self, q: np.ndarray) -> np.ndarray:
@@ -186,16 +188,17 @@ class JointCommandStreamer:
         halt.
 
         Raises:
-            ValueError: ``q_target`` has the wrong size or a non-finite entry,
-                or ``horizon`` is not finite. The previous target is kept.
+            InputError: ``q_target`` has the wrong size or a non-finite entry,
+                or ``horizon`` is not finite (``field`` says which). The previous
+                target is kept.
         """
         q = self._vector(q_target, "q_target")
         try:
             h = float(horizon)
         except (TypeError, ValueError):
-            raise ValueError(f"horizon must be a finite number [s], got {horizon!r}") from None
+            raise InputError("horizon", f"must be a finite number [s], got {horizon!r}") from None
         if not math.isfinite(h):
-            raise ValueError(f"horizon must be a finite number [s], got {horizon!r}")
+            raise InputError("horizon", f"must be a finite number [s], got {horizon!r}")
         self.target = self._clip(q)
         self._remaining = max(0.0, h)
         self._halting = False

@@ -56,7 +56,6 @@ _RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 _OUT = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 _NODE_PARAM_NAMES = {p.name for p in NODE_PARAMS}
 _NOT_LIVE = {p.name for p in NODE_PARAMS if not p.live}
-control_loop.DRAIN_MAX = _RELIABLE.depth  # messages taken per subscription per wake-up of the control loop
 
 class ActionGroundNode(AutostartMixin, LifecycleNode):
     """Managed node over :class:`~actionground_ros.core.ExecutionSupervisor`.
@@ -271,7 +270,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     def _control_loop(self) -> None:
         # The loop on rclpy's wait set (private API: see control_loop's docstring).
-        control_loop.run(self)
+        control_loop.run(self, drain=_RELIABLE.depth)  # at most a queue's depth per input per wake-up
 
     def _die(self, why: str) -> None:
         self.fatal = why

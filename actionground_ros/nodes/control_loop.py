@@ -30,14 +30,15 @@ from __future__ import annotations
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerGuardCondition
 
-#: Messages taken per subscription per wake-up (the node sets it to its input queues' depth): a
-#: publisher faster than the loop must not starve the tick, which also runs the watchdogs.
-DRAIN_MAX = 100
-
-
-def run(node) -> None:
+def run(node, drain: int) -> None:
     """The control loop of ``node`` (an ActionGroundNode), in its control thread, until
-    ``node._control_stop`` is set or the context shuts down."""
+    ``node._control_stop`` is set or the context shuts down.
+
+    Args:
+        drain: Messages taken per subscription per wake-up, at most (the node's input queues'
+            depth): a publisher faster than the loop must not starve the tick, which also runs
+            the watchdogs.
+    """
     sigint = SignalHandlerGuardCondition(context=node.context)
     timer = node._control_timer
     subs = node._control_subs
@@ -70,7 +71,7 @@ def run(node) -> None:
                     continue
                 # Drain what is queued (at most a queue's depth: a publisher faster than
                 # this loop must not starve the tick, which also runs the watchdogs).
-                for _ in range(DRAIN_MAX):
+                for _ in range(drain):
                     if node._control_stop.is_set():
                         break
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
@@ -80,7 +81,7 @@ def run(node) -> None:
                         # A burst of actions takes a while to refine: states (and /clock)
                         # that arrived meanwhile are taken before each, so the last one of
                         # the burst is not refined from a state the burst itself made old.
-                        take_queued(states)
+                        take_queued(states, drain)
                     callback(taken[0])
             if node._control_stop.is_set():
                 break
@@ -97,10 +98,10 @@ def run(node) -> None:
         sigint.destroy()
 
 
-def take_queued(subs) -> None:
-    """Take what is queued on ``subs`` now (non-blocking; at most a queue's depth each)."""
+def take_queued(subs, drain: int) -> None:
+    """Take what is queued on ``subs`` now (non-blocking; at most ``drain`` each)."""
     for sub, callback in subs:
-        for _ in range(DRAIN_MAX):
+        for _ in range(drain):
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 break

@@ -55,7 +55,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import RobotModel, RobotModelError
+from actionground_ros.core import ConfigIssue, RobotModel, RobotModelError
 from actionground_ros.core.descriptions.piper import FIRMWARE_MAX_JOINT_ACC, JOINT_NAMES_ARM as ARM, JOINT_NAMES_GRIPPER as GRIPPER
 from actionground_ros.core.limits import LimitEnvelope, exclude, limit_provenance, parse_exclusions
 from actionground_ros.core.robot import piper_vendor_limit_source
@@ -113,7 +113,13 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
 
     def __init__(self, node_name: str = "piper_can_bridge", **kwargs):
         super().__init__(node_name, **kwargs)
-        self.p = declare_params(self, BRIDGE_PARAMS)
+        def check(p: dict) -> list:
+            # The cross-check of the watchdog's two figures (the hold comes before the e-stop),
+            # reported with every other parameter problem at once (declare_params raises).
+            why = BridgeConfig(float(p["command_hold_timeout"]), float(p["command_estop_timeout"])).issue()
+            return [] if why is None else [ConfigIssue("command_estop_timeout", p["command_estop_timeout"], why)]
+
+        self.p = declare_params(self, BRIDGE_PARAMS, check, where="docs/piper_hardware.md")
         self.driver: Optional[PiperDriver] = None
         self.robot: Optional[RobotModel] = None  # the gripper's finger <-> stroke conversion (configure)
         self.sim = None
@@ -191,10 +197,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         p = self.p
-        why = self.sup.config.issue()
-        if why is not None:
-            self.get_logger().error(f"configure refused: {why}")
-            return TransitionCallbackReturn.FAILURE
         robot = self.robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
         # Until the arm has answered its limit query, the envelope of the other sources judges
         # the feedback; configure then intersects the arm's own limits too (_limits_from_arm).

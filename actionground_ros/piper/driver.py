@@ -238,13 +238,22 @@ def check_socketcan(channel: str, bitrate: int) -> None:
             f"sudo ip link set {channel} down && sudo ip link set {channel} up type can bitrate {bitrate}")
 
 
+def _limits_error(name: str, value, rule: str):
+    """The driver's limits and timings are its configuration: a bad one is the core's
+    ConfigError (imported here: the driver alone needs no Pinocchio, which the core package's
+    import brings)."""
+    from actionground_ros.core.errors import ConfigError, ConfigIssue
+
+    return ConfigError([ConfigIssue(name, value, rule)], "PiperDriver limits")
+
+
 def _joint_vector(x, name: str) -> np.ndarray:
     try:
         v = np.array(x, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be 6 finite numbers (J1..J6): {exc}") from None
+        raise _limits_error(name, x, f"must be 6 finite numbers (J1..J6): {exc}") from None
     if v.shape != (6,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"{name} must be 6 finite numbers (J1..J6), got {x!r}")
+        raise _limits_error(name, x, "must be 6 finite numbers (J1..J6)")
     return v
 
 
@@ -319,14 +328,14 @@ class PiperDriver:
         self.hard_upper = _joint_vector(hard_upper, "hard_upper")
         self.velocity_limit = _joint_vector(velocity_limit, "velocity_limit")
         if not np.all(self.hard_lower < self.hard_upper):
-            raise ValueError(f"hard_lower must be below hard_upper for every joint: "
-                             f"{self.hard_lower.tolist()} vs {self.hard_upper.tolist()}")
+            raise _limits_error("hard_lower", self.hard_lower.tolist(),
+                                f"must be below hard_upper {self.hard_upper.tolist()} for every joint")
         if not np.all(self.velocity_limit > 0):
-            raise ValueError(f"velocity_limit must be > 0 rad/s for every joint, got {self.velocity_limit.tolist()}")
+            raise _limits_error("velocity_limit", self.velocity_limit.tolist(), "must be > 0 rad/s for every joint")
         for name, v in (("position_tolerance", position_tolerance), ("feedback_period", feedback_period),
                         ("fault_timeout", fault_timeout), ("feedback_window", feedback_window)):
             if not (np.isfinite(v) and v >= 0 and (v > 0 or name == "position_tolerance")):
-                raise ValueError(f"{name} must be a finite number > 0 (position_tolerance >= 0), got {v!r}")
+                raise _limits_error(name, v, "must be a finite number > 0 (position_tolerance >= 0)")
         self.position_tolerance = float(position_tolerance)
         self.feedback_period = float(feedback_period)
         self.on_state = on_state
@@ -869,8 +878,9 @@ class PiperDriver:
         lo, hi = _joint_vector(hard_lower, "hard_lower"), _joint_vector(hard_upper, "hard_upper")
         vel = _joint_vector(velocity_limit, "velocity_limit")
         if not np.all(lo < hi) or not np.all(vel > 0):
-            raise ValueError(f"limits must have hard_lower < hard_upper and velocity_limit > 0 for every joint: "
-                             f"{lo.tolist()}, {hi.tolist()}, {vel.tolist()}")
+            raise _limits_error("limits", {"hard_lower": lo.tolist(), "hard_upper": hi.tolist(),
+                                           "velocity_limit": vel.tolist()},
+                                "must have hard_lower < hard_upper and velocity_limit > 0 for every joint")
         with self._lock:
             self.hard_lower, self.hard_upper, self.velocity_limit = lo, hi, vel
 
