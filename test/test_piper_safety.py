@@ -240,7 +240,8 @@ def test_cleanup_then_configure_runs_one_command_stream(rig):
     # One 200 Hz timer cannot send faster (late timers skip, they do not catch up; a loaded
     # machine only makes it slower); two of them did 360-393 Hz.
     assert first < 250.0 and again < 250.0, (first, again)
-    assert len(list(rig.bridge.watch.timers)) == 2  # the command tick and /diagnostics, on the watch node
+    assert len(list(rig.bridge.watch.timers)) == 1  # /diagnostics, on the watch node
+    assert len(list(rig.bridge._command_node.timers)) == 1  # the command tick, on the command loop's node
     n = rig.mark()
     stream = rig.stream(ramp(rig.bridge.driver.latest().q, speed=2.5, joint=3))
     assert wait(lambda: len(rig.joint_frames()) >= n + 150)
@@ -344,8 +345,8 @@ def test_a_joint_driver_switched_off_by_another_node_faults_the_bridge_and_enabl
 def test_emergency_stop_is_answered_at_once_while_an_enable_blocks(rig):
     # Found by an adversarial campaign: the e-stop service waited behind a blocking ~/enable
     # (3 s here: the drivers are slow to report enabled) on the bridge's one executor thread,
-    # and no joint_states were published meanwhile. The watch node (e-stop, tick, diagnostics)
-    # has a thread of its own.
+    # and no joint_states were published meanwhile. The watch node (e-stop, diagnostics) and
+    # the command loop (commands, tick) have threads of their own.
     assert trigger(rig, "disable").success
     assert rig.bridge.sim.wait_cycles(5)
     rig.bridge.sim.slow_enable(3.0)

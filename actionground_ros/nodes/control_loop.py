@@ -106,3 +106,45 @@ def take_queued(subs, drain: int) -> None:
             if taken is None:
                 break
             callback(taken[0])
+
+
+def serve(context, subs, timers, stop, wake, drain: int, on_error) -> None:
+    """A loop of the same kind for another node (piper_can_bridge): wait on just ``subs``
+    (``(Subscription, callback)``) and ``timers`` (``(Timer, callback)``) of a node that is not
+    spun, drain at most ``drain`` messages per subscription per wake-up, then run the due timers,
+    until ``stop`` (a ``threading.Event``; set it and trigger the guard condition ``wake``) or the
+    context shuts down. An exception from a callback ends the loop through ``on_error(exc)``
+    (unless stopping). The same private rclpy API as :func:`run`."""
+    sigint = SignalHandlerGuardCondition(context=context)
+    try:
+        wait_set = _rclpy.WaitSet(len(subs), 2, len(timers), 0, 0, 0, context.handle)
+        while not stop.is_set() and context.ok():
+            wait_set.clear_entities()
+            for sub, _ in subs:
+                wait_set.add_subscription(sub.handle)
+            for timer, _ in timers:
+                wait_set.add_timer(timer.handle)
+            wait_set.add_guard_condition(wake.handle)
+            wait_set.add_guard_condition(sigint.handle)
+            wait_set.wait(int(0.1e9))
+            if stop.is_set():
+                break
+            ready = wait_set.get_ready_entities("subscription")
+            for sub, callback in subs:
+                if sub.handle.pointer not in ready:
+                    continue
+                for _ in range(drain):
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    callback(taken[0])
+            ready = wait_set.get_ready_entities("timer")
+            for timer, callback in timers:
+                if timer.handle.pointer in ready and timer.handle.is_timer_ready():
+                    timer.handle.call_timer()
+                    callback()
+    except Exception as exc:  # noqa: BLE001 - handed to the node: a loop that stops must not look alive
+        if context.ok() and not stop.is_set():
+            on_error(exc)
+    finally:
+        sigint.destroy()

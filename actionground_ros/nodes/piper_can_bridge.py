@@ -66,6 +66,7 @@ from actionground_ros.piper.supervisor import RESUME_HINT, BridgeConfig, BridgeS
 from msg_adapters import AdapterError, diagnostic_status, joint_state_sample, measured_joint_state
 
 from .parameters import NodeParam, declare_params
+from . import control_loop
 from .runtime import AutostartMixin, SpinThread, run
 
 BRIDGE_PARAMS = (
@@ -127,27 +128,31 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                                  command_estop_timeout=float(self.p["command_estop_timeout"])))
         self.sup.fault_listeners.append(self._log_fault)  # every fault, whoever raised it, logged once
         # The supervisor is the bridge's state; the node takes its lock around every call (the
-        # tick runs on the watch thread, commands and services on the node's executor).
+        # tick and the commands run on the command thread, the e-stop on the watch's, the
+        # other services on the node's executor).
         self._lock = threading.RLock()
         self._published_stamp: Optional[float] = None
         # What configure creates and cleanup destroys. Own names: Node keeps its entities in
         # _services, _timers, ... (overwriting one hides rclpy's lifecycle and parameter services).
         self._bridge_services: list = []
-        self._bridge_subscriptions: list = []
         self._pub_js = self._pub_diag = None
         self.limit_exclusions: tuple = ()
         self.limit_provenance: tuple = ()  # per joint and quantity: each source's limit, the winner
         self._limit_values: dict = {}
         self._arm_source = None  # what the arm reported at configure
-        # The watch: ~/emergency_stop, the command tick and /diagnostics on a helper node spun
-        # on a thread of its own (made at configure). An enable, a resume or a deactivation's
-        # halt blocks this node's executor for up to seconds; an e-stop must not wait behind
-        # them, nor the joint_states and the watchdogs (the tick commands nothing meanwhile:
-        # not streaming). A helper node with a single-threaded executor rather than a callback
+        # The watch: ~/emergency_stop and /diagnostics on a helper node spun on a thread of its
+        # own (made at configure); the command tick is on the command loop's (below). An
+        # enable, a resume or a deactivation's halt blocks this node's executor for up to
+        # seconds; an e-stop must not wait behind them, nor the joint_states and the watchdogs
+        # (the tick commands nothing meanwhile: not streaming). A helper node with a single-threaded executor rather than a callback
         # group on a MultiThreadedExecutor: rclpy's (7.1) busy-loops on a timer whose group is
         # busy, which starved the command stream here.
         self.watch = None  # the helper node (rclpy Node), while configured
         self._watch_spin: Optional[SpinThread] = None
+        # The command loop (configure): a helper node with the command subscription and the
+        # tick, not spun but served by a thread of its own.
+        self._command_node = None
+        self._command_thread: Optional[threading.Thread] = None
         self.rejected_commands: collections.Counter = collections.Counter()  # by reason
         self._logged_frames: dict = {}  # the driver's rejection counts at the last log line
         if self.p["autostart"]:
@@ -249,22 +254,36 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self._pub_js = self.create_lifecycle_publisher(JointState, p["joint_states_topic"],
                                                            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
             self._pub_diag = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", 10)
-            self._bridge_subscriptions = [self.create_subscription(
-                JointState, p["command_topic"], self._on_command,
-                QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))]
             self._bridge_services = [self.create_service(Trigger, f"~/{name}", cb) for name, cb in (
                 ("enable", self._srv_enable), ("disable", self._srv_disable), ("resume", self._srv_resume))]
-            w = self.watch = rclpy.create_node(f"{self.get_name()}_watch", namespace=self.get_namespace(),
-                                               context=self.context, start_parameter_services=False,
-                                               enable_rosout=False, use_global_arguments=False)
-            # The service under this node's name (its remaps applied), the timers on its clock;
-            # all three go with the helper node at cleanup.
+            helper = dict(namespace=self.get_namespace(), context=self.context, start_parameter_services=False,
+                          enable_rosout=False, use_global_arguments=False)
+            w = self.watch = rclpy.create_node(f"{self.get_name()}_watch", **helper)
+            # The service under this node's name (its remaps applied), the timer on its clock;
+            # both go with the helper node at cleanup.
             w.create_service(Trigger, self.resolve_service_name("~/emergency_stop"), self._srv_estop)
-            w.create_timer(self.period, self._on_tick, clock=self.get_clock())
             w.create_timer(1.0, self._publish_diagnostics, clock=self.get_clock())
             executor = SingleThreadedExecutor(context=self.context)
             executor.add_node(w)
             self._watch_spin = SpinThread(executor, on_error=self._on_watch_error).start()
+            # The command loop: the joint commands in and the 200 Hz tick, on a wait set of
+            # their own in a thread of their own (nodes/control_loop.serve), as
+            # actionground_node's control loop. rclpy's executor rebuilds a wait set of every
+            # entity in Python at each wake-up (about 1 ms of CPU here): at 200 commands and
+            # 200 ticks a second that was most of this process's CPU, and under load the
+            # feedback, published from the tick, went out late (issue 20: the node faulted
+            # on joint_states stale for 0.050 s).
+            c = self._command_node = rclpy.create_node(f"{self.get_name()}_command", **helper)
+            sub = c.create_subscription(JointState, self.resolve_topic_name(p["command_topic"]), self._on_command,
+                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            timer = c.create_timer(self.period, self._on_tick, clock=self.get_clock())
+            self._command_stop = threading.Event()
+            self._command_wake = c.create_guard_condition(lambda: None)
+            self._command_thread = threading.Thread(
+                target=control_loop.serve, name="command", daemon=True,
+                args=(self.context, [(sub, self._on_command)], [(timer, self._on_tick)], self._command_stop,
+                      self._command_wake, 10, self._on_watch_error))
+            self._command_thread.start()
         self.get_logger().info(f"configured: {'simulated Piper' if p['simulated'] else 'Piper'} on "
                                f"{interface}:{p['channel']}, feedback on {p['joint_states_topic']}")
         return TransitionCallbackReturn.SUCCESS
@@ -326,7 +345,16 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         rclpy.try_shutdown(context=self.context)
 
     def _stop_watch(self) -> None:
-        """Stop the helper node's thread and destroy it (outside the lock: its callbacks take it)."""
+        """Stop the helper nodes' threads and destroy them (outside the lock: their callbacks
+        take it)."""
+        if self._command_thread is not None:
+            self._command_stop.set()
+            self._command_wake.trigger()
+            self._command_thread.join(5.0)
+            self._command_thread = None
+        if self._command_node is not None:
+            self._command_node.destroy_node()
+            self._command_node = None
         if self._watch_spin is not None:
             self._watch_spin.stop()
             self._watch_spin = None
@@ -346,12 +374,10 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.sup.active = False
             for srv in self._bridge_services:
                 self.destroy_service(srv)
-            for sub in self._bridge_subscriptions:
-                self.destroy_subscription(sub)
             for pub in (self._pub_js, self._pub_diag):
                 if pub is not None:
                     self.destroy_lifecycle_publisher(pub)
-            self._bridge_services, self._bridge_subscriptions = [], []
+            self._bridge_services = []
             self._pub_js = self._pub_diag = None
             self.sup.end_stream()
             self._close()
