@@ -153,6 +153,8 @@ def main(argv=None) -> int:
             if k % 20 == 0:
                 procs.check()
         elapsed = time.monotonic() - start
+        niceness = {p.name: sorted({os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir(f"/proc/{p.pid}/task")})
+                    for p in procs.procs}
         cpu = {name: 100.0 * (cpu_seconds(p.pid) - c0[name]) / elapsed for name, p in
                ((p.name, p) for p in procs.procs)}
         time.sleep(1.5)  # the last diagnostics (1 Hz)
@@ -177,7 +179,7 @@ def main(argv=None) -> int:
                       path_commanded_rad=round(path_cmd, 3), path_measured_rad=round(path_js, 3),
                       path_ratio=round(path_js / path_cmd, 3) if path_cmd else None,
                       max_tracking_error_rad=round(float(err), 4),
-                      cpu_percent={k: round(v, 1) for k, v in cpu.items()},
+                      cpu_percent={k: round(v, 1) for k, v in cpu.items()}, thread_niceness=niceness,
                       loadavg=os.getloadavg(), bridge_statuses=st["bridge"], node_statuses=st["node"],
                       bridge_faults=bad_bridge, node_faults=bad_node, logs=str(log))
         result["ok"] = (not bad_bridge and not bad_node and path_cmd > 0 and path_js >= 0.5 * path_cmd)

@@ -332,7 +332,13 @@ class Bench:
 
     def start(self, activate: bool = True) -> "Bench":
         self.rig.start(activate=activate)
-        self.bridge.driver.on_state = lambda s: self.states.append((s.stamp, s.q, s.skew, self.relay.cycle))
+        publish = self.bridge.driver.on_state  # the bridge publishes each state from there: chained
+
+        def on_state(s) -> None:
+            self.states.append((s.stamp, s.q, s.skew, self.relay.cycle))
+            publish(s)
+
+        self.bridge.driver.on_state = on_state
         return self
 
     def _add_node(self) -> None:

@@ -205,6 +205,18 @@ class Rig:
             raise errors[0]
 
 
+def tap_states(bridge, sink: Callable) -> None:
+    """Call ``sink`` with every state the bridge's driver accepts, before the bridge publishes
+    it (the bridge publishes each state from the driver's ``on_state``: chained, not replaced)."""
+    publish = bridge.driver.on_state
+
+    def on_state(s) -> None:
+        sink(s)
+        publish(s)
+
+    bridge.driver.on_state = on_state
+
+
 def decode_sets(frames, with_time: bool = False):
     """Joint command sets [rad] from recorded 0x155-0x157 frames, in order (with the bus
     timestamp of each set's last frame when ``with_time``)."""

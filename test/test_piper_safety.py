@@ -22,7 +22,7 @@ from rcl_interfaces.srv import GetParameters, ListParameters
 from std_srvs.srv import Trigger
 
 from actionground_ros.piper import protocol as P
-from piper_rig import HARD, Rig, decode_sets, limit_violations, now_offset, rate_of, wait
+from piper_rig import HARD, Rig, decode_sets, limit_violations, now_offset, rate_of, tap_states, wait
 
 Q0 = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])
 TOL = 0.0087  # ros2_control's out-of-bounds tolerance [rad]
@@ -73,7 +73,7 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
     # joint outside its limits, and an enable then sent J1 = 30 rad.
     r = Rig().start()
     accepted = []
-    r.bridge.driver.on_state = accepted.append
+    tap_states(r.bridge, accepted.append)
     inject = can.Bus(interface="virtual", channel=r.channel)
     rng = np.random.default_rng(20)
     sent = [0]
@@ -395,7 +395,7 @@ def test_case_40_bus_off_recovers_through_enable_without_dropping_power(rig):
     res = trigger(rig, "enable")  # the bus is still off: no fresh feedback since
     assert not res.success and "bus" in res.message, res.message
     fresh = []
-    rig.bridge.driver.on_state = fresh.append
+    tap_states(rig.bridge, fresh.append)
     rig.bridge.sim.bus_recover()
     assert wait(lambda: len(fresh) > 20, 2.0)  # feedback for 0.1 s after the bus-off: a quiet bus
     res = trigger(rig, "enable")
@@ -445,7 +445,7 @@ def test_a_second_arm_on_the_feedback_ids_faults_the_bridge_and_is_never_publish
 # ------------------------------------------------------------------ 11: joint_states stamps
 def test_joint_states_carry_the_feedback_receive_time(rig):
     accepted = []
-    rig.bridge.driver.on_state = accepted.append
+    tap_states(rig.bridge, accepted.append)
     n = len(rig.js)
     assert wait(lambda: len(rig.js) >= n + 40, 5.0)
     offset = now_offset()
@@ -462,6 +462,11 @@ def test_joint_states_carry_the_feedback_receive_time(rig):
     # each published stamp is the receive time of an accepted state (ms: clock read-out order)
     error = np.array([np.abs(rx - s).min() for s in stamps if s >= rx[0] - 1e-3])
     assert len(error) > 20 and np.all(error < 1e-3), np.round(error * 1e3, 3)
+    # and every accepted state is published, as it arrives (published from the 200 Hz tick, a
+    # state went out only when a tick came after it: 121 of 200 a second under load)
+    rig.sync()
+    assert wait(lambda: len([s for s, _, _ in rig.js[n:] if s >= rx[0] - 1e-3]) >= len(rx) - 1, 2.0), \
+        (len(rx), len([s for s, _, _ in rig.js[n:] if s >= rx[0] - 1e-3]))
 
 
 # ------------------------------------------------------------------ the runtime monitor

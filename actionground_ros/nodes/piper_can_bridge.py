@@ -77,7 +77,7 @@ BRIDGE_PARAMS = (
     NodeParam("dh_is_offset", 1, "joint-zero convention of the firmware (piper_sdk dh_is_offset)", "", 0, 1, read_only=True),
     NodeParam("command_topic", "actionground/joint_command", "joint commands in: sensor_msgs/JointState (joint1..6, joint7)", read_only=True),
     NodeParam("joint_states_topic", "joint_states_single", "feedback out: sensor_msgs/JointState, stamped with the feedback's receive time (what config/piper.yaml reads)", read_only=True),
-    NodeParam("rate", 200.0, "command rate; joint_states go out as feedback arrives, checked at this rate", "Hz", 1.0, 500.0, read_only=True),
+    NodeParam("rate", 200.0, "command rate (joint_states go out as each feedback state arrives, not at this rate)", "Hz", 1.0, 500.0, read_only=True),
     NodeParam("speed_percent", 100, "firmware speed percent (0x151), applied at the next enable", "%", 0, 100),
     NodeParam("gripper_effort", 1.0, "gripper effort", "N m", 0.0, 5.0, read_only=True),
     NodeParam("command_hold_timeout", 0.1, "joint commands older than this: brake the last command to rest (within the acceleration limit, inside the envelope) and hold there", "s", 0.001, 10.0, read_only=True),
@@ -131,6 +131,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         # tick and the commands run on the command thread, the e-stop on the watch's, the
         # other services on the node's executor).
         self._lock = threading.RLock()
+        self._js_lock = threading.Lock()  # joint_states publishing (the driver's receive thread) vs teardown
         self._published_stamp: Optional[float] = None
         # What configure creates and cleanup destroys. Own names: Node keeps its entities in
         # _services, _timers, ... (overwriting one hides rclpy's lifecycle and parameter services).
@@ -227,7 +228,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                       fault_timeout=float(p["fault_timeout"]),
                                       hard_lower=self.envelope.hard_lower, hard_upper=self.envelope.hard_upper,
                                       velocity_limit=self.envelope.hard_velocity,
-                                      position_tolerance=float(p["feedback_tolerance"])).connect()
+                                      position_tolerance=float(p["feedback_tolerance"]),
+                                      on_state=self._on_feedback).connect()
         except PiperConnectionError as exc:
             self.get_logger().error(f"configure refused: {exc}")
             self._close()
@@ -374,7 +376,9 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.sup.active = False
             for srv in self._bridge_services:
                 self.destroy_service(srv)
-            for pub in (self._pub_js, self._pub_diag):
+            with self._js_lock:  # no state is being published from the receive thread now
+                pub_js, self._pub_js = self._pub_js, None
+            for pub in (pub_js, self._pub_diag):
                 if pub is not None:
                     self.destroy_lifecycle_publisher(pub)
             self._bridge_services = []
@@ -507,7 +511,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     def _stream_to_rest(self, timeout: float = 5.0) -> None:
         """Stream a halt (already requested on the streamer) until it is at rest, paced at the
         command period. The tick does not command meanwhile (``sup.active`` is false); the lock
-        is taken per step so that joint states keep flowing."""
+        is taken per step."""
         next_t = time.monotonic()
         deadline = next_t + timeout
         while time.monotonic() < deadline:
@@ -515,7 +519,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 drv = self.driver
                 if drv is None or self.sup.stopped is not None or self.estopped or self.streamer is None:
                     return
-                self._publish_state(drv.latest())
                 out = self.sup.halt_step(drv.health())
                 if out.fault is not None:  # recorded (and logged) by the supervisor
                     return
@@ -558,8 +561,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             drv = self.driver
             if drv is None:
                 return
-            latest = drv.latest()
-            self._publish_state(latest)
             if not self._streaming():
                 return
             health = drv.health()
@@ -583,14 +584,27 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         self.sup.sent(ok)
         return True
 
-    def _publish_state(self, s) -> None:
+    def _on_feedback(self, s) -> None:
+        """The driver's ``on_state``: each accepted state, published as it arrives (on the
+        driver's receive thread). Published from the 200 Hz tick instead, a state went out only
+        when a tick came after it: the two 5 ms cycles beat, and under load 121 of 200 states a
+        second went out, 20-30 ms apart (the node holds after 15 ms and faults after 50 ms:
+        issue 20, "joint_states stale for 0.050 s"). Not under the bridge's lock (a tick or a
+        service holding it must not delay the feedback); ``_js_lock`` keeps teardown from
+        destroying the publisher under it."""
+        with self._js_lock:
+            drv = self.driver
+            if drv is not None:
+                self._publish_state(s, drv.now())
+
+    def _publish_state(self, s, now: float) -> None:
         # Each state once, stamped when its feedback was received (the driver's monotonic
         # stamp moved onto the ROS clock): a consumer judges staleness from the stamp, and a
         # re-stamped old state would look fresh.
         if s is None or self._pub_js is None or s.stamp == self._published_stamp:
             return
         self._published_stamp = s.stamp
-        age = max(0.0, self.driver.now() - s.stamp)
+        age = max(0.0, now - s.stamp)
         stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
         # No fresh gripper feedback (lost, or never heard): the fingers are left out, not
         # published as closed or at their last value on a fresh stamp.
