@@ -91,6 +91,7 @@ def main(argv=None) -> int:
     ex.add_node(node)
     lock = threading.Lock()
     statuses = {"bridge": [], "node": []}  # (t, code, message) on each change
+    last_values = {}  # who -> the last /diagnostics values
     commands, measured = [], []  # (t, q[6])
     t0 = time.monotonic()
 
@@ -99,8 +100,10 @@ def main(argv=None) -> int:
             who = "bridge" if st.name.endswith(": piper") else "node" if st.name.endswith(": actionground") else None
             if who is None:
                 continue
-            code = {kv.key: kv.value for kv in st.values}.get("status", "?")
+            values = {kv.key: kv.value for kv in st.values}
+            code = values.get("status", "?")
             with lock:
+                last_values[who] = values
                 seen = statuses[who]
                 if not seen or seen[-1][1] != code:
                     seen.append((round(time.monotonic() - t0, 2), code, st.message))
@@ -181,7 +184,10 @@ def main(argv=None) -> int:
                       max_tracking_error_rad=round(float(err), 4),
                       cpu_percent={k: round(v, 1) for k, v in cpu.items()}, thread_niceness=niceness,
                       loadavg=os.getloadavg(), bridge_statuses=st["bridge"], node_statuses=st["node"],
-                      bridge_faults=bad_bridge, node_faults=bad_node, logs=str(log))
+                      bridge_faults=bad_bridge, node_faults=bad_node,
+                      node_counters={k: v for k, v in last_values.get("node", {}).items()
+                                     if any(w in k for w in ("stall", "catch", "late", "stale", "rejected"))},
+                      logs=str(log))
         result["ok"] = (not bad_bridge and not bad_node and path_cmd > 0 and path_js >= 0.5 * path_cmd)
     finally:
         stop.set()
