@@ -38,7 +38,8 @@ def generate_launch_description():
         DeclareLaunchArgument("rotation_format", default_value="rotvec",
                               description="ee_absolute's rotation layout: rotvec, rpy or quaternion"),
         Node(package="actionground_ros", executable="mujoco_bridge", name="mujoco_bridge", output="screen",
-             parameters=[{"robot": robot, "layout": LaunchConfiguration("layout")}]),
+             # the plant's armature: actionground_node's dynamics.armature, from the same file
+             parameters=[{"robot": robot, "layout": LaunchConfiguration("layout"), "node_params_file": params_file}]),
         Node(package="actionground_ros", executable="actionground_node", name="actionground_node", output="screen",
              parameters=[params_file, {"use_sim_time": True,
                                        "action.interface": LaunchConfiguration("action_interface"),

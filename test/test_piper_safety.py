@@ -22,7 +22,7 @@ from rcl_interfaces.srv import GetParameters, ListParameters
 from std_srvs.srv import Trigger
 
 from actionground_ros.piper import protocol as P
-from piper_rig import HARD, Rig, decode_sets, limit_violations, now_offset, rate_of, wait
+from piper_rig import HARD, Rig, decode_sets, limit_violations, now_offset, rate_of, tap_states, wait
 
 Q0 = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])
 TOL = 0.0087  # ros2_control's out-of-bounds tolerance [rad]
@@ -73,7 +73,7 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
     # joint outside its limits, and an enable then sent J1 = 30 rad.
     r = Rig().start()
     accepted = []
-    r.bridge.driver.on_state = accepted.append
+    tap_states(r.bridge, accepted.append)
     inject = can.Bus(interface="virtual", channel=r.channel)
     rng = np.random.default_rng(20)
     sent = [0]
@@ -110,7 +110,7 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
         threading.Thread(target=flood, daemon=True).start()
         # While the garbage flows: a lifecycle round trip (the stream goes on from the last
         # command), motors off and on again (enable from the measured position, which must be
-        # a plausible one), and a pause of the commands (hold at the measured position).
+        # a plausible one), and a pause of the commands (brake to rest and hold).
         # The flood's progress is awaited with a deadline far beyond its pace (1.25 s per 2000):
         # on a machine loaded four-fold (a CI run beside a fresh-clone check) its thread got
         # 2000 frames out in more than 10 s, a slower flood, not a fault.
@@ -240,7 +240,8 @@ def test_cleanup_then_configure_runs_one_command_stream(rig):
     # One 200 Hz timer cannot send faster (late timers skip, they do not catch up; a loaded
     # machine only makes it slower); two of them did 360-393 Hz.
     assert first < 250.0 and again < 250.0, (first, again)
-    assert len(list(rig.bridge.watch.timers)) == 2  # the command tick and /diagnostics, on the watch node
+    assert len(list(rig.bridge.watch.timers)) == 1  # /diagnostics, on the watch node
+    assert len(list(rig.bridge._command_node.timers)) == 1  # the command tick, on the command loop's node
     n = rig.mark()
     stream = rig.stream(ramp(rig.bridge.driver.latest().q, speed=2.5, joint=3))
     assert wait(lambda: len(rig.joint_frames()) >= n + 150)
@@ -344,8 +345,8 @@ def test_a_joint_driver_switched_off_by_another_node_faults_the_bridge_and_enabl
 def test_emergency_stop_is_answered_at_once_while_an_enable_blocks(rig):
     # Found by an adversarial campaign: the e-stop service waited behind a blocking ~/enable
     # (3 s here: the drivers are slow to report enabled) on the bridge's one executor thread,
-    # and no joint_states were published meanwhile. The watch node (e-stop, tick, diagnostics)
-    # has a thread of its own.
+    # and no joint_states were published meanwhile. The watch node (e-stop, diagnostics) and
+    # the command loop (commands, tick) have threads of their own.
     assert trigger(rig, "disable").success
     assert rig.bridge.sim.wait_cycles(5)
     rig.bridge.sim.slow_enable(3.0)
@@ -394,7 +395,7 @@ def test_case_40_bus_off_recovers_through_enable_without_dropping_power(rig):
     res = trigger(rig, "enable")  # the bus is still off: no fresh feedback since
     assert not res.success and "bus" in res.message, res.message
     fresh = []
-    rig.bridge.driver.on_state = fresh.append
+    tap_states(rig.bridge, fresh.append)
     rig.bridge.sim.bus_recover()
     assert wait(lambda: len(fresh) > 20, 2.0)  # feedback for 0.1 s after the bus-off: a quiet bus
     res = trigger(rig, "enable")
@@ -444,7 +445,7 @@ def test_a_second_arm_on_the_feedback_ids_faults_the_bridge_and_is_never_publish
 # ------------------------------------------------------------------ 11: joint_states stamps
 def test_joint_states_carry_the_feedback_receive_time(rig):
     accepted = []
-    rig.bridge.driver.on_state = accepted.append
+    tap_states(rig.bridge, accepted.append)
     n = len(rig.js)
     assert wait(lambda: len(rig.js) >= n + 40, 5.0)
     offset = now_offset()
@@ -461,6 +462,11 @@ def test_joint_states_carry_the_feedback_receive_time(rig):
     # each published stamp is the receive time of an accepted state (ms: clock read-out order)
     error = np.array([np.abs(rx - s).min() for s in stamps if s >= rx[0] - 1e-3])
     assert len(error) > 20 and np.all(error < 1e-3), np.round(error * 1e3, 3)
+    # and every accepted state is published, as it arrives (published from the 200 Hz tick, a
+    # state went out only when a tick came after it: 121 of 200 a second under load)
+    rig.sync()
+    assert wait(lambda: len([s for s, _, _ in rig.js[n:] if s >= rx[0] - 1e-3]) >= len(rx) - 1, 2.0), \
+        (len(rx), len([s for s, _, _ in rig.js[n:] if s >= rx[0] - 1e-3]))
 
 
 # ------------------------------------------------------------------ the runtime monitor
