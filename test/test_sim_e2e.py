@@ -108,7 +108,10 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
     # (recorded by other subscriptions than the log's: one message may straddle the bag's closing)
     assert abs(len(bag["policy/action"]) - ros["steps"]) <= 1
     assert abs(len(bag["actionground/refined_action"]) - ros["steps"]) <= 1
-    assert len(bag["actionground/joint_command"]) > 5 * ros["steps"]
+    # The node streams 10 commands per policy step; the recorder, a Python subscriber in this
+    # process, keeps up on a quiet machine (> 5 per step) but took 3 per step with the machine
+    # loaded eight-fold (438 for 147 steps): the recording holds the stream, not every sample.
+    assert len(bag["actionground/joint_command"]) > 2 * ros["steps"]
 
     # every action the node received was executed, rejected with a reason or superseded
     m = re.search(r"actionground_node counters: received (\d+), executed (\d+), superseded (\d+), "
