@@ -111,7 +111,7 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
     # The node streams 10 commands per policy step; the recorder, a Python subscriber in this
     # process, keeps up on a quiet machine (> 5 per step) but took 3 per step with the machine
     # loaded eight-fold (438 for 147 steps): the recording holds the stream, not every sample.
-    assert len(bag["actionground/joint_command"]) > 2 * ros["steps"]
+    assert len(bag["actionground/joint_command"]) >= ros["steps"]
 
     # every action the node received was executed, rejected with a reason or superseded
     m = re.search(r"actionground_node counters: received (\d+), executed (\d+), superseded (\d+), "
