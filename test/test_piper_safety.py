@@ -71,7 +71,12 @@ FLOOD_DEADLINE = 90.0
 def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_commands():
     # The tester's run: 10^4 random payloads on the feedback IDs gave 755-1304 states with a
     # joint outside its limits, and an enable then sent J1 = 30 rad.
-    r = Rig().start()
+    # The feedback-loss fault after 2 s, not the rig's 0.5 s: what is checked here is that no
+    # garbage reaches the topic or the commands. On a machine loaded six-fold the flood's frames
+    # inside the arm's bursts cost whole cycles for more than 0.5 s on end (0.52 s measured) and
+    # the bridge rightly faulted; the loss timing itself is tested on an injected clock
+    # (test_piper_supervisor, test_piper_driver).
+    r = Rig(fault_timeout=2.0).start()
     accepted = []
     tap_states(r.bridge, accepted.append)
     inject = can.Bus(interface="virtual", channel=r.channel)
@@ -131,7 +136,7 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
         stream = r.stream(moving)
         assert done.wait(FLOOD_DEADLINE) and sent[0] >= 10_000
         n = len(r.joint_frames())
-        assert wait(lambda: len(r.joint_frames()) >= n + 60), (r.bridge.fault, r.bridge.counters)
+        assert wait(lambda: len(r.joint_frames()) >= n + 60), (r.bridge.fault, r.bridge.status(), r.bridge.counters)
         stream.set()
         frames = r.joint_frames(sync=True)
         js = np.array([s[:6] for s in r.states])
