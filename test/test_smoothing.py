@@ -212,6 +212,17 @@ def test_a_steadily_moving_goal_is_not_slowed_down():
     assert trend[:, 1].std() < 0.2 * raw[:, 1].std()
 
 
+@pytest.mark.parametrize("sigma", [0.2, 0.4])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_stationary_goal_is_held_as_by_the_local_level_filter(sigma, seed):
+    # The velocity state must not cost smoothing where the goal stays put (issues 18, 19): its
+    # slope is shrunk by its significance, so the trend filter's jerk on a stationary goal is
+    # within 1.25 of the local-level filter's (it was 3-4.3x: the wandering slope estimate).
+    trend = jerk(closed_loop(AdaptiveGoalSmoother(), sigma, seed=seed))
+    level = jerk(closed_loop(AdaptiveGoalSmoother(slope_noise=0.0), sigma, seed=seed))
+    assert trend < 1.25 * level
+
+
 def test_clean_steady_velocity_passes_unchanged():
     out = velocity_loop(AdaptiveGoalSmoother(), 0.0, steps=60)
     np.testing.assert_allclose(out[:, 0], 0.5, atol=1e-9)

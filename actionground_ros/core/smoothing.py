@@ -49,6 +49,25 @@ precision drops). This filter is built around these observations:
   velocity too (a local linear trend: level noise ``q``, slope noise ``q_u``), which
   tracks a steady motion without lag; ``q_u`` small keeps the slope slow, so a jump (a
   waypoint switch) overshoots little. ``q_u = 0`` is the local-level filter exactly.
+* **Stay put where the goal does** (issues 18, 19). The trend's slope is a second thing the
+  noise moves: on a goal that stays put its estimate wanders with the noise, and that wander is
+  slow (a velocity error integrates into the position), the band a position-controlled arm
+  follows instead of filtering it. With the slope always on, the residual at the tool point was
+  the same few m/s^3 on both robots of our scene (6.0 on the Piper, 6.9 on the Panda, XY noise
+  0.2) while the Piper's own tracking filters baseline's white noise three times more (it passes
+  6 % of the commanded goal's jerk, the Panda 19 %): growth ratio 0.35 on the Piper against 0.14
+  on the Panda. The trend filter's level gain is also higher than a local-level filter's with the
+  same q (0.35 against 0.20 at r = 0.04: the slope's uncertainty is part of the prediction's), and
+  with two stages the high frequencies pass as the gain squared. So the prediction uses the slope
+  shrunk by its significance, ``w = u^2 / (u^2 + c^2 P11)`` (c = 3), and the level's gain is the
+  blend ``w k_trend + (1 - w) k_level`` of the trend's and of a local-level filter's (the same q,
+  its variance kept beside): where the goal stays put w ~ 0 and this is the local-level filter
+  (on a stationary goal the jerk within 1.25 of it, was 3-4x); where it moves steadily the slope
+  is many P11 from 0, w ~ 1 and this is the trend filter (the steady 0.5-unit command of the
+  70 %-tracking loop at noise 0.4 keeps 0.42, was 0.43). The slope itself is still learned from
+  every innovation, so a motion that starts makes it significant within a few steps, and in a
+  steady motion it settles where ``w u`` is the goal's velocity (no lag). q_u = 0 leaves u = 0,
+  P11 = 0, w = 1: the local-level filter, bit for bit, as before.
 * **Two stages.** The jerk metric is a third difference and weighs the highest
   frequencies; one first-order stage feeds ``K * noise`` straight through every step.
   A second stage on the first one's output, with the same gain and the first stage's
@@ -83,6 +102,8 @@ _EARLY_EVIDENCE = 3
 #: A residual below this fraction of the steps it came from is exact structure (it can
 #: only delay the start of smoothing, never prevent it).
 _STRUCTURE_TOL = 1e-3
+#: The slope's squared significance (u^2 / P11) at which the prediction uses half of it: 3 sigma.
+_SLOPE_T2 = 9.0
 
 
 class AdaptiveGoalSmoother:
@@ -151,6 +172,8 @@ class AdaptiveGoalSmoother:
         self._p = [0.0, 0.0, 0.0]
         self._p01 = [0.0, 0.0, 0.0]
         self._p11 = [0.0, 0.0, 0.0]
+        # The local-level filter's variance per axis (its gain where the slope is not used).
+        self._pl = [0.0, 0.0, 0.0]
 
     def _observe(self, a3: list, p3: list) -> None:
         """Record the raw position action ``a3`` and the measured position ``p3`` [action
@@ -243,13 +266,13 @@ class AdaptiveGoalSmoother:
             return np.array(out)
         r = self._noise3()
         # Local linear trend, F = [[1, 1], [0, 1]], Q = diag(q, q_u), H = [1, 0]. With q_u = 0 the
-        # slope terms stay exactly 0 and this is the local-level filter, bit for bit.
+        # slope terms stay exactly 0 and this is the local-level filter, bit for bit (no second model).
         q, q_u, two = self.q, self.q_u, self.stages == 2
-        x, y, u, P, P01, P11 = self._x, self._y, self._u, self._p, self._p01, self._p11
+        x, y, u, P, P01, P11, pl = self._x, self._y, self._u, self._p, self._p01, self._p11, self._pl
         bound = max(1.0, abs(a3[0]), abs(a3[1]), abs(a3[2]))
         low = -bound
         for i in range(3):
-            p11 = P11[i]
+            p11 = pu = P11[i]
             p00 = P[i] + 2.0 * P01[i] + p11 + q
             p01 = P01[i] + p11
             p11 = p11 + q_u
@@ -260,12 +283,23 @@ class AdaptiveGoalSmoother:
             # Round-off when r ~ 0 (gain ~ 1) could leave P11 slightly negative: keep it PSD.
             p11 = p11 - k_u * p01
             P11[i] = 0.0 if 0.0 > p11 else p11
-            x_pred = x[i] + u[i]
+            # The slope the prediction uses is shrunk toward 0 by its significance (module
+            # docstring, "Stay put where the goal does"): w = u^2 / (u^2 + c^2 P11), from this
+            # step's prior (q_u = 0: u is 0 and w is never needed).
+            ui = u[i]
+            w = ui * ui / (ui * ui + _SLOPE_T2 * pu) if pu > 0.0 else 1.0
+            # The level's gain likewise: the local-level filter's (same q, no slope uncertainty
+            # in the prediction) where the slope is not used, the trend's where it is.
+            pp = pl[i] + q
+            kl = pp / (pp + r[i])
+            pl[i] = (1.0 - kl) * pp
+            k = w * k + (1.0 - w) * kl
+            x_pred = x[i] + w * ui
             innovation = goal[i] - x_pred
             x[i] = x_pred + k * innovation
-            u[i] = u[i] + k_u * innovation
+            u[i] = ui + k_u * innovation
             if two:
-                y_pred = y[i] + u[i]
+                y_pred = y[i] + w * u[i]
                 y[i] = y_pred + k * (x[i] - y_pred)
                 smoothed = y[i]
             else:
