@@ -1,6 +1,6 @@
 # Issue 18/19 (the goal smoother's residual): the interfaces protocol on held-out seeds 5-6,
 # baseline and actionground_adaptive only (the reference pairs of docs/results' section 10).
-#   scripts/evaluate config/eval_smoother.yaml --out /tmp/eval_smoother --only interfaces_heldout
+#   scripts/evaluate config/eval_smoother.yaml --out /tmp/eval_smoother --only interfaces_heldout   (or interfaces_tuning: seeds 0-1)
 output: /tmp/eval_smoother
 defaults:
   sims: [scene]
@@ -27,3 +27,11 @@ protocols:
     variants: [baseline, actionground_adaptive, baseline_ee_delta, adaptive_ee_delta, baseline_ee_absolute, adaptive_ee_absolute, baseline_joint_absolute, adaptive_joint_absolute, baseline_joint_velocity, adaptive_joint_velocity]
     baselines: {adaptive_ee_delta: baseline_ee_delta, adaptive_ee_absolute: baseline_ee_absolute, adaptive_joint_absolute: baseline_joint_absolute, adaptive_joint_velocity: baseline_joint_velocity}
     noise: [0, 0.2]
+  # The seeds the cause was found on (0-1, docs/results' section 10): the same cells.
+  interfaces_tuning:
+    kind: noise_sweep
+    title: "Every action interface on seeds 0-1 (where the cause was found): jerk growth and success from XY noise 0 to 0.2"
+    variants: [baseline, actionground_adaptive, baseline_ee_delta, adaptive_ee_delta, baseline_ee_absolute, adaptive_ee_absolute, baseline_joint_absolute, adaptive_joint_absolute, baseline_joint_velocity, adaptive_joint_velocity]
+    baselines: {adaptive_ee_delta: baseline_ee_delta, adaptive_ee_absolute: baseline_ee_absolute, adaptive_joint_absolute: baseline_joint_absolute, adaptive_joint_velocity: baseline_joint_velocity}
+    noise: [0, 0.2]
+    seeds: "0-1"
