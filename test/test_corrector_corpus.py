@@ -18,9 +18,6 @@ with ``AG_CORPUS_EXACT=1`` every value bit for bit.
 Re-record only for a change that is meant to change results, and say so in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python test/test_corrector_corpus.py --record
-
-or, to re-record only the cases that changed (and see that every other one is bit for bit),
-``--record-changed``.
 """
 
 from __future__ import annotations
@@ -230,28 +227,8 @@ def test_the_corpus_covers_every_mode_holds_and_changes(corpus):
     assert len(corpus) == len(CASES) * len(ROBOT_NAMES)
 
 
-def record_changed(path: str = CORPUS) -> None:
-    """Re-record only the cases whose results changed; print which, and which stayed bit for bit
-    (what a deliberate change of one mode must show of the others)."""
-    with np.load(path) as f:
-        old = {k: f[k] for k in f.files}
-    data, changed = {}, []
-    for r in ROBOT_NAMES:
-        for label, cfg, reconf in CASES:
-            key, got = _key(r, label), run_case(r, label, cfg, reconf)
-            want = old.get(key)
-            same = want is not None and got.shape == want.shape and got.tobytes() == want.tobytes()
-            data[key] = want if same else got
-            if not same:
-                changed.append(key)
-    np.savez_compressed(path, **data)
-    print(f"re-recorded {len(changed)} of {len(data)} cases: {', '.join(changed) or 'none'}; the others bit for bit")
-
-
 if __name__ == "__main__":
     if "--record" in sys.argv:
         record()
-    elif "--record-changed" in sys.argv:
-        record_changed()
     else:
         print(__doc__)
