@@ -11,15 +11,15 @@ defaults:
   baseline: baseline
 variants:
   baseline: {mode: baseline}
-  actionground_adaptive: {mode: actionground_adaptive}
+  actionground_adaptive: {mode: actionground_adaptive, smoothing.slope_significance: 9.0}
   baseline_ee_delta: {mode: baseline, action.interface: ee_delta}
-  adaptive_ee_delta: {mode: actionground_adaptive, action.interface: ee_delta}
+  adaptive_ee_delta: {mode: actionground_adaptive, action.interface: ee_delta, smoothing.slope_significance: 9.0}
   baseline_ee_absolute: {mode: baseline, action.interface: ee_absolute}
-  adaptive_ee_absolute: {mode: actionground_adaptive, action.interface: ee_absolute}
+  adaptive_ee_absolute: {mode: actionground_adaptive, action.interface: ee_absolute, smoothing.slope_significance: 9.0}
   baseline_joint_absolute: {mode: baseline, action.interface: joint_absolute}
-  adaptive_joint_absolute: {mode: actionground_adaptive, action.interface: joint_absolute}
+  adaptive_joint_absolute: {mode: actionground_adaptive, action.interface: joint_absolute, smoothing.slope_significance: 9.0}
   baseline_joint_velocity: {mode: baseline, action.interface: joint_velocity}
-  adaptive_joint_velocity: {mode: actionground_adaptive, action.interface: joint_velocity}
+  adaptive_joint_velocity: {mode: actionground_adaptive, action.interface: joint_velocity, smoothing.slope_significance: 9.0}
 protocols:
   interfaces_heldout:
     kind: noise_sweep

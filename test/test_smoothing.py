@@ -210,17 +210,22 @@ def test_a_steadily_moving_goal_is_not_slowed_down():
     assert trend[:, 0].mean() > 0.8 * 0.5
     # ... and the noise across the motion (y) is still cut to less than a fifth.
     assert trend[:, 1].std() < 0.2 * raw[:, 1].std()
+    # The slope shrunk by its significance keeps the speed where the goal moves (w ~ 1).
+    shrunk = velocity_loop(AdaptiveGoalSmoother(slope_significance=9.0), 0.4)[50:]
+    assert shrunk[:, 0].mean() > 0.8 * 0.5 and shrunk[:, 1].std() < 0.2 * raw[:, 1].std()
 
 
 @pytest.mark.parametrize("sigma", [0.2, 0.4])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_stationary_goal_is_held_as_by_the_local_level_filter(sigma, seed):
-    # The velocity state must not cost smoothing where the goal stays put (issues 18, 19): its
-    # slope is shrunk by its significance, so the trend filter's jerk on a stationary goal is
-    # within 1.25 of the local-level filter's (it was 3-4.3x: the wandering slope estimate).
+    # With smoothing.slope_significance (issues 18, 19) the velocity state does not cost
+    # smoothing where the goal stays put: its slope is shrunk by its significance, so the trend
+    # filter's jerk on a stationary goal is within 1.25 of the local-level filter's; off (the
+    # default) it is 3-4.3x (the wandering slope estimate).
+    shrunk = jerk(closed_loop(AdaptiveGoalSmoother(slope_significance=9.0), sigma, seed=seed))
     trend = jerk(closed_loop(AdaptiveGoalSmoother(), sigma, seed=seed))
     level = jerk(closed_loop(AdaptiveGoalSmoother(slope_noise=0.0), sigma, seed=seed))
-    assert trend < 1.25 * level
+    assert shrunk < 1.25 * level < trend
 
 
 def test_clean_steady_velocity_passes_unchanged():

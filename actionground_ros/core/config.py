@@ -300,6 +300,7 @@ class SmoothingConfig(_Validated):
     enabled: bool = param(False, "apply the noise-adaptive goal smoothing before the mode's refinement (mode actionground_adaptive always does)")
     process_noise: float = param(0.002, "q: variance of the policy's intended goal change per step beyond its steady motion; larger follows the policy more closely, smaller smooths more", "unit^2", gt=0.0, le=10.0)
     slope_noise: float = param(0.0002, "q_u: variance of the change of the goal's velocity per step; 0 = local-level filter, which lags (slows) a policy that commands a steady velocity", "unit^2/step^2", ge=0.0, le=10.0)
+    slope_significance: float = param(0.0, "c^2: the trend's slope enters the prediction as far as it is significant, w = u^2 / (u^2 + c^2 P11), and the level gain blends the trend's and a local-level filter's by w (a goal that stays put is smoothed as by the local-level filter, one that moves keeps its speed); 0 = off, the slope always used (9: 3 sigma; measured in docs/method.md, not yet the default)", "", ge=0.0, le=100.0)
     window: int = param(20, "raw actions the online noise estimate looks back over", ge=4, le=1000)
     stages: int = param(2, "first-order Kalman stages in cascade (2 removes the high-frequency residue the jerk metric weighs)", ge=1, le=2)
     min_noise: float = param(0.0, "floor of the estimated action-noise variance (0: clean actions pass unchanged)", "unit^2", ge=0.0, le=10.0)

@@ -236,10 +236,11 @@ class ActionGroundCorrector:
         sm = config.smoothing
         # A new smoother only when its parameters change: a live reconfiguration of
         # anything else keeps the episode's noise estimate.
-        key = (sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise)
+        key = (sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise, sm.slope_significance)
         if sm.enabled or features.goal_smoothing:
             if getattr(self, "_smoother_key", None) != key:
-                self._smoother = AdaptiveGoalSmoother(sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise)
+                self._smoother = AdaptiveGoalSmoother(sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise,
+                                                      sm.slope_significance)
                 self._smoother_key = key
         else:
             self._smoother, self._smoother_key = None, None

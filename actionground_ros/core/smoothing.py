@@ -102,8 +102,6 @@ _EARLY_EVIDENCE = 3
 #: A residual below this fraction of the steps it came from is exact structure (it can
 #: only delay the start of smoothing, never prevent it).
 _STRUCTURE_TOL = 1e-3
-#: The slope's squared significance (u^2 / P11) at which the prediction uses half of it: 3 sigma.
-_SLOPE_T2 = 9.0
 
 
 class AdaptiveGoalSmoother:
@@ -126,7 +124,7 @@ class AdaptiveGoalSmoother:
     """
 
     def __init__(self, process_noise: float = 0.002, window: int = 20, stages: int = 2, min_noise: float = 0.0,
-                 slope_noise: float = 0.0002):
+                 slope_noise: float = 0.0002, slope_significance: float = 0.0):
         if not (np.isfinite(process_noise) and process_noise > 0.0):
             raise ValueError(f"process_noise={process_noise}: must be > 0 (action units^2)")
         if int(window) < 4:
@@ -137,11 +135,15 @@ class AdaptiveGoalSmoother:
             raise ValueError(f"min_noise={min_noise}: must be >= 0")
         if not (np.isfinite(slope_noise) and slope_noise >= 0.0):
             raise ValueError(f"slope_noise={slope_noise}: must be >= 0 (action units^2 / step^2)")
+        if not (np.isfinite(slope_significance) and slope_significance >= 0.0):
+            raise ValueError(f"slope_significance={slope_significance}: must be >= 0 (0 = off, 9 = 3 sigma)")
         self.q = float(process_noise)
         self.window = int(window)
         self.stages = int(stages)
         self.min_noise = float(min_noise)
         self.q_u = float(slope_noise)
+        #: c^2 of the slope's significance weight (0: off, the trend filter as before, bit for bit).
+        self.c2 = float(slope_significance)
         self.reset()
 
     def reset(self) -> None:
@@ -267,7 +269,7 @@ class AdaptiveGoalSmoother:
         r = self._noise3()
         # Local linear trend, F = [[1, 1], [0, 1]], Q = diag(q, q_u), H = [1, 0]. With q_u = 0 the
         # slope terms stay exactly 0 and this is the local-level filter, bit for bit (no second model).
-        q, q_u, two = self.q, self.q_u, self.stages == 2
+        q, q_u, two, c2 = self.q, self.q_u, self.stages == 2, self.c2
         x, y, u, P, P01, P11, pl = self._x, self._y, self._u, self._p, self._p01, self._p11, self._pl
         bound = max(1.0, abs(a3[0]), abs(a3[1]), abs(a3[2]))
         low = -bound
@@ -287,13 +289,16 @@ class AdaptiveGoalSmoother:
             # docstring, "Stay put where the goal does"): w = u^2 / (u^2 + c^2 P11), from this
             # step's prior (q_u = 0: u is 0 and w is never needed).
             ui = u[i]
-            w = ui * ui / (ui * ui + _SLOPE_T2 * pu) if pu > 0.0 else 1.0
-            # The level's gain likewise: the local-level filter's (same q, no slope uncertainty
-            # in the prediction) where the slope is not used, the trend's where it is.
-            pp = pl[i] + q
-            kl = pp / (pp + r[i])
-            pl[i] = (1.0 - kl) * pp
-            k = w * k + (1.0 - w) * kl
+            if c2 > 0.0:
+                w = ui * ui / (ui * ui + c2 * pu) if pu > 0.0 else 1.0
+                # The level's gain likewise: the local-level filter's (same q, no slope
+                # uncertainty in the prediction) where the slope is not used, the trend's where it is.
+                pp = pl[i] + q
+                kl = pp / (pp + r[i])
+                pl[i] = (1.0 - kl) * pp
+                k = w * k + (1.0 - w) * kl
+            else:
+                w = 1.0  # off: the trend filter as it was, bit for bit
             x_pred = x[i] + w * ui
             innovation = goal[i] - x_pred
             x[i] = x_pred + k * innovation
