@@ -42,6 +42,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
+    # The learned stand-in's committed weights (sim/learned.py reads them beside its module).
+    package_data={package_name: ["sim/weights/*.npz"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
@@ -51,7 +53,7 @@ setup(
     python_requires=">=3.10",
     install_requires=install_requires,
     extras_require=extras_require,
-    zip_safe=True,
+    zip_safe=False,  # the learned stand-in's weights are files read by path
     maintainer="ActionGround team",
     maintainer_email="team@actionground.dev",
     description="Runtime refinement of frozen robot policies (ActionGround) for ROS 2",

@@ -37,11 +37,11 @@ LAYERS = {
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
              "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
              "test_smoothing", "test_streaming", "test_supervisor", "test_workspace", "test_interfaces",
-             "test_sim_interfaces"),
+             "test_sim_interfaces", "test_learned"),
     "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
     "node": ("test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
              "test_piper_bridge", "test_piper_safety", "test_policy_client", "test_sim_nodes",
-             "test_sim_cameras", "test_readme_policy", "test_package", "test_launch_files", "test_runtime"),
+             "test_sim_cameras", "test_readme_policy", "test_package", "test_launch_files", "test_runtime", "test_learned_node"),
     "system": ("test_sim_e2e", "test_sim_no_scene", "test_sim_policy_server", "test_ros2_run", "test_readme_commands"),
 }
 SLOW = frozenset(LAYERS["system"]) | {"test_piper_bridge", "test_node_safety", "test_piper_vendor_sdk"}

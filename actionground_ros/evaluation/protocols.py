@@ -20,6 +20,7 @@ smoke) has three parts::
         variants: [baseline, actionground_adaptive]
         noise: [0, 0.1, 0.4]  # noise_sweep: one failures cell per level
         failures: [none]      # other kinds: the failure specs (sim.policies.FailureModes.parse)
+        policy: expert        # the stand-in: expert, learned or learned_chunk (sim.learned)
 
 An :class:`Episode` is one run; its :attr:`Episode.key` names it uniquely, so protocols
 that need the same episode share it (run once) and an interrupted evaluation resumes by
@@ -36,13 +37,14 @@ from typing import Any, Mapping, Optional
 import yaml
 
 from ..sim.harness import parse_range
+from ..sim.learned import POLICIES
 from ..sim.policies import FailureModes
 
 KINDS = ("modes", "noise_sweep", "placement_bias", "variants")
 SIMS = ("scene", "libero")
 ROBOTS = ("piper", "panda")
 _PROTOCOL_KEYS = {"kind", "title", "description", "variants", "noise", "failures", "sims", "robots",
-                  "layouts", "seeds", "max_steps", "baseline"}
+                  "layouts", "seeds", "max_steps", "baseline", "policy"}
 
 
 class ProtocolError(ValueError):
@@ -62,6 +64,7 @@ class Episode:
         seed: Seed (scene: jitter and noise; LIBERO: init-state index and noise).
         failures: FailureModes spec ("none", "noise=0.2", ...).
         max_steps: Policy steps before the episode is cut.
+        policy: The stand-in (``sim.learned.POLICIES``): "expert", "learned", "learned_chunk".
     """
 
     sim: str
@@ -72,27 +75,31 @@ class Episode:
     seed: int
     failures: str
     max_steps: int
+    policy: str = "expert"
 
     @property
     def key(self) -> str:
-        """Unique name of the run (what resume matches on)."""
+        """Unique name of the run (what resume matches on; the expert's keys are those of the
+        results from before the learned stand-in, which stay valid)."""
         over = ",".join(f"{k}={v}" for k, v in self.overrides)
-        return f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/{self.max_steps}"
+        who = "" if self.policy == "expert" else f"/{self.policy}"
+        return (f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/"
+                f"{self.max_steps}{who}")
 
     @property
     def cell(self) -> tuple:
         """Pairing key: what two variants share when compared on the same draw."""
-        return (self.sim, self.robot, self.layout, self.seed, self.failures)
+        return (self.sim, self.robot, self.layout, self.seed, self.failures, self.policy)
 
     def as_dict(self) -> dict:
         return {"sim": self.sim, "robot": self.robot, "variant": self.variant,
                 "overrides": [list(p) for p in self.overrides], "layout": self.layout, "seed": self.seed,
-                "failures": self.failures, "max_steps": self.max_steps, "key": self.key}
+                "failures": self.failures, "max_steps": self.max_steps, "policy": self.policy, "key": self.key}
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "Episode":
         return cls(d["sim"], d["robot"], d["variant"], tuple(tuple(p) for p in d["overrides"]), int(d["layout"]),
-                   int(d["seed"]), d["failures"], int(d["max_steps"]))
+                   int(d["seed"]), d["failures"], int(d["max_steps"]), d.get("policy", "expert"))
 
 
 @dataclass
@@ -112,6 +119,7 @@ class Protocol:
     seeds: list
     max_steps: int
     baseline: str
+    policy: str = "expert"
     episodes: list = field(default_factory=list)
 
 
@@ -204,6 +212,12 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
         except (ValueError, TypeError) as e:
             problems.append(f"protocols.{name}: {e}")
             continue
+        policy = str(merged.get("policy", "expert"))
+        if policy not in POLICIES:
+            problems.append(f"protocols.{name}.policy={policy!r}: choose from {list(POLICIES)}")
+        elif policy != "expert" and "libero" in proto_sims:
+            problems.append(f"protocols.{name}.policy={policy!r}: the learned stand-in is trained in the scene "
+                            "only; set sims: [scene]")
         for s in proto_sims:
             if s not in SIMS:
                 problems.append(f"protocols.{name}.sims: {s!r}; choose from {list(SIMS)}")
@@ -211,7 +225,8 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             if r not in ROBOTS:
                 problems.append(f"protocols.{name}.robots: {r!r}; choose from {list(ROBOTS)}")
         protocols.append(Protocol(name, kind, str(merged.get("title", name)), str(merged.get("description", "")),
-                                  names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base))
+                                  names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base,
+                                  policy))
     if problems:
         raise ProtocolError(f"{where}:\n  - " + "\n  - ".join(problems))
     seen: dict[str, Episode] = {}
@@ -225,7 +240,7 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
                     for f in proto.failures:
                         for lay in proto.layouts:
                             for seed in proto.seeds:
-                                ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps)
+                                ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps, proto.policy)
                                 proto.episodes.append(ep)
                                 seen.setdefault(ep.key, ep)
     return Plan(path, dict(variants), protocols, list(seen.values()))

@@ -27,7 +27,7 @@ _UNIT, _PM1 = (0.0, 1.0), (-1.0, 1.0)
 
 
 def _cell(row: dict) -> tuple:
-    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"])
+    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"], row.get("policy", "expert"))
 
 
 class Results:

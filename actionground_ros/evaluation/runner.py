@@ -62,7 +62,8 @@ def code_version() -> str:
     """Fingerprint of the code an episode's result depends on: every source file of the
     core, the sims and the LIBERO adapter (a fixed set, so it does not depend on what a
     process happened to import first; an edit there that changes nothing still counts,
-    which errs on the safe side). Rows of different versions are flagged by the report."""
+    which errs on the safe side), and the learned stand-in's weights. Rows of different
+    versions are flagged by the report."""
     import hashlib
 
     pkg = Path(__file__).resolve().parents[1]
@@ -71,6 +72,9 @@ def code_version() -> str:
         for f in sorted((pkg / sub).rglob("*.py")):
             h.update(f.relative_to(pkg).as_posix().encode())
             h.update(f.read_bytes())
+    for f in sorted((pkg / "sim" / "weights").glob("*.npz")):
+        h.update(f.relative_to(pkg).as_posix().encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:12]
 
 
@@ -86,7 +90,7 @@ def run_episode(episode: dict) -> dict:
     robot_over = tuple(p for p in ep.overrides if p[0] in _ROBOT_KEYS)
     harness, base, params = _harness(ep.sim, ep.robot, robot_over)
     config = base.replace(**{k: (list(v) if isinstance(v, tuple) else v) for k, v in ep.overrides})
-    spec = EpisodeSpec(config.mode, ep.layout, ep.seed, FailureModes.parse(ep.failures), ep.max_steps)
+    spec = EpisodeSpec(config.mode, ep.layout, ep.seed, FailureModes.parse(ep.failures), ep.max_steps, ep.policy)
     t0, c0 = time.perf_counter(), time.process_time()
     log = harness.run(spec, config=config)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0

@@ -2,8 +2,14 @@
 
 It publishes what a VLA wrapper publishes - by default a 7-D delta end-effector
 action (``std_msgs/Float64MultiArray``) at the policy rate - from a scripted
-expert with the paper's injectable failure modes, or replays a recorded action
-stream. Observations: ``joint_states`` (the TCP by forward kinematics of the
+expert with the paper's injectable failure modes, from the learned stand-in
+(``policy:=learned``: a behaviour-cloning MLP trained on that expert, numpy inference,
+:mod:`actionground_ros.sim.learned`), or replays a recorded action stream.
+``policy:=learned_chunk`` is its chunked variant: every ``execute`` (8) policy periods it
+publishes a chunk of H (16) actions as a ``trajectory_msgs/JointTrajectory`` on
+``action_stamped_topic``, stamped with the time of the joint state it acted on, which
+actionground_node places on its chunk timeline (the newer chunk takes over the older
+one's remaining steps). Observations: ``joint_states`` (the TCP by forward kinematics of the
 same robot description) and the object/target poses. State callbacks store;
 a timer at the policy period (sim time under ``use_sim_time``) acts; both run
 on the node's single-threaded executor.
@@ -23,6 +29,7 @@ whether the plan is done and the action interface, once per action.
 
     ros2 run actionground_ros stand_in_policy --ros-args -p failures:="noise=0.2" -p seed:=3
     ros2 run actionground_ros stand_in_policy --ros-args -p action_interface:=joint_absolute
+    ros2 run actionground_ros stand_in_policy --ros-args -p policy:=learned_chunk
 """
 
 from __future__ import annotations
@@ -39,13 +46,16 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from actionground_ros.core import ConfigIssue, DynamicsOracle, ExecutionConfig, RobotModel
 from actionground_ros.core.config import ACTION_INTERFACES, ROTATION_FORMATS
 from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from actionground_ros.sim.interface_out import ActionConverter
+from actionground_ros.sim.learned import POLICIES, LearnedPolicy
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
-from msg_adapters import AdapterError, array_from_action, diagnostic_status, joint_state_sample, point_from_pose
+from msg_adapters import (AdapterError, action_trajectory, array_from_action, diagnostic_status, joint_state_sample,
+                          point_from_pose, time_from_sec)
 
 from actionground_ros.sim.episode import CLOSE_STEPS, MAX_ACTION
 
@@ -57,6 +67,7 @@ POLICY_PARAMS = (
               choices=BUILTIN_ROBOTS),
     NodeParam("failures", "none", 'injected failure modes and error models, e.g. "noise=0.2", "placement_bias=0.03:0,overshoot" or "drift=0.9:0.2,chunk_offset=0.1,mode_switch=0.2" (docs/simulation.md; applies at ~/reset)'),
     NodeParam("seed", 0, "seed of the next ~/reset (noise and error models)", "", 0, 2 ** 31 - 1),
+    NodeParam("policy", "expert", "the stand-in: expert (the scripted expert), learned (the behaviour-cloning MLP trained on it, one action per step) or learned_chunk (its chunked variant: H-step chunks on action_stamped_topic every execute steps; action_interface ee_delta_normalized) (applies at ~/reset)", choices=POLICIES),
     NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7, policy units; converted to action_interface as the expert's) instead of the expert", read_only=True),
     NodeParam("action_interface", "ee_delta_normalized", "the action space published (the corrector's action.interface): " + ", ".join(ACTION_INTERFACES) + "; the expert's normalized action converted exactly at the measured joint state, failures injected before (applies at ~/reset)", choices=ACTION_INTERFACES),
     NodeParam("rotation_format", "rotvec", "action_interface ee_absolute: the rotation's layout, " + ", ".join(ROTATION_FORMATS) + " ([x, y, z, w]) (the corrector's action.rotation_format; applies at ~/reset)", choices=ROTATION_FORMATS),
@@ -70,6 +81,7 @@ POLICY_PARAMS = (
     NodeParam("grasp_height", float("nan"), "TCP height above the object position at the grasp (NaN: the robot's, Piper -0.005, Panda 0.01)", "m", read_only=True),
     NodeParam("autostart", False, "publish from startup (otherwise from ~/start)", read_only=True),
     NodeParam("action_topic", "policy/action", "action out: std_msgs/Float64MultiArray (the interface's size: 7, 8 for an ee_absolute quaternion, arm joints + 1 for the joint interfaces)", read_only=True),
+    NodeParam("action_stamped_topic", "policy/action_stamped", "policy learned_chunk: action chunks out, trajectory_msgs/JointTrajectory stamped with the joint state's time", read_only=True),
     NodeParam("joint_states_topic", "", "joint_states in (empty: the robot's, joint_states_single for the Piper)", read_only=True),
     NodeParam("object_pose_topic", "scene/object_pose", "object pose in", read_only=True),
     NodeParam("target_pose_topic", "scene/target_pose", "plate pose in", read_only=True),
@@ -86,7 +98,17 @@ def _check_params(p: dict) -> list:
         FailureModes.parse(p["failures"])
     except ValueError as exc:
         return [ConfigIssue("failures", p["failures"], str(exc))]
-    return []
+    reason = _chunk_interface(p["policy"], p["action_interface"])
+    return [ConfigIssue("policy", p["policy"], reason)] if reason else []
+
+
+def _chunk_interface(policy: str, interface: str) -> Optional[str]:
+    """Why ``policy`` cannot speak ``interface`` (None: it can). A chunk's later steps would be
+    converted at a joint state nobody has measured yet: the chunked stand-in speaks policy units."""
+    if policy == "learned_chunk" and interface != "ee_delta_normalized":
+        return (f"policy learned_chunk publishes chunks in ee_delta_normalized, not {interface}: "
+                "use policy learned for another action_interface")
+    return None
 
 
 def _refusal(name: str, value) -> Optional[str]:
@@ -98,6 +120,14 @@ def _refusal(name: str, value) -> Optional[str]:
             return f"failures: {exc}"
     if name in _CHOICES and value not in _CHOICES[name]:
         return f"{name}={value!r}: choose one of {', '.join(_CHOICES[name])}"
+    return None
+
+
+def _chunk_refusal(p: dict, name: str, value) -> Optional[str]:
+    """A live change that would pair learned_chunk with another interface at the next reset."""
+    if name in ("policy", "action_interface"):
+        q = {**p, name: value}
+        return _chunk_interface(q["policy"], q["action_interface"])
     return None
 
 
@@ -115,6 +145,7 @@ class StandInPolicy(Node):
         self.converter = self._make_converter()
         self._q_full = self.robot.neutral_q()
         self._q: Optional[np.ndarray] = None
+        self._q_stamp = 0.0
         self._object: Optional[np.ndarray] = None
         self._target: Optional[np.ndarray] = None
         self.running = bool(self.p["autostart"])
@@ -123,6 +154,8 @@ class StandInPolicy(Node):
 
         self.pub_action = self.create_publisher(Float64MultiArray, self.p["action_topic"],
                                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_chunk = self.create_publisher(JointTrajectory, self.p["action_stamped_topic"],
+                                               QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.pub_status = self.create_publisher(DiagnosticStatus, "~/status", 10)
         self.create_subscription(JointState, self.p["joint_states_topic"] or defaults.joint_states_topic,
                                  self._on_joint_state, qos_profile_sensor_data)
@@ -152,6 +185,9 @@ class StandInPolicy(Node):
     def _make_policy(self, failures: str):
         if self.p["replay_file"]:
             return ReplayPolicy.load(self.p["replay_file"])
+        if self.p["policy"] != "expert":
+            return LearnedPolicy(self.p["robot"], self.p["policy"], float(self.p["position_scale"]),
+                                 FailureModes.parse(failures), seed=int(self.p["seed"]))
         grasp = float(self.p["grasp_height"])
         if not np.isfinite(grasp):
             grasp = GRASP_OFFSET[self.p["robot"]]
@@ -171,7 +207,7 @@ class StandInPolicy(Node):
         except AdapterError as exc:
             self._reject(exc.reason)
             return
-        self._q = s.position
+        self._q, self._q_stamp = s.position, s.stamp
 
     def _on_object(self, msg: PoseStamped) -> None:
         try:
@@ -187,7 +223,7 @@ class StandInPolicy(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for p in params:
-            reason = _refusal(p.name, p.value)
+            reason = _refusal(p.name, p.value) or _chunk_refusal(self.p, p.name, p.value)
             if reason is not None:
                 return SetParametersResult(successful=False, reason=reason)
         for p in params:
@@ -204,16 +240,30 @@ class StandInPolicy(Node):
             return  # no observation yet: a policy without an observation says nothing
         self._q_full[self.robot.arm_q_index] = q
         tcp = self.oracle.fk(self._q_full).translation
-        a = self.policy.act(tcp, self._object, self._target)  # policy units (failures injected here)
-        if not self.converter.identity:
-            a = self.converter.convert(a, q)  # at the joint state it was planned from
-        self.pub_action.publish(array_from_action(a, self.converter.size))
+        if getattr(self.policy, "variant", "") == "learned_chunk":
+            self._chunk_tick(tcp)
+        else:
+            a = self.policy.act(tcp, self._object, self._target)  # policy units (failures injected here)
+            if not self.converter.identity:
+                a = self.converter.convert(a, q)  # at the joint state it was planned from
+            self.pub_action.publish(array_from_action(a, self.converter.size))
         self.steps += 1
-        stage = getattr(self.policy, "stage_name", "replay")
+        stage = getattr(self.policy, "stage_name", None) or getattr(self.policy, "variant", "replay")
         self.pub_status.publish(diagnostic_status("stand_in_policy", self.robot.name, "ok", self.policy.label,
                                                   {"step": self.steps, "stage": stage, "done": self.policy.done,
                                                    "interface": self.converter.interface,
                                                    **{f"rejected.{k}": v for k, v in self.rejected.items()}}))
+
+    def _chunk_tick(self, tcp: np.ndarray) -> None:
+        """learned_chunk: a new chunk every ``execute`` ticks, dated at the joint state it saw
+        (stamp zero would mean "due from receipt"; a joint state always has a stamp here)."""
+        pol = self.policy
+        if self.steps % pol.execute:
+            return
+        chunk = pol.chunk(tcp, self._object, self._target)
+        stamp = self._q_stamp if self._q_stamp > 0.0 else self.get_clock().now().nanoseconds * 1e-9
+        self.pub_chunk.publish(action_trajectory(chunk, float(self.p["policy_period"]), self.base_frame,
+                                                 time_from_sec(stamp)))
 
     def _srv_reset(self, request, response):
         self.running = False

@@ -53,6 +53,9 @@ class EpisodeSpec:
         seed: Seed of the layout jitter and the policy noise.
         failures: Injected policy failure modes.
         max_steps: Policy steps before the episode is cut (efficiency's denominator).
+        policy: The stand-in: "expert" (the scripted expert), "learned" or "learned_chunk"
+            (the behaviour-cloning MLP of ``sim.learned``, single step or chunked); the
+            failures are injected into its actions either way.
     """
 
     mode: str
@@ -60,6 +63,7 @@ class EpisodeSpec:
     seed: int = 0
     failures: FailureModes = FailureModes()
     max_steps: int = 300
+    policy: str = "expert"
 
 
 def episode_metrics(log: EpisodeLog, success: bool, max_steps: int) -> dict:
@@ -101,9 +105,16 @@ def phase_metrics(phase: np.ndarray, true_phase: np.ndarray) -> dict:
 
 
 def make_policy(robot: RobotModel, config: CorrectorConfig, failures: FailureModes, seed: int,
-                object_size: float = 0.035) -> ScriptedExpert:
-    """The stand-in scripted expert for the MuJoCo scene (object position = cube centre):
-    grasps at the robot's :data:`GRASP_OFFSET`, releases 5 mm above the plate."""
+                object_size: float = 0.035, policy: str = "expert"):
+    """The stand-in for the MuJoCo scene (object position = cube centre): the scripted expert
+    (grasps at the robot's :data:`GRASP_OFFSET`, releases 5 mm above the plate) or, with
+    ``policy`` "learned" / "learned_chunk", the behaviour-cloning MLP trained on it."""
+    if policy != "expert":
+        from .learned import POLICIES, LearnedPolicy
+
+        if policy not in POLICIES:
+            raise ValueError(f"policy {policy!r} unknown; choose from {list(POLICIES)}")
+        return LearnedPolicy(robot.name, policy, config.action.position_scale, failures, seed)
     return ScriptedExpert(config.action.position_scale, failures, seed=seed, close_steps=CLOSE_STEPS,
                           grasp_offset=(0.0, 0.0, GRASP_OFFSET.get(robot.name, 0.0)),
                           place_height=0.5 * object_size + 0.005, max_action=MAX_ACTION)
@@ -143,7 +154,8 @@ class Harness:
         converter = ActionConverter.from_config(self.robot, config)
         n_arm = self.robot.n_arm
         streamer = JointCommandStreamer(corrector.envelope, self.period)
-        policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size)
+        policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size,
+                                       spec.policy)
         policy.reset(spec.seed)
         sim = self.sim
         sim.reset(layout=spec.layout, seed=spec.seed)
@@ -250,11 +262,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--failures", default="noise=0.2", help='e.g. "none", "noise=0.3,placement_bias=0.03:0"')
     ap.add_argument("--max-steps", type=int, default=300)
+    ap.add_argument("--policy", default="expert", choices=("expert", "learned", "learned_chunk"),
+                    help="the stand-in: the scripted expert or the behaviour-cloning MLP (sim/learned.py)")
     args = ap.parse_args(argv)
     robot, base, _ = build_from_params(load_params(args.config or config_path(f"{args.robot}.yaml")))
     failures = FailureModes.parse(args.failures)
     h = Harness(robot, base)
-    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps) for m in args.modes.split(",")
+    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps, args.policy) for m in args.modes.split(",")
              for lay in parse_range(args.layouts) for s in parse_range(args.seeds)]
     t0 = time.perf_counter()
     logs = h.sweep(specs, progress=lambda g: print(f"  {g.label:<48} success {g.success!s:<5} steps {g.steps}",

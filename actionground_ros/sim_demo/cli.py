@@ -14,6 +14,7 @@ from ..core.params import build_from_params, load_params
 from ..paths import config_path
 from ..sim.episode import EpisodeLog
 from ..sim.harness import EpisodeSpec, Harness, parse_range
+from ..sim.learned import VARIANTS
 from ..sim.policies import FailureModes
 from .runner import RosRunner
 
@@ -44,9 +45,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--real-time-factor", type=float, default=1.0,
                     help="simulated seconds per wall second of the bridge (the nodes must keep up)")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: the environment's, else one no other process here uses)")
-    ap.add_argument("--policy", metavar="ws://HOST:PORT",
-                    help="a policy server (openpi's websocket protocol) instead of the stand-in: policy_client "
-                         "sends it the bridge's camera images and the end-effector state")
+    ap.add_argument("--policy", metavar="learned|learned_chunk|ws://HOST:PORT",
+                    help="learned / learned_chunk: the learned stand-in (a behaviour-cloning MLP trained on the "
+                         "scripted expert, single step or 16-step chunks, NOT a VLA) instead of the expert; "
+                         "ws://HOST:PORT: a policy server (openpi's websocket protocol) instead of the stand-in: "
+                         "policy_client sends it the bridge's camera images and the end-effector state")
     ap.add_argument("--prompt", default=None, help="with --policy: the language instruction (default: policy_client's)")
     ap.add_argument("--camera-rate", type=float, default=20.0,
                     help="with --policy: camera images per simulated second (default 20 = the policy rate)")
@@ -65,8 +68,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
     if not 0 < args.real_time_factor <= 10:
         ap.error("--real-time-factor must be in (0, 10]")
+    stand_in = args.policy if args.policy in VARIANTS else "expert"
+    if stand_in != "expert":
+        args.policy = None  # the stand-in node, running the learned policy
     if args.policy and not args.policy.startswith(("ws://", "wss://")):
-        ap.error(f"--policy {args.policy!r}: give the server as ws://HOST:PORT")
+        ap.error(f"--policy {args.policy!r}: give learned, learned_chunk or a server as ws://HOST:PORT")
+    if stand_in == "learned_chunk" and not args.fast and args.config is not None:
+        # The node would refuse it at start-up (its chunk's later steps cannot be converted now).
+        if load_params(args.config).get("action.interface", "ee_delta_normalized") != "ee_delta_normalized":
+            ap.error("--policy learned_chunk publishes ee_delta_normalized chunks: use a config with that "
+                     "action.interface (or --policy learned)")
     if args.policy and args.fast:
         ap.error("--policy runs over DDS (policy_client); it cannot be combined with --fast")
     if not 0 < args.camera_rate <= 60:
@@ -83,13 +94,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     params_file = args.config or str(config_path(f"{args.robot}.yaml"))
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps)
+    specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps, stand_in)
              for mode in modes for i in range(args.episodes)]
     path = ("in-process harness (no DDS)" if args.fast else
             f"3 ROS 2 nodes over DDS (bridge, actionground_node, policy; domain {os.environ['ROS_DOMAIN_ID']}, "
             f"discovery {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')})")
     who = (f"policy server {args.policy} through policy_client (camera images at {args.camera_rate:g} Hz)"
-           if args.policy else f"stand-in policy (NOT a VLA): scripted expert [{failures.label}]")
+           if args.policy else f"stand-in policy (NOT a VLA): "
+           f"{'scripted expert' if stand_in == 'expert' else f'{stand_in} (behaviour clone of the expert)'} "
+           f"[{failures.label}]")
     print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; {who}; {len(modes)} mode(s) x {args.episodes} "
           f"episode(s); output {out}", flush=True)
     logs: list[EpisodeLog] = []
@@ -106,7 +119,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         else:
             runner = RosRunner(args.robot, params_file, out, failures, record=not args.no_record,
                                real_time_factor=args.real_time_factor, policy_uri=args.policy,
-                               prompt=args.prompt, camera_rate=args.camera_rate)
+                               prompt=args.prompt, camera_rate=args.camera_rate, stand_in=stand_in)
             print(f"  starting mujoco_bridge, actionground_node, {runner.policy_node} ...", flush=True)
             runner.start()
             recorded: set[str] = set()

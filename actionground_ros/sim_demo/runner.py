@@ -58,7 +58,8 @@ class RosRunner:
 
     def __init__(self, robot_name: str, params_file: str, out: Path, failures: FailureModes,
                  record: bool = True, real_time_factor: float = 1.0, extra_args: Optional[dict] = None,
-                 policy_uri: Optional[str] = None, prompt: Optional[str] = None, camera_rate: float = 20.0):
+                 policy_uri: Optional[str] = None, prompt: Optional[str] = None, camera_rate: float = 20.0,
+                 stand_in: str = "expert"):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -72,6 +73,11 @@ class RosRunner:
         # A policy server (policy_client) instead of the stand-in: it sees camera images.
         self.policy_uri, self.prompt, self.camera_rate = policy_uri, prompt, float(camera_rate)
         self.policy_node = "policy_client" if policy_uri else "stand_in_policy"
+        # The stand-in's policy (expert, learned, learned_chunk: its parameter ``policy``).
+        self.stand_in = stand_in
+        # Chunks on policy/action_stamped (a server's, or the chunked learned stand-in's): each
+        # step's time is its chunk's stamp + offset, and the executed steps skip the replaced rest.
+        self.chunked = bool(policy_uri) or stand_in == "learned_chunk"
         self.recorded = {**RECORDED, **(RECORDED_POLICY_SERVER if policy_uri else {})}
         self.real_time_factor = real_time_factor
         self.extra_args = dict(extra_args or {})  # process name -> more --ros-args (e.g. ["-p", "x:=1"])
@@ -143,7 +149,8 @@ class RosRunner:
                                       "-p", f"position_scale:={scale}", "-p", f"policy_period:={period}",
                                       "-p", f"rotation_scale:={act.rotation_scale}", "-p", f"ik_damping:={ex.ik_damping}",
                                       "-p", f"action_interface:={act.interface}",
-                                      "-p", f"rotation_format:={act.rotation_format}"])
+                                      "-p", f"rotation_format:={act.rotation_format}",
+                                      "-p", f"policy:={self.stand_in}"])
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
         n.create_subscription(JointState, js_topic, self._on_js, qos_profile_sensor_data)
@@ -407,6 +414,11 @@ class RosRunner:
             log.metrics["real_time_factor"] = float((log.t[-1] - log.t[0]) / max(wall, 1e-9))
         return log
 
+    def _label(self) -> str:
+        """The stand-in's label as the harness's policies give it (``noise0.2``, ``learned+noise0.2``)."""
+        f = self.failures.label
+        return f if self.stand_in == "expert" else (self.stand_in if f == "expert" else f"{self.stand_in}+{f}")
+
     def _log(self, spec: EpisodeSpec, status: dict, judge: EpisodeJudge, bag_path: Optional[Path]) -> EpisodeLog:
         """The episode's log: one row per policy action the node refined.
 
@@ -418,7 +430,7 @@ class RosRunner:
         ep = self.ep
         scale = self.config.action.position_scale
         rec = EpisodeRecorder(robot=self.robot.name, mode=spec.mode, layout=spec.layout, seed=spec.seed,
-                              policy=f"policy server {self.policy_uri}" if self.policy_uri else self.failures.label,
+                              policy=f"policy server {self.policy_uri}" if self.policy_uri else self._label(),
                               policy_period=self.policy_period)
         # The TCP of step k from the bridge's joint_states at sim time t0 + k * policy_period
         # (the policy acts on a sim-time timer, one action per period), not at the moment this
@@ -432,7 +444,7 @@ class RosRunner:
         def tcp_at(k: int) -> np.ndarray:
             # A server's chunk steps carry the sim time they are due at (their chunk's stamp +
             # offset); a chunk replaced part-way leaves steps never executed, so k is no count.
-            t_k = ep.raw[k][0] if self.policy_uri else t0 + k * self.policy_period
+            t_k = ep.raw[k][0] if self.chunked else t0 + k * self.policy_period
             n = max(0, int(np.searchsorted(js_t, t_k + 1e-9, side="right")) - 1)
             self._q_full[self.robot.arm_q_index] = joint_states[n][1]
             return self.oracle.fk(self._q_full).translation.copy()
@@ -453,7 +465,7 @@ class RosRunner:
         i, unmatched_debug, step_times = 0, 0, []
         # A server's chunks overlap (the rest of each is replaced by the next): the executed step
         # may lie a chunk further on than the last one matched.
-        window = 40 if self.policy_uri else 10
+        window = 40 if self.chunked else 10
         for dbg in ep.debug:
             raw_seen = dbg.get("raw_action")
             if not isinstance(raw_seen, np.ndarray) or raw_seen.shape != (reader.size,):
