@@ -196,3 +196,19 @@ def test_learned_stand_in_does_the_task_in_the_harness(robot, variant):
     logs = [h.run(EpisodeSpec("baseline", layout, 0, policy=variant)) for layout in (0, 2, 4, 8)]
     assert all(g.policy == variant for g in logs)
     assert sum(g.success for g in logs) >= 3, [(g.layout, g.metrics["end"]) for g in logs]
+
+
+def test_demo_runs_the_learned_stand_in(tmp_path, capsys):
+    """scripts/demo --policy learned (here --fast: the harness; over DDS the stand-in node runs
+    it, test_learned_node): the episodes run with the clone and say so."""
+    pytest.importorskip("mujoco")
+    from actionground_ros.sim_demo.cli import main
+
+    assert main(["--fast", "--policy", "learned", "--episodes", "1", "--modes", "baseline", "--layouts", "0",
+                 "--failures", "none", "--no-record", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "learned (behaviour clone of the expert)" in out and "success" in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert "learned" in json.dumps(summary)
+    with pytest.raises(SystemExit):
+        main(["--fast", "--policy", "lerned", "--out", str(tmp_path)])

@@ -101,8 +101,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             f"discovery {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')})")
     who = (f"policy server {args.policy} through policy_client (camera images at {args.camera_rate:g} Hz)"
            if args.policy else f"stand-in policy (NOT a VLA): "
-           f"{'scripted expert' if stand_in == 'expert' else f'{stand_in} (behaviour clone of the expert)'} "
-           f"[{failures.label}]")
+           + (f"scripted expert [{failures.label}]" if stand_in == "expert" else
+              f"{stand_in} (behaviour clone of the expert) [failures {failures.spec}]"))
     print(f"ActionGround sim-in-the-loop: {args.robot}, {path}; {who}; {len(modes)} mode(s) x {args.episodes} "
           f"episode(s); output {out}", flush=True)
     logs: list[EpisodeLog] = []
