@@ -212,3 +212,24 @@ def test_demo_runs_the_learned_stand_in(tmp_path, capsys):
     assert "learned" in json.dumps(summary)
     with pytest.raises(SystemExit):
         main(["--fast", "--policy", "lerned", "--out", str(tmp_path)])
+
+
+def test_a_protocol_runs_the_learned_stand_in_on_keys_of_its_own():
+    from actionground_ros.evaluation import protocols as P
+
+    doc = {"variants": {"baseline": {"mode": "baseline"}},
+           "protocols": {"expert": {"variants": ["baseline"], "robots": ["piper"], "layouts": "0", "seeds": "0"},
+                         "learned": {"variants": ["baseline"], "robots": ["piper"], "layouts": "0", "seeds": "0",
+                                     "policy": "learned_chunk"}}}
+    plan = P.expand(doc)
+    expert, learned = plan.protocol("expert").episodes[0], plan.protocol("learned").episodes[0]
+    assert expert.policy == "expert" and not expert.key.endswith("expert")  # old results keep their keys
+    assert learned.policy == "learned_chunk" and learned.key.endswith("/learned_chunk")
+    assert expert.cell != learned.cell and len(plan.episodes) == 2  # never paired with the expert's
+    assert P.Episode.from_dict(learned.as_dict()) == learned
+    doc["protocols"]["learned"]["policy"] = "lerned"
+    with pytest.raises(P.ProtocolError, match="policy"):
+        P.expand(doc)
+    doc["protocols"]["learned"].update(policy="learned", sims=["libero"])
+    with pytest.raises(P.ProtocolError, match="scene only"):
+        P.expand(doc)
