@@ -23,6 +23,7 @@ same seeds match this harness within the tolerance that ``test_sim_e2e``
 states.
 
     python -m actionground_ros.sim.harness --modes baseline,actionground_el --layouts 0-9 --seeds 0-2
+    python -m actionground_ros.sim.harness --policy learned_chunk --modes baseline --failures none
 """
 
 from __future__ import annotations
@@ -262,7 +263,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--failures", default="noise=0.2", help='e.g. "none", "noise=0.3,placement_bias=0.03:0"')
     ap.add_argument("--max-steps", type=int, default=300)
-    ap.add_argument("--policy", default="expert", choices=("expert", "learned", "learned_chunk"),
+    from .learned import POLICIES
+
+    ap.add_argument("--policy", default="expert", choices=POLICIES,
                     help="the stand-in: the scripted expert or the behaviour-cloning MLP (sim/learned.py)")
     args = ap.parse_args(argv)
     robot, base, _ = build_from_params(load_params(args.config or config_path(f"{args.robot}.yaml")))
