@@ -383,8 +383,9 @@ def verify(out: Path, sims: Iterable[str], per_variant: int, workers: int = 1,
         for i in range(n):
             r = rows[(i * len(rows)) // n]
             old_rows[r["key"]] = r
-    fields = ("sim", "robot", "variant", "overrides", "layout", "seed", "failures", "max_steps")
-    episodes = {key: Episode.from_dict({k: r[k] for k in fields}) for key, r in old_rows.items()}
+    # policy: a learned stand-in's row reruns with that stand-in (rows before it have none: the expert)
+    fields = ("sim", "robot", "variant", "overrides", "layout", "seed", "failures", "max_steps", "policy")
+    episodes = {key: Episode.from_dict({k: r[k] for k in fields if k in r}) for key, r in old_rows.items()}
     tasks = [e.as_dict() for e in episodes.values()]
     new_rows: dict = {}
     errors: list = []
