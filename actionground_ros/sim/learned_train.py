@@ -15,7 +15,9 @@ episode (the last one repeated past the end, as ACT pads).
 Training: a ReLU MLP (two hidden layers), mean squared error on standardised outputs, Adam,
 mini-batches, a fixed seed: the same command on the same machine writes the same weights
 (the test repeats a short training bit for bit). Writes ``sim/weights/<robot>_<variant>.npz``
-with ``meta`` (JSON: the command, seed, data, final loss). A few minutes on one core.
+with ``meta`` (JSON: the command, seed, data, final loss). Minutes on one core: ~100 s of
+demonstrations and ~300 s of training for the single-step variant (measured on a shared core;
+the chunked one's wider output layer trains longer).
 """
 
 from __future__ import annotations
