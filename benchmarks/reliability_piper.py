@@ -1,7 +1,7 @@
 """The Piper bridge's section of the reliability campaign (issue 9): faults on the CAN path.
 
-Registered in ``benchmarks/reliability.py`` (``_EXTRA_SECTIONS``); ``piper_section(full)``
-adds its rows to that table. Alone (same table, this section only)::
+One section of the campaign (``benchmarks/reliability.py``'s ``SECTIONS``): ``run(table, full)``
+adds its rows to the campaign's ``campaign.CampaignTable``. Alone (same table, this section only)::
 
     .venv/bin/python benchmarks/reliability_piper.py [--full]
 
@@ -19,8 +19,8 @@ rounding) and against the envelope.
 
 Times come from the bus timestamps of the frames (the last feedback frame, the error frame, the
 0x150 frame, the first hold set) and from the moment the bridge or the node changes state,
-taken inside it: this instance's ``_set_fault`` and counters (the bridge) and its supervisor's
-``tick`` (the node) are wrapped to note the time; durations of a run are counted in simulator
+taken inside it: the bridge supervisor's fault listener and counters, and the node
+supervisor's ``tick`` (wrapped), note the time; durations of a run are counted in simulator
 cycles (5 ms), never as sleeps. Timings are wall clock on a shared machine, with the arm, the
 bus, the bridge and the node as threads of one interpreter: they are reported (with this run's
 evidence when one is missed: how late the bridge's 5 ms timer ran, the load average), not
@@ -74,7 +74,7 @@ if not os.environ.get("ROS_DOMAIN_ID"):
 
     os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
 
-from reliability import row  # noqa: E402  (the campaign's table; see reliability.py's bottom)
+from campaign import CampaignTable  # noqa: E402  (the campaign's table; no other section imported)
 
 SECTION = "piper"
 Q0 = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])  # the simulator's resting pose
@@ -318,13 +318,8 @@ class Bench:
             self.tap = Tap(self.rig.channel)
             b = self.rig.bridge
             b.counters = StampedCounters(b.counters)  # (the bridge's supervisor counts into it)
-            set_fault = b._set_fault  # every fault passes it (the supervisor's tick ones too), once
-
-            def noted(why: str) -> None:
-                self.faults.append((time.time(), why))
-                set_fault(why)
-
-            b._set_fault = noted
+            # every fault, once, as the bridge's supervisor records it (tick, halt or node)
+            b.sup.fault_listeners.append(lambda why: self.faults.append((time.time(), why)))
             if node:
                 self._add_node()
         except BaseException:
@@ -337,7 +332,13 @@ class Bench:
 
     def start(self, activate: bool = True) -> "Bench":
         self.rig.start(activate=activate)
-        self.bridge.driver.on_state = lambda s: self.states.append((s.stamp, s.q, s.skew, self.relay.cycle))
+        publish = self.bridge.driver.on_state  # the bridge publishes each state from there: chained
+
+        def on_state(s) -> None:
+            self.states.append((s.stamp, s.q, s.skew, self.relay.cycle))
+            publish(s)
+
+        self.bridge.driver.on_state = on_state
         return self
 
     def _add_node(self) -> None:
@@ -550,7 +551,7 @@ def _command_stop_trial(kind: str) -> dict:
         bench.close()
 
 
-def command_stop_section(trials: int) -> None:
+def command_stop_section(row, trials: int) -> None:
     hold_to = float(_bridge_default("command_hold_timeout"))
     estop_to = float(_bridge_default("command_estop_timeout"))
     kinds = _commanders(trials)
@@ -569,7 +570,7 @@ def command_stop_section(trials: int) -> None:
                       for r in rs)
     late = max(r["late"] for r in rs)
     met = all(hold_to < h <= hold_to + PERIOD + SLACK for h in holds)
-    row(SECTION, f"commands stop ({len(rs)} trials: {', '.join(kinds)}) -> hold the measured position",
+    row(SECTION, f"commands stop ({len(rs)} trials: {', '.join(kinds)}) -> brake to rest and hold",
         f"> {hold_to * 1e3:g} ms (command_hold_timeout), <= +1 period + {SLACK * 1e3:g} ms after the last command received",
         _ms(holds) + " (first hold set on the bus)" + _why(met, late), met, gating=False)
     status_ok = sum(r["arm_status"] == 0x01 for r in rs)
@@ -602,7 +603,7 @@ def _origin_text(origins: collections.Counter) -> str:
             f"farther apart" + (f", {origins[None]} from frames the arm never sent" if origins.get(None) else ""))
 
 
-def loss_section(cycles: int, lossy_cycles: int) -> None:
+def loss_section(row, cycles: int, lossy_cycles: int) -> None:
     from actionground_ros.piper import protocol as P
 
     fault_to = float(_bridge_default("fault_timeout"))
@@ -704,7 +705,7 @@ def loss_section(cycles: int, lossy_cycles: int) -> None:
 
 
 # ------------------------------------------------------------------ 3. bus-off
-def bus_off_section(trials: int) -> None:
+def bus_off_section(row, trials: int) -> None:
     from actionground_ros.piper import protocol as P
 
     print(f"  piper: bus-off ({trials} trials, each recovered through ~/enable)", flush=True)
@@ -834,7 +835,7 @@ def _watch_node(bench: Bench) -> dict:
     return seen
 
 
-def frozen_section(trials: int) -> None:
+def frozen_section(row, trials: int) -> None:
     from actionground_ros.piper import protocol as P
 
     fault_to = float(_bridge_default("fault_timeout"))
@@ -923,7 +924,7 @@ def frozen_section(trials: int) -> None:
 
 
 # ------------------------------------------------------------------ 5. random feedback payloads
-def garbage_section(frames: int) -> None:
+def garbage_section(row, frames: int) -> None:
     import can
 
     from actionground_ros.piper import protocol as P
@@ -989,8 +990,9 @@ def garbage_section(frames: int) -> None:
 
 
 # ------------------------------------------------------------------ the section
-def piper_section(full: bool) -> None:
+def run(table: CampaignTable, full: bool) -> None:
     """The Piper bridge's rows (short form: ~25 s; full: more trials, longer runs, a few minutes)."""
+    row = table.row
     t0 = time.perf_counter()
     print(f"5. piper_can_bridge on the simulated Piper over the virtual CAN bus ({'full' if full else 'short'})",
           flush=True)
@@ -1001,7 +1003,7 @@ def piper_section(full: bool) -> None:
              (garbage_section, (10_000,) if full else (2_000,)))
     for fn, args in parts:
         try:
-            fn(*args)
+            fn(row, *args)
         except Exception as exc:  # noqa: BLE001 - a case that cannot run is a failed figure, not a crash
             row(SECTION, f"{fn.__name__}{args}", "runs to the end", f"failed: {type(exc).__name__}: {exc}", False)
     print(f"  piper section: {time.perf_counter() - t0:.0f} s", flush=True)
@@ -1010,14 +1012,11 @@ def piper_section(full: bool) -> None:
 if __name__ == "__main__":
     import argparse
 
-    import reliability
-
     ap = argparse.ArgumentParser(description="the Piper bridge's section of the reliability campaign alone")
     ap.add_argument("--full", action="store_true")
     args = ap.parse_args()
-    piper_section(args.full)
+    alone = CampaignTable()
+    run(alone, args.full)
     print()
-    print("| section | what | figure | measured | met |\n|---|---|---|---|---|")
-    for s, w, f, m, ok in reliability.rows:
-        print(f"| {s} | {w} | {f} | {m} | {'yes' if ok else '**no**'} |")
-    sys.exit(1 if reliability.failed_gates else 0)
+    print(alone.markdown())
+    sys.exit(1 if alone.failed_gates else 0)

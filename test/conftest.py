@@ -31,15 +31,16 @@ if not os.environ.get("MUJOCO_GL"):
 # ``slow`` marks what takes longest (the system layer and the longest DDS tests): ``-m "not slow"``.
 # test_package checks that every test file is in this table.
 LAYERS = {
-    "core": ("test_config", "test_corrector", "test_demo", "test_dynamics", "test_evaluation",
+    "core": ("test_chunks", "test_config", "test_corrector", "test_lockstep", "test_demo", "test_dynamics", "test_evaluation",
              "test_fuzz_codec", "test_isolation", "test_libero", "test_limits", "test_metrics",
              "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver", "test_piper_supervisor",
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
              "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
              "test_smoothing", "test_streaming", "test_supervisor", "test_workspace", "test_interfaces",
-             "test_sim_interfaces", "test_learned"),
+             "test_sim_interfaces", "test_corrector_corpus",
+             "test_core_types", "test_campaign", "test_learned"),
     "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
-    "node": ("test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
+    "node": ("test_lockstep_node", "test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
              "test_piper_bridge", "test_piper_safety", "test_policy_client", "test_sim_nodes",
              "test_sim_cameras", "test_readme_policy", "test_package", "test_launch_files", "test_runtime", "test_learned_node"),
     "system": ("test_sim_e2e", "test_sim_no_scene", "test_sim_policy_server", "test_ros2_run", "test_readme_commands"),

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from actionground_ros.sim import learned_train as T
-from actionground_ros.sim.learned import (MLP, N_FEATURES, N_OUT, POLICIES, VARIANTS, LearnedPolicy, features, load,
-                                          weights_path)
+from actionground_ros.sim.learned import (MLP, N_FEATURES, N_OUT, POLICIES, VARIANTS, LearnedPolicy, features,
+                                          learned_policy, load, weights_path)
 from actionground_ros.sim.policies import FailureModes, ScriptedExpert
 
 ROBOTS = ("piper", "panda")
@@ -148,8 +148,8 @@ def test_failures_are_the_experts_draws_and_chunk_executes_as_act():
     and error-model draws of step t; and chunk()'s executed prefix is what act() emits."""
     f = FailureModes(noise=0.2, chunk_offset=0.1)
     expert = ScriptedExpert(0.05, f, seed=4)
-    a = LearnedPolicy("piper", "learned_chunk", 0.05, f, seed=4)
-    b = LearnedPolicy("piper", "learned_chunk", 0.05, f, seed=4)
+    a = learned_policy("piper", "learned_chunk", 0.05, f, seed=4)
+    b = learned_policy("piper", "learned_chunk", 0.05, f, seed=4)
     rng = np.random.default_rng(0)
     acted, chunked = [], []
     for k in range(24):
@@ -233,3 +233,24 @@ def test_a_protocol_runs_the_learned_stand_in_on_keys_of_its_own():
     doc["protocols"]["learned"].update(policy="learned", sims=["libero"])
     with pytest.raises(P.ProtocolError, match="scene only"):
         P.expand(doc)
+
+
+def test_learned_stand_in_runs_through_the_lockstep_harness():
+    """With a chunk schedule the clone runs through the node's execution path (sim.lockstep):
+    learned_chunk by its chunks (act_chunk), learned by single steps; a schedule whose H is not
+    the clone's is refused."""
+    pytest.importorskip("mujoco")
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.paths import config_path
+    from actionground_ros.sim.harness import EpisodeSpec, Harness
+    from actionground_ros.sim.lockstep import ChunkSchedule
+
+    r, base, rest = build_from_params(load_params(config_path("piper.yaml")))
+    h = Harness(r, base, node_params=rest)
+    chunked = [h.run(EpisodeSpec("baseline", lay, 0, schedule=ChunkSchedule.parse("H=16,k=8,latency=0.1"),
+                                 policy="learned_chunk")) for lay in (0, 4)]
+    single = h.run(EpisodeSpec("baseline", 0, 0, schedule=ChunkSchedule.parse("single"), policy="learned"))
+    assert sum(g.success for g in chunked) >= 1 and single.success, [g.metrics["end"] for g in chunked]
+    assert all("learned_chunk" in g.policy for g in chunked)
+    with pytest.raises(ValueError, match="H=8"):
+        h.run(EpisodeSpec("baseline", 0, 0, schedule=ChunkSchedule.parse("H=8,k=4"), policy="learned_chunk"))

@@ -17,7 +17,7 @@ from test_sim_nodes import PolicyClock, Rig, _observe, wait  # noqa: E402
 from actionground_ros.core import DynamicsOracle, RobotModel  # noqa: E402
 from actionground_ros.core.interfaces import action_names  # noqa: E402
 from actionground_ros.nodes.stand_in_policy import StandInPolicy  # noqa: E402
-from actionground_ros.sim.learned import LearnedPolicy  # noqa: E402
+from actionground_ros.sim.learned import learned_policy  # noqa: E402
 from actionground_ros.sim.policies import FailureModes  # noqa: E402
 from msg_adapters import action_chunk_from_trajectory  # noqa: E402
 
@@ -38,7 +38,7 @@ def _expected(variant: str, steps: int) -> np.ndarray:
     q = robot.neutral_q()
     q[robot.arm_q_index] = Q
     tcp = DynamicsOracle(robot).fk(q).translation
-    pol = LearnedPolicy("piper", variant, 0.05, FailureModes(noise=0.2), seed=5)
+    pol = learned_policy("piper", variant, 0.05, FailureModes(noise=0.2), seed=5)
     return np.array([pol.act(tcp, OBJ, TGT) for _ in range(steps)])
 
 

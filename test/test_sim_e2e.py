@@ -108,7 +108,10 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
     # (recorded by other subscriptions than the log's: one message may straddle the bag's closing)
     assert abs(len(bag["policy/action"]) - ros["steps"]) <= 1
     assert abs(len(bag["actionground/refined_action"]) - ros["steps"]) <= 1
-    assert len(bag["actionground/joint_command"]) > 5 * ros["steps"]
+    # The node streams 10 commands per policy step; the recorder, a Python subscriber in this
+    # process, keeps up on a quiet machine (> 5 per step) but took 3 per step with the machine
+    # loaded eight-fold (438 for 147 steps): the recording holds the stream, not every sample.
+    assert len(bag["actionground/joint_command"]) >= ros["steps"]
 
     # every action the node received was executed, rejected with a reason or superseded
     m = re.search(r"actionground_node counters: received (\d+), executed (\d+), superseded (\d+), "
@@ -131,15 +134,19 @@ def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):
         (fast.metrics["stability"], ros["metrics"]["stability"])
 
 
-#: Over DDS, one episode each: (robot, action.interface, rotation_format, mode). The default
-#: interface is the test above's; the ROS-free equivalences of every layout are test_sim_interfaces'.
+#: Over DDS, one episode each: (robot, action.interface, rotation_format, mode). A covering set:
+#: every interface (and ee_absolute's three rotation layouts) and every mode at least once on a
+#: non-default interface, both robots; the default interface is the test above's.
+#: benchmarks/dds_interfaces.py runs the whole matrix (every interface x every mode x both robots).
 DDS_INTERFACES = [
-    ("piper", "ee_delta", "rotvec", "actionground_el"),
-    ("piper", "ee_absolute", "quaternion", "actionground_el"),  # 8 values
+    ("piper", "ee_delta", "rotvec", "temporal"),
+    ("piper", "ee_absolute", "quaternion", "actionground_adaptive"),  # 8 values
+    ("piper", "ee_absolute", "rpy", "actionground"),
     ("piper", "joint_absolute", "rotvec", "actionground_el"),
-    ("piper", "joint_velocity", "rotvec", "actionground_el"),
     ("piper", "joint_absolute", "rotvec", "baseline"),  # the policy's own targets to the limiter
-    ("panda", "joint_absolute", "rotvec", "actionground_el"),  # 7 joints + gripper
+    ("piper", "joint_velocity", "rotvec", "actionground_adaptive"),
+    ("panda", "joint_absolute", "rotvec", "actionground_adaptive"),  # 7 joints + gripper
+    ("panda", "ee_absolute", "rotvec", "actionground_el"),
 ]
 
 
@@ -173,10 +180,13 @@ def ros_runners(tmp_path_factory):
 def test_every_action_interface_succeeds_over_dds(ros_runners, robot_name, interface, fmt, mode):
     runner = ros_runners(robot_name)
     runner.set_action_interface(interface, fmt)
-    spec = EpisodeSpec(mode, 2, 0, FailureModes(), max_steps=200)
+    # 300 steps (the evaluation's): in lockstep the episode takes 87, over DDS on a loaded machine
+    # 90-160 (the expert's P control behind the loop's delay), and 200 cut a few of them short
+    # (benchmarks/dds_interfaces.py beside five other jobs: 5 of 21 time-outs at 200).
+    spec = EpisodeSpec(mode, 2, 0, FailureModes(), max_steps=300)
     log = runner.run(spec, record=False)
     m = log.metrics
-    assert log.success and m["end"] == "success", (interface, fmt, mode, m)
+    assert log.success and m["end"] == "success", (interface, fmt, mode, m["end"], m.get("real_time_factor"), log.steps, m)
     assert m["sim_warnings"] == 0 and m["placement_error"] < 0.02, m
     # Every action the stand-in published had the interface's size and was refined by the node
     # (matched to its debug record), logged in policy units.

@@ -12,7 +12,7 @@ Public API::
 """
 
 from .config import (ActionConfig, BlendConfig, CorrectionConfig, CorrectorConfig, DynamicsConfig,
-                     ExecutionConfig, MODES, PhaseConfig, parameter_table)
+                     ExecutionConfig, MODE_FEATURES, MODES, ModeFeatures, PhaseConfig, parameter_table)
 from .corrector import ActionGroundCorrector, softmax
 from .dynamics import DynamicsOracle, work_energy_residual
 from .errors import (ActionGroundError, ConfigError, ConfigIssue, InputError,
@@ -23,15 +23,16 @@ from .robot import ARMATURE_SOURCES, BUILTIN_ROBOTS, RobotModel
 from .safety import CommandMonitor, MotionLimitChecker
 from .streaming import JointCommandStreamer
 from .supervisor import ActionCounters, ExecutionSupervisor, TickOutput, WatchdogConfig
-from .types import (Change, Diagnostics, Phase, SceneState, STATUS_MESSAGES, StepResult,
-                    StepStatus, describe_changes)
+from .types import (REJECTION_REASONS, SUPERVISOR_STATUS_MESSAGES, Change, Diagnostics, JointStateSample, Phase,
+                    ReceivedJointState, RefinedStep, SceneState, STATUS_MESSAGES, StatusReport, StepResult, StepStatus, SupervisorStatus,
+                    describe_changes)
 
 __all__ = [
     "ARMATURE_SOURCES", "ActionConfig", "ActionCounters", "ActionGroundCorrector", "CommandMonitor", "ExecutionSupervisor", "MotionLimitChecker",
     "TickOutput", "WatchdogConfig", "ActionGroundError", "BUILTIN_ROBOTS", "BlendConfig",
     "Change", "ConfigError", "ConfigIssue", "CorrectionConfig", "CorrectorConfig", "Diagnostics",
-    "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer",
-    "LimitEnvelope", "LimitSource", "MODES", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
-    "STATUS_MESSAGES", "SceneState", "StepResult", "StepStatus", "describe_changes", "efficiency",
+    "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer", "JointStateSample",
+    "LimitEnvelope", "LimitSource", "MODE_FEATURES", "MODES", "ModeFeatures", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
+    "REJECTION_REASONS", "ReceivedJointState", "RefinedStep", "STATUS_MESSAGES", "StatusReport", "SUPERVISOR_STATUS_MESSAGES", "SceneState", "SupervisorStatus", "StepResult", "StepStatus", "describe_changes", "efficiency",
     "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",
 ]

@@ -32,8 +32,8 @@ import eigenpy
 import numpy as np
 import pinocchio as pin
 
-from .config import CorrectorConfig
-from .dynamics import DynamicsOracle, work_energy_residual
+from .config import MODE_FEATURES, CorrectorConfig
+from .dynamics import DynamicsOracle
 from .errors import ConfigError, ConfigIssue, InputError
 from .ik import solve_ik
 from .interfaces import ActionReader
@@ -44,6 +44,7 @@ from .smoothing import AdaptiveGoalSmoother
 from .types import CHANGE_EPSILON, Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
 
 _N_ACTION = 7
+_F64 = np.dtype(np.float64)
 
 
 class StateTerms(NamedTuple):
@@ -117,7 +118,7 @@ def _point(field: str, value) -> list:
 
 def _uses_branch_b(config: CorrectorConfig) -> bool:
     """The mode runs Branch B (the Euler-Lagrange residual and the inertia blend)."""
-    return config.mode in ("actionground_el", "actionground_adaptive")
+    return MODE_FEATURES[config.mode].branch_b
 
 
 def softmax(x) -> np.ndarray:
@@ -196,6 +197,8 @@ class ActionGroundCorrector:
         self._workspace = (None if not ws.enabled else
                            (np.asarray(ws.box_min, dtype=float), np.asarray(ws.box_max, dtype=float),
                             ws.table_margin, ws.held_radius))
+        self._ws_lo = None if not ws.enabled else tuple(float(v) for v in ws.box_min)
+        self._ws_hi = None if not ws.enabled else tuple(float(v) for v in ws.box_max)
         # The guard's own check of a target by forward kinematics, on Data of its own (the
         # step's kinematics are views into the oracle's, cached for prepare()).
         self._ws_data = robot.model.createData()
@@ -209,14 +212,17 @@ class ActionGroundCorrector:
         self._grip = None if rng is None else (act.gripper_open, act.gripper_closed - act.gripper_open, rng[0], rng[1])
         self._lo = self.envelope.lower
         self._hi = self.envelope.upper
+        self._arm_shape = (robot.n_arm,)
+        self._scale_list = self._scale.tolist()
         n = robot.n_arm
         # When the arm joints are the leading model coordinates (both built-in
         # robots), slice instead of fancy-index on the hot path.
         self._arm_slice = slice(0, n) if np.array_equal(robot.arm_q_index, np.arange(n)) else robot.arm_q_index
         self._el = _uses_branch_b(config)
-        self._uses_branch_a = config.mode in ("actionground", "actionground_el", "actionground_adaptive")
-        self._temporal = config.mode == "temporal"
-        self._place_guidance = config.mode == "actionground_adaptive" and config.correction.place_guidance > 0.0
+        features = MODE_FEATURES[config.mode]
+        self._uses_branch_a = features.branch_a
+        self._temporal = features.temporal_ema
+        self._place_guidance = features.place_guidance and config.correction.place_guidance > 0.0
         self._place_offset = np.asarray(config.correction.grasp_waypoint_offset, dtype=float)
         # Place guidance acts only while the object is held (issue 20, item 4): with
         # lift_reference 'grasp' the phase detector's own hold (PhaseDetector.carrying), otherwise
@@ -231,7 +237,7 @@ class ActionGroundCorrector:
         # A new smoother only when its parameters change: a live reconfiguration of
         # anything else keeps the episode's noise estimate.
         key = (sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise)
-        if sm.enabled or config.mode == "actionground_adaptive":
+        if sm.enabled or features.goal_smoothing:
             if getattr(self, "_smoother_key", None) != key:
                 self._smoother = AdaptiveGoalSmoother(sm.process_noise, sm.window, sm.stages, sm.min_noise, sm.slope_noise)
                 self._smoother_key = key
@@ -253,7 +259,7 @@ class ActionGroundCorrector:
         """Start a new episode: clear filters, phase memory and the last target."""
         self.detector.reset()
         self.correction.reset()
-        self._temporal_ema: Optional[np.ndarray] = None
+        self._temporal_ema: Optional[list] = None
         if self._smoother is not None:
             self._smoother.reset()
         self._last_target: Optional[np.ndarray] = None
@@ -402,7 +408,8 @@ class ActionGroundCorrector:
         # the diagnostics keep the policy's own.
         a_policy = a_raw
         if self._smoother is not None:
-            a_raw = self._smoother.filter(a_raw, p_eef / self._scale[:3])
+            s0, s1, s2 = self._scale_list[:3]
+            a_raw = self._smoother.filter(a_raw, (ex / s0, ey / s1, ez / s2))
             sx, sy, sz = a_raw[:3].tolist()  # (rotation and gripper pass the smoother as they are)
             if max(abs(sx - a_list[0]), abs(sy - a_list[1]), abs(sz - a_list[2])) > _EPS:
                 changes |= _GOAL_SMOOTHED
@@ -457,15 +464,23 @@ class ActionGroundCorrector:
         qd_arm [rad/s] or None, qd_grip or None, tau (n_arm,) [N m] or None, scene_known,
         object x, y, z [m], target x, y [m], table height [m])."""
         names = scene.joint_names
-        layout, n_names = None, 0
-        if names is not None:
-            layout, n_names = self._layout_index(names), len(names)
-        q_arm, q_grip = self._read_vector("scene.q", scene.q, layout, n_names)
-        qd_arm = qd_grip = tau = None
-        if scene.qd is not None:
-            qd_arm, qd_grip = self._read_vector("scene.qd", scene.qd, layout, n_names)
-        if scene.effort is not None:
-            tau, _ = self._read_vector("scene.effort", scene.effort, layout, n_names)
+        q, qd, effort = scene.q, scene.qd, scene.effort
+        shape = self._arm_shape
+        if (names is None and type(q) is np.ndarray and q.shape == shape and q.dtype == _F64
+                and type(qd) is np.ndarray and qd.shape == shape and qd.dtype == _F64
+                and type(effort) is np.ndarray and effort.shape == shape and effort.dtype == _F64):
+            # The common case, arm-only vectors in model order (_read_vector's fast path, inline).
+            q_arm, q_grip, qd_arm, qd_grip, tau = q, None, qd, None, effort
+        else:
+            layout, n_names = None, 0
+            if names is not None:
+                layout, n_names = self._layout_index(names), len(names)
+            q_arm, q_grip = self._read_vector("scene.q", q, layout, n_names)
+            qd_arm = qd_grip = tau = None
+            if qd is not None:
+                qd_arm, qd_grip = self._read_vector("scene.qd", qd, layout, n_names)
+            if effort is not None:
+                tau, _ = self._read_vector("scene.effort", effort, layout, n_names)
         # No object perception (a VLA alone): Branch A, which reads the scene, is skipped and
         # flagged; everything else (Branch B, the blend, the execution layers) runs.
         scene_known = scene.object_position is not None and scene.target_position is not None
@@ -517,17 +532,22 @@ class ActionGroundCorrector:
             arm = self._arm_slice
             model, data = self.oracle.model, self.oracle.data
             dt = self._dt
-            dq_vla = jac.T @ llt.solve(a_raw[:6] * self._scale)
-            qdd_arm = (dq_vla - qd_arm * dt) * (2.0 / (dt * dt))
+            dq_vla = jac.T.dot(llt.solve(a_raw[:6] * self._scale))
+            # (numpy's elementwise arithmetic, in floats: fewer calls on (n_arm,) vectors)
+            c = 2.0 / (dt * dt)
             qdd_full = self._qdd_full
-            qdd_full[arm] = qdd_arm
+            qdd_full[arm] = [(d - v * dt) * c for d, v in zip(dq_vla.tolist(), qd_arm.tolist())]
             qd_full = self._qd_full
             qd_full[arm] = qd_arm
             if qd_grip is not None:
                 qd_full[self.robot.gripper_q_index] = qd_grip
-            residual = pin.rnea(model, data, q_full, qd_full, qdd_full)[arm] - tau
-            residual_norm = math.sqrt(residual @ residual)
-            we_residual = work_energy_residual(dq_vla, residual)
+            rnea = pin.rnea(model, data, q_full, qd_full, qdd_full)
+            if type(arm) is slice:  # the leading coordinates: zip stops after the arm's
+                residual = np.array([r - t for r, t in zip(rnea.tolist(), tau.tolist())])
+            else:
+                residual = rnea[arm] - tau
+            residual_norm = math.sqrt(residual.dot(residual))
+            we_residual = float(dq_vla.dot(residual))  # dynamics.work_energy_residual, inline
         else:
             changes |= _NO_EFFORT
         if self._gated and (residual_norm is None or residual_norm <= self._residual_eps):
@@ -559,14 +579,16 @@ class ActionGroundCorrector:
                 changes |= self._reached(proposed, (a - a_raw).tolist(), w_z)
         elif self._temporal:
             a = a_raw.copy()
+            r0, r1, r2 = a_list_in = a_raw[:3].tolist()
             if self._temporal_ema is None:
-                self._temporal_ema = a_raw[:3].copy()
+                self._temporal_ema = a_list_in  # 3 floats (numpy's elementwise arithmetic, in floats)
             else:
                 alpha = cfg.blend.temporal_alpha
-                self._temporal_ema = alpha * self._temporal_ema + (1.0 - alpha) * a_raw[:3]
+                beta = 1.0 - alpha
+                e0, e1, e2 = self._temporal_ema
+                self._temporal_ema = [alpha * e0 + beta * r0, alpha * e1 + beta * r1, alpha * e2 + beta * r2]
             a[:3] = self._temporal_ema
-            e0, e1, e2 = self._temporal_ema.tolist()
-            r0, r1, r2 = a_raw[:3].tolist()
+            e0, e1, e2 = self._temporal_ema
             if max(abs(e0 - r0), abs(e1 - r1), abs(e2 - r2)) > _EPS:
                 changes |= _TEMPORAL_EMA
         else:
@@ -628,9 +650,10 @@ class ActionGroundCorrector:
         until its end-effector motion (by the step's Jacobian) is within the speed limits.
         (target, changes)."""
         dq = target - q_meas
-        v = jac @ dq
-        lin = math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
-        ang = math.sqrt(float(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]))
+        v = jac.dot(dq)
+        v0, v1, v2, v3, v4, v5 = v.tolist()
+        lin = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        ang = math.sqrt(v3 * v3 + v4 * v4 + v5 * v5)
         s = 1.0
         if lin > self._max_lin:
             s = self._max_lin / lin
@@ -712,26 +735,35 @@ class ActionGroundCorrector:
         (n_arm,) [rad] or None, status, changes). ``table`` is the table plane's height [m],
         ``hang`` how far a held object hangs below the end effector [m]."""
         changes = 0
-        dx = a[:6] * self._scale
+        # Scalars up to the IK (numpy's calls on (3,) and (6,) arrays cost more than the
+        # arithmetic; the operations are the same IEEE ones, so the values are numpy's).
+        s0, s1, s2, s3, s4, s5 = self._scale_list
+        a0, a1, a2, a3, a4, a5 = a.tolist()[:6]
+        x0, x1, x2, x3, x4, x5 = a0 * s0, a1 * s1, a2 * s2, a3 * s3, a4 * s4, a5 * s5
         # Over-large steps are scaled, direction kept (translation and rotation apart).
-        x0, x1, x2, x3, x4, x5 = dx.tolist()
         lin = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         ang = math.sqrt(x3 * x3 + x4 * x4 + x5 * x5)
         if lin > self._max_lin:
-            dx[:3] *= self._max_lin / lin
+            c = self._max_lin / lin
+            x0, x1, x2 = x0 * c, x1 * c, x2 * c
             changes |= _SPEED_CLAMPED
         if ang > self._max_ang:
-            dx[3:] *= self._max_ang / ang
+            c = self._max_ang / ang
+            x3, x4, x5 = x3 * c, x4 * c, x5 * c
             changes |= _SPEED_CLAMPED
+        px, py, pz = p_eef.tolist()
         if self._workspace is not None:
-            changes |= self._guard_workspace(dx, p_eef, table, hang)
+            x0, x1, x2, ch = self._guard_workspace(x0, x1, x2, px, py, pz, table, hang)
+            changes |= ch
+        dx = np.array((x0, x1, x2, x3, x4, x5))
         if q_policy is not None and not changes & _SPEED_CLAMPED:
             return self._execute_seeded(q_policy, dx, rot_ref, q_full, q_meas, p_eef, table, hang, changes)
-        dq_lin = dq = jac.T @ llt.solve(dx)
+        dq_lin = dq = jac.T.dot(llt.solve(dx))
         if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
         status = StepStatus.OK
-        peak = _peak(dq)
+        dq_list = dq.tolist()
+        peak = max(max(dq_list), -min(dq_list))
         if not peak <= self._max_joint_step:  # (a NaN peak takes this branch too)
             # The continuity guard: a policy that keeps asking for more than the arm can
             # take in one step must still make progress (holding instead was a livelock:
@@ -739,6 +771,7 @@ class ActionGroundCorrector:
             dq = self._fit_joint_step(dx, dq_lin, dq, peak, q_full, p_eef, rot_ref)
             if dq is not None:
                 changes |= _JOINT_STEP_SCALED
+                dq_list = dq.tolist()
         if dq is None:
             status = StepStatus.HOLD_JOINT_JUMP
             target = self._hold_target(q_meas)
@@ -751,70 +784,94 @@ class ActionGroundCorrector:
                 changes |= ch
             if self._workspace is not None:
                 # (after the position clamp, which moves the tool point too)
-                guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang)
+                guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang,
+                                                  goal=(px + x0, py + x1, pz + x2, x0, x1, x2))
                 if guarded is not target:
                     target, changes = guarded, changes | _WORKSPACE_CLAMPED
             self._last_target = target
         return target, status, changes
 
-    def _guard_workspace(self, dx: np.ndarray, p_eef: np.ndarray, table: float, hang: float) -> int:
+    def _guard_workspace(self, x0: float, x1: float, x2: float, px: float, py: float, pz: float,
+                         table: float, hang: float) -> tuple:
         """Keep the step's end-effector goal ``p_eef + dx[:3]`` inside the workspace box and
         ``table_margin`` above the table plane (plus ``hang`` while an object is held, so the
-        object stays above it too); ``dx`` is changed in place. Whatever asked for the motion
+        object stays above it too). Whatever asked for the motion
         (the policy, a phase correction, guidance toward a reported pose), the goal is clamped
         here, after the speed clamp, and the clamped step keeps the speed limit. An end
         effector already outside is moved back inside at most at the speed limit. The continuity
         guard scales the step toward ``p_eef`` (inside when ``p_eef`` is), and the IK's
         linearisation error over one step (second order, sub-millimetre) is what the margin
-        is for. Returns the Change bits."""
-        lo, hi, margin, _ = self._workspace
-        px, py, pz = p_eef.tolist()
+        is for. ``x0, x1, x2`` is the step's translation [m], ``px, py, pz`` the end effector's
+        position [m]. Returns the translation (3 floats) and the Change bits."""
+        lo, hi, margin = self._ws_lo, self._ws_hi, self._workspace[2]
         floor = table + margin + hang
         changed = 0
-        for i, p, low, high in ((0, px, lo[0], hi[0]), (1, py, lo[1], hi[1]), (2, pz, max(lo[2], floor), max(hi[2], floor))):
-            goal = p + dx[i]
-            if goal < low:
-                dx[i], changed = low - p, _WORKSPACE_CLAMPED
-            elif goal > high:
-                dx[i], changed = high - p, _WORKSPACE_CLAMPED
+        low, high = lo[0], hi[0]
+        goal = px + x0
+        if goal < low:
+            x0, changed = low - px, _WORKSPACE_CLAMPED
+        elif goal > high:
+            x0, changed = high - px, _WORKSPACE_CLAMPED
+        low, high = lo[1], hi[1]
+        goal = py + x1
+        if goal < low:
+            x1, changed = low - py, _WORKSPACE_CLAMPED
+        elif goal > high:
+            x1, changed = high - py, _WORKSPACE_CLAMPED
+        low, high = max(lo[2], floor), max(hi[2], floor)
+        goal = pz + x2
+        if goal < low:
+            x2, changed = low - pz, _WORKSPACE_CLAMPED
+        elif goal > high:
+            x2, changed = high - pz, _WORKSPACE_CLAMPED
         if changed:
             # Outside already (the IK's error of the last step, a start outside): the way back in
             # keeps the speed limit.
-            lin = math.sqrt(float(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]))
+            lin = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
             if lin > self._max_lin:
-                dx[:3] *= self._max_lin / lin
-        return changed
+                c = self._max_lin / lin
+                x0, x1, x2 = x0 * c, x1 * c, x2 * c
+        return x0, x1, x2, changed
 
     def _keep_in_workspace(self, target: np.ndarray, q_meas: np.ndarray, q_full: np.ndarray, p_eef: np.ndarray,
-                           dx: np.ndarray, table: float, hang: float, always: bool = False) -> np.ndarray:
+                           dx: np.ndarray, table: float, hang: float, always: bool = False,
+                           goal: Optional[tuple] = None) -> np.ndarray:
         """The joint target checked by forward kinematics where the step's goal comes near the
         workspace boundary: one linearised step of a few centimetres lands centimetres off near
         a singularity, and the position clamp moves the tool point too (the Piper stretched
         upward overshot box_max by 3.3 cm). A target whose tool point lands outside by more
         than 1 mm (and farther out than it is now) is moved halfway back to ``q_meas``, up to
-        four times, then the measured position is the target. Far from the boundary, no cost."""
-        lo, hi, margin, _ = self._workspace
-        x0, x1, x2 = dx[0], dx[1], dx[2]
+        four times, then the measured position is the target. Far from the boundary, no cost.
+        ``goal``: the step's goal and translation as floats (gx, gy, gz, dx, dy, dz) [m], if
+        the caller has them."""
+        lo, hi, margin = self._ws_lo, self._ws_hi, self._workspace[2]
         if not always:
             # Scalars: this runs on every step of every mode (numpy on (3,) cost ~10 us here).
-            px, py, pz = p_eef.tolist()
-            gx, gy, gz = px + x0, py + x1, pz + x2
+            if goal is None:
+                x0, x1, x2 = dx[:3].tolist()
+                px, py, pz = p_eef.tolist()
+                gx, gy, gz = px + x0, py + x1, pz + x2
+            else:
+                gx, gy, gz, x0, x1, x2 = goal
             lz = max(lo[2], table + margin + hang)
-            reach = math.sqrt(float(x0 * x0 + x1 * x1 + x2 * x2)) + 0.01
+            reach = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 0.01
             if min(gx - lo[0], gy - lo[1], gz - lz, max(hi[0], lo[0]) - gx, max(hi[1], lo[1]) - gy,
                    max(hi[2], lz) - gz) > reach:
                 return target
-        low = np.array((lo[0], lo[1], max(lo[2], table + margin + hang)))
-        high = np.maximum(hi, low)
-        now_out = float(np.max(np.maximum(low - p_eef, p_eef - high)))
+        l0, l1, l2 = lo[0], lo[1], max(lo[2], table + margin + hang)
+        h0, h1, h2 = max(hi[0], l0), max(hi[1], l1), max(hi[2], l2)
+        px, py, pz = p_eef.tolist()
+        # How far outside the box the target's tool point may land: 1 mm, or as far as the end
+        # effector is now (the largest of the six distances, <= 0 inside).
+        tolerated = max(1e-3, max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2))
         model, data, fid = self.robot.model, self._ws_data, self.robot.ee_frame_id
         q = q_full.copy()
         arm = self._arm_slice
         for _ in range(5):
             q[arm] = target
             pin.forwardKinematics(model, data, q)
-            p = pin.updateFramePlacement(model, data, fid).translation
-            if float(np.max(np.maximum(low - p, p - high))) <= max(1e-3, now_out):
+            px, py, pz = pin.updateFramePlacement(model, data, fid).translation.tolist()
+            if max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2) <= tolerated:
                 return target
             target = np.minimum(np.maximum(q_meas + 0.5 * (target - q_meas), self._lo), self._hi)
         return np.minimum(np.maximum(q_meas, self._lo), self._hi)
@@ -861,12 +918,13 @@ class ActionGroundCorrector:
         jac = jac_full[:, self._arm_slice]
         # One factorisation of J J^T + lambda^2 I serves the implied motion of
         # the raw action (Branch B) and the refined action's IK step.
-        jjt = jac @ jac.T
+        jjt = jac.dot(jac.T)  # (ndarray.dot: the same product as @, with less call overhead)
         jjt += self._damping_eye
         weights = None
         if self._el:
             weights = self._weights(pin.crba(self.oracle.model, self.oracle.data, q_full), jac, q_full)
-        # Copies: the oracle's Data is overwritten by the next Pinocchio call.
+        # Copies: the oracle's Data is overwritten by the next Pinocchio call; the Jacobian
+        # contiguous (J^T v by ndarray.dot on it is J^T @ v, bit for bit, and cheaper).
         self._state_terms = StateTerms(xyz, rot_ref.copy(), np.array(jac), eigenpy.LLT(jjt), weights)
         self._state_key = key
         return self._state_terms

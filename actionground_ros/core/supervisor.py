@@ -17,12 +17,12 @@ timeouts) or, on a fault, by going quiet (the robot's driver holds on its own
 watchdog). Whatever is quiet restarts from the measured position, never from an
 old command.
 
-Chunks live on a timeline: a stamped chunk's steps are placed at its
-observation stamp plus their offsets (an unstamped one at its arrival), so a
-chunk that arrives late (inference latency) starts at the step that is due now;
-the steps whose time has passed are skipped (``skipped_late``). A newer chunk
-replaces what is left of the older one from its own first step on, optionally
-blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
+Chunks live on a timeline (:mod:`~actionground_ros.core.chunks`): a stamped chunk's
+steps are placed at its observation stamp plus their offsets (an unstamped one at
+its arrival), so a chunk that arrives late (inference latency) starts at the step
+that is due now; the steps whose time has passed are skipped (``skipped_late``). A
+newer chunk replaces what is left of the older one from its own first step on,
+optionally blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
 overlapping steps, or a cross-fade over ``chunk_seam_steps``).
 
 Scene poses (object, target) age by their stamps: older than ``scene_timeout``
@@ -46,89 +46,51 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .chunks import CHUNK_SEAMS, ChunkTimeline, SeamRule, step_times
+from .config import MODE_FEATURES, _Validated, param
 from .corrector import ActionGroundCorrector
 from .errors import ConfigIssue
 from .streaming import JointCommandStreamer
-from .types import Change, SceneState, StepResult, StepStatus
+from .types import (SUPERVISOR_STATUS_MESSAGES, Change, ReceivedJointState, RefinedStep, SceneState, StatusReport,
+                    StepResult, StepStatus, SupervisorStatus)
 
 #: Status codes with their (diagnostics level, message).
-STATUS = {
-    "ok": ("ok", "streaming joint commands"),
-    "inactive": ("warn", "not active: no joint commands"),
-    "waiting_for_action": ("ok", "active, holding: no action yet"),
-    "no_scene": ("warn", "no_scene: Branch A off (no object/target pose within scene_timeout): "
-                         "streaming refined actions without the phase corrections"),
-    "action_timeout": ("warn", "no fresh action within action_timeout: halted, holding"),
-    "joint_states_stale": ("warn", "joint_states older than joint_state_hold_periods: holding"),
-    "hold": ("warn", "hold switch on: holding, actions rejected"),
-    "shadow": ("warn", "shadow (dry-run): everything computed and published except joint commands"),
-    "fault": ("error", "fault: no joint commands until ~/reset"),
-}
+STATUS = SUPERVISOR_STATUS_MESSAGES
 
 
 @dataclass(frozen=True)
-class WatchdogConfig:
-    """The supervisor's figures; field names are the node parameters of the same name
-    (declared once, with units and bounds, in ``actionground_ros.nodes.parameters``).
-
-    Attributes:
-        action_timeout: No new action for this long: smooth halt, hold [s].
-        max_future_stamp: Stamped actions dated further ahead are rejected [s].
-        joint_state_period: Expected joint_states period [s].
-        joint_state_hold_periods: joint_states older than this many periods: hold.
-        joint_state_fault_timeout: joint_states older than this: fault [s].
-        clock_tolerance: joint_states stamps this far from the clock (at activation;
-            ahead at any time) mean a clock mismatch [s].
-        max_joint_jump: Sample-to-sample motion beyond the velocity limit allowed [rad].
-        max_measured_overshoot: Measured joints beyond the hard limits by more: fault [rad].
-        max_chunk_horizon: A chunk spanning longer than this is rejected whole [s].
-        policy_timeout: No message from the policy for this long: a running chunk is
-            dropped and the arm halts [s].
-        max_command_gap: A control tick this much later than the one before (this process
-            stalled; the robot's driver held the last command meanwhile, and the arm settled
-            there) restarts the motion from rest at that command, instead of resuming at the
-            old speed [s].
-        table_height: Table top height in the base frame [m].
-        scene_timeout: Object/target poses older than this (by their stamps) count as absent [s].
-        scene_table_tolerance: An object/target pose lower than this below the table plane is
-            rejected (``<what>_below_table``) [m].
-        scene_reach_margin: A pose farther than the robot's reach plus this from the base is
-            rejected (``<what>_out_of_reach``) [m].
-        scene_max_speed: A pose moving faster than this from the last one taken is rejected
-            (``<what>_jump``; three in a row that agree with each other are taken: the object
-            was moved) [m/s].
-        static_scene: Use the static positions below when no fresh pose is there (a fixed setup).
-        static_object_position: Object position [m], (3,), base frame.
-        static_target_position: Placement target position [m], (3,), base frame.
-        chunk_seam: How a newer chunk takes over the overlapping steps of the older one:
-            ``replace``, ``ensemble`` (ACT's temporal ensembling) or ``crossfade``.
-        chunk_seam_steps: ``crossfade``: the first this many overlapping steps are faded.
-        chunk_ensemble_decay: ``ensemble``: the k-th prediction of a step weighs exp(-decay k)
-            (ACT's m; 0: plain mean, the oldest dominating as it grows).
+class WatchdogConfig(_Validated):
+    """The supervisor's figures, each declared once here with its unit and bounds
+    (:func:`~actionground_ros.core.config.param`): the node declares its parameters of the
+    same names from these fields (``nodes.parameters.watchdog_params``), and docs/parameters.md
+    is generated from them. Ranges are enforced where the node declares them; :meth:`issues`
+    checks the figures against each other. ``live=False``: not changed while active.
     """
 
-    action_timeout: float
-    max_future_stamp: float
-    joint_state_period: float
-    joint_state_hold_periods: int
-    joint_state_fault_timeout: float
-    clock_tolerance: float
-    max_joint_jump: float
-    max_measured_overshoot: float
-    max_chunk_horizon: float
-    policy_timeout: float
-    max_command_gap: float
-    table_height: float
-    scene_timeout: float = 0.2
-    scene_table_tolerance: float = 0.02
-    scene_reach_margin: float = 0.1
-    scene_max_speed: float = 2.0
-    static_scene: bool = False
-    static_object_position: tuple = (0.0, 0.0, 0.0)
-    static_target_position: tuple = (0.0, 0.0, 0.0)
-    chunk_seam: str = "replace"
-    chunk_seam_steps: int = 3
-    chunk_ensemble_decay: float = 0.01
+    action_timeout: float = param(0.1, "no new action for this long: smooth halt, then hold", "s", ge=0.001, le=10.0, live=False)
+    max_future_stamp: float = param(0.05, "stamped actions dated further ahead than this are rejected (clock skew)", "s", ge=0.0, le=10.0, live=False)
+    joint_state_period: float = param(0.005, "expected joint_states period", "s", ge=0.0001, le=1.0, live=False)
+    joint_state_hold_periods: int = param(3, "joint_states older than this many periods: hold (no new targets)", "", ge=1, le=1000, live=False)
+    joint_state_fault_timeout: float = param(0.05, "joint_states older than this: fault (stop commanding until reset)", "s", ge=0.001, le=10.0, live=False)
+    # (and a joint_states sample stamped further ahead than this, at any time, is rejected)
+    clock_tolerance: float = param(1.0, "at activation, joint_states stamps this far from the node clock mean a use_sim_time mismatch", "s", ge=0.001, le=1e6, live=False)
+    max_joint_jump: float = param(0.2, "a joint_states sample moving a joint more than this beyond what its velocity limit allows is rejected", "rad", ge=0.001, le=10.0, live=False)
+    max_measured_overshoot: float = param(0.0087, "measured joints beyond the hard limits by more than this: fault (ros2_control's tolerance)", "rad", ge=0.0, le=1.0, live=False)
+    max_chunk_horizon: float = param(2.0, "a chunk whose steps span longer than this is rejected whole (reason chunk_too_long): one message never commits the arm to more", "s", ge=0.001, le=60.0, live=False)
+    policy_timeout: float = param(1.0, "no message from the policy for this long while a chunk runs: the rest of the chunk is dropped (rejected.policy_timeout), smooth halt, hold", "s", ge=0.001, le=60.0, live=False)
+    max_command_gap: float = param(0.05, "a control tick this much later than the one before (this process stalled, the robot's driver held the last command) restarts the stream from rest at the last command instead of resuming at the old speed; a shorter lateness is caught up (the stream advances by the periods that passed); a clock step while the process ticks on (monotonic clock) is neither", "s", ge=0.005, le=10.0, live=False)
+    table_height: float = param(0.0, "table top height in the base frame", "m", ge=-5.0, le=5.0)
+    scene_timeout: float = param(0.2, "object/target poses older than this (by their stamps) count as absent: the corrector runs without Branch A (status no_scene in the modes with Branch A)", "s", ge=0.001, le=3600.0, live=False)
+    scene_table_tolerance: float = param(0.02, "object/target poses lower than this below the table plane (table_height) are rejected and counted (<what>_below_table): guidance toward one would drive the tool point into the table", "m", ge=0.0, le=1.0, live=False)
+    scene_reach_margin: float = param(0.1, "object/target poses farther from the base than the robot's reach plus this are rejected and counted (<what>_out_of_reach)", "m", ge=0.0, le=10.0, live=False)
+    scene_max_speed: float = param(2.0, "object/target poses moving faster than this from the last one taken are rejected and counted (<what>_jump); three such in a row that agree with each other are taken (the object was moved)", "m/s", ge=0.01, le=100.0, live=False)
+    static_scene: bool = param(False, "a fixed setup: use static_object_position / static_target_position whenever no fresh pose is there")
+    static_object_position: tuple = param((0.0, 0.0, 0.0), "object position for static_scene, base_frame", "m")
+    static_target_position: tuple = param((0.0, 0.0, 0.0), "placement target position for static_scene, base_frame", "m")
+    chunk_seam: str = param("replace", "how a newer chunk takes over the older one's overlapping steps: replace, ensemble (ACT temporal ensembling) or crossfade (over chunk_seam_steps)", live=False)
+    chunk_seam_steps: int = param(3, "crossfade: the first this many overlapping steps fade from the older chunk to the newer", "", ge=1, le=100, live=False)
+    # (0: plain mean, the oldest dominating as it grows)
+    chunk_ensemble_decay: float = param(0.01, "ensemble: the k-th prediction of a step weighs exp(-decay k) (ACT's m)", "", ge=0.0, le=10.0, live=False)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "WatchdogConfig":
@@ -141,13 +103,21 @@ class WatchdogConfig:
         return cls(**values)
 
     @property
+    def seam(self) -> SeamRule:
+        """The chunk seam rule of ``chunk_seam``, ``chunk_seam_steps``, ``chunk_ensemble_decay``."""
+        return SeamRule(self.chunk_seam, self.chunk_seam_steps, self.chunk_ensemble_decay)
+
+    @property
     def hold_window(self) -> float:
         """joint_states older than this [s]: hold."""
         return self.joint_state_period * self.joint_state_hold_periods
 
     def issues(self, policy_period: Optional[float] = None) -> list[ConfigIssue]:
-        """Cross-checks between the figures (ranges are checked where they are declared):
-        the same at configure and for a live change."""
+        """Every field against its declared bounds (a library caller's values; the node's come
+        range-checked from ROS), then the cross-checks between the figures that passed: the
+        same at configure and for a live change."""
+        fields = self._issues("")
+        bad = {i.parameter for i in fields}
         out = []
         if policy_period is not None and self.action_timeout < policy_period:
             out.append(ConfigIssue("action_timeout", self.action_timeout,
@@ -166,24 +136,22 @@ class WatchdogConfig:
             out.append(ConfigIssue("chunk_seam", self.chunk_seam, f"must be one of {', '.join(CHUNK_SEAMS)}"))
         for name in ("static_object_position", "static_target_position"):
             value = getattr(self, name)
+            if name in bad:
+                continue
             if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
                 out.append(ConfigIssue(name, list(value), "must be 3 finite numbers [m] (x, y, z in base_frame)"))
             elif self.static_scene and value[2] < self.table_height - self.scene_table_tolerance:
                 # Guidance toward it would drive the tool point into the table.
                 out.append(ConfigIssue(name, list(value), f"is below the table plane (table_height {self.table_height:g} m "
                                                           f"- scene_table_tolerance {self.scene_table_tolerance:g} m)"))
-        return out
-
-
-#: The modes whose Branch A reads the scene (status ``no_scene`` without it).
-BRANCH_A_MODES = ("actionground", "actionground_el")
-
-#: Values of ``chunk_seam``.
-CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
+        return fields + [i for i in out if i.parameter not in bad]
 
 
 class ActionCounters:
     """Every action received is executed, rejected (with a reason), superseded or skipped late.
+
+    Reasons: ``rejected`` is keyed by :data:`~actionground_ros.core.types.REJECTION_REASONS`,
+    ``state_rejected`` by :func:`~actionground_ros.core.types.state_rejection_keys`.
 
     ``received == executed + superseded + skipped_late + sum(rejected) + pending + queued``
     where ``pending`` is an accepted target not yet streamed, ``queued`` are chunk steps
@@ -222,7 +190,8 @@ class TickOutput:
     Attributes:
         command: Arm joint command [rad], shape (n_arm,), to publish now; None: publish nothing.
         gripper: Gripper coordinate target [m] to publish with it, or None (the robot's default).
-        steps: (result, raw action) of every refinement run (publish refined/debug).
+        steps: A :class:`~actionground_ros.core.types.RefinedStep` (result, raw action) per
+            refinement run (publish refined/debug).
         first: ``command`` starts a new stream (at the measured position, from rest).
         stamp: The time [s, the supervisor's clock] ``command`` is the position for: a point of
             the stream's own grid (multiples of the control period from the stream's start, re-
@@ -271,6 +240,10 @@ class ExecutionSupervisor:
         self.catch_up_steps = 0
         #: Refined steps whose end-effector goal the workspace guard clamped.
         self.workspace_clamped = 0
+        #: Refined steps whose joint target was clamped into the position envelope: a goal beyond
+        #: what the arm reaches inside its limits (an absolute pose out of reach, a joint target
+        #: past a limit), executed as far as the envelope allows.
+        self.position_limited = 0
         self.active = False
         self.fault: Optional[str] = None
         self.hold = False
@@ -281,7 +254,7 @@ class ExecutionSupervisor:
 
     # ------------------------------------------------------------------ state
     def _reset_inputs(self) -> None:
-        self.js = None  # (sample, receive time [s]) of the newest accepted joint state
+        self.js: Optional[ReceivedJointState] = None  # the newest accepted joint state
         self._js_prev = None  # the one accepted before it (a stream starts only where two agree)
         self._order_ref = None  # (stamp, receive time) stamps are ordered against; None: no reference
         self._stamp_run: list = []  # consecutive samples rejected for their stamps: (stamp, receive time)
@@ -292,12 +265,10 @@ class ExecutionSupervisor:
         self._target_time: Optional[float] = None
         self._pose_jumps: dict = {"object": [], "target": []}  # poses rejected for a jump in a row
         self.scene_source = "none"  # of the last refinement (see scene())
-        self.step_time: Optional[float] = None  # timeline time [s] of the last chunk step refined
+        self.timeline = ChunkTimeline()  # the chunk steps not yet due, and the last one's time
         self.last_action_time: Optional[float] = None
         self._last_policy_msg: Optional[float] = None
         self._last_stamp: Optional[float] = None
-        self.chunk: collections.deque = collections.deque()
-        self._chunk_taken: Optional[float] = None  # receive time of the last chunk placed
         self.halted = True
         self.gripper_target: Optional[float] = None
         self.state_stale = False
@@ -317,6 +288,24 @@ class ExecutionSupervisor:
         self.publishing = False  # the last command went out: the stream to the robot is live
         self._restart_pending = False
         self.deactivating = False
+        #: A fault came while the stream moved: it brakes to rest through the limiter, then goes quiet.
+        self.fault_braking = False
+        #: Faults that came while moving (each braked to rest rather than stopped at speed).
+        self.fault_brakes = 0
+
+    @property
+    def chunk(self) -> ChunkTimeline:
+        """The chunk timeline (empty: no chunk step queued)."""
+        return self.timeline
+
+    @property
+    def step_time(self) -> Optional[float]:
+        """Timeline time [s] of the last policy step refined (None: none since a reset)."""
+        return self.timeline.step_time
+
+    @step_time.setter
+    def step_time(self, t: Optional[float]) -> None:
+        self.timeline.step_time = t
 
     @property
     def hard_lower(self) -> np.ndarray:
@@ -328,7 +317,7 @@ class ExecutionSupervisor:
 
     def state_age(self, now: float) -> float:
         """Age [s] of the newest accepted joint state (inf when none)."""
-        return math.inf if self.js is None else now - self.js[1]
+        return math.inf if self.js is None else now - self.js.received
 
     def fresh_state(self, now: float) -> bool:
         return self.state_age(now) <= self.watchdog.hold_window
@@ -338,7 +327,8 @@ class ExecutionSupervisor:
 
     # ------------------------------------------------------------------ inputs
     def take_joint_state(self, sample, now: float, clock_follows_stamps: bool = False) -> None:
-        """One joint state sample (``msg_adapters.JointStateSample``), received at ``now`` [s].
+        """One joint state sample (:class:`~actionground_ros.core.types.JointStateSample`),
+        received at ``now`` [s].
 
         Args:
             clock_follows_stamps: Simulated time taken by the same loop as the samples: a
@@ -405,16 +395,16 @@ class ExecutionSupervisor:
         # (moved by hand, or an episode reset of a simulator) and starts from there, from two
         # samples that agree (see _start_from_measured).
         if self.js is not None and self.active:
-            dt = max(now - self.js[1], wd.joint_state_period)
+            dt = max(now - self.js.received, wd.joint_state_period)
             allowed = self.corrector.envelope.hard_velocity * dt + wd.max_joint_jump
-            if np.any(np.abs(q - self.js[0].position[: self.robot.n_arm]) > allowed):
+            if np.any(np.abs(q - self.js.sample.position[: self.robot.n_arm]) > allowed):
                 self.counters.state_rejected["jump"] += 1
                 self._jump_streak += 1
                 if self._jump_streak >= 5:
                     self.set_fault("joint_states jump persistently (sensor fault?)")
                 return
         self._jump_streak = 0
-        self._js_prev, self.js = self.js, (sample, now)
+        self._js_prev, self.js = self.js, ReceivedJointState(sample, now)
         self._order_ref = (stamp, now)
         over = self._overshoot(q)
         if over is not None and self.active:
@@ -613,7 +603,7 @@ class ExecutionSupervisor:
             if not (math.isfinite(stamp) and stamp >= 0.0):
                 self.reject_input("bad_timing", n)
                 return out
-        times = (now if stamp is None else stamp) + offsets
+        times = step_times(offsets, now, stamp)
         reason = None
         if stamp is not None:
             if not frame_ok:
@@ -644,76 +634,39 @@ class ExecutionSupervisor:
             self.step_time = float(times[0])
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
             return out
-        self._merge_chunk(times.tolist(), actions, now, stamped=stamp is not None)
-        self._chunk_taken = now
+        self._merge_chunk(times, actions, now, stamped=stamp is not None)
         self._run_due(now, out)
         return out
 
-    def _merge_chunk(self, times: list, actions: np.ndarray, now: float, stamped: bool) -> None:
-        """Place a chunk on the timeline: its late steps skipped, what is left of the older
-        chunk replaced from its first remaining step on (blended at the seam per
-        ``chunk_seam``), the older steps due before that kept."""
+    def _merge_chunk(self, times: np.ndarray, actions: np.ndarray, now: float, stamped: bool) -> None:
+        """Place a chunk on the timeline (:meth:`ChunkTimeline.merge`) and count what it did."""
         c = self.counters
-        wd = self.watchdog
-        half = 0.5 * self.corrector.config.action.policy_period
-        eps = 1e-9
-        start = 0
-        # The step due now is the last one whose time has come; the ones before it are past.
-        while start + 1 < len(times) and times[start + 1] <= now + eps:
-            start += 1
-        if stamped and self.step_time is not None:
-            # A step at (or before) one already executed: that slot was served; executing it
-            # now would run the timeline backwards.
-            while start < len(times) and times[start] <= self.step_time + half:
-                start += 1
-        c.skipped_late += start
-        new = list(zip(times[start:], actions[start:]))
-        if not new:
-            return
-        take_over = new[0][0] - half
-        kept = [e for e in self.chunk if e[0] < take_over]  # due before the newer chunk starts
-        rest = [e for e in self.chunk if e[0] >= take_over]
-        c.superseded += len(rest)  # replaced, or merged into the newer step at their time
-        seam, k = wd.chunk_seam, wd.chunk_seam_steps
-        entries, i = [], 0
-        for j, (t, a) in enumerate(new):
-            while i < len(rest) and rest[i][0] < t - half:
-                i += 1
-            old = rest[i] if i < len(rest) and abs(rest[i][0] - t) <= half else None
-            a = np.asarray(a, dtype=float)
-            if old is not None and seam == "ensemble":
-                # ACT temporal ensembling: the k-th prediction of this step weighs exp(-m k).
-                w = math.exp(-wd.chunk_ensemble_decay * old[3])
-                entries.append([t, (old[2] * old[1] + w * a) / (old[2] + w), old[2] + w, old[3] + 1])
-            elif old is not None and seam == "crossfade" and j < k:
-                alpha = (j + 1) / (k + 1)
-                entries.append([t, (1.0 - alpha) * old[1] + alpha * a, 1.0, 1])
-            else:
-                entries.append([t, a, 1.0, 1])
-        self.chunk = collections.deque(kept + entries)
-        c.queued = len(self.chunk)
+        merge = self.timeline.merge(times, actions, now, self.corrector.config.action.policy_period,
+                                    self.watchdog.seam, stamped=stamped)
+        c.skipped_late += merge.skipped
+        c.superseded += merge.superseded  # replaced, or merged into the newer step at their time
+        c.queued = len(self.timeline)
 
     def _drop_chunk(self, reason: Optional[str] = None) -> None:
-        if self.chunk:
+        dropped = self.timeline.clear()
+        if dropped:
             if reason is None:
-                self.counters.superseded += len(self.chunk)
+                self.counters.superseded += dropped
             else:
-                self.counters.rejected[reason] += len(self.chunk)
-            self.chunk.clear()
+                self.counters.rejected[reason] += dropped
             self.counters.queued = 0
 
     def _run_due(self, now: float, out: TickOutput) -> None:
         """The chunk step due now, if any; the due ones before it (this process was late:
         a stall) are past, skipped rather than caught up."""
-        chunk, c = self.chunk, self.counters
-        while chunk and chunk[0][0] <= now + 1e-9:
-            entry = chunk.popleft()
-            c.queued = len(chunk)
-            if chunk and chunk[0][0] <= now + 1e-9:
-                c.skipped_late += 1
-                continue
-            self.step_time = entry[0]
-            self._refine(entry[1], now, out)
+        if not self.timeline:
+            return  # (every tick: nothing queued is the usual case)
+        due = self.timeline.pop_due(now)
+        c = self.counters
+        c.skipped_late += due.skipped
+        c.queued = len(self.timeline)
+        if due.step is not None:
+            self._refine(due.step.action, now, out)
 
     def _refine(self, a_raw: np.ndarray, now: float, out: TickOutput) -> None:
         """One policy step: refine; retarget the stream."""
@@ -742,13 +695,15 @@ class ExecutionSupervisor:
                            effort=None if sample.effort is None else sample.effort[:n],
                            object_position=obj, target_position=tgt, table_height=self.watchdog.table_height, time=sample.stamp)
         result: StepResult = self.corrector.step(a_raw, scene)
-        out.steps.append((result, a_raw))
+        out.steps.append(RefinedStep(result, a_raw))
         if result.status != StepStatus.OK:
             c.rejected[result.status.name.lower()] += 1
             return
         d = result.diagnostics
         if d.changes & Change.WORKSPACE_CLAMPED:
             self.workspace_clamped += 1
+        if d.changes & Change.POSITION_LIMIT:
+            self.position_limited += 1
         self.compute_us.append(d.compute_time_us)
         self.last_phase = d.phase.name.lower()
         self.last_residual = d.residual_norm if d.residual_norm is not None else float("nan")
@@ -769,7 +724,7 @@ class ExecutionSupervisor:
         """Compute ahead the state-only part of the next refinement (see
         :meth:`ActionGroundCorrector.prepare`) for the newest joint state."""
         if self.js is not None and self.active:
-            self.corrector.prepare(self.js[0].position)
+            self.corrector.prepare(self.js.sample.position)
 
     # ------------------------------------------------------------------ the stream
     def _start_from_measured(self, now: float) -> tuple[Optional[np.ndarray], Optional[str]]:
@@ -809,7 +764,7 @@ class ExecutionSupervisor:
         """None when a stream could start now (fresh, consistent, inside the limits), else why not."""
         if self.js is None or not self.fresh_state(now):
             return "no fresh joint_states (never assuming a position)"
-        return self._overshoot(self.js[0].position[: self.robot.n_arm]) or self._consistent()
+        return self._overshoot(self.js.sample.position[: self.robot.n_arm]) or self._consistent()
 
     def activate(self, now: float) -> tuple[Optional[TickOutput], Optional[str]]:
         """Start commanding: (output with the first command, None) or (None, why not).
@@ -818,9 +773,9 @@ class ExecutionSupervisor:
         inactive apply from here."""
         if self.js is None or not self.fresh_state(now):
             return None, "no fresh joint_states (never assuming a position)"
-        skew = now - float(self.js[0].stamp)
+        skew = now - float(self.js.sample.stamp)
         # An unstamped driver (stamp 0) is judged by receive times alone.
-        if float(self.js[0].stamp) != 0.0 and abs(skew) > self.watchdog.clock_tolerance:
+        if float(self.js.sample.stamp) != 0.0 and abs(skew) > self.watchdog.clock_tolerance:
             return None, (f"joint_states stamps are {skew:+.3f} s from this node's clock "
                           "(use_sim_time mismatch? the simulator publishes /clock)")
         self.streamer = JointCommandStreamer(self.corrector.envelope, self.period)
@@ -833,6 +788,7 @@ class ExecutionSupervisor:
         self._last_stamp = None
         self.step_time = None
         self.deactivating = False
+        self.fault_braking = False
         self._restart_pending = False
         if self.shadow:
             # Dry run from the start: the streamer starts (for the dry run) but nothing goes out
@@ -853,8 +809,8 @@ class ExecutionSupervisor:
         """Stop taking actions; brake to rest (streamed by the ticks), then :attr:`active` goes False."""
         self._drop_chunk()
         self.deactivating = True
-        if self.publishing and self.fault is None:
-            self.streamer.halt()
+        if self.publishing and (self.fault is None or self.fault_braking):
+            self.streamer.halt()  # (a fault's brake goes on to rest)
         else:
             self.stop()  # nothing goes out: inactive at once
 
@@ -864,15 +820,29 @@ class ExecutionSupervisor:
         self.active = False
         self.deactivating = False
         self.publishing = False
+        self.fault_braking = False
         self._discard_pending()
 
     def set_fault(self, why: str) -> None:
-        """Stop commanding (the stream goes quiet) until :meth:`reset`."""
+        """Stop commanding until :meth:`reset`: a moving stream first brakes to rest through the
+        limiter (the ticks stream the halt), a stream at rest goes quiet at once.
+
+        Stopping at speed would leave a position-controlled arm its last command as a step
+        target: the drive's own controller stops it as hard as it can. The halt needs no
+        measurement (it is the command stream's own trajectory, inside the envelope), so it is
+        safe for every fault, a stale or implausible joint state included."""
         self.fault = why
         self._drop_chunk()
         self._discard_pending()
-        self.publishing = False
         self._restart_pending = False
+        if self.publishing and self.streamer.started and not self.at_rest():
+            if not self.fault_braking:
+                self.fault_brakes += 1
+            self.fault_braking = True
+            self.streamer.halt()
+        else:
+            self.publishing = False
+            self.fault_braking = False
 
     def set_hold(self, on: bool) -> None:
         self.hold = bool(on)
@@ -912,10 +882,17 @@ class ExecutionSupervisor:
             return True, "episode reset (inactive: nothing commanded)"
         if self.fault is not None or not self.publishing:
             if self.js is not None:
-                why = self._overshoot(self.js[0].position[: self.robot.n_arm])
+                why = self._overshoot(self.js.sample.position[: self.robot.n_arm])
                 if why is not None:
-                    self.fault = why
+                    self.fault = why  # (a fault's brake, if any, goes on)
                     return False, f"reset refused: {why}"
+        if self.fault is not None and self.fault_braking:
+            # Braking after a fault: the brake goes on to rest, then the stream holds there (as
+            # a reset of a moving arm); restarting from the measured position mid-brake would
+            # step back by the tracking lag.
+            self.fault, self.fault_braking = None, False
+            return True, "fault cleared: halting smoothly, then holding"
+        if self.fault is not None or not self.publishing:
             if not self.fresh_state(now):
                 return False, (f"reset refused: no fresh joint_states (newest {self.state_age(now):.3f} s old): "
                                "commanding cannot restart from a measured position")
@@ -967,7 +944,7 @@ class ExecutionSupervisor:
         skip = late and not self._skipped_judgement
         self._skipped_judgement = skip
         if self.js is not None and not skip:
-            age = now - self.js[1]
+            age = now - self.js.received
             if age > wd.joint_state_fault_timeout and self.fault is None:
                 self.set_fault(f"joint_states stale for {age:.3f} s (> joint_state_fault_timeout)")
             stale = age > wd.hold_window
@@ -977,6 +954,17 @@ class ExecutionSupervisor:
                 self._discard_pending()
             self.state_stale = stale
         if self.fault is not None:
+            if self.fault_braking and reseat:
+                # The brake itself stalled: the driver held the last command and the arm settled
+                # there, so resuming the brake at its old speed would be a step. The stream ends
+                # there, at rest (its last command once more), and goes quiet.
+                out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, now
+                self.publishing = self.fault_braking = False
+                if self.deactivating:
+                    self.stop()
+                return out
+            if self.fault_braking:
+                return self._brake_after_fault(now, out)
             if self.deactivating:
                 self.stop()
             return out
@@ -1022,6 +1010,22 @@ class ExecutionSupervisor:
                     self.stop()
         return out
 
+    def _brake_after_fault(self, now: float, out: TickOutput) -> TickOutput:
+        """A faulted stream's halt, streamed on its grid to rest; then it goes quiet."""
+        steps = self._grid_steps(now)
+        if steps == 0:
+            return out
+        for _ in range(steps):
+            command = self.streamer.step()
+        self.catch_up_steps += steps - 1
+        out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
+        if self.at_rest():
+            self.publishing = False  # at rest: the last command of this stream
+            self.fault_braking = False
+            if self.deactivating:
+                self.stop()
+        return out
+
     def _elapsed(self, now: float, monotonic: Optional[float]) -> float:
         """Time [s] since the last tick on the stream's timeline: ``now``'s, unless ``now``
         stepped (forward by more than ``max_command_gap``, or backward) while ``monotonic``
@@ -1053,16 +1057,15 @@ class ExecutionSupervisor:
             return t if t is None or abs(t - before) >= abs(t - now) else t + delta
 
         if self.js is not None:
-            self.js = (self.js[0], moved(self.js[1]))
+            self.js = self.js._replace(received=moved(self.js.received))
         if self._js_prev is not None:
-            self._js_prev = (self._js_prev[0], moved(self._js_prev[1]))
+            self._js_prev = self._js_prev._replace(received=moved(self._js_prev.received))
         if self._order_ref is not None:
             self._order_ref = (self._order_ref[0], moved(self._order_ref[1]))
         for name in ("last_action_time", "_last_policy_msg", "_last_stamp", "step_time", "_grid_t"):
             setattr(self, name, moved(getattr(self, name)))
-        if self.chunk and moved(self._chunk_taken) != self._chunk_taken:
-            for entry in self.chunk:  # the queue as it was placed on the old clock
-                entry[0] += delta
+        if self.timeline and moved(self.timeline.taken) != self.timeline.taken:
+            self.timeline.shift(delta)  # the queue as it was placed on the old clock
 
     @property
     def _grid_t(self) -> Optional[float]:
@@ -1105,7 +1108,7 @@ class ExecutionSupervisor:
 
     def _watch_policy(self, now: float) -> None:
         wd = self.watchdog
-        if (self.chunk and self._last_policy_msg is not None
+        if (self.timeline and self._last_policy_msg is not None
                 and now - self._last_policy_msg > wd.policy_timeout):
             # A long chunk keeps the arm moving with no policy watching: stop it.
             if self._policy_silent:
@@ -1117,7 +1120,7 @@ class ExecutionSupervisor:
             self._policy_silent = True
         else:
             self._policy_silent = False
-        late = (not self.halted and self.last_action_time is not None and not self.chunk
+        late = (not self.halted and self.last_action_time is not None and not self.timeline
                 and now - self.last_action_time > wd.action_timeout)
         if late and self._action_late:
             self.streamer.halt()
@@ -1126,32 +1129,32 @@ class ExecutionSupervisor:
         self._action_late = late
 
     # ------------------------------------------------------------------ status
-    def status_code(self) -> str:
+    def status_code(self) -> SupervisorStatus:
         if self.fault is not None:
-            return "fault"
+            return SupervisorStatus.FAULT
         if not self.active:
-            return "inactive"
+            return SupervisorStatus.INACTIVE
         if self.hold:
-            return "hold"
+            return SupervisorStatus.HOLD
         if self.shadow:
-            return "shadow"
+            return SupervisorStatus.SHADOW
         if self.state_stale:
-            return "joint_states_stale"
+            return SupervisorStatus.JOINT_STATES_STALE
         if self.last_action_time is None:
-            return "waiting_for_action"
+            return SupervisorStatus.WAITING_FOR_ACTION
         if self.halted:
-            return "action_timeout"
-        if self.scene_source == "none" and self.corrector.config.mode in BRANCH_A_MODES:
-            return "no_scene"
-        return "ok"
+            return SupervisorStatus.ACTION_TIMEOUT
+        if self.scene_source == "none" and MODE_FEATURES[self.corrector.config.mode].branch_a:
+            return SupervisorStatus.NO_SCENE
+        return SupervisorStatus.OK
 
-    def status(self) -> tuple[str, str, str]:
+    def status(self) -> StatusReport:
         """(code, diagnostics level, message)."""
         code = self.status_code()
         level, message = STATUS[code]
-        if code == "fault":
+        if code == SupervisorStatus.FAULT:
             message = f"{message}: {self.fault}"
-        return code, level, message
+        return StatusReport(code, level, message)
 
     def ee_pose(self, q_arm: np.ndarray, finger0: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
         """End-effector pose of the arm at ``q_arm`` [rad] (n_arm,): (position [m] (3,),
@@ -1173,6 +1176,8 @@ class ExecutionSupervisor:
                                      "executor_stalls": self.executor_stalls, "stall_restarts": self.stall_restarts,
                                      "clock_steps": self.clock_steps, "catch_up_steps": self.catch_up_steps,
                                      "workspace_clamped": self.workspace_clamped,
+                                     "position_limited": self.position_limited,
+                                     "fault_brakes": self.fault_brakes,
                                      **self.counters.as_dict()}
         if self.compute_us:
             c = np.array(self.compute_us)

@@ -20,6 +20,11 @@ smoke) has three parts::
         variants: [baseline, actionground_adaptive]
         noise: [0, 0.1, 0.4]  # noise_sweep: one failures cell per level
         failures: [none]      # other kinds: the failure specs (sim.policies.FailureModes.parse)
+        schedules: ["H=16,k=8,latency=0.3"]  # optional: run through the node's execution path
+                              # (sim.lockstep.ChunkSchedule.parse; a cell per schedule); a variant
+                              # may then set the node's chunk_seam (any WatchdogConfig field)
+        baselines:            # noise_sweep: a variant's own reference where it is not `baseline`
+          adaptive_joint: baseline_joint   # (e.g. the same action interface in baseline mode)
         policy: expert        # the stand-in: expert, learned or learned_chunk (sim.learned)
 
 An :class:`Episode` is one run; its :attr:`Episode.key` names it uniquely, so protocols
@@ -37,6 +42,7 @@ from typing import Any, Mapping, Optional
 import yaml
 
 from ..sim.harness import parse_range
+from ..sim.lockstep import ChunkSchedule
 from ..sim.learned import POLICIES
 from ..sim.policies import FailureModes
 
@@ -44,7 +50,7 @@ KINDS = ("modes", "noise_sweep", "placement_bias", "variants")
 SIMS = ("scene", "libero")
 ROBOTS = ("piper", "panda")
 _PROTOCOL_KEYS = {"kind", "title", "description", "variants", "noise", "failures", "sims", "robots",
-                  "layouts", "seeds", "max_steps", "baseline", "policy"}
+                  "layouts", "seeds", "max_steps", "baseline", "baselines", "schedules", "policy"}
 
 
 class ProtocolError(ValueError):
@@ -64,6 +70,8 @@ class Episode:
         seed: Seed (scene: jitter and noise; LIBERO: init-state index and noise).
         failures: FailureModes spec ("none", "noise=0.2", ...).
         max_steps: Policy steps before the episode is cut.
+        schedule: ``ChunkSchedule.spec`` of a lockstep episode (the node's execution path), or
+            "" (the direct path; keys and rows of such episodes carry no schedule).
         policy: The stand-in (``sim.learned.POLICIES``): "expert", "learned", "learned_chunk".
     """
 
@@ -75,6 +83,7 @@ class Episode:
     seed: int
     failures: str
     max_steps: int
+    schedule: str = ""
     policy: str = "expert"
 
     @property
@@ -82,24 +91,30 @@ class Episode:
         """Unique name of the run (what resume matches on; the expert's keys are those of the
         results from before the learned stand-in, which stay valid)."""
         over = ",".join(f"{k}={v}" for k, v in self.overrides)
-        who = "" if self.policy == "expert" else f"/{self.policy}"
-        return (f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/"
-                f"{self.max_steps}{who}")
+        key = f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/{self.max_steps}"
+        key = f"{key}/{self.schedule}" if self.schedule else key
+        return key if self.policy == "expert" else f"{key}/{self.policy}"
 
     @property
     def cell(self) -> tuple:
         """Pairing key: what two variants share when compared on the same draw."""
-        return (self.sim, self.robot, self.layout, self.seed, self.failures, self.policy)
+        return (self.sim, self.robot, self.layout, self.seed, self.failures, self.schedule, self.policy)
 
     def as_dict(self) -> dict:
-        return {"sim": self.sim, "robot": self.robot, "variant": self.variant,
-                "overrides": [list(p) for p in self.overrides], "layout": self.layout, "seed": self.seed,
-                "failures": self.failures, "max_steps": self.max_steps, "policy": self.policy, "key": self.key}
+        d = {"sim": self.sim, "robot": self.robot, "variant": self.variant,
+             "overrides": [list(p) for p in self.overrides], "layout": self.layout, "seed": self.seed,
+             "failures": self.failures, "max_steps": self.max_steps, "key": self.key}
+        if self.schedule:
+            d["schedule"] = self.schedule
+        if self.policy != "expert":
+            d["policy"] = self.policy
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "Episode":
         return cls(d["sim"], d["robot"], d["variant"], tuple(tuple(p) for p in d["overrides"]), int(d["layout"]),
-                   int(d["seed"]), d["failures"], int(d["max_steps"]), d.get("policy", "expert"))
+                   int(d["seed"]), d["failures"], int(d["max_steps"]), str(d.get("schedule", "")),
+                   d.get("policy", "expert"))
 
 
 @dataclass
@@ -121,6 +136,18 @@ class Protocol:
     baseline: str
     policy: str = "expert"
     episodes: list = field(default_factory=list)
+    #: variant -> the variant its growth and success are compared with, where not ``baseline``
+    baselines: dict = field(default_factory=dict)
+    #: ``ChunkSchedule.spec`` per cell ("": the direct path)
+    schedules: list = field(default_factory=lambda: [""])
+
+    def baseline_of(self, variant: str) -> str:
+        """The variant ``variant`` is compared with (itself for a reference)."""
+        return self.baselines.get(variant, self.baseline)
+
+    def is_reference(self, variant: str) -> bool:
+        """A variant others are compared with (``baseline`` or a value of ``baselines``)."""
+        return variant == self.baseline or variant in self.baselines.values()
 
 
 @dataclass
@@ -196,6 +223,16 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             if v not in variants:
                 problems.append(f"protocols.{name}.variants: {v!r} is not defined under 'variants'")
         base = merged.get("baseline", "baseline")
+        baselines = merged.get("baselines") or {}
+        if not isinstance(baselines, Mapping):
+            problems.append(f"protocols.{name}.baselines: must map a variant to its reference variant")
+            baselines = {}
+        elif baselines and kind != "noise_sweep":
+            problems.append(f"protocols.{name}.baselines: only a noise_sweep reads it (kind is {kind!r})")
+        for v, ref in baselines.items():
+            for which, x in (("variant", v), ("reference", ref)):
+                if x not in names:
+                    problems.append(f"protocols.{name}.baselines: {which} {x!r} is not one of the protocol's variants")
         try:
             failures = [FailureModes.parse(str(f)).spec for f in (merged.get("failures") or ["none"])]
             noise = [float(x) for x in (merged.get("noise") or [])]
@@ -209,6 +246,7 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             layouts = parse_range(str(merged.get("layouts", "0-9")))
             seeds = parse_range(str(merged.get("seeds", "0")))
             max_steps = int(merged.get("max_steps", 300))
+            schedules = [ChunkSchedule.parse(str(s)).spec for s in (merged.get("schedules") or [])] or [""]
         except (ValueError, TypeError) as e:
             problems.append(f"protocols.{name}: {e}")
             continue
@@ -224,9 +262,12 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
         for r in proto_robots:
             if r not in ROBOTS:
                 problems.append(f"protocols.{name}.robots: {r!r}; choose from {list(ROBOTS)}")
+        if schedules != [""] and "libero" in proto_sims:
+            problems.append(f"protocols.{name}: schedules run in the scene harness only; set sims: [scene]")
         protocols.append(Protocol(name, kind, str(merged.get("title", name)), str(merged.get("description", "")),
                                   names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base,
-                                  policy))
+                                  baselines={str(k): str(v) for k, v in baselines.items()}, schedules=schedules,
+                                  policy=policy))
     if problems:
         raise ProtocolError(f"{where}:\n  - " + "\n  - ".join(problems))
     seen: dict[str, Episode] = {}
@@ -238,11 +279,12 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
                 for v in proto.variants:
                     over = variant_overrides(variants[v], robot)
                     for f in proto.failures:
-                        for lay in proto.layouts:
-                            for seed in proto.seeds:
-                                ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps, proto.policy)
-                                proto.episodes.append(ep)
-                                seen.setdefault(ep.key, ep)
+                        for sched in proto.schedules:
+                            for lay in proto.layouts:
+                                for seed in proto.seeds:
+                                    ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps, sched, proto.policy)
+                                    proto.episodes.append(ep)
+                                    seen.setdefault(ep.key, ep)
     return Plan(path, dict(variants), protocols, list(seen.values()))
 
 

@@ -27,7 +27,9 @@ _UNIT, _PM1 = (0.0, 1.0), (-1.0, 1.0)
 
 
 def _cell(row: dict) -> tuple:
-    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"], row.get("policy", "expert"))
+    """The pairing key of a row (``Episode.cell``; rows of the direct path carry no schedule)."""
+    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"], row.get("schedule", ""),
+            row.get("policy", "expert"))
 
 
 class Results:
@@ -43,7 +45,7 @@ class Results:
 def _group(rows: list[dict], *fields: str) -> dict:
     out: dict = defaultdict(list)
     for r in rows:
-        out[tuple(r[f] for f in fields)].append(r)
+        out[tuple(r.get(f, "") if f == "schedule" else r[f] for f in fields)].append(r)
     return out
 
 
@@ -118,26 +120,34 @@ def noise_section(proto: Protocol, rows: list[dict], out: Path, plots: list) -> 
             st.append([f"`{v}`"] + [stats.wilson([r["success"] for r in per[s]]).fmt(2) for s in levels])
         lines += ["Mean end-effector jerk [m/s³], mean [95 % t interval]:\n", _table(header, jt),
                   "\nSuccess [Wilson 95 %]:\n", _table(header, st)]
-        # Growth from the lowest to the highest level, per variant, and relative to baseline's.
-        base = by.get((proto.baseline,), [])
-        b0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == lo}
-        b1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == hi}
+        # Growth from the lowest to the highest level, per variant, and relative to its reference's
+        # (the protocol's baseline, or the variant's own under ``baselines``).
         gl = []
         for v in proto.variants:
             gv = by.get((v,), [])
             if not gv:
                 continue
+            ref = proto.baseline_of(v)
+            base = by.get((ref,), [])
             m0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == lo}
             m1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == hi}
             growth = stats.growth(m0, m1)
-            ratio = stats.growth_ratio(m0, m1, b0, b1) if v != proto.baseline else None
-            s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
-                                           {k: r["success"] for k, r in _kv(base, hi)}, bounds=_PM1) if v != proto.baseline else None
-            gl.append([f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if ratio else "-",
-                       s_hi.fmt(2) if s_hi else "-"])
+            compared = not proto.is_reference(v) and bool(base)
+            if compared:
+                b0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == lo}
+                b1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == hi}
+                ratio = stats.growth_ratio(m0, m1, b0, b1)
+                s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
+                                               {k: r["success"] for k, r in _kv(base, hi)}, bounds=_PM1)
+            row = [f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if compared else "-",
+                   s_hi.fmt(2) if compared else "-"]
+            gl.append(row + ([f"`{ref}`" if compared else "-"] if proto.baselines else []))
+        ref_name = "the reference" if proto.baselines else f"`{proto.baseline}`"
+        header = ["variant", "jerk growth", f"growth / {'reference' if proto.baselines else proto.baseline}'s",
+                  f"Δ success at σ={hi:g} (paired)"] + (["reference"] if proto.baselines else [])
         lines += [f"\nJerk growth from σ={lo:g} to σ={hi:g} (bootstrap 95 %, cells resampled whole) and its "
-                  f"ratio to `{proto.baseline}`'s growth (< 0.2 is the issue's bar, 0.1 its goal):\n",
-                  _table(["variant", "jerk growth", f"growth / {proto.baseline}'s", f"Δ success at σ={hi:g} (paired)"], gl)]
+                  f"ratio to {ref_name}'s growth (< 0.2 is the issue's bar, 0.1 its goal):\n",
+                  _table(header, gl)]
         plots.append(_plot_noise(proto, sim, robot, g, levels, out))
         lines.append(f"\n![{sim} {robot} noise sweep]({plots[-1].name})\n")
     return lines
@@ -165,7 +175,8 @@ def _plot_noise(proto: Protocol, sim: str, robot: str, rows: list[dict], levels:
     ax_s.set(xlabel="XY action noise σ [action units]", ylabel="success", ylim=(-0.05, 1.05), title="success")
     ax_j.legend(fontsize=7)
     fig.tight_layout()
-    path = out / f"noise_{sim}_{robot}.png"
+    # One file per protocol: two sweeps of the same sim and robot must not overwrite each other's.
+    path = out / f"noise_{proto.name}_{sim}_{robot}.png"
     fig.savefig(path, dpi=110)
     return path
 
@@ -321,8 +332,10 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
         if proto.kind == "noise_sweep":
             md += noise_section(proto, prow, out, plots)
             continue
-        for (sim, robot, failures), g in sorted(_group(prow, "sim", "robot", "failures").items()):
-            md += [f"\n#### {sim} / {robot} / failures `{failures}`\n", variant_table(g, proto.variants, proto.baseline)]
+        for (sim, robot, failures, sched), g in sorted(_group(prow, "sim", "robot", "failures", "schedule").items()):
+            where = f" / schedule `{sched}`" if sched else ""
+            md += [f"\n#### {sim} / {robot} / failures `{failures}`{where}\n",
+                   variant_table(g, proto.variants, proto.baseline)]
             if proto.kind == "modes":
                 md += ["\nSuccess per layout (k/n):\n", layout_table(g, proto.variants)]
                 table = changes_table(g, proto.variants)
@@ -347,8 +360,8 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
 
 def _summary(proto: Protocol, rows: list[dict]) -> dict:
     out = {}
-    for (sim, robot, failures, v), g in _group(rows, "sim", "robot", "failures", "variant").items():
-        out[f"{sim}/{robot}/{failures}/{v}"] = {
+    for (sim, robot, failures, sched, v), g in _group(rows, "sim", "robot", "failures", "schedule", "variant").items():
+        out[f"{sim}/{robot}/{failures}/{v}" + (f"/{sched}" if sched else "")] = {
             "success": stats.wilson([r["success"] for r in g]).as_dict(),
             "precision": stats.mean_t([r["precision"] for r in g]).as_dict(),
             "mean_jerk": stats.mean_t([r["mean_jerk"] for r in g]).as_dict(),

@@ -56,7 +56,6 @@ _RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 _OUT = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 _NODE_PARAM_NAMES = {p.name for p in NODE_PARAMS}
 _NOT_LIVE = {p.name for p in NODE_PARAMS if not p.live}
-control_loop.DRAIN_MAX = _RELIABLE.depth  # messages taken per subscription per wake-up of the control loop
 
 class ActionGroundNode(AutostartMixin, LifecycleNode):
     """Managed node over :class:`~actionground_ros.core.ExecutionSupervisor`.
@@ -99,7 +98,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     @property
     def joint_state(self):
-        """(JointStateSample, receive time [s]) of the newest accepted joint state, or None."""
+        """The newest accepted joint state (``ReceivedJointState``: sample, receive time [s]), or None."""
         return self.sup.js if self.sup is not None else None
 
     @property
@@ -271,7 +270,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
 
     def _control_loop(self) -> None:
         # The loop on rclpy's wait set (private API: see control_loop's docstring).
-        control_loop.run(self)
+        control_loop.run(self, drain=_RELIABLE.depth)  # at most a queue's depth per input per wake-up
 
     def _die(self, why: str) -> None:
         self.fatal = why
@@ -567,7 +566,8 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         _, level, message = self.sup.status()
         text = f"status {previous} -> {code}: {message}"
         if level == "error":
-            self.get_logger().error(f"FAULT: {self.sup.fault}; joint commands stopped until ~/reset")
+            braking = "braking to rest through the limiter, then " if self.sup.fault_braking else ""
+            self.get_logger().error(f"FAULT: {self.sup.fault}; {braking}no joint commands until ~/reset")
         elif level == "warn" and code not in ("hold", "shadow"):  # the switches log their own call
             self.get_logger().warning(text)
         elif previous in ("fault", "joint_states_stale", "action_timeout"):
@@ -626,7 +626,7 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         if js is None or js is self._ee_js or self.pub_ee_pose.get_subscription_count() == 0:
             return
         self._ee_js = js
-        sample = js[0]
+        sample = js.sample
         n = self.robot.n_arm
         finger0 = float(sample.position[n]) if sample.has_optional and self.robot.gripper_joint_names else None
         p, quat = self.sup.ee_pose(sample.position[:n], finger0)

@@ -10,9 +10,10 @@ envelope and a per-cycle rate limiter of the bridge's own, on every path
 outside the limits whatever it receives; with ``monitor_limits`` an
 independent checker (core.safety.MotionLimitChecker) judges every set before
 it is sent. Its own watchdog (the Piper has no host-loss protection):
-commands older than ``command_hold_timeout`` -> hold the measured position;
-older than ``command_estop_timeout`` -> damped e-stop (0x150 B0 = 0x01, never
-the reset 0x02). Bus-off, lost or implausible feedback, a second sender on
+commands older than ``command_hold_timeout`` -> brake the last command to rest
+inside the envelope and hold there (never the measured position: mid-motion that
+reverses the arm by its tracking lag); older than ``command_estop_timeout`` ->
+damped e-stop (0x150 B0 = 0x01, never the reset 0x02). Bus-off, lost or implausible feedback, a second sender on
 the feedback IDs, failing transmission or an arm status other than normal ->
 stop commanding, fault; ``~/enable`` recovers (a bus-off once the bus works
 again, without dropping power; a second sender once it is gone).
@@ -54,7 +55,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from actionground_ros.core import RobotModel, RobotModelError
+from actionground_ros.core import ConfigIssue, RobotModel, RobotModelError
 from actionground_ros.core.descriptions.piper import FIRMWARE_MAX_JOINT_ACC, JOINT_NAMES_ARM as ARM, JOINT_NAMES_GRIPPER as GRIPPER
 from actionground_ros.core.limits import LimitEnvelope, exclude, limit_provenance, parse_exclusions
 from actionground_ros.core.robot import piper_vendor_limit_source
@@ -65,6 +66,7 @@ from actionground_ros.piper.supervisor import RESUME_HINT, BridgeConfig, BridgeS
 from msg_adapters import AdapterError, diagnostic_status, joint_state_sample, measured_joint_state
 
 from .parameters import NodeParam, declare_params
+from . import control_loop
 from .runtime import AutostartMixin, SpinThread, run
 
 BRIDGE_PARAMS = (
@@ -75,10 +77,10 @@ BRIDGE_PARAMS = (
     NodeParam("dh_is_offset", 1, "joint-zero convention of the firmware (piper_sdk dh_is_offset)", "", 0, 1, read_only=True),
     NodeParam("command_topic", "actionground/joint_command", "joint commands in: sensor_msgs/JointState (joint1..6, joint7)", read_only=True),
     NodeParam("joint_states_topic", "joint_states_single", "feedback out: sensor_msgs/JointState, stamped with the feedback's receive time (what config/piper.yaml reads)", read_only=True),
-    NodeParam("rate", 200.0, "command rate; joint_states go out as feedback arrives, checked at this rate", "Hz", 1.0, 500.0, read_only=True),
+    NodeParam("rate", 200.0, "command rate (joint_states go out as each feedback state arrives, not at this rate)", "Hz", 1.0, 500.0, read_only=True),
     NodeParam("speed_percent", 100, "firmware speed percent (0x151), applied at the next enable", "%", 0, 100),
     NodeParam("gripper_effort", 1.0, "gripper effort", "N m", 0.0, 5.0, read_only=True),
-    NodeParam("command_hold_timeout", 0.1, "joint commands older than this: hold the measured position", "s", 0.001, 10.0, read_only=True),
+    NodeParam("command_hold_timeout", 0.1, "joint commands older than this: brake the last command to rest (within the acceleration limit, inside the envelope) and hold there", "s", 0.001, 10.0, read_only=True),
     NodeParam("command_estop_timeout", 0.5, "joint commands older than this: damped e-stop (longer than command_hold_timeout)", "s", 0.002, 60.0, read_only=True),
     NodeParam("fault_timeout", 0.1, "no plausible feedback / failing transmission for this long: fault", "s", 0.001, 10.0, read_only=True),
     NodeParam("feedback_tolerance", POSITION_TOLERANCE, "a measured joint beyond the hard limits, or moved farther than its velocity limit allows, by more than this is rejected (ros2_control's 0.0087)", "rad", 0.0, 1.0, read_only=True),
@@ -112,34 +114,46 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
 
     def __init__(self, node_name: str = "piper_can_bridge", **kwargs):
         super().__init__(node_name, **kwargs)
-        self.p = declare_params(self, BRIDGE_PARAMS)
+        def check(p: dict) -> list:
+            # The cross-check of the watchdog's two figures (the hold comes before the e-stop),
+            # reported with every other parameter problem at once (declare_params raises).
+            why = BridgeConfig(float(p["command_hold_timeout"]), float(p["command_estop_timeout"])).issue()
+            return [] if why is None else [ConfigIssue("command_estop_timeout", p["command_estop_timeout"], why)]
+
+        self.p = declare_params(self, BRIDGE_PARAMS, check, where="docs/piper_hardware.md")
         self.driver: Optional[PiperDriver] = None
         self.robot: Optional[RobotModel] = None  # the gripper's finger <-> stroke conversion (configure)
         self.sim = None
         self.sup = BridgeSupervisor(BridgeConfig(command_hold_timeout=float(self.p["command_hold_timeout"]),
                                                  command_estop_timeout=float(self.p["command_estop_timeout"])))
+        self.sup.fault_listeners.append(self._log_fault)  # every fault, whoever raised it, logged once
         # The supervisor is the bridge's state; the node takes its lock around every call (the
-        # tick runs on the watch thread, commands and services on the node's executor).
+        # tick and the commands run on the command thread, the e-stop on the watch's, the
+        # other services on the node's executor).
         self._lock = threading.RLock()
+        self._js_lock = threading.Lock()  # joint_states publishing (the driver's receive thread) vs teardown
         self._published_stamp: Optional[float] = None
         # What configure creates and cleanup destroys. Own names: Node keeps its entities in
         # _services, _timers, ... (overwriting one hides rclpy's lifecycle and parameter services).
         self._bridge_services: list = []
-        self._bridge_subscriptions: list = []
         self._pub_js = self._pub_diag = None
         self.limit_exclusions: tuple = ()
         self.limit_provenance: tuple = ()  # per joint and quantity: each source's limit, the winner
         self._limit_values: dict = {}
         self._arm_source = None  # what the arm reported at configure
-        # The watch: ~/emergency_stop, the command tick and /diagnostics on a helper node spun
-        # on a thread of its own (made at configure). An enable, a resume or a deactivation's
-        # halt blocks this node's executor for up to seconds; an e-stop must not wait behind
-        # them, nor the joint_states and the watchdogs (the tick commands nothing meanwhile:
-        # not streaming). A helper node with a single-threaded executor rather than a callback
+        # The watch: ~/emergency_stop and /diagnostics on a helper node spun on a thread of its
+        # own (made at configure); the command tick is on the command loop's (below). An
+        # enable, a resume or a deactivation's halt blocks this node's executor for up to
+        # seconds; an e-stop must not wait behind them, nor the joint_states and the watchdogs
+        # (the tick commands nothing meanwhile: not streaming). A helper node with a single-threaded executor rather than a callback
         # group on a MultiThreadedExecutor: rclpy's (7.1) busy-loops on a timer whose group is
         # busy, which starved the command stream here.
         self.watch = None  # the helper node (rclpy Node), while configured
         self._watch_spin: Optional[SpinThread] = None
+        # The command loop (configure): a helper node with the command subscription and the
+        # tick, not spun but served by a thread of its own.
+        self._command_node = None
+        self._command_thread: Optional[threading.Thread] = None
         self.rejected_commands: collections.Counter = collections.Counter()  # by reason
         self._logged_frames: dict = {}  # the driver's rejection counts at the last log line
         if self.p["autostart"]:
@@ -147,9 +161,15 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
 
     @property
     def fault(self) -> Optional[str]:
-        """Why nothing is commanded until an enable (a fault's reason, or the message of a
-        disable, a re-enable under way, a resume), or None."""
-        return self.sup.stop_message()
+        """The reason of the fault that stopped commanding (until an enable), or None. A disable,
+        a re-enable under way or a resume is no fault: :meth:`status` says those."""
+        return self.sup.fault
+
+    def status(self):
+        """What the bridge does now (:class:`~actionground_ros.piper.supervisor.BridgeStatus`,
+        the supervisor's; its value is /diagnostics' ``status``)."""
+        with self._lock:
+            return self.sup.status()
 
     @property
     def counters(self) -> dict:
@@ -183,10 +203,6 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         p = self.p
-        why = self.sup.config.issue()
-        if why is not None:
-            self.get_logger().error(f"configure refused: {why}")
-            return TransitionCallbackReturn.FAILURE
         robot = self.robot = RobotModel.piper(dh_is_offset=int(p["dh_is_offset"]))
         # Until the arm has answered its limit query, the envelope of the other sources judges
         # the feedback; configure then intersects the arm's own limits too (_limits_from_arm).
@@ -212,7 +228,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                                       fault_timeout=float(p["fault_timeout"]),
                                       hard_lower=self.envelope.hard_lower, hard_upper=self.envelope.hard_upper,
                                       velocity_limit=self.envelope.hard_velocity,
-                                      position_tolerance=float(p["feedback_tolerance"])).connect()
+                                      position_tolerance=float(p["feedback_tolerance"]),
+                                      on_state=self._on_feedback).connect()
         except PiperConnectionError as exc:
             self.get_logger().error(f"configure refused: {exc}")
             self._close()
@@ -239,22 +256,36 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self._pub_js = self.create_lifecycle_publisher(JointState, p["joint_states_topic"],
                                                            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
             self._pub_diag = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", 10)
-            self._bridge_subscriptions = [self.create_subscription(
-                JointState, p["command_topic"], self._on_command,
-                QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))]
             self._bridge_services = [self.create_service(Trigger, f"~/{name}", cb) for name, cb in (
                 ("enable", self._srv_enable), ("disable", self._srv_disable), ("resume", self._srv_resume))]
-            w = self.watch = rclpy.create_node(f"{self.get_name()}_watch", namespace=self.get_namespace(),
-                                               context=self.context, start_parameter_services=False,
-                                               enable_rosout=False, use_global_arguments=False)
-            # The service under this node's name (its remaps applied), the timers on its clock;
-            # all three go with the helper node at cleanup.
+            helper = dict(namespace=self.get_namespace(), context=self.context, start_parameter_services=False,
+                          enable_rosout=False, use_global_arguments=False)
+            w = self.watch = rclpy.create_node(f"{self.get_name()}_watch", **helper)
+            # The service under this node's name (its remaps applied), the timer on its clock;
+            # both go with the helper node at cleanup.
             w.create_service(Trigger, self.resolve_service_name("~/emergency_stop"), self._srv_estop)
-            w.create_timer(self.period, self._on_tick, clock=self.get_clock())
             w.create_timer(1.0, self._publish_diagnostics, clock=self.get_clock())
             executor = SingleThreadedExecutor(context=self.context)
             executor.add_node(w)
             self._watch_spin = SpinThread(executor, on_error=self._on_watch_error).start()
+            # The command loop: the joint commands in and the 200 Hz tick, on a wait set of
+            # their own in a thread of their own (nodes/control_loop.serve), as
+            # actionground_node's control loop. rclpy's executor rebuilds a wait set of every
+            # entity in Python at each wake-up (about 1 ms of CPU here): at 200 commands and
+            # 200 ticks a second that was most of this process's CPU, and under load the
+            # feedback, published from the tick, went out late (issue 20: the node faulted
+            # on joint_states stale for 0.050 s).
+            c = self._command_node = rclpy.create_node(f"{self.get_name()}_command", **helper)
+            sub = c.create_subscription(JointState, self.resolve_topic_name(p["command_topic"]), self._on_command,
+                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            timer = c.create_timer(self.period, self._on_tick, clock=self.get_clock())
+            self._command_stop = threading.Event()
+            self._command_wake = c.create_guard_condition(lambda: None)
+            self._command_thread = threading.Thread(
+                target=control_loop.serve, name="command", daemon=True,
+                args=(self.context, [(sub, self._on_command)], [(timer, self._on_tick)], self._command_stop,
+                      self._command_wake, 10, self._on_watch_error))
+            self._command_thread.start()
         self.get_logger().info(f"configured: {'simulated Piper' if p['simulated'] else 'Piper'} on "
                                f"{interface}:{p['channel']}, feedback on {p['joint_states_topic']}")
         return TransitionCallbackReturn.SUCCESS
@@ -316,7 +347,16 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         rclpy.try_shutdown(context=self.context)
 
     def _stop_watch(self) -> None:
-        """Stop the helper node's thread and destroy it (outside the lock: its callbacks take it)."""
+        """Stop the helper nodes' threads and destroy them (outside the lock: their callbacks
+        take it)."""
+        if self._command_thread is not None:
+            self._command_stop.set()
+            self._command_wake.trigger()
+            self._command_thread.join(5.0)
+            self._command_thread = None
+        if self._command_node is not None:
+            self._command_node.destroy_node()
+            self._command_node = None
         if self._watch_spin is not None:
             self._watch_spin.stop()
             self._watch_spin = None
@@ -336,12 +376,12 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             self.sup.active = False
             for srv in self._bridge_services:
                 self.destroy_service(srv)
-            for sub in self._bridge_subscriptions:
-                self.destroy_subscription(sub)
-            for pub in (self._pub_js, self._pub_diag):
+            with self._js_lock:  # no state is being published from the receive thread now
+                pub_js, self._pub_js = self._pub_js, None
+            for pub in (pub_js, self._pub_diag):
                 if pub is not None:
                     self.destroy_lifecycle_publisher(pub)
-            self._bridge_services, self._bridge_subscriptions = [], []
+            self._bridge_services = []
             self._pub_js = self._pub_diag = None
             self.sup.end_stream()
             self._close()
@@ -471,7 +511,7 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
     def _stream_to_rest(self, timeout: float = 5.0) -> None:
         """Stream a halt (already requested on the streamer) until it is at rest, paced at the
         command period. The tick does not command meanwhile (``sup.active`` is false); the lock
-        is taken per step so that joint states keep flowing."""
+        is taken per step."""
         next_t = time.monotonic()
         deadline = next_t + timeout
         while time.monotonic() < deadline:
@@ -479,10 +519,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                 drv = self.driver
                 if drv is None or self.sup.stopped is not None or self.estopped or self.streamer is None:
                     return
-                self._publish_state(drv.latest())
                 out = self.sup.halt_step(drv.health())
-                if out.fault is not None:
-                    self._set_fault(out.fault)
+                if out.fault is not None:  # recorded (and logged) by the supervisor
                     return
                 if out.command is None or not self._send(out.command, None):
                     return
@@ -492,9 +530,8 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             time.sleep(max(0.0, next_t - time.monotonic()))
         self.get_logger().error(f"deactivate: the halt did not reach rest within {timeout} s")
 
-    def _set_fault(self, why: str) -> None:
-        """Every fault comes here once (the supervisor's or the node's): recorded, logged."""
-        self.sup.set_fault(why)
+    def _log_fault(self, why: str) -> None:
+        """The supervisor's fault listener: each fault once, as it is recorded."""
         self.get_logger().error(f"FAULT: {why}; commanding stopped, call ~/enable after fixing it")
 
     # ------------------------------------------------------------------ commands in
@@ -524,14 +561,11 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             drv = self.driver
             if drv is None:
                 return
-            latest = drv.latest()
-            self._publish_state(latest)
             if not self._streaming():
                 return
             health = drv.health()
-            out = self.sup.tick(time.monotonic(), latest, health)
-            if out.fault is not None:  # the driver's health, or the limit monitor
-                self._set_fault(out.fault)
+            out = self.sup.tick(time.monotonic(), health)
+            if out.fault is not None:  # the driver's health, or the limit monitor (recorded, logged)
                 return
             if out.estop:
                 drv.emergency_stop()  # damped descent; never the 0x02 reset (latched: estopped)
@@ -545,19 +579,32 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
         try:
             ok = self.driver.send_command(q, gripper=grip, gripper_effort=float(self.p["gripper_effort"]))
         except CodecError as exc:  # cannot happen for envelope values; never a partial set
-            self._set_fault(f"encoding failed: {exc}")
+            self.sup.set_fault(f"encoding failed: {exc}")
             return False
         self.sup.sent(ok)
         return True
 
-    def _publish_state(self, s) -> None:
+    def _on_feedback(self, s) -> None:
+        """The driver's ``on_state``: each accepted state, published as it arrives (on the
+        driver's receive thread). Published from the 200 Hz tick instead, a state went out only
+        when a tick came after it: the two 5 ms cycles beat, and under load 121 of 200 states a
+        second went out, 20-30 ms apart (the node holds after 15 ms and faults after 50 ms:
+        issue 20, "joint_states stale for 0.050 s"). Not under the bridge's lock (a tick or a
+        service holding it must not delay the feedback); ``_js_lock`` keeps teardown from
+        destroying the publisher under it."""
+        with self._js_lock:
+            drv = self.driver
+            if drv is not None:
+                self._publish_state(s, drv.now())
+
+    def _publish_state(self, s, now: float) -> None:
         # Each state once, stamped when its feedback was received (the driver's monotonic
         # stamp moved onto the ROS clock): a consumer judges staleness from the stamp, and a
         # re-stamped old state would look fresh.
         if s is None or self._pub_js is None or s.stamp == self._published_stamp:
             return
         self._published_stamp = s.stamp
-        age = max(0.0, self.driver.now() - s.stamp)
+        age = max(0.0, now - s.stamp)
         stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
         # No fresh gripper feedback (lost, or never heard): the fingers are left out, not
         # published as closed or at their last value on a fresh stamp.

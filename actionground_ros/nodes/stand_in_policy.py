@@ -52,7 +52,7 @@ from actionground_ros.core import ConfigIssue, DynamicsOracle, ExecutionConfig, 
 from actionground_ros.core.config import ACTION_INTERFACES, ROTATION_FORMATS
 from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from actionground_ros.sim.interface_out import ActionConverter
-from actionground_ros.sim.learned import POLICIES, LearnedPolicy
+from actionground_ros.sim.learned import POLICIES, learned_policy
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
 from msg_adapters import (AdapterError, action_trajectory, array_from_action, diagnostic_status, joint_state_sample,
                           point_from_pose, time_from_sec)
@@ -186,7 +186,7 @@ class StandInPolicy(Node):
         if self.p["replay_file"]:
             return ReplayPolicy.load(self.p["replay_file"])
         if self.p["policy"] != "expert":
-            return LearnedPolicy(self.p["robot"], self.p["policy"], float(self.p["position_scale"]),
+            return learned_policy(self.p["robot"], self.p["policy"], float(self.p["position_scale"]),
                                  FailureModes.parse(failures), seed=int(self.p["seed"]))
         grasp = float(self.p["grasp_height"])
         if not np.isfinite(grasp):

@@ -155,13 +155,23 @@ def load(robot: str, variant: str, path: Optional[str | Path] = None) -> tuple[M
     return net, meta
 
 
+def learned_policy(robot: str, variant: str = "learned", position_scale: float = 0.05,
+                   failures: FailureModes = FailureModes(), seed: int = 0,
+                   path: Optional[str | Path] = None) -> "LearnedPolicy":
+    """The learned stand-in of ``variant``: a :class:`LearnedChunkPolicy` for "learned_chunk",
+    else a :class:`LearnedPolicy` (arguments as :class:`LearnedPolicy`'s)."""
+    cls = LearnedChunkPolicy if variant == "learned_chunk" else LearnedPolicy
+    return cls(robot, variant, position_scale, failures, seed, path)
+
+
 class LearnedPolicy:
     """The learned stand-in behind the stand-in policy interface (``reset``, ``act``, ``done``,
-    ``label``), single step or chunked (see the module docstring).
+    ``label``), single step or chunked (see the module docstring; :func:`learned_policy` makes
+    the right class of a variant).
 
     ``act`` returns one action per policy step (the chunked variant: the due step of its current
-    chunk, inferring again every ``execute`` steps); ``chunk`` returns a new chunk (H, 7) for the
-    observation and makes it the current one (what the stand-in node publishes as a stamped chunk).
+    chunk, inferring again every ``execute`` steps); :class:`LearnedChunkPolicy` adds the chunk
+    interface.
 
     Args:
         robot: "piper" or "panda".
@@ -205,6 +215,7 @@ class LearnedPolicy:
         self.gripper, self.grip_steps = -1.0, GRIP_STEPS_CAP  # open, for long: the start of an episode
         self._chunk: Optional[np.ndarray] = None
         self._k = 0  # steps of the current chunk emitted
+        self._states: Optional[list] = None  # act_chunk: the policy's state before each step of its chunk
         self.t = 0
         self.last_errors: dict = {}
 
@@ -248,17 +259,40 @@ class LearnedPolicy:
         self._k += 1
         return a
 
-    def chunk(self, tcp, object_position, target_position) -> np.ndarray:
-        """A new chunk (horizon, 7), failures included, for a caller that executes it (the stand-in
-        node publishes it; the node's chunk path runs its steps). Its first ``execute`` steps
-        advance the policy as :meth:`act` would have (clock, gripper history, error streams), so
-        both paths emit the same executed steps; the rest, which a replan replaces, carries the
-        errors the next steps would draw."""
+
+
+class LearnedChunkPolicy(LearnedPolicy):
+    """The chunked variant (``learned_chunk``): :class:`LearnedPolicy` with the chunk interface
+    (``act_chunk``, ``chunk``). Only this one has it: the lockstep harness runs a policy with
+    ``act_chunk`` as a chunk policy, the single-step clone through ``act``."""
+
+    def act_chunk(self, tcp, object_position, target_position, steps_since: int) -> np.ndarray:
+        """A new chunk (horizon, 7), failures included (the lockstep harness's chunk policy
+        interface). ``steps_since``: policy steps since the previous chunk's observation; that
+        many of its steps have come due, and the policy's clock, gripper history and error
+        streams continue from there (the rest, replaced, happened only on paper). Step i of a
+        chunk carries the error draws of its time, so the executed steps are those :meth:`act`
+        would have emitted."""
+        if self._states is not None:
+            self._restore(self._states[min(max(int(steps_since), 0), len(self._states) - 1)])
         plan = self.infer(tcp, object_position, target_position)
-        n = min(self.execute, self.horizon)
-        head = [self._emit(row) for row in plan[:n]]
-        saved = (copy.deepcopy(self._errors_of), self.gripper, self.grip_steps, self.t)
-        tail = [self._emit(row) for row in plan[n:]]
-        self._errors_of, self.gripper, self.grip_steps, self.t = saved
-        self._chunk, self._k = plan, n
-        return np.stack(head + tail)
+        states = [self._snapshot()]
+        rows = []
+        for row in plan:
+            rows.append(self._emit(row))
+            states.append(self._snapshot())
+        self._states = states
+        self._chunk, self._k = plan, self.horizon
+        return np.stack(rows)
+
+    def chunk(self, tcp, object_position, target_position) -> np.ndarray:
+        """:meth:`act_chunk` every ``execute`` steps (the stand-in node's schedule: it publishes
+        each chunk, and the next one replaces all but its first ``execute`` steps)."""
+        return self.act_chunk(tcp, object_position, target_position, self.execute)
+
+    def _snapshot(self) -> tuple:
+        return copy.deepcopy(self._errors_of), self.gripper, self.grip_steps, self.t
+
+    def _restore(self, state: tuple) -> None:
+        errors, self.gripper, self.grip_steps, self.t = state
+        self._errors_of = copy.deepcopy(errors)

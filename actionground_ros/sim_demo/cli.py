@@ -94,7 +94,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     params_file = args.config or str(config_path(f"{args.robot}.yaml"))
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps, stand_in)
+    specs = [EpisodeSpec(mode, layouts[i % len(layouts)], args.seed + i, failures, args.max_steps,
+                         policy=stand_in)
              for mode in modes for i in range(args.episodes)]
     path = ("in-process harness (no DDS)" if args.fast else
             f"3 ROS 2 nodes over DDS (bridge, actionground_node, policy; domain {os.environ['ROS_DOMAIN_ID']}, "
