@@ -25,6 +25,7 @@ smoke) has three parts::
                               # may then set the node's chunk_seam (any WatchdogConfig field)
         baselines:            # noise_sweep: a variant's own reference where it is not `baseline`
           adaptive_joint: baseline_joint   # (e.g. the same action interface in baseline mode)
+        policy: expert        # the stand-in: expert, learned or learned_chunk (sim.learned)
 
 An :class:`Episode` is one run; its :attr:`Episode.key` names it uniquely, so protocols
 that need the same episode share it (run once) and an interrupted evaluation resumes by
@@ -42,13 +43,14 @@ import yaml
 
 from ..sim.harness import parse_range
 from ..sim.lockstep import ChunkSchedule
+from ..sim.learned import POLICIES
 from ..sim.policies import FailureModes
 
 KINDS = ("modes", "noise_sweep", "placement_bias", "variants")
 SIMS = ("scene", "libero")
 ROBOTS = ("piper", "panda")
 _PROTOCOL_KEYS = {"kind", "title", "description", "variants", "noise", "failures", "sims", "robots",
-                  "layouts", "seeds", "max_steps", "baseline", "baselines", "schedules"}
+                  "layouts", "seeds", "max_steps", "baseline", "baselines", "schedules", "policy"}
 
 
 class ProtocolError(ValueError):
@@ -70,6 +72,7 @@ class Episode:
         max_steps: Policy steps before the episode is cut.
         schedule: ``ChunkSchedule.spec`` of a lockstep episode (the node's execution path), or
             "" (the direct path; keys and rows of such episodes carry no schedule).
+        policy: The stand-in (``sim.learned.POLICIES``): "expert", "learned", "learned_chunk".
     """
 
     sim: str
@@ -81,18 +84,21 @@ class Episode:
     failures: str
     max_steps: int
     schedule: str = ""
+    policy: str = "expert"
 
     @property
     def key(self) -> str:
-        """Unique name of the run (what resume matches on)."""
+        """Unique name of the run (what resume matches on; the expert's keys are those of the
+        results from before the learned stand-in, which stay valid)."""
         over = ",".join(f"{k}={v}" for k, v in self.overrides)
         key = f"{self.sim}/{self.robot}/{self.variant}[{over}]/L{self.layout}/s{self.seed}/{self.failures}/{self.max_steps}"
-        return f"{key}/{self.schedule}" if self.schedule else key
+        key = f"{key}/{self.schedule}" if self.schedule else key
+        return key if self.policy == "expert" else f"{key}/{self.policy}"
 
     @property
     def cell(self) -> tuple:
         """Pairing key: what two variants share when compared on the same draw."""
-        return (self.sim, self.robot, self.layout, self.seed, self.failures, self.schedule)
+        return (self.sim, self.robot, self.layout, self.seed, self.failures, self.schedule, self.policy)
 
     def as_dict(self) -> dict:
         d = {"sim": self.sim, "robot": self.robot, "variant": self.variant,
@@ -100,12 +106,15 @@ class Episode:
              "failures": self.failures, "max_steps": self.max_steps, "key": self.key}
         if self.schedule:
             d["schedule"] = self.schedule
+        if self.policy != "expert":
+            d["policy"] = self.policy
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "Episode":
         return cls(d["sim"], d["robot"], d["variant"], tuple(tuple(p) for p in d["overrides"]), int(d["layout"]),
-                   int(d["seed"]), d["failures"], int(d["max_steps"]), str(d.get("schedule", "")))
+                   int(d["seed"]), d["failures"], int(d["max_steps"]), str(d.get("schedule", "")),
+                   d.get("policy", "expert"))
 
 
 @dataclass
@@ -125,6 +134,7 @@ class Protocol:
     seeds: list
     max_steps: int
     baseline: str
+    policy: str = "expert"
     episodes: list = field(default_factory=list)
     #: variant -> the variant its growth and success are compared with, where not ``baseline``
     baselines: dict = field(default_factory=dict)
@@ -240,6 +250,12 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
         except (ValueError, TypeError) as e:
             problems.append(f"protocols.{name}: {e}")
             continue
+        policy = str(merged.get("policy", "expert"))
+        if policy not in POLICIES:
+            problems.append(f"protocols.{name}.policy={policy!r}: choose from {list(POLICIES)}")
+        elif policy != "expert" and "libero" in proto_sims:
+            problems.append(f"protocols.{name}.policy={policy!r}: the learned stand-in is trained in the scene "
+                            "only; set sims: [scene]")
         for s in proto_sims:
             if s not in SIMS:
                 problems.append(f"protocols.{name}.sims: {s!r}; choose from {list(SIMS)}")
@@ -250,7 +266,8 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
             problems.append(f"protocols.{name}: schedules run in the scene harness only; set sims: [scene]")
         protocols.append(Protocol(name, kind, str(merged.get("title", name)), str(merged.get("description", "")),
                                   names, failures, noise, proto_sims, proto_robots, layouts, seeds, max_steps, base,
-                                  baselines={str(k): str(v) for k, v in baselines.items()}, schedules=schedules))
+                                  baselines={str(k): str(v) for k, v in baselines.items()}, schedules=schedules,
+                                  policy=policy))
     if problems:
         raise ProtocolError(f"{where}:\n  - " + "\n  - ".join(problems))
     seen: dict[str, Episode] = {}
@@ -265,7 +282,7 @@ def expand(doc: Any, only: Optional[list] = None, sims: Optional[list] = None, r
                         for sched in proto.schedules:
                             for lay in proto.layouts:
                                 for seed in proto.seeds:
-                                    ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps, sched)
+                                    ep = Episode(sim, robot, v, over, lay, seed, f, proto.max_steps, sched, proto.policy)
                                     proto.episodes.append(ep)
                                     seen.setdefault(ep.key, ep)
     return Plan(path, dict(variants), protocols, list(seen.values()))

@@ -28,7 +28,8 @@ _UNIT, _PM1 = (0.0, 1.0), (-1.0, 1.0)
 
 def _cell(row: dict) -> tuple:
     """The pairing key of a row (``Episode.cell``; rows of the direct path carry no schedule)."""
-    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"], row.get("schedule", ""))
+    return (row["sim"], row["robot"], row["layout"], row["seed"], row["failures"], row.get("schedule", ""),
+            row.get("policy", "expert"))
 
 
 class Results:

@@ -62,7 +62,8 @@ def code_version() -> str:
     """Fingerprint of the code an episode's result depends on: every source file of the
     core, the sims and the LIBERO adapter (a fixed set, so it does not depend on what a
     process happened to import first; an edit there that changes nothing still counts,
-    which errs on the safe side). Rows of different versions are flagged by the report."""
+    which errs on the safe side), and the learned stand-in's weights. Rows of different
+    versions are flagged by the report."""
     import hashlib
 
     pkg = Path(__file__).resolve().parents[1]
@@ -71,6 +72,9 @@ def code_version() -> str:
         for f in sorted((pkg / sub).rglob("*.py")):
             h.update(f.relative_to(pkg).as_posix().encode())
             h.update(f.read_bytes())
+    for f in sorted((pkg / "sim" / "weights").glob("*.npz")):
+        h.update(f.relative_to(pkg).as_posix().encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:12]
 
 
@@ -101,7 +105,7 @@ def run_episode(episode: dict) -> dict:
     config = base.replace(**{k: (list(v) if isinstance(v, tuple) else v) for k, v in ep.overrides
                              if k not in node_keys})
     spec = EpisodeSpec(config.mode, ep.layout, ep.seed, FailureModes.parse(ep.failures), ep.max_steps,
-                       ChunkSchedule.parse(ep.schedule) if ep.schedule else None)
+                       ChunkSchedule.parse(ep.schedule) if ep.schedule else None, ep.policy)
     t0, c0 = time.perf_counter(), time.process_time()
     log = harness.run(spec, config=config, node_params=node_over)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -400,8 +404,9 @@ def verify(out: Path, sims: Iterable[str], per_variant: int, workers: int = 1,
         for i in range(n):
             r = rows[(i * len(rows)) // n]
             old_rows[r["key"]] = r
-    fields = ("sim", "robot", "variant", "overrides", "layout", "seed", "failures", "max_steps")
-    episodes = {key: Episode.from_dict({k: r[k] for k in fields}) for key, r in old_rows.items()}
+    # schedule, policy: a lockstep or learned stand-in row reruns as itself (rows without them: direct, expert)
+    fields = ("sim", "robot", "variant", "overrides", "layout", "seed", "failures", "max_steps", "schedule", "policy")
+    episodes = {key: Episode.from_dict({k: r[k] for k in fields if k in r}) for key, r in old_rows.items()}
     tasks = [e.as_dict() for e in episodes.values()]
     new_rows: dict = {}
     errors: list = []

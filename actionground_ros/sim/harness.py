@@ -31,6 +31,7 @@ per policy slot; ``idle`` marks the slots with no due step.
 
     python -m actionground_ros.sim.harness --modes baseline,actionground_el --layouts 0-9 --seeds 0-2
     python -m actionground_ros.sim.harness --schedule H=16,k=8,latency=0.3 --chunk-seam crossfade
+    python -m actionground_ros.sim.harness --policy learned_chunk --modes baseline --failures none
 """
 
 from __future__ import annotations
@@ -65,6 +66,9 @@ class EpisodeSpec:
         max_steps: Policy steps before the episode is cut (efficiency's denominator).
         schedule: Run through the node's execution path with this chunk schedule (lockstep);
             None: the corrector and streamer directly, one action per policy step.
+        policy: The stand-in: "expert" (the scripted expert), "learned" or "learned_chunk"
+            (the behaviour-cloning MLP of ``sim.learned``, single step or chunked); the
+            failures are injected into its actions either way.
     """
 
     mode: str
@@ -73,6 +77,7 @@ class EpisodeSpec:
     failures: FailureModes = FailureModes()
     max_steps: int = 300
     schedule: Optional[ChunkSchedule] = None
+    policy: str = "expert"
 
 
 def episode_metrics(log: EpisodeLog, success: bool, max_steps: int) -> dict:
@@ -114,9 +119,16 @@ def phase_metrics(phase: np.ndarray, true_phase: np.ndarray) -> dict:
 
 
 def make_policy(robot: RobotModel, config: CorrectorConfig, failures: FailureModes, seed: int,
-                object_size: float = 0.035) -> ScriptedExpert:
-    """The stand-in scripted expert for the MuJoCo scene (object position = cube centre):
-    grasps at the robot's :data:`GRASP_OFFSET`, releases 5 mm above the plate."""
+                object_size: float = 0.035, policy: str = "expert"):
+    """The stand-in for the MuJoCo scene (object position = cube centre): the scripted expert
+    (grasps at the robot's :data:`GRASP_OFFSET`, releases 5 mm above the plate) or, with
+    ``policy`` "learned" / "learned_chunk", the behaviour-cloning MLP trained on it."""
+    if policy != "expert":
+        from .learned import POLICIES, learned_policy
+
+        if policy not in POLICIES:
+            raise ValueError(f"policy {policy!r} unknown; choose from {list(POLICIES)}")
+        return learned_policy(robot.name, policy, config.action.position_scale, failures, seed)
     return ScriptedExpert(config.action.position_scale, failures, seed=seed, close_steps=CLOSE_STEPS,
                           grasp_offset=(0.0, 0.0, GRASP_OFFSET.get(robot.name, 0.0)),
                           place_height=0.5 * object_size + 0.005, max_action=MAX_ACTION)
@@ -164,7 +176,8 @@ class Harness:
         converter = ActionConverter.from_config(self.robot, config)
         n_arm = self.robot.n_arm
         streamer = JointCommandStreamer(corrector.envelope, self.period)
-        policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size)
+        policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size,
+                                       spec.policy)
         policy.reset(spec.seed)
         sim = self.sim
         sim.reset(layout=spec.layout, seed=spec.seed)
@@ -229,6 +242,11 @@ class Harness:
             raise ValueError(f"lockstep chunks: action.interface {config.action.interface!r} is not the policy's "
                              "ee_delta_normalized; a chunk's later steps cannot be converted at the state of "
                              "its observation (use horizon 1, or the default interface)")
+        if policy is None and spec.policy != "expert":
+            policy = make_policy(robot, config, spec.failures, spec.seed, sim.config.object_size, spec.policy)
+            if getattr(policy, "horizon", 1) > 1 and policy.horizon != schedule.horizon:
+                raise ValueError(f"lockstep: {spec.policy} infers chunks of {policy.horizon} steps, the schedule "
+                                 f"says H={schedule.horizon}")
         if policy is None:
             policy = ChunkedExpert(make_policy(robot, config, spec.failures, spec.seed, sim.config.object_size),
                                    schedule.horizon)
@@ -382,12 +400,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--schedule", help='run through the node\'s execution path with this chunk schedule, e.g. '
                                        '"H=16,k=8,m=2,latency=0.3,jitter=0.05" ("single": one step per observation)')
     ap.add_argument("--chunk-seam", help="the node's chunk_seam for --schedule: replace, ensemble or crossfade")
+    from .learned import POLICIES
+
+    ap.add_argument("--policy", default="expert", choices=POLICIES,
+                    help="the stand-in: the scripted expert or the behaviour-cloning MLP (sim/learned.py)")
     args = ap.parse_args(argv)
     robot, base, rest = build_from_params(load_params(args.config or config_path(f"{args.robot}.yaml")))
     failures = FailureModes.parse(args.failures)
     schedule = ChunkSchedule.parse(args.schedule) if args.schedule else None
     h = Harness(robot, base, node_params={**rest, **({"chunk_seam": args.chunk_seam} if args.chunk_seam else {})})
-    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps, schedule) for m in args.modes.split(",")
+    specs = [EpisodeSpec(m, lay, s, failures, args.max_steps, schedule, args.policy) for m in args.modes.split(",")
              for lay in parse_range(args.layouts) for s in parse_range(args.seeds)]
     t0 = time.perf_counter()
     logs = h.sweep(specs, progress=lambda g: print(f"  {g.label:<48} success {g.success!s:<5} steps {g.steps}",
