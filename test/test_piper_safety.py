@@ -75,8 +75,9 @@ def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_comman
     # garbage reaches the topic or the commands. On a machine loaded six-fold the flood's frames
     # inside the arm's bursts cost whole cycles for more than 0.5 s on end (0.52 s measured) and
     # the bridge rightly faulted; the loss timing itself is tested on an injected clock
-    # (test_piper_supervisor, test_piper_driver).
-    r = Rig(fault_timeout=2.0).start()
+    # (test_piper_supervisor, test_piper_driver). Likewise the command watchdogs: the test's own
+    # stream thread stalled 0.53 s at load 13 and the bridge (rightly) e-stopped.
+    r = Rig(fault_timeout=2.0, command_hold_timeout=2.0, command_estop_timeout=5.0).start()
     accepted = []
     tap_states(r.bridge, accepted.append)
     inject = can.Bus(interface="virtual", channel=r.channel)
