@@ -986,18 +986,9 @@ class ExecutionSupervisor:
             out.command, out.gripper, out.first, out.stamp = first, self.gripper_target, True, now
             return out
         self._watch_policy(now)
-        steps = self._grid_steps(now)
-        if steps == 0:
-            # Early: the last command already is the position for this time (a tick that came
-            # after a late one, on the timer's schedule). Nothing new to send.
+        command = self._advance(now)
+        if command is None:
             return out
-        for _ in range(steps):
-            # A late tick costs a sample, never a limit: the stream advances by the periods that
-            # passed, so its commands stay samples of one trajectory inside the envelope at the
-            # times they are stamped with (one step per late tick would be a velocity dip and an
-            # acceleration spike at the receiver).
-            command = self.streamer.step()
-        self.catch_up_steps += steps - 1
         c = self.counters
         if c.pending:
             c.pending = 0
@@ -1010,14 +1001,27 @@ class ExecutionSupervisor:
                     self.stop()
         return out
 
-    def _brake_after_fault(self, now: float, out: TickOutput) -> TickOutput:
-        """A faulted stream's halt, streamed on its grid to rest; then it goes quiet."""
+    def _advance(self, now: float) -> Optional[np.ndarray]:
+        """The stream's command for ``now``: stepped by the control periods that passed on its
+        grid; None when none did (a tick that came early after a late one, on the timer's
+        schedule: the last command already is the position for this time)."""
         steps = self._grid_steps(now)
         if steps == 0:
-            return out
+            return None
         for _ in range(steps):
+            # A late tick costs a sample, never a limit: the stream advances by the periods that
+            # passed, so its commands stay samples of one trajectory inside the envelope at the
+            # times they are stamped with (one step per late tick would be a velocity dip and an
+            # acceleration spike at the receiver).
             command = self.streamer.step()
         self.catch_up_steps += steps - 1
+        return command
+
+    def _brake_after_fault(self, now: float, out: TickOutput) -> TickOutput:
+        """A faulted stream's halt, streamed on its grid to rest; then it goes quiet."""
+        command = self._advance(now)
+        if command is None:
+            return out
         out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
         if self.at_rest():
             self.publishing = False  # at rest: the last command of this stream
