@@ -138,6 +138,9 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
     # `kill -USR1 <pid>` writes every thread's stack to stderr (the node's log): how a node that
     # hangs on a robot, or in a test, tells where (NodeProcess.wait sends it before a SIGKILL).
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    # A crash in native code (a segfault at shutdown was seen once in CI, exit -11 after SIGINT,
+    # with nothing in the log) writes every thread's Python stack to stderr too.
+    faulthandler.enable(all_threads=True)
     rclpy.init(args=args)
     node, executor = None, None
     config_error = None
