@@ -53,10 +53,13 @@ class Rig:
         self.channel = f"bridge_test_{next(_channels)}"
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        # A lenient feedback fault timeout: the simulated arm is a thread of this test process
-        # and can stall for 0.1 s on a loaded CI machine. The 0.1 s bound itself is checked with
-        # a manual clock in test_piper_driver.py; the loss tests here wait long enough for 0.5 s.
-        params = dict(simulated=True, channel=self.channel, autostart=False, fault_timeout=0.5)
+        # A lenient feedback fault timeout: the simulated arm is a thread of this test process,
+        # which can stall: 0.1 s on a loaded CI machine, and 0.56 s late in a whole suite on a
+        # quiet one (the process then holds the suite's heap; a fresh-clone check's 3.12 run
+        # failed test_a_lost_gripper_feedback... on "joint feedback lost for 0.561 s"). The 0.1 s
+        # bound itself is checked with a manual clock in test_piper_driver.py and
+        # test_piper_supervisor.py; the loss tests here wait long enough for 2 s.
+        params = dict(simulated=True, channel=self.channel, autostart=False, fault_timeout=2.0)
         params.update(bridge_params)
         self.bridge = PiperCanBridge(context=self.ctx,
                                      parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])

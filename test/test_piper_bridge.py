@@ -106,7 +106,7 @@ def test_end_to_end_the_arm_follows_actionground_node():
 def test_never_emits_a_frame_outside_the_envelope_under_random_commands():
     # Watchdogs out of the way (not under test here): a stalled publisher must not turn the
     # random stream into a hold or an e-stop, nor a stalled simulated arm (a thread of this
-    # process: at load 13 its feedback paused past the rig's 0.5 s) into a feedback-loss fault.
+    # process: at load 13 its feedback paused past 0.5 s) into a feedback-loss fault.
     rig = Rig(command_hold_timeout=5.0, command_estop_timeout=10.0, fault_timeout=5.0).start()
     try:
         rng = np.random.default_rng(0)
@@ -151,7 +151,7 @@ def test_command_watchdog_holds_then_damped_estop():
 
 def test_case_41_feedback_loss_stops_commanding(rig):
     rig.bridge.sim.drop_feedback()
-    assert wait(lambda: rig.bridge.fault is not None, 1.0)
+    assert wait(lambda: rig.bridge.fault is not None, 4.0)  # the rig's fault_timeout is 2 s
     assert "feedback" in rig.bridge.fault
     n = len(rig.joint_frames(sync=True))
     wait_cycles(rig, 20)

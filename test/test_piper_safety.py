@@ -71,7 +71,7 @@ FLOOD_DEADLINE = 90.0
 def test_case_19_20_random_feedback_payloads_never_reach_the_topic_or_the_commands():
     # The tester's run: 10^4 random payloads on the feedback IDs gave 755-1304 states with a
     # joint outside its limits, and an enable then sent J1 = 30 rad.
-    # The feedback-loss fault after 2 s, not the rig's 0.5 s: what is checked here is that no
+    # The feedback-loss fault after 2 s (the rig's default, once 0.5 s): what is checked here is that no
     # garbage reaches the topic or the commands. On a machine loaded six-fold the flood's frames
     # inside the arm's bursts cost whole cycles for more than 0.5 s on end (0.52 s measured) and
     # the bridge rightly faulted; the loss timing itself is tested on an injected clock
@@ -457,7 +457,7 @@ def test_joint_states_carry_the_feedback_receive_time(rig):
     offset = now_offset()
     rig.bridge.sim.drop_feedback()
     assert wait(lambda: rig.bridge.driver.latest() is None, 3.0)  # stale: nothing new to publish
-    assert wait(lambda: rig.bridge.fault is not None, 3.0)
+    assert wait(lambda: rig.bridge.fault is not None, 4.0)  # the rig's fault_timeout is 2 s
     last_rx = rig.bridge.driver._state.stamp + offset  # the last feedback's receive time, ROS time
     js = rig.js[n:]
     stamps = np.array([s for s, _, _ in js])
