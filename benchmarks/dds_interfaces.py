@@ -26,10 +26,7 @@ from pathlib import Path
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-import yaml  # noqa: E402
-
 from actionground_ros.core.config import MODES  # noqa: E402
-from actionground_ros.paths import config_path  # noqa: E402
 from actionground_ros.sim.harness import EpisodeSpec, parse_range  # noqa: E402
 from actionground_ros.sim.policies import FailureModes  # noqa: E402
 
@@ -37,15 +34,6 @@ from actionground_ros.sim.policies import FailureModes  # noqa: E402
 INTERFACES = [("ee_delta_normalized", "rotvec"), ("ee_delta", "rotvec"), ("ee_absolute", "rotvec"),
               ("ee_absolute", "rpy"), ("ee_absolute", "quaternion"), ("joint_absolute", "rotvec"),
               ("joint_velocity", "rotvec")]
-
-
-def lenient_config(folder: Path, robot_name: str) -> str:
-    cfg = yaml.safe_load(config_path(f"{robot_name}.yaml").read_text())
-    cfg["actionground_node"]["ros__parameters"].update(
-        joint_state_hold_periods=20, joint_state_fault_timeout=1.0, action_timeout=0.5)
-    path = folder / f"{robot_name}_lenient.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    return str(path)
 
 
 def main(argv=None) -> int:
@@ -61,6 +49,7 @@ def main(argv=None) -> int:
         from actionground_ros.processes import free_domain_id
         os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
     from actionground_ros.sim_demo import RosRunner
+    from actionground_ros.sim_demo.runner import lenient_params_file
 
     layouts, seeds = parse_range(args.layouts), parse_range(args.seeds)
     rows, bad = [], 0
@@ -68,7 +57,7 @@ def main(argv=None) -> int:
         for robot_name in args.robots.split(","):
             folder = Path(tmp) / robot_name
             folder.mkdir()
-            runner = RosRunner(robot_name, lenient_config(folder, robot_name), folder / "run", FailureModes(),
+            runner = RosRunner(robot_name, lenient_params_file(folder, robot_name), folder / "run", FailureModes(),
                                record=False, real_time_factor=args.panda_rtf if robot_name == "panda" else 1.0)
             runner.start()
             try:

@@ -73,14 +73,9 @@ def test_harness_is_deterministic_by_seed(piper):
 def lenient_config(tmp_path, robot_name: str = "piper") -> str:
     """config/<robot>.yaml with the joint-state watchdogs relaxed: they are tested in test_node.py;
     here a stall of a loaded CI machine must not turn the episode into a (correct) fault."""
-    import yaml
+    from actionground_ros.sim_demo.runner import lenient_params_file
 
-    cfg = yaml.safe_load(config_path(f"{robot_name}.yaml").read_text())
-    cfg["actionground_node"]["ros__parameters"].update(
-        joint_state_hold_periods=20, joint_state_fault_timeout=1.0, action_timeout=0.5)
-    path = tmp_path / f"{robot_name}_lenient.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    return str(path)
+    return lenient_params_file(tmp_path, robot_name)
 
 
 def test_main_command_over_dds_matches_the_harness(tmp_path, capsys, piper):

@@ -288,8 +288,6 @@ class ExecutionSupervisor:
         self.publishing = False  # the last command went out: the stream to the robot is live
         self._restart_pending = False
         self.deactivating = False
-        #: A fault came while the stream moved: it brakes to rest through the limiter, then goes quiet.
-        self.fault_braking = False
         #: Faults that came while moving (each braked to rest rather than stopped at speed).
         self.fault_brakes = 0
 
@@ -788,7 +786,6 @@ class ExecutionSupervisor:
         self._last_stamp = None
         self.step_time = None
         self.deactivating = False
-        self.fault_braking = False
         self._restart_pending = False
         if self.shadow:
             # Dry run from the start: the streamer starts (for the dry run) but nothing goes out
@@ -809,8 +806,8 @@ class ExecutionSupervisor:
         """Stop taking actions; brake to rest (streamed by the ticks), then :attr:`active` goes False."""
         self._drop_chunk()
         self.deactivating = True
-        if self.publishing and (self.fault is None or self.fault_braking):
-            self.streamer.halt()  # (a fault's brake goes on to rest)
+        if self.publishing:  # (a faulted stream publishes only while its brake goes on to rest)
+            self.streamer.halt()
         else:
             self.stop()  # nothing goes out: inactive at once
 
@@ -820,7 +817,6 @@ class ExecutionSupervisor:
         self.active = False
         self.deactivating = False
         self.publishing = False
-        self.fault_braking = False
         self._discard_pending()
 
     def set_fault(self, why: str) -> None:
@@ -831,18 +827,23 @@ class ExecutionSupervisor:
         target: the drive's own controller stops it as hard as it can. The halt needs no
         measurement (it is the command stream's own trajectory, inside the envelope), so it is
         safe for every fault, a stale or implausible joint state included."""
+        braking = self.fault_braking  # (a second fault during a fault's brake is not another brake)
         self.fault = why
         self._drop_chunk()
         self._discard_pending()
         self._restart_pending = False
         if self.publishing and self.streamer.started and not self.at_rest():
-            if not self.fault_braking:
+            if not braking:
                 self.fault_brakes += 1
-            self.fault_braking = True
             self.streamer.halt()
         else:
             self.publishing = False
-            self.fault_braking = False
+
+    @property
+    def fault_braking(self) -> bool:
+        """A fault came while the stream moved and it still brakes to rest through the limiter
+        (a faulted stream publishes only while it brakes; at rest it goes quiet)."""
+        return self.fault is not None and self.publishing
 
     def set_hold(self, on: bool) -> None:
         self.hold = bool(on)
@@ -886,11 +887,11 @@ class ExecutionSupervisor:
                 if why is not None:
                     self.fault = why  # (a fault's brake, if any, goes on)
                     return False, f"reset refused: {why}"
-        if self.fault is not None and self.fault_braking:
+        if self.fault_braking:
             # Braking after a fault: the brake goes on to rest, then the stream holds there (as
             # a reset of a moving arm); restarting from the measured position mid-brake would
             # step back by the tracking lag.
-            self.fault, self.fault_braking = None, False
+            self.fault = None
             return True, "fault cleared: halting smoothly, then holding"
         if self.fault is not None or not self.publishing:
             if not self.fresh_state(now):
@@ -959,7 +960,7 @@ class ExecutionSupervisor:
                 # there, so resuming the brake at its old speed would be a step. The stream ends
                 # there, at rest (its last command once more), and goes quiet.
                 out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, now
-                self.publishing = self.fault_braking = False
+                self.publishing = False
                 if self.deactivating:
                     self.stop()
                 return out
@@ -1025,7 +1026,6 @@ class ExecutionSupervisor:
         out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
         if self.at_rest():
             self.publishing = False  # at rest: the last command of this stream
-            self.fault_braking = False
             if self.deactivating:
                 self.stop()
         return out

@@ -31,6 +31,23 @@ from ..processes import NodeProcesses
 from .recorder import RECORDED, RECORDED_POLICY_SERVER, EpisodeBag
 
 
+def lenient_params_file(folder: Path, robot_name: str = "piper") -> str:
+    """config/<robot>.yaml with actionground_node's joint-state watchdogs relaxed (hold after 20
+    periods, fault after 1 s, action_timeout 0.5 s), written into ``folder``; returns its path.
+    For sim-in-the-loop runs that measure the path, not the watchdogs (those are tested on
+    injected clocks): a stall of a loaded machine must not turn an episode into a correct fault."""
+    import yaml
+
+    from ..paths import config_path
+
+    cfg = yaml.safe_load(config_path(f"{robot_name}.yaml").read_text())
+    cfg["actionground_node"]["ros__parameters"].update(
+        joint_state_hold_periods=20, joint_state_fault_timeout=1.0, action_timeout=0.5)
+    path = Path(folder) / f"{robot_name}_lenient.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return str(path)
+
+
 #: The nodes of ``launch/sim_in_the_loop.launch.py`` as the demo starts them without ``launch``:
 #: executable -> (module ``ros2 run`` runs, on sim time). test_launch_files checks that the
 #: launch file starts exactly these, with use_sim_time where this says so, and that setup.py's
