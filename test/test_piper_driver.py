@@ -707,6 +707,38 @@ def test_an_emergency_stop_stands_until_resume_even_when_it_came_before_the_enab
     assert state is not None and all(drv.enabled())
 
 
+def test_driver_reports_sent_before_the_arm_took_a_resume_are_not_an_enable(feeder):
+    # CI finding (issue 22): after an e-stop from another node, ~/resume then enable. Low-speed
+    # frames that left the arm before it took the resume still said "enabled" (an e-stopped
+    # arm keeps its drivers powered); the enable counted them, returned, and the bridge started
+    # streaming to drivers that then reported off: "joint driver(s) [1..6] report disabled"
+    # at once, a fault the resume could not clear.
+    f, drv = feeder, feeder.drv
+    on = int(P.DriverStatus.ENABLED)
+
+    def drivers(t, bits):
+        f.batch(t, [codec.encode_low_speed(m, 24.0, 30.0, 30.0, bits, 0.0) for m in range(1, 7)])
+
+    estop = codec.encode_arm_status(P.CtrlMode.CAN, P.ArmStatusCode.EMERGENCY_STOP)
+    f.batch(100.0, [estop])
+    drivers(100.0, on)
+    assert all(drv.enabled()) and drv.arm_estopped()
+    drv.resume()
+    assert drv.resume_pending() and not any(drv.enabled())
+    # in flight when the resume was sent: the e-stop status and powered drivers
+    f.batch(100.005, [estop])
+    drivers(100.005, on)
+    assert not any(drv.enabled()) and drv.resume_pending()
+    # the arm took the resume: its status says so, and its drivers are off ...
+    f.batch(100.010, [codec.encode_arm_status(P.CtrlMode.CAN, P.ArmStatusCode.NORMAL)])
+    assert not drv.resume_pending()
+    drivers(100.010, 0)
+    assert not any(drv.enabled())
+    # ... until an enable powers them: these reports count
+    drivers(100.015, on)
+    assert all(drv.enabled())
+
+
 def test_a_stale_arm_status_is_no_estop(clocked_rig):
     # Review finding: arm_estopped read the last 0x2A1 at any age; a resume on a stale e-stop
     # would drop power for nothing.

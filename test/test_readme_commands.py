@@ -141,9 +141,11 @@ def test_scripts_bench_node_measures_the_node_against_the_relay():
     assert re.search(r"relay p50 \d+ us, node p50 \d+ us", out), out
 
 
-def test_piper_can_bridge_simulated_publishes_joint_states():
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_piper_can_bridge_simulated_publishes_joint_states(stop):
     # The README's command with -p simulated:=true (no arm): the bridge configures, activates
-    # and publishes joint_states_single from the simulated Piper; Ctrl-C ends it cleanly.
+    # and publishes joint_states_single from the simulated Piper; Ctrl-C ends it cleanly, and so
+    # does SIGTERM (ros2 launch's second signal; the process's own handler, not rclpy's).
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -168,9 +170,10 @@ def test_piper_can_bridge_simulated_publishes_joint_states():
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         out = proc.communicate(timeout=20)[0]
     assert proc.returncode == 0, out[-2000:]
+    assert "Traceback" not in out and "Fatal Python error" not in out, out[-2000:]
 
 
 def test_send_one_action_reaches_the_node():

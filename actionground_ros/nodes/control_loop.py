@@ -16,7 +16,6 @@ Private rclpy API (checked against rclpy 7.1.x of ROS 2 Jazzy: the PyPI wheels r
 * ``Subscription.handle.take_message(msg_type, raw)`` and ``.handle.pointer``;
   ``Timer.handle.is_timer_ready`` / ``call_timer`` / ``pointer``;
 * QoS event handlers' ``add_to_wait_set`` / ``is_ready`` / ``take_data`` / ``callback``;
-* ``rclpy.signals.SignalHandlerGuardCondition`` (Ctrl-C wakes the wait);
 * in the node: ``TimeSource._clock_sub`` / ``_subscribe_to_clock_topic`` (``/clock`` moved here).
 
 The public-API fallback, should these change: spin the helper node that owns these entities
@@ -28,7 +27,6 @@ callback. It behaves the same and costs the executor's ~1 ms per wake-up.
 from __future__ import annotations
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.signals import SignalHandlerGuardCondition
 
 def run(node, drain: int) -> None:
     """The control loop of ``node`` (an ActionGroundNode), in its control thread, until
@@ -39,21 +37,22 @@ def run(node, drain: int) -> None:
             depth): a publisher faster than the loop must not starve the tick, which also runs
             the watchdogs.
     """
-    sigint = SignalHandlerGuardCondition(context=node.context)
+    # No signal guard condition: a Ctrl-C is the main thread's (nodes/runtime.run, which stops
+    # this loop through _control_stop and _control_wake); rclpy's signal thread must not walk a
+    # list this thread frees from.
     timer = node._control_timer
     subs = node._control_subs
     actions = (node._on_action, node._on_action_stamped, node._on_pose_target)
     states = [(sub, cb) for sub, cb in subs if cb not in actions and cb not in (node._on_object, node._on_target)]
     try:
         events = node._control_events
-        wait_set = _rclpy.WaitSet(len(subs), 2, 1, 0, 0, len(events), node.context.handle)
+        wait_set = _rclpy.WaitSet(len(subs), 1, 1, 0, 0, len(events), node.context.handle)
         while not node._control_stop.is_set() and node.context.ok():
             wait_set.clear_entities()
             for sub, _ in subs:
                 wait_set.add_subscription(sub.handle)
             wait_set.add_timer(timer.handle)
             wait_set.add_guard_condition(node._control_wake.handle)
-            wait_set.add_guard_condition(sigint.handle)
             for handler in events:
                 handler.add_to_wait_set(wait_set)
             wait_set.wait(int(0.1e9))
@@ -94,8 +93,6 @@ def run(node, drain: int) -> None:
         # a control loop that stops must not look alive: end the process with the reason.
         if node.context.ok() and not node._control_stop.is_set():
             node._die(f"{type(exc).__name__}: {exc}")
-    finally:
-        sigint.destroy()
 
 
 def take_queued(subs, drain: int) -> None:
@@ -115,9 +112,8 @@ def serve(context, subs, timers, stop, wake, drain: int, on_error) -> None:
     until ``stop`` (a ``threading.Event``; set it and trigger the guard condition ``wake``) or the
     context shuts down. An exception from a callback ends the loop through ``on_error(exc)``
     (unless stopping). The same private rclpy API as :func:`run`."""
-    sigint = SignalHandlerGuardCondition(context=context)
     try:
-        wait_set = _rclpy.WaitSet(len(subs), 2, len(timers), 0, 0, 0, context.handle)
+        wait_set = _rclpy.WaitSet(len(subs), 1, len(timers), 0, 0, 0, context.handle)
         while not stop.is_set() and context.ok():
             wait_set.clear_entities()
             for sub, _ in subs:
@@ -125,7 +121,6 @@ def serve(context, subs, timers, stop, wake, drain: int, on_error) -> None:
             for timer, _ in timers:
                 wait_set.add_timer(timer.handle)
             wait_set.add_guard_condition(wake.handle)
-            wait_set.add_guard_condition(sigint.handle)
             wait_set.wait(int(0.1e9))
             if stop.is_set():
                 break
@@ -146,5 +141,3 @@ def serve(context, subs, timers, stop, wake, drain: int, on_error) -> None:
     except Exception as exc:  # noqa: BLE001 - handed to the node: a loop that stops must not look alive
         if context.ok() and not stop.is_set():
             on_error(exc)
-    finally:
-        sigint.destroy()

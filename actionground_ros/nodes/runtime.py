@@ -12,8 +12,12 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
 
 from actionground_ros.core import ConfigError
+
+#: Longest wait of the main thread's executor [s]: how soon a Ctrl-C or SIGTERM is taken.
+SIGNAL_LATENCY = 0.1
 
 
 class AutostartMixin:
@@ -122,26 +126,41 @@ class SpinThread:
 
 
 def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[LifecycleNode], None] = None) -> None:
-    """rclpy init, spin ``make_node()`` on a single-threaded executor, clean exit on Ctrl-C."""
+    """rclpy init, spin ``make_node()`` on a single-threaded executor, clean exit on Ctrl-C
+    (SIGINT) or SIGTERM (what ``ros2 launch`` sends after SIGINT).
+
+    The signals are this function's own, not rclpy's (``rclpy.init`` installs none here).
+    rclpy's handler wakes the executors from a C++ thread that walks its list of signal guard
+    conditions without a lock, while every executor and wait loop that a Ctrl-C wakes
+    unregisters its own guard condition from that list (which frees it): a use after free.
+    Seen as a segfault (exit -11, in ``rclpy/signals.py`` ``unregister_sigint_guard_condition``)
+    in about one in a few hundred Ctrl-Cs of the bridge, twice in CI. Here the signal raises
+    KeyboardInterrupt in the main thread, which spins in steps of ``SIGNAL_LATENCY`` so that it
+    runs bytecode often enough to take it; the node's threads are stopped by its own
+    ``on_exit`` / ``destroy_node`` (their wait loops have no signal guard condition).
+    """
     # Nodes with a second executor thread share the GIL with it; the default 5 ms switch
     # interval would make one wait a whole control period for the other.
     sys.setswitchinterval(2e-4)
-    interrupted = threading.Event()
+    stopping = threading.Event()
 
-    def on_sigint(signum, frame):
-        # rclpy's handler (installed by init) chains to this one: remember that Ctrl-C came,
-        # because rclpy can surface it as an error from a C++ call rather than KeyboardInterrupt.
-        interrupted.set()
+    def on_signal(signum, frame):
+        if stopping.is_set():
+            # Already stopping (the node may be bringing the arm to rest): an interrupt in the
+            # middle of that would leave it half done. SIGKILL ends the process at once.
+            print(f"{signal.Signals(signum).name}: already stopping", file=sys.stderr, flush=True)
+            return
+        stopping.set()
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGINT, on_sigint)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     # `kill -USR1 <pid>` writes every thread's stack to stderr (the node's log): how a node that
     # hangs on a robot, or in a test, tells where (NodeProcess.wait sends it before a SIGKILL).
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    # A crash in native code (a segfault at shutdown was seen once in CI, exit -11 after SIGINT,
-    # with nothing in the log) writes every thread's Python stack to stderr too.
+    # A crash in native code writes every thread's Python stack to stderr too.
     faulthandler.enable(all_threads=True)
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node, executor = None, None
     config_error = None
     try:
@@ -150,19 +169,20 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and not stopping.is_set():
+            executor.spin_once(timeout_sec=SIGNAL_LATENCY)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:
         # Bad parameters: every problem in one message, no traceback (nothing to debug).
         config_error = exc
     except (RCLError, RuntimeError):
-        # Ctrl-C shuts the context down between two waits of the executor (or under a node's
-        # constructor): rclpy then fails the next take or publish (RCLError, or a pybind11
-        # RuntimeError from take_message while the interrupt is pending). Otherwise it is real.
-        if rclpy.ok() and not interrupted.is_set():
+        # A node's own thread may shut the context down (a fatal error): rclpy then fails the
+        # next take or publish (RCLError, or a pybind11 RuntimeError). Otherwise it is real.
+        if rclpy.ok() and not stopping.is_set():
             raise
     finally:
+        stopping.set()  # a signal from here on does not interrupt the cleanup
         if node is not None and on_exit is not None:
             on_exit(node)
         if executor is not None:

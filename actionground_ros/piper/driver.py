@@ -360,6 +360,12 @@ class PiperDriver:
         # Set by a successful enable, cleared by disable / resume: from then on a joint driver
         # that reports disabled is a fault (one dropping out alone lets its joint fall).
         self._expect_enabled = False
+        # Set by resume until the arm reports the e-stop gone (0x2A1 no longer EMERGENCY_STOP):
+        # the 0x261-0x266 frames until then may have left the arm before it took the resume
+        # (still powered: "enabled"), and an enable that counted them would start streaming to
+        # drivers that are about to report off (a fault at once). Frames after that status come
+        # after the resume (one sender, in order on the bus), so from then on they count.
+        self._resume_pending = False
         self._gripper: Optional[GripperFeedback] = None
         self._gripper_at: Optional[float] = None  # receive time of the last accepted 0x2A8
         self._status: Optional[ArmStatus] = None
@@ -573,7 +579,8 @@ class PiperDriver:
             self._speed[fb.motor - 1] = fb.speed
             self._effort[fb.motor - 1] = fb.effort
         elif isinstance(fb, LowSpeedFeedback):
-            self._enabled[fb.motor - 1] = fb.enabled
+            # (before the arm took a resume: its power is about to drop, whatever the frame says)
+            self._enabled[fb.motor - 1] = fb.enabled and not self._resume_pending
             self._driver_faults[fb.motor - 1] = fb.faults
         elif isinstance(fb, GripperFeedback):
             lo, hi = -GRIPPER_STROKE_TOLERANCE, P.GRIPPER_STROKE_MAX_M + GRIPPER_STROKE_TOLERANCE
@@ -589,6 +596,8 @@ class PiperDriver:
             self._gripper, self._gripper_at = fb, now
         elif isinstance(fb, ArmStatus):
             self._status, self._status_at = fb, now
+            if self._resume_pending and fb.arm_status != P.ArmStatusCode.EMERGENCY_STOP:
+                self._resume_pending = False  # the arm took the resume: later frames follow it
         elif isinstance(fb, (AngleSpeedLimitFeedback, AccLimitFeedback)):
             self._limits[(type(fb).__name__, fb.motor)] = fb
         return None
@@ -817,6 +826,9 @@ class PiperDriver:
                 with self._lock:
                     self._expect_enabled = True
                 return state
+        if self.resume_pending():
+            raise PiperFault(f"enable failed: the arm still reports the e-stop {timeout} s after the resume "
+                             "(0x2A1 EMERGENCY_STOP): call ~/resume again, or use the arm's own reset")
         raise PiperFault(f"enable failed: drivers enabled {list(self.enabled())} after {timeout} s")
 
     def _refuse_on_second_sender(self, what: str) -> None:
@@ -904,8 +916,15 @@ class PiperDriver:
         with self._lock:
             self._enabled = [False] * 6
             self._expect_enabled = False
+            self._resume_pending = True
         self._estop_requested.clear()
         return self._send([codec.encode_resume()])
+
+    def resume_pending(self) -> bool:
+        """A resume was sent and the arm has not reported the e-stop gone yet (its driver
+        reports are not taken as enabled until it has)."""
+        with self._lock:
+            return self._resume_pending
 
 
 def arm_limit_source(limits: dict, name: str = "arm", joint_names: Sequence[str] = (
