@@ -606,8 +606,13 @@ def test_case_57_deactivate_mid_motion_halts_smoothly_then_publishers_stop(activ
     n = arrived(h)  # the last published commands
     cmds = [c for _, c in h.snapshot(h.commands)]
     assert len(cmds) == n
-    q, v, _ = derivatives(cmds, h.node.command_period)
-    assert np.allclose(v[-1], 0.0, atol=1e-9)  # came to rest
+    # Came to rest: the last command is the stream's position at rest. (Not "the last two
+    # commands are equal": under load a late tick advances the stream by the periods that
+    # passed in one command, so the last one may take the final braking steps together; the
+    # envelope is judged at the commands' stamps below.)
+    sup = h.node.sup
+    assert sup.at_rest() and not sup.active, (sup.streamer.velocity, sup.active)
+    np.testing.assert_allclose(cmds[-1][:6], sup.streamer.command[:6], rtol=0, atol=1e-12)
     assert_within_envelope(h, cmds)
     wait_ticks(h, 40)
     assert h.sent[0] == n and len(h.commands) == n  # lifecycle publishers inactive

@@ -332,7 +332,10 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
             if streaming:
                 self.streamer.halt()
         if streaming:
-            self._stream_to_rest()
+            t0 = time.monotonic()
+            sent = self._stream_to_rest()
+            self.get_logger().info(f"shutdown: braked to rest through the limiter ({sent} command sets, "
+                                   f"{time.monotonic() - t0:.2f} s); the motors hold it")
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
@@ -508,27 +511,30 @@ class PiperCanBridge(AutostartMixin, LifecycleNode):
                         "a target = measured now would reverse it; call ~/enable again once it has stopped")
             time.sleep(0.005)
 
-    def _stream_to_rest(self, timeout: float = 5.0) -> None:
+    def _stream_to_rest(self, timeout: float = 5.0) -> int:
         """Stream a halt (already requested on the streamer) until it is at rest, paced at the
         command period. The tick does not command meanwhile (``sup.active`` is false); the lock
-        is taken per step."""
+        is taken per step. Returns the command sets sent."""
         next_t = time.monotonic()
         deadline = next_t + timeout
+        sent = 0
         while time.monotonic() < deadline:
             with self._lock:
                 drv = self.driver
                 if drv is None or self.sup.stopped is not None or self.estopped or self.streamer is None:
-                    return
+                    return sent
                 out = self.sup.halt_step(drv.health())
                 if out.fault is not None:  # recorded (and logged) by the supervisor
-                    return
+                    return sent
                 if out.command is None or not self._send(out.command, None):
-                    return
+                    return sent
+                sent += 1
                 if self.sup.at_rest():
-                    return  # the last set sent is the rest position
+                    return sent  # the last set sent is the rest position
             next_t += self.period
             time.sleep(max(0.0, next_t - time.monotonic()))
-        self.get_logger().error(f"deactivate: the halt did not reach rest within {timeout} s")
+        self.get_logger().error(f"halt: the arm did not reach rest within {timeout} s")
+        return sent
 
     def _log_fault(self, why: str) -> None:
         """The supervisor's fault listener: each fault once, as it is recorded."""

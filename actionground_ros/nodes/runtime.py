@@ -44,6 +44,17 @@ class AutostartMixin:
         """Current lifecycle state label (unconfigured, inactive, active, finalized)."""
         return self._state_machine.current_state[1]
 
+    def shutdown_on_exit(self) -> None:
+        """The lifecycle shutdown transition, from inactive or active (what the process does
+        before it exits on a signal): a node that streams brakes to rest through its limiter
+        first, as a ``ros2 lifecycle set ... shutdown`` would, rather than stop at speed."""
+        if self.lifecycle_state() not in ("inactive", "active"):
+            return  # unconfigured (nothing to stop), finalized, or interrupted mid-transition
+        try:
+            self.trigger_shutdown()
+        except Exception as exc:  # noqa: BLE001 - the process exits anyway: say why, go on
+            self.get_logger().error(f"exit: the shutdown transition failed ({type(exc).__name__}: {exc})")
+
     def _start_autostart(self) -> None:
         self._autostart_timer = self.create_timer(0.01, self._autostart)
 
@@ -138,6 +149,10 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
     KeyboardInterrupt in the main thread, which spins in steps of ``SIGNAL_LATENCY`` so that it
     runs bytecode often enough to take it; the node's threads are stopped by its own
     ``on_exit`` / ``destroy_node`` (their wait loops have no signal guard condition).
+
+    On the way out a lifecycle node takes its shutdown transition while the context still
+    works (:meth:`AutostartMixin.shutdown_on_exit`): a moving arm is braked to rest through the
+    limiter, not left with the target it had at speed.
     """
     # Nodes with a second executor thread share the GIL with it; the default 5 ms switch
     # interval would make one wait a whole control period for the other.
@@ -183,6 +198,8 @@ def run(make_node: Callable[[], LifecycleNode], args=None, on_exit: Callable[[Li
             raise
     finally:
         stopping.set()  # a signal from here on does not interrupt the cleanup
+        if node is not None and rclpy.ok() and isinstance(node, AutostartMixin):
+            node.shutdown_on_exit()
         if node is not None and on_exit is not None:
             on_exit(node)
         if executor is not None:
