@@ -254,3 +254,25 @@ def test_learned_stand_in_runs_through_the_lockstep_harness():
     assert all("learned_chunk" in g.policy for g in chunked)
     with pytest.raises(ValueError, match="H=8"):
         h.run(EpisodeSpec("baseline", 0, 0, schedule=ChunkSchedule.parse("H=8,k=4"), policy="learned_chunk"))
+
+
+def test_chunked_stand_in_over_ros_survives_the_delivery_latency():
+    """Over DDS a chunk lands after its observation's instant (the node ticks on that /clock
+    first), so the previous chunk's steps run meanwhile: stand_in_policy's cadence (replan_every,
+    REPLAN_EVERY) must keep them within the 8 steps the clone's chunk is trained to run. Through
+    the lockstep harness at the schedule the node runs and a latency the DDS run showed (0.07 s:
+    its chunks landed 0.04-0.05 s late, p90 0.08), on episodes where replanning every 8 drops
+    the cube (the DDS failure: 5 of 10; lockstep every 8 at 0.07 s: 5 of 10)."""
+    pytest.importorskip("mujoco")
+    from actionground_ros.core.params import build_from_params, load_params
+    from actionground_ros.nodes.stand_in_policy import POLICY_PARAMS
+    from actionground_ros.paths import config_path
+    from actionground_ros.sim.harness import EpisodeSpec, Harness
+    from actionground_ros.sim.lockstep import ChunkSchedule
+
+    k = next(p.default for p in POLICY_PARAMS if p.name == "replan_every")
+    r, base, rest = build_from_params(load_params(config_path("piper.yaml")))
+    h = Harness(r, base, node_params=rest)
+    logs = [h.run(EpisodeSpec("baseline", layout, seed, schedule=ChunkSchedule(16, k, -1, 0.07), policy="learned_chunk"))
+            for layout, seed in ((0, 0), (9, 2), (4, 4))]
+    assert all(g.success for g in logs), [(g.layout, g.seed, g.metrics["end"]) for g in logs]

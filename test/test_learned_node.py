@@ -17,7 +17,7 @@ from test_sim_nodes import PolicyClock, Rig, _observe, wait  # noqa: E402
 from actionground_ros.core import DynamicsOracle, RobotModel  # noqa: E402
 from actionground_ros.core.interfaces import action_names  # noqa: E402
 from actionground_ros.nodes.stand_in_policy import StandInPolicy  # noqa: E402
-from actionground_ros.sim.learned import learned_policy  # noqa: E402
+from actionground_ros.sim.learned import REPLAN_EVERY, learned_policy  # noqa: E402
 from actionground_ros.sim.policies import FailureModes  # noqa: E402
 from msg_adapters import action_chunk_from_trajectory  # noqa: E402
 
@@ -32,13 +32,17 @@ def _rig(policy: str):
         Parameter("use_sim_time", value=True)]))
 
 
-def _expected(variant: str, steps: int) -> np.ndarray:
-    """The learned stand-in run directly on the observations the node gets."""
+def _tcp() -> np.ndarray:
     robot = RobotModel.builtin("piper")
     q = robot.neutral_q()
     q[robot.arm_q_index] = Q
-    tcp = DynamicsOracle(robot).fk(q).translation
+    return DynamicsOracle(robot).fk(q).translation
+
+
+def _expected(variant: str, steps: int) -> np.ndarray:
+    """The learned stand-in run directly on the observations the node gets."""
     pol = learned_policy("piper", variant, 0.05, FailureModes(noise=0.2), seed=5)
+    tcp = _tcp()
     return np.array([pol.act(tcp, OBJ, TGT) for _ in range(steps)])
 
 
@@ -75,22 +79,40 @@ def test_learned_publishes_the_learned_actions(observed):
 
 
 def test_learned_chunk_publishes_stamped_chunks_the_node_accepts(observed):
+    """A chunk every replan_every (REPLAN_EVERY) policy periods, each the clone's act_chunk of the
+    steps since the last (what the lockstep harness runs at the schedule k = replan_every)."""
     rig = observed("learned_chunk")
+    k = REPLAN_EVERY
+    assert rig.node.p["replan_every"] == k < 8  # fewer than its 8 trained steps: the latency's margin
     chunks = rig.record(JointTrajectory, "policy/action_stamped")
     singles = rig.record(Float64MultiArray, "policy/action")
     clock = PolicyClock(rig)
     assert rig.call("stand_in_policy/start").success
     t_first = clock.ns * 1e-9 + 0.05  # the first tick after start
-    clock.advance(16)
-    assert wait(lambda: len(chunks) == 2)  # one per 8 policy periods
+    clock.advance(2 * k + 1)
+    assert wait(lambda: len(chunks) == 3)  # ticks 0, k, 2k
     assert not singles  # the chunked stand-in speaks chunks only
     names = action_names("ee_delta_normalized", "rotvec", RobotModel.builtin("piper").arm_joint_names)
     parsed = [action_chunk_from_trajectory(m, names) for _, m in chunks]  # the node's adapter
-    for (stamp, frame, actions, offsets), t in zip(parsed, (t_first, t_first + 8 * 0.05)):
+    for (stamp, frame, actions, offsets), i in zip(parsed, range(3)):
         assert actions.shape == (16, 7) and frame == "base_link"
-        assert stamp == pytest.approx(t, abs=1e-6)  # dated at the observation it acted on
+        assert stamp == pytest.approx(t_first + i * k * 0.05, abs=1e-6)  # dated at the observation it acted on
         assert np.allclose(offsets, 0.05 * np.arange(16))
-    executed = np.concatenate([p[2][:8] for p in parsed])
+    pol = learned_policy("piper", "learned_chunk", 0.05, FailureModes(noise=0.2), seed=5)
+    expected = [pol.act_chunk(_tcp(), OBJ, TGT, since) for since in (0, k, k)]
+    assert np.allclose(np.array([p[2] for p in parsed]), np.array(expected), atol=1e-9)
+
+
+def test_learned_chunk_every_8_executes_what_act_emits(observed):
+    """replan_every 8 (its trained schedule): the executed prefixes are the single-step act()'s."""
+    rig = observed("learned_chunk")
+    assert rig.node.set_parameters([Parameter("replan_every", value=8)])[0].successful
+    chunks = rig.record(JointTrajectory, "policy/action_stamped")
+    clock = PolicyClock(rig)
+    assert rig.call("stand_in_policy/start").success
+    clock.advance(16)
+    assert wait(lambda: len(chunks) == 2)
+    executed = np.concatenate([action_chunk_from_trajectory(m)[2][:8] for _, m in chunks])
     assert np.allclose(executed, _expected("learned_chunk", 16), atol=1e-9)
 
 

@@ -5,7 +5,7 @@ action (``std_msgs/Float64MultiArray``) at the policy rate - from a scripted
 expert with the paper's injectable failure modes, from the learned stand-in
 (``policy:=learned``: a behaviour-cloning MLP trained on that expert, numpy inference,
 :mod:`actionground_ros.sim.learned`), or replays a recorded action stream.
-``policy:=learned_chunk`` is its chunked variant: every ``execute`` (8) policy periods it
+``policy:=learned_chunk`` is its chunked variant: every ``replan_every`` (6) policy periods it
 publishes a chunk of H (16) actions as a ``trajectory_msgs/JointTrajectory`` on
 ``action_stamped_topic``, stamped with the time of the joint state it acted on, which
 actionground_node places on its chunk timeline (the newer chunk takes over the older
@@ -52,7 +52,7 @@ from actionground_ros.core import ConfigIssue, DynamicsOracle, ExecutionConfig, 
 from actionground_ros.core.config import ACTION_INTERFACES, ROTATION_FORMATS
 from actionground_ros.robot_defaults import BUILTIN_ROBOTS, robot_defaults
 from actionground_ros.sim.interface_out import ActionConverter
-from actionground_ros.sim.learned import POLICIES, learned_policy
+from actionground_ros.sim.learned import POLICIES, REPLAN_EVERY, learned_policy
 from actionground_ros.sim.policies import GRASP_OFFSET, FailureModes, ReplayPolicy, ScriptedExpert
 from msg_adapters import (AdapterError, action_trajectory, array_from_action, diagnostic_status, joint_state_sample,
                           point_from_pose, time_from_sec)
@@ -67,7 +67,8 @@ POLICY_PARAMS = (
               choices=BUILTIN_ROBOTS),
     NodeParam("failures", "none", 'injected failure modes and error models, e.g. "noise=0.2", "placement_bias=0.03:0,overshoot" or "drift=0.9:0.2,chunk_offset=0.1,mode_switch=0.2" (docs/simulation.md; applies at ~/reset)'),
     NodeParam("seed", 0, "seed of the next ~/reset (noise and error models)", "", 0, 2 ** 31 - 1),
-    NodeParam("policy", "expert", "the stand-in: expert (the scripted expert), learned (the behaviour-cloning MLP trained on it, one action per step) or learned_chunk (its chunked variant: H-step chunks on action_stamped_topic every execute steps; action_interface ee_delta_normalized) (applies at ~/reset)", choices=POLICIES),
+    NodeParam("policy", "expert", "the stand-in: expert (the scripted expert), learned (the behaviour-cloning MLP trained on it, one action per step) or learned_chunk (its chunked variant: H-step chunks on action_stamped_topic every replan_every steps; action_interface ee_delta_normalized) (applies at ~/reset)", choices=POLICIES),
+    NodeParam("replan_every", REPLAN_EVERY, "policy learned_chunk: a new chunk every this many policy periods (the lockstep schedule's k; its chunk is trained to run 8 open loop: fewer leave the chunk's delivery latency a margin, see sim/learned.py REPLAN_EVERY)", "", 1, 16),
     NodeParam("replay_file", "", "play this recorded action stream (.npy or .csv, K x 7, policy units; converted to action_interface as the expert's) instead of the expert", read_only=True),
     NodeParam("action_interface", "ee_delta_normalized", "the action space published (the corrector's action.interface): " + ", ".join(ACTION_INTERFACES) + "; the expert's normalized action converted exactly at the measured joint state, failures injected before (applies at ~/reset)", choices=ACTION_INTERFACES),
     NodeParam("rotation_format", "rotvec", "action_interface ee_absolute: the rotation's layout, " + ", ".join(ROTATION_FORMATS) + " ([x, y, z, w]) (the corrector's action.rotation_format; applies at ~/reset)", choices=ROTATION_FORMATS),
@@ -150,6 +151,7 @@ class StandInPolicy(Node):
         self._target: Optional[np.ndarray] = None
         self.running = bool(self.p["autostart"])
         self.steps = 0
+        self._since_chunk: Optional[int] = None  # learned_chunk: policy periods since its last chunk
         self.rejected: dict[str, int] = {}
 
         self.pub_action = self.create_publisher(Float64MultiArray, self.p["action_topic"],
@@ -255,12 +257,18 @@ class StandInPolicy(Node):
                                                    **{f"rejected.{k}": v for k, v in self.rejected.items()}}))
 
     def _chunk_tick(self, tcp: np.ndarray) -> None:
-        """learned_chunk: a new chunk every ``execute`` ticks, dated at the joint state it saw
-        (stamp zero would mean "due from receipt"; a joint state always has a stamp here)."""
+        """learned_chunk: a new chunk every ``replan_every`` ticks, dated at the joint state it
+        saw (stamp zero would mean "due from receipt"; a joint state always has a stamp here).
+        The chunk lands after its observation's instant (actionground_node has ticked on that
+        /clock already), so the previous chunk's steps run until then: replanning before its
+        8 trained steps are used up keeps them from its less reliable rest (REPLAN_EVERY)."""
         pol = self.policy
-        if self.steps % pol.execute:
+        since = self._since_chunk
+        if since is not None and since + 1 < int(self.p["replan_every"]):
+            self._since_chunk = since + 1
             return
-        chunk = pol.chunk(tcp, self._object, self._target)
+        chunk = pol.act_chunk(tcp, self._object, self._target, 0 if since is None else since + 1)
+        self._since_chunk = 0
         stamp = self._q_stamp if self._q_stamp > 0.0 else self.get_clock().now().nanoseconds * 1e-9
         self.pub_chunk.publish(action_trajectory(chunk, float(self.p["policy_period"]), self.base_frame,
                                                  time_from_sec(stamp)))
@@ -275,6 +283,7 @@ class StandInPolicy(Node):
             return response
         self.policy.reset(int(self.p["seed"]))
         self.steps = 0
+        self._since_chunk = None
         response.success, response.message = True, (f"{self.policy.label}, seed {self.p['seed']}, "
                                                      f"{self._interface_label()}: call ~/start")
         return response

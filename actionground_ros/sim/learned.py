@@ -10,7 +10,9 @@ must handle. Two variants per robot:
 =================  ==========================================================
 ``learned``        single step: one action per policy step.
 ``learned_chunk``  chunked (ACT-style): one inference gives ``H`` = 16 steps,
-                   ``execute`` = 8 of them run open loop, then it infers again.
+                   ``execute`` = 8 of them run open loop, then it infers again
+                   (over ROS every :data:`REPLAN_EVERY` = 6: the margin for the
+                   chunk's delivery latency).
 =================  ==========================================================
 
 Observation (its features, :func:`features`): the object and the plate relative to the TCP
@@ -48,6 +50,17 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 #: Gripper history feature: steps since the gripper command changed, saturating here (the
 #: expert waits CLOSE_STEPS = 8 while the fingers close or open).
 GRIP_STEPS_CAP = 12
+
+#: Replanning cadence of the chunked stand-in over ROS (``stand_in_policy``'s ``replan_every``): a
+#: new chunk every this many policy steps, fewer than the 8 its chunk is trained to run open loop.
+#: Over DDS a chunk never lands at its observation's instant (actionground_node ticks on that
+#: /clock before any chunk computed at it arrives), so the steps due until it lands come from the
+#: previous chunk: every 8, its steps 8 and 9, the clone's least reliable (over DDS its step 8
+#: differs from the next chunk's step 0 by 0.39 action units on average, as much as a step,
+#: and on the gripper in 13 % of seams). Lockstep harness, Piper, baseline, 10 episodes: every 8
+#: succeeds 10, 10, 8, 5, 7 of 10 at latency 0, 0.03, 0.055, 0.07, 0.09 s; every 6, 10 of 10 at
+#: each (docs/simulation.md, the learned stand-in, has the DDS figures).
+REPLAN_EVERY = 6
 
 #: Feature count of :func:`features`.
 N_FEATURES = 9
@@ -285,10 +298,11 @@ class LearnedChunkPolicy(LearnedPolicy):
         self._chunk, self._k = plan, self.horizon
         return np.stack(rows)
 
-    def chunk(self, tcp, object_position, target_position) -> np.ndarray:
-        """:meth:`act_chunk` every ``execute`` steps (the stand-in node's schedule: it publishes
-        each chunk, and the next one replaces all but its first ``execute`` steps)."""
-        return self.act_chunk(tcp, object_position, target_position, self.execute)
+    def chunk(self, tcp, object_position, target_position, every: Optional[int] = None) -> np.ndarray:
+        """:meth:`act_chunk` every ``every`` steps (default ``execute``: the next chunk replaces
+        all but the first ``every`` steps of this one; the stand-in node's schedule is its
+        ``replan_every``, :data:`REPLAN_EVERY`)."""
+        return self.act_chunk(tcp, object_position, target_position, self.execute if every is None else every)
 
     def _snapshot(self) -> tuple:
         return copy.deepcopy(self._errors_of), self.gripper, self.grip_steps, self.t
