@@ -34,6 +34,7 @@ Cases (short form: the first five, about 30 s; ``--full``: all ten, about a minu
 10. actionground_node SIGKILL                -> the bridge holds the last command (no watchdog)
 
     python benchmarks/reliability_process.py [--full]     # this section alone
+    python benchmarks/reliability_process.py --case services --dump /tmp/rec   # one case, its recording
     scripts/reliability [--full]                           # the whole campaign (registered there)
 """
 
@@ -251,6 +252,11 @@ class ProcessFaults:
         self.action_timeout = float(p.get("action_timeout", 0.1))
         self.hold_window = float(p.get("joint_state_period", 0.005)) * int(p.get("joint_state_hold_periods", 3))
         self.fault_timeout = float(p.get("joint_state_fault_timeout", 0.05))
+        from actionground_ros.core import WatchdogConfig
+
+        #: The node's stall threshold: a shorter lateness of its tick is caught up (the stream
+        #: advances by the periods that passed), a longer one re-seats it from rest.
+        self.max_command_gap = float(p.get("max_command_gap", WatchdogConfig.max_command_gap))
         self.out = Path(tempfile.mkdtemp(prefix="ag_process_faults_"))
         self.runner = None
         self.probe: Optional[_Probe] = None
@@ -259,6 +265,8 @@ class ProcessFaults:
         self._pubs: dict = {}
         self.ep_wall = 0.0
         self.ep_start = 0.0
+        self.events: list = []  # (wall, sim, what): see mark()
+        self.dump: Optional[Path] = None  # --dump: a directory for each check_stream's recording
 
     # ------------------------------------------------------------------ setup
     def start(self) -> None:
@@ -288,7 +296,16 @@ class ProcessFaults:
 
     # ------------------------------------------------------------------ helpers
     def call(self, srv_type, name, request=None, timeout=10.0):
-        return self.runner._call(srv_type, name, request, timeout=timeout)
+        w0, s0 = time.monotonic(), self.probe.sim_now() if self.probe else float("nan")
+        res = self.runner._call(srv_type, name, request, timeout=timeout)
+        self.mark(f"{name} {getattr(request, 'data', '') if request is not None else ''}".strip(), w0, s0)
+        return res
+
+    def mark(self, what: str, wall: Optional[float] = None, sim: Optional[float] = None) -> None:
+        """An event of the case (a call made, a glitch injected) with the wall and sim time it
+        was sent at: ``--dump`` writes them beside the commands."""
+        self.events.append((time.monotonic() if wall is None else wall,
+                            self.probe.sim_now() if sim is None else sim, what))
 
     def trigger(self, name: str):
         from std_srvs.srv import Trigger
@@ -308,6 +325,7 @@ class ProcessFaults:
 
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        self.mark(f"{node} parameters {values}")
         res = self.call(SetParameters, f"{node}/set_parameters", req)
         return [(r.successful, r.reason) for r in res.results]
 
@@ -421,14 +439,20 @@ class ProcessFaults:
 
     def check_stream(self) -> str:
         """MotionLimitChecker over the node's commands of this episode (from its activation at
-        rest); a stamp gap over the bridge's 0.1 s monitor gap starts a new stream from rest.
-        Reported, not gated: it judges the stream as the runner received it."""
+        rest), at their stamps, as the node means them: a stamp gap up to its
+        ``max_command_gap`` is lateness it caught up (the stream advanced by the periods that
+        passed: judged over the gap), a longer one the driver holding the last command (the
+        stream goes on from rest there), and one over the bridge's 0.1 s monitor gap starts a
+        new stream. (The checker's default, a hold after 1.5 periods, took every late tick the
+        node caught up for a hold and its next step for an acceleration from rest: 132 of 235
+        commands on a loaded machine.)"""
         from actionground_ros.core import MotionLimitChecker
 
         cmds = [c for c in list(self.probe.cmds) if c[0] > self.ep_wall and c[1] >= self.ep_start]
         if not cmds:
             return "no commands"
-        checker = MotionLimitChecker(self.envelope, self.period, gap_periods=0.1 / self.period)
+        checker = MotionLimitChecker(self.envelope, self.period, hold_gap=self.max_command_gap,
+                                     gap_periods=0.1 / self.period)
         # A command stamped out of order with both neighbours (the node's clock glitched for one
         # tick) is judged at its place in the stream: the stamps only find the gaps.
         stamps = [c[1] for c in cmds]
@@ -439,12 +463,31 @@ class ProcessFaults:
                 glitched += 1
         gaps = np.diff(stamps)
         checker.check_stream([c[2] for c in cmds], stamps=stamps)
+        if self.dump is not None:
+            self._dump(cmds, stamps, checker)
         text = (f"{checker.checked} commands{f' ({glitched} stamped out of order)' if glitched else ''}, longest "
                 f"stamp gap {_ms(float(np.max(gaps)) if gaps.size else 0.0)}, {checker.streams} stream(s), "
                 "MotionLimitChecker: ")
         if checker.ok:
             return text + "0 violations"
         return text + f"{len(checker.violations)} violation(s), first: {checker.violations[0]}"
+
+    def _dump(self, cmds: list, stamps: list, checker) -> None:
+        """``--dump``: this episode's recording as JSON (commands as received with their stamps,
+        the joint states, the node's status samples, the case's events, the violations)."""
+        p = self.probe
+        w0 = self.ep_wall
+        rec = {"period": self.period, "joints": list(p.arm), "violations": checker.violations,
+               "cmds": [[c[0] - w0, c[1], s, c[2].tolist()] for c, s in zip(cmds, stamps)],
+               "js": [[j[0] - w0, j[1], j[2].tolist()] for j in list(p.js) if j[0] > w0],
+               "diag": [[d[0] - w0, d[1], {k: d[2].get(k) for k in ("status", "clock_steps", "stall_restarts",
+                                                                    "catch_up_steps", "executor_stalls")}]
+                        for d in list(p.node_diag) if d[0] > w0],
+               "events": [[e[0] - w0, e[1], e[2]] for e in self.events if e[0] > w0]}
+        self.dump.mkdir(parents=True, exist_ok=True)
+        path = self.dump / f"episode{self._episode}.json"
+        path.write_text(json.dumps(rec))
+        print(f"    (recording of episode {self._episode} in {path})", flush=True)
 
     def action_time(self, acts: list) -> float:
         """Sim time the last of ``acts`` was published: the policy acts on a sim-time timer (one
@@ -845,9 +888,11 @@ class ProcessFaults:
         speed = p.speed()
         w0, s0 = time.monotonic(), p.sim_now()
         pub.publish(Clock(clock=time_from_sec(s0 + ahead)))
+        self.mark(f"/clock {s0 + ahead:.3f} (+{ahead:g} s)", w0, s0)
         self.wait_sim(0.3)
         w1, s1 = time.monotonic(), p.sim_now()
         pub.publish(Clock(clock=time_from_sec(s1 - behind)))
+        self.mark(f"/clock {s1 - behind:.3f} (-{behind:g} s)", w1, s1)
         self.wait_sim(0.4)
         after = p.values_wall(time.monotonic())
         codes = p.codes_wall(w0)
@@ -879,6 +924,7 @@ class ProcessFaults:
             bad.header.frame_id = msg.header.frame_id
             bad.header.stamp = time_from_sec(max(0.0, p.sim_now() + dt))
             pub.publish(bad)
+            self.mark(f"joint_states stamped {dt:+g} s")
             self.wait_sim(0.1)
         self.wait_sim(0.3)
         after = p.values_now()
@@ -953,16 +999,22 @@ def run(table: CampaignTable, full: bool) -> None:
     process_section(full, row=table.row)
 
 
-def process_section(full: bool, row=None) -> None:
+def process_section(full: bool, row=None, only=(), dump: Optional[Path] = None) -> None:
     """Fault injection on the three sim processes over DDS; adds rows through ``row`` (a
-    ``CampaignTable.row``; None: printed only)."""
+    ``CampaignTable.row``; None: printed only). ``only``: run just the cases whose label contains
+    one of these (short or full form); ``dump``: write each case's recording there (JSON)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if not os.environ.get("ROS_DOMAIN_ID"):
         from actionground_ros.processes import free_domain_id
 
         os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
-    campaign = ProcessFaults(full, row)
+    campaign = ProcessFaults(full or bool(only), row)
+    campaign.dump = dump
     cases = campaign.cases()
+    if only:
+        cases = [(label, case) for label, case in cases if any(o in label for o in only)]
+        if not cases:
+            raise SystemExit(f"no case matches {list(only)}; cases: {[c[0] for c in campaign.cases()]}")
     print(f"6. process-level fault injection on the MuJoCo sim: {len(cases)} cases ({'full' if full else 'short'} "
           f"form), 3 processes over DDS (domain {os.environ['ROS_DOMAIN_ID']}), logs in {campaign.out / 'logs'}",
           flush=True)
@@ -990,13 +1042,23 @@ def process_section(full: bool, row=None) -> None:
 
 
 if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Section 6 of the reliability campaign alone.")
+    ap.add_argument("--full", action="store_true", help="all ten cases (default: the short form's five)")
+    ap.add_argument("--case", action="append", default=[], metavar="LABEL",
+                    help="only the cases whose label contains this (repeatable; any form), e.g. "
+                         "'services', 'clock glitches', 'bad stamps'")
+    ap.add_argument("--dump", type=Path, metavar="DIR",
+                    help="write each case's recording (commands, joint states, status, events) as JSON")
+    args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if not os.environ.get("ROS_DOMAIN_ID"):
         from actionground_ros.processes import free_domain_id
 
         os.environ["ROS_DOMAIN_ID"] = str(free_domain_id())
     alone = CampaignTable()
-    run(alone, "--full" in sys.argv[1:])
+    process_section(args.full, row=alone.row, only=args.case, dump=args.dump)
     bad = alone.failed_gates
     print("NOT MET: " + "; ".join(bad) if bad else "all gating rows met")
     sys.exit(1 if bad else 0)

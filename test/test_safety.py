@@ -157,11 +157,14 @@ def test_command_monitor_accepts_a_restart_at_the_held_command_of_a_lagging_arm(
     assert m.check(q + 0.2, 1.0, measured=lagging) is not None  # neither where held nor where it is
 
 
-def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup):
+@pytest.mark.parametrize("gap_periods", [None, 20.0])
+def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup, gap_periods):
     """Found by the reliability campaign (property run, Piper seed 0): a tick exactly
     max_command_gap late, which the supervisor caught up (its gap a hair below, by the stamps'
     float round-off) while the checker read a hold (a hair above). At the boundary (within 1 us)
-    either reading that keeps the invariant passes; a command neither reading allows still fails."""
+    either reading that keeps the invariant passes; a command neither reading allows still fails.
+    Also with a restart gap beyond it (the process campaign's checker: 'joint6 velocity 7.77' at
+    a 50 ms stamp gap the node caught up, under load)."""
     robot, env, dt = setup
     q0 = mid(env)
     s = JointCommandStreamer(env, dt)
@@ -174,7 +177,8 @@ def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup):
         q = s.step()
     cmds.append(s.step())
     stamps.append(stamps[-1] + 10 * dt + 1e-13)
-    hold = MotionLimitChecker(env, dt, hold_gap=10 * dt)
+    hold = MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=gap_periods)
     assert hold.check_stream(cmds, measured=q0, stamps=stamps) == []
     cmds[-1] = cmds[-2] + 10 * dt * np.asarray(env.velocity) * 1.5  # too fast for any reading
-    assert MotionLimitChecker(env, dt, hold_gap=10 * dt).check_stream(cmds, measured=q0, stamps=stamps)
+    assert MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=gap_periods).check_stream(
+        cmds, measured=q0, stamps=stamps)

@@ -764,6 +764,102 @@ def test_a_clock_step_while_moving_is_not_a_stall(robot, step):
     w.checker.violations.clear()  # (the stamped checker sees the clock's own jump as a hold)
 
 
+def _simulated(w: World) -> None:
+    """The world on simulated time: joint states taken as the node takes them with
+    use_sim_time (their stamps are the simulator's clock, /clock its copy)."""
+    take = w.sup.take_joint_state
+    w.sup.take_joint_state = lambda sample, now, clock_follows_stamps=False: take(sample, now, True)
+
+
+@pytest.mark.parametrize("robot", ["piper", "panda"])
+def test_sim_time_that_bursts_ahead_of_the_monotonic_clock_passed_for_the_robot(robot):
+    """Found by the process campaign under load (services mid-motion: 'joint2 acceleration 5.24'
+    at a stamp 48.3 ms after the last, off the 5 ms grid): a simulator that fell behind catches
+    up, and its clock advances 65 ms while this process ticked once (5 ms monotonic). It was
+    taken for a step of /clock: the stream went on at speed from its last command, which the
+    simulator had held through those 65 ms of its time (at the stamps: from rest to full speed
+    in one command). The joint states' stamps went with the clock: time passed for the robot,
+    the driver held the last command, and the stream goes on from rest there."""
+    w = World(robot)
+    _simulated(w)
+    mono = [50.0]
+
+    def tick():
+        mono[0] += w.period
+        w.record(w.sup.tick(w.t, monotonic=mono[0]))
+
+    w.activate()
+    every = int(round(0.05 / w.period))
+    for i in range(60):
+        w.k += 1
+        w.feed()
+        if i % every == 0:
+            w.act(ACTION)
+        tick()
+    assert w.speed() > 0.05
+    for _ in range(int(round(0.065 / w.period))):  # 65 ms of sim time, its joint states (the arm
+        w.k += 1                                      # held at the last command)
+        w.feed()
+    tick()
+    for i in range(40):
+        w.k += 1
+        w.feed()
+        if i % every == 0:
+            w.act(ACTION)
+        tick()
+    # judged at the stamps (the simulator's clock): the 65 ms gap is the hold it was
+    assert w.checker.violations == [], w.checker.violations[:3]
+    assert w.sup.clock_steps == 0 and w.sup.stall_restarts == 1 and w.sup.fault is None
+    assert w.speed() > 0.05  # and the motion went on
+
+
+@pytest.mark.parametrize("robot", ["piper", "panda"])
+def test_a_clock_glitch_in_sim_time_advances_the_stream_by_the_simulators_time(robot):
+    """Found by the process campaign under load (/clock glitches +1 s, -0.5 s): a /clock sample
+    1 s ahead, undone by the simulator's next, while the simulator runs at half real time (a
+    loaded machine). Both jumps were steps (the monotonic clock ticked on), and across each the
+    stream advanced by the monotonic time (10 ms, 2 periods) where 5 ms of the simulator's time
+    passed: twice the speed for two commands, judged at the simulator's clock (~100 rad/s^2).
+    The joint states' stamps are the robot's clock: the stream advances by their time, and
+    each command is stamped with the simulator's time it is the position for (not 1 s ahead)."""
+    w = World(robot)
+    _simulated(w)
+    mono = [50.0]
+    n = w.n
+    sim_stream = []  # (simulator time of the tick, command)
+    checker = MotionLimitChecker(w.corrector.envelope, w.period, hold_gap=w.params["max_command_gap"])
+
+    def tick(now):
+        mono[0] += 2 * w.period  # the simulator at half real time
+        out = w.sup.tick(now, monotonic=mono[0])
+        if out.command is not None:
+            if out.first:
+                checker.restart()
+            assert out.stamp == pytest.approx(w.t, abs=1e-9), (out.stamp, w.t)  # the simulator's time
+            checker.check(np.array(out.command), measured=w.q[:n], stamp=out.stamp)
+            sim_stream.append((w.t, np.array(out.command)))
+            w.q[:n] = out.command
+        return out
+
+    w.activate()
+    sim_stream.append((w.t, np.array(w.commands[-1][1])))
+    checker.check(sim_stream[-1][1], measured=w.q[:n], stamp=w.t)
+    every = int(round(0.05 / w.period))
+    for i in range(100):
+        w.k += 1
+        glitch = 1.0 if i == 60 else 0.0  # the node's clock reads 1 s ahead for this tick
+        w.sup.take_joint_state(w.sample(), w.t + glitch)
+        if i % every == 0:
+            w.sup.take_actions(np.atleast_2d(ACTION), w.t + glitch)
+        out = tick(w.t + glitch)
+        assert out.command is not None, f"tick {i} sent nothing"
+    assert checker.violations == [], checker.violations[:3]
+    assert w.sup.clock_steps == 2 and w.sup.stall_restarts == 0 and w.sup.fault is None
+    assert not w.sup.state_stale and not w.sup.halted
+    v = [np.max(np.abs(b[1] - a[1])) / w.period for a, b in zip(sim_stream, sim_stream[1:])]
+    assert v[-1] > 0.05 and min(v[58:64]) > 0.5 * v[57], v[55:66]  # the motion went on through it
+
+
 def test_without_a_monotonic_clock_a_forward_step_is_a_stall_within_the_limits(world):
     """A library caller that gives no monotonic clock: a forward step longer than
     max_command_gap cannot be told from a stall; the stream restarts from rest, inside the

@@ -120,7 +120,7 @@ class MotionLimitChecker:
             command becomes the stream's newest either way.
         """
         self.checked += 1
-        if (stamp is not None and self._last_stamp is not None and self._hist and self.restart_gap is None
+        if (stamp is not None and self._last_stamp is not None and self._hist
                 and abs((stamp - self._last_stamp) - self.gap) <= 1e-6):
             # A gap of hold_gap itself (to stamp round-off): the sender may have taken it either way
             # (a stall it re-seated from, or lateness it caught up): either reading that keeps the

@@ -277,6 +277,12 @@ class ExecutionSupervisor:
         self.last_residual = float("nan")
         self._last_tick: Optional[float] = None
         self._last_monotonic: Optional[float] = None
+        # Simulated time (the joint states' stamps are the robot's clock, /clock its copy): the
+        # newest accepted joint-state stamp at the last tick, which tells a /clock step from sim
+        # time that really passed (see _elapsed).
+        self._sim_clock = False
+        self._robot_stamp: Optional[float] = None
+        self._clock_offset = 0.0  # this clock minus the simulator's while /clock is stepped [s]
         # The stream's grid: the last command is the position for anchor + m periods [s] (kept
         # as an anchor and a count: adding the period to seconds since the epoch, resolved to
         # 0.24 us, would drift by a rounding per command).
@@ -335,6 +341,7 @@ class ExecutionSupervisor:
                 most one hold window ahead.
         """
         wd = self.watchdog
+        self._sim_clock = bool(clock_follows_stamps)
         stamp = float(sample.stamp)
         if not (math.isfinite(stamp) and stamp >= 0.0):
             # No time at all (msg_adapters refuses these; a caller of the library may not):
@@ -783,6 +790,8 @@ class ExecutionSupervisor:
         self.state_stale = False
         self._last_tick = None
         self._last_monotonic = None
+        self._robot_stamp = None
+        self._clock_offset = 0.0
         self._last_stamp = None
         self.step_time = None
         self.deactivating = False
@@ -959,7 +968,7 @@ class ExecutionSupervisor:
                 # The brake itself stalled: the driver held the last command and the arm settled
                 # there, so resuming the brake at its old speed would be a step. The stream ends
                 # there, at rest (its last command once more), and goes quiet.
-                out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, now
+                out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, self._robot_time(now)
                 self.publishing = False
                 if self.deactivating:
                     self.stop()
@@ -972,7 +981,7 @@ class ExecutionSupervisor:
         if not self.shadow and not self.publishing and not self.deactivating:
             self._restart_pending = True  # shadow went off after a quiet spell
         if reseat and not self._restart_pending:
-            out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, now
+            out.command, out.gripper, out.stamp = self._reseat(now), self.gripper_target, self._robot_time(now)
             return out
         if self._restart_pending:
             first, why = self._start_from_measured(now)
@@ -984,7 +993,7 @@ class ExecutionSupervisor:
                 self.set_fault(f"restart refused: {why}")
                 return out
             self._restart_pending = False
-            out.command, out.gripper, out.first, out.stamp = first, self.gripper_target, True, now
+            out.command, out.gripper, out.first, out.stamp = first, self.gripper_target, True, self._robot_time(now)
             return out
         self._watch_policy(now)
         command = self._advance(now)
@@ -995,7 +1004,7 @@ class ExecutionSupervisor:
             c.pending = 0
             c.executed += 1
         if self.publishing:
-            out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
+            out.command, out.gripper, out.stamp = command, self.gripper_target, self._robot_time(self._grid_t)
             if (self.shadow or self.deactivating) and self.at_rest():
                 self.publishing = False  # at rest: the last command of this stream
                 if self.deactivating:
@@ -1023,7 +1032,7 @@ class ExecutionSupervisor:
         command = self._advance(now)
         if command is None:
             return out
-        out.command, out.gripper, out.stamp = command, self.gripper_target, self._grid_t
+        out.command, out.gripper, out.stamp = command, self.gripper_target, self._robot_time(self._grid_t)
         if self.at_rest():
             self.publishing = False  # at rest: the last command of this stream
             if self.deactivating:
@@ -1033,19 +1042,52 @@ class ExecutionSupervisor:
     def _elapsed(self, now: float, monotonic: Optional[float]) -> float:
         """Time [s] since the last tick on the stream's timeline: ``now``'s, unless ``now``
         stepped (forward by more than ``max_command_gap``, or backward) while ``monotonic``
-        says this process ticked on as usual: then the monotonic time, and every time the
-        supervisor keeps on ``now``'s clock moves with the step (counted in ``clock_steps``)."""
+        says this process ticked on as usual: then the robot's time, and every time the
+        supervisor keeps on ``now``'s clock moves with the step (counted in ``clock_steps``).
+
+        The robot's time is the monotonic clock's, except with simulated time (joint states
+        taken with ``clock_follows_stamps``): there the simulator is the robot and its clock
+        runs at its own pace (slower than real time on a loaded machine, then in a burst when
+        it catches up), so the monotonic clock measures neither. The joint states' stamps do:
+        sim time that jumped with them passed for the robot (the simulator held the last
+        command through it: a stall, or lateness to catch up), and a step of ``/clock`` that
+        they do not follow is the clock's alone, of the size by which it left them."""
         gap = 0.0 if self._last_tick is None else now - self._last_tick
         mono = (None if monotonic is None or self._last_monotonic is None
                 else float(monotonic) - self._last_monotonic)
+        robot_then = self._robot_stamp
+        robot_now = (float(self.js.sample.stamp) if self._sim_clock and self.js is not None
+                     and float(self.js.sample.stamp) > 0.0 else None)
         self._last_tick = now
         self._last_monotonic = None if monotonic is None else float(monotonic)
+        self._robot_stamp = robot_now
         limit = self.watchdog.max_command_gap
         if mono is not None and 0.0 <= mono <= limit and (gap > limit or gap < 0.0):
+            if robot_then is None or robot_now is None:
+                self.clock_steps += 1
+                self._shift_clock(gap - mono, now)
+                return mono
+            robot = robot_now - robot_then
+            if abs(gap - robot) <= limit:
+                return max(gap, 0.0)  # the simulator's clock went with it: time passed
+            if self._clock_offset != 0.0 and abs(now - robot_now) <= limit:
+                # Back on the simulator's clock (a glitch undone): the step is undone exactly, and
+                # the stream advances by the time that passed on it (a sample rejected after the
+                # glitch may leave the newest stamp a period old).
+                delta = -self._clock_offset
+            else:
+                delta = gap - max(robot, 0.0)
+            self._clock_offset += delta
             self.clock_steps += 1
-            self._shift_clock(gap - mono, now)
-            return mono
+            self._shift_clock(delta, now)
+            return max(gap - delta, 0.0)
         return max(gap, 0.0)
+
+    def _robot_time(self, t: float) -> float:
+        """A time [s] of this node's clock on the robot's: the stamp of a command. They are one
+        clock but while ``/clock`` is stepped away from the simulator's (see :meth:`_elapsed`):
+        a command is the position for a time of the simulator's, which it is stamped with."""
+        return t - self._clock_offset
 
     def _shift_clock(self, delta: float, now: float) -> None:
         """The clock stepped by ``delta`` [s] before ``now``: the receive times and the timeline
