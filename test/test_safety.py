@@ -182,3 +182,30 @@ def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup, gap_periods):
     cmds[-1] = cmds[-2] + 10 * dt * np.asarray(env.velocity) * 1.5  # too fast for any reading
     assert MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=gap_periods).check_stream(
         cmds, measured=q0, stamps=stamps)
+
+
+def test_a_gap_beyond_the_restart_gap_may_be_a_hold_or_a_new_stream(setup):
+    """Found by the process campaign under load (/clock glitches: 'joint3 acceleration 9' at the
+    second command after a 150 ms stamp gap): the node, late by more than the bridge's 0.1 s,
+    went on from rest at its last command (the driver held it) with one step, then two; read as
+    a new stream, its first command was taken for rest and the second for two steps from it.
+    Beyond the restart gap either reading that keeps the invariant passes: the stream going on
+    from rest where it was held, or a new one (from the measured position); a jump at speed
+    after the gap still fails."""
+    robot, env, dt = setup
+    q0 = mid(env)
+
+    def from_rest(q, n):
+        s = JointCommandStreamer(env, dt)
+        out = [s.reset(q)]
+        s.set_target(q + 0.3, 10.0)
+        return out + [s.step() for _ in range(n)]
+
+    stamps = [0.0, dt, dt + 0.15] + [dt + 0.15 + k * dt for k in range(1, 6)]
+    on = [q0] + from_rest(q0, 6)  # held at q0 through the gap, then on from rest there
+    assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(on, measured=q0, stamps=stamps) == []
+    elsewhere = [q0, q0] + from_rest(q0 + 0.2, 5)  # a new stream, from rest at q0 + 0.2
+    assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(elsewhere, measured=q0, stamps=stamps) == []
+    v = np.asarray(env.velocity) * dt * 0.8
+    at_speed = [q0, q0] + [q0 + 0.2 + k * v for k in range(6)]  # at speed right after the gap
+    assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(at_speed, measured=q0, stamps=stamps)

@@ -120,30 +120,42 @@ class MotionLimitChecker:
             command becomes the stream's newest either way.
         """
         self.checked += 1
-        if (stamp is not None and self._last_stamp is not None and self._hist
-                and abs((stamp - self._last_stamp) - self.gap) <= 1e-6):
-            # A gap of hold_gap itself (to stamp round-off): the sender may have taken it either way
-            # (a stall it re-seated from, or lateness it caught up): either reading that keeps the
-            # invariant passes.
-            saved = (list(self._hist), list(self._times), self._out, self.peak_velocity,
-                     self.peak_acceleration, self.streams, len(self.violations))
-            why = self._check(q, measured, stamp, held=False)
-            if why is None:
-                return None
-            (self._hist, self._times, self._out, self.peak_velocity, self.peak_acceleration,
-             self.streams, n) = saved
-            del self.violations[n:]
-            return self._check(q, measured, stamp, held=True)
-        return self._check(q, measured, stamp, held=None)
-
-    def _check(self, q, measured, stamp: Optional[float], held: Optional[bool]) -> Optional[str]:
-        """:meth:`check` of one reading; ``held`` forces the hold reading of a gap (None: by
-        ``hold_gap``)."""
-        if stamp is not None and self._last_stamp is not None:
+        readings = [None]
+        if stamp is not None and self._last_stamp is not None and self._hist:
             gap = stamp - self._last_stamp
             if self.restart_gap is not None and gap > self.restart_gap:
+                # A gap longer than the receiver's own: the stream may go on from its last command
+                # (the driver held it) or start anew (from the measured position, where nothing
+                # before it is known): either reading that keeps the invariant passes.
+                readings = ["held", "restart"]
+            elif abs(gap - self.gap) <= 1e-6:
+                # A gap of hold_gap itself (to stamp round-off): the sender may have taken it either
+                # way (a stall it re-seated from, or lateness it caught up): either reading that
+                # keeps the invariant passes.
+                readings = ["caught_up", "held"]
+        if len(readings) == 1:
+            return self._check(q, measured, stamp, None)
+        saved = (list(self._hist), list(self._times), self._out, self.peak_velocity,
+                 self.peak_acceleration, self.streams, len(self.violations))
+        why = self._check(q, measured, stamp, readings[0])
+        if why is None:
+            return None
+        (self._hist, self._times, self._out, self.peak_velocity, self.peak_acceleration,
+         self.streams, n) = saved
+        del self.violations[n:]
+        return self._check(q, measured, stamp, readings[1])
+
+    def _check(self, q, measured, stamp: Optional[float], reading: Optional[str]) -> Optional[str]:
+        """:meth:`check` of one reading of a gap before ``q``: "caught_up", "held" or "restart"
+        (None: by ``hold_gap`` and ``gap_periods``)."""
+        if stamp is not None and self._last_stamp is not None:
+            gap = stamp - self._last_stamp
+            if reading is None:
+                reading = ("restart" if self.restart_gap is not None and gap > self.restart_gap
+                           else "held" if gap > self.gap else "caught_up")
+            if reading == "restart":
                 self.restart()
-            elif (gap > self.gap if held is None else held) and self._hist:
+            elif reading == "held" and self._hist:
                 # Held: at rest at the last command, up to a period before this one.
                 self._hist = [self._hist[-1]] * 3
                 self._times = [stamp - 3 * self.period, stamp - 2 * self.period, stamp - self.period]

@@ -1062,26 +1062,37 @@ class ExecutionSupervisor:
         self._last_monotonic = None if monotonic is None else float(monotonic)
         self._robot_stamp = robot_now
         limit = self.watchdog.max_command_gap
-        if mono is not None and 0.0 <= mono <= limit and (gap > limit or gap < 0.0):
-            if robot_then is None or robot_now is None:
-                self.clock_steps += 1
-                self._shift_clock(gap - mono, now)
-                return mono
-            robot = robot_now - robot_then
-            if abs(gap - robot) <= limit:
-                return max(gap, 0.0)  # the simulator's clock went with it: time passed
-            if self._clock_offset != 0.0 and abs(now - robot_now) <= limit:
-                # Back on the simulator's clock (a glitch undone): the step is undone exactly, and
-                # the stream advances by the time that passed on it (a sample rejected after the
-                # glitch may leave the newest stamp a period old).
-                delta = -self._clock_offset
-            else:
-                delta = gap - max(robot, 0.0)
-            self._clock_offset += delta
+        if mono is None or not (gap > limit or gap < 0.0):
+            return max(gap, 0.0)
+        ticked_on = 0.0 <= mono <= limit
+        if robot_then is None or robot_now is None:
+            if not ticked_on:
+                return max(gap, 0.0)  # this process stalled
             self.clock_steps += 1
-            self._shift_clock(delta, now)
-            return max(gap - delta, 0.0)
-        return max(gap, 0.0)
+            self._shift_clock(gap - mono, now)
+            return mono
+        robot = robot_now - robot_then
+        if not (ticked_on or robot > 0.0):
+            return max(gap, 0.0)  # this process stalled, and no news of the simulator's time
+        if abs(gap - robot) <= limit:
+            return max(gap, 0.0)  # the simulator's clock went with it: time passed
+        if self._clock_offset != 0.0 and abs(now - robot_now) <= limit:
+            # Back on the simulator's clock (a glitch undone): the step is undone exactly, and
+            # the stream advances by the time that passed on it (a sample rejected after the
+            # glitch may leave the newest stamp a period old).
+            delta = -self._clock_offset
+        elif robot > 0.0:
+            delta = gap - robot
+        else:
+            # No news of the simulator's time (its joint states stopped, or were rejected): the
+            # monotonic time, as without one (never a step that makes an old sample look fresh).
+            delta = gap - mono
+        self._clock_offset += delta
+        if abs(now - robot_now) <= limit:
+            self._clock_offset = 0.0  # on the simulator's clock (again)
+        self.clock_steps += 1
+        self._shift_clock(delta, now)
+        return max(gap - delta, 0.0)
 
     def _robot_time(self, t: float) -> float:
         """A time [s] of this node's clock on the robot's: the stamp of a command. They are one
