@@ -12,12 +12,15 @@ episode, waits until the arm is moving, injects one fault, and reports:
   so a detection is given as the interval between the last sample before it and the first
   one showing it; where the node goes quiet, its last command dates the event exactly;
 * what the robot was commanded (the node's ``actionground/joint_command`` as received),
-  checked by ``MotionLimitChecker`` (reported), and the bridge's verdict: its runtime
-  monitor's ``monitor_fault`` (``~/status``) must stay None and ``rejected.limit_violation``
-  (``/diagnostics``) 0. Only that verdict gates; timings and the other figures are
-  reported (four Python processes scheduled on a shared 2-core machine).
+  checked by ``MotionLimitChecker`` at the commands' stamps (the simulator's time each is the
+  position for), and the bridge's verdict: its runtime monitor's ``monitor_fault``
+  (``~/status``) must stay None and ``rejected.limit_violation`` (``/diagnostics``) 0. The
+  verdict gates, with the node's own stream where the verdict row judges it (services, the
+  bridge stall, clock glitches, bad stamps: what a driver without a limiter of its own would
+  execute); timings and the other figures are reported (four Python processes scheduled on a
+  shared 2-core machine).
 
-Cases (short form: the first five, about 30 s; ``--full``: all ten, about a minute):
+Cases (short form: 1-5, 8 and 9, about 45 s; ``--full``: all ten, about a minute):
 
 1. stand_in_policy SIGSTOP 0.5 s, SIGCONT    -> action_timeout, halt, hold; resume
 2. actionground_node SIGSTOP 0.3 s, SIGCONT  -> the sim arm holds; the stream resumes
@@ -280,15 +283,15 @@ class ProcessFaults:
         self.runner.start()
         self.period = 1.0 / self.runner.robot.control_rate_hz
         self.envelope = ActionGroundCorrector(self.runner.robot, self.runner.config).envelope
-        if self.full:
-            # The injection publishers, matched before any case: discovering a new endpoint takes
-            # up to a second on a loaded machine, and a publisher made in a case would inject late.
-            from rosgraph_msgs.msg import Clock
-            from sensor_msgs.msg import JointState
+        # The injection publishers (clock glitches, bad stamps, the frozen driver), matched before
+        # any case: discovering a new endpoint takes up to a second on a loaded machine, and a
+        # publisher made in a case would inject late.
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
 
-            clock, js = self.publisher(Clock, "/clock"), self.publisher(JointState, self.probe.js_topic)
-            # /clock: the node and the policy; joint_states: those two and the runner's own
-            self.wait_for(lambda: clock.get_subscription_count() >= 2 and js.get_subscription_count() >= 3, 10.0)
+        clock, js = self.publisher(Clock, "/clock"), self.publisher(JointState, self.probe.js_topic)
+        # /clock: the node and the policy; joint_states: those two and the runner's own
+        self.wait_for(lambda: clock.get_subscription_count() >= 2 and js.get_subscription_count() >= 3, 10.0)
 
     def close(self) -> None:
         if self.runner is not None:
@@ -415,8 +418,11 @@ class ProcessFaults:
                 if (k.startswith(prefixes) or k in keys) and self.counter(after, k) != self.counter(before, k)}
 
     # ------------------------------------------------------------------ figures
-    def verdict(self, case: str, extra: str = "") -> None:
-        """The gating row: the bridge's monitor verdict (and what else it rejected in this case)."""
+    def verdict(self, case: str, stream: Optional[tuple[str, bool]] = None) -> None:
+        """The gating row: the bridge's monitor verdict (and what else it rejected in this case),
+        and with ``stream`` (:meth:`check_stream`'s) the node's own stream at its stamps: what a
+        driver without a limiter of its own (piper_ros, ros2_control's forward controllers)
+        would execute."""
         st = json.loads(self.trigger("mujoco_bridge/status").message)
         bv = self.probe.bridge_values()
         lv = int(bv.get("rejected.limit_violation", 0) or 0)
@@ -434,43 +440,45 @@ class ProcessFaults:
                 if bad:
                     text += (f" ({len(bad)} node command(s) carried {self.probe.gripper} = {bad[0]!r} m, outside "
                              f"its range [{lo:g}, {hi:g}])")
-        self.row(SECTION, f"{case}: bridge monitor", "monitor_fault None, rejected.limit_violation 0",
-                 text + (f"; node's stream: {extra}" if extra else ""), fault is None and lv == 0)
+        figure = "monitor_fault None, rejected.limit_violation 0"
+        met = fault is None and lv == 0
+        if stream is not None:
+            text += f"; node's stream: {stream[0]}"
+            figure += "; node's stream at its stamps: 0 violations"
+            met = met and stream[1]
+        self.row(SECTION, f"{case}: bridge monitor", figure, text, met)
 
-    def check_stream(self) -> str:
+    def check_stream(self) -> tuple[str, bool]:
         """MotionLimitChecker over the node's commands of this episode (from its activation at
         rest), at their stamps, as the node means them: a stamp gap up to its
         ``max_command_gap`` is lateness it caught up (the stream advanced by the periods that
         passed: judged over the gap), a longer one the driver holding the last command (the
         stream goes on from rest there), and one over the bridge's 0.1 s monitor gap starts a
-        new stream. (The checker's default, a hold after 1.5 periods, took every late tick the
-        node caught up for a hold and its next step for an acceleration from rest: 132 of 235
-        commands on a loaded machine.)"""
+        new stream, or goes on from where the driver held it. (The checker's default, a hold after
+        1.5 periods, took every late tick the node caught up for a hold and its next step for an
+        acceleration from rest: 132 of 235 commands on a loaded machine.) Returns (text, no
+        violation)."""
         from actionground_ros.core import MotionLimitChecker
 
         cmds = [c for c in list(self.probe.cmds) if c[0] > self.ep_wall and c[1] >= self.ep_start]
         if not cmds:
-            return "no commands"
+            return "no commands", True
         checker = MotionLimitChecker(self.envelope, self.period, hold_gap=self.max_command_gap,
                                      gap_periods=0.1 / self.period)
-        # A command stamped out of order with both neighbours (the node's clock glitched for one
-        # tick) is judged at its place in the stream: the stamps only find the gaps.
+        # Judged at the stamps as sent: the node stamps each command with the simulator's time it
+        # is the position for, also while its /clock is glitched (a command stamped out of order
+        # is a violation, "stamp not after the previous command's").
         stamps = [c[1] for c in cmds]
-        glitched = 0
-        for k in range(1, len(stamps) - 1):
-            if stamps[k - 1] < stamps[k + 1] and not stamps[k - 1] < stamps[k] < stamps[k + 1]:
-                stamps[k] = 0.5 * (stamps[k - 1] + stamps[k + 1])
-                glitched += 1
         gaps = np.diff(stamps)
         checker.check_stream([c[2] for c in cmds], stamps=stamps)
         if self.dump is not None:
             self._dump(cmds, stamps, checker)
-        text = (f"{checker.checked} commands{f' ({glitched} stamped out of order)' if glitched else ''}, longest "
+        text = (f"{checker.checked} commands, longest "
                 f"stamp gap {_ms(float(np.max(gaps)) if gaps.size else 0.0)}, {checker.streams} stream(s), "
                 "MotionLimitChecker: ")
         if checker.ok:
-            return text + "0 violations"
-        return text + f"{len(checker.violations)} violation(s), first: {checker.violations[0]}"
+            return text + "0 violations", True
+        return text + f"{len(checker.violations)} violation(s), first: {checker.violations[0]}", False
 
     def _dump(self, cmds: list, stamps: list, checker) -> None:
         """``--dump``: this episode's recording as JSON (commands as received with their stamps,
@@ -590,7 +598,7 @@ class ProcessFaults:
                  f"{_ms(rest_d)} after the last action, {ticks} ticks after the figure (braking from that speed at "
                  f"the acceleration limits takes >= {brake * 1e3:.0f} ms, {int(np.ceil(brake / self.period))} ticks), "
                  f"then {len(held)} hold commands, spread {spread:.1e} rad, the arm within {drift:.1e} rad of them; "
-                 f"{self.check_stream()}",
+                 f"{self.check_stream()[0]}",
                  bool(np.isfinite(spread) and spread < 1e-9 and ticks is not None
                       and ticks <= np.ceil(brake / self.period) + 3), gating=False)
         self.verdict(name)
@@ -645,7 +653,7 @@ class ProcessFaults:
                  f"SIGCONT: {' -> '.join(codes) or '?'}", stalls >= 1 and "ok" in codes, gating=False)
         self.row(SECTION, f"{name}: commanded",
                  "the arm holds; after a gap > the driver's hold timeout (0.1 s) the stream restarts from rest",
-                 f"{text}; {self.check_stream()}", met, gating=False)
+                 f"{text}; {self.check_stream()[0]}", met, gating=False)
         self.verdict(name)
 
     def services(self) -> None:
@@ -869,7 +877,7 @@ class ProcessFaults:
                  "brake to rest within the hold, quiet after the fault; restart from the measured position",
                  f"arm at {speed:.2f} rad/s; commands up to {_ms(quiet)} after the last fresh sample, "
                  f"{len(after_fault)} after the fault; after ~/reset the first command is {start_err:.1e} rad from "
-                 f"the arm; {self.check_stream()}",
+                 f"the arm; {self.check_stream()[0]}",
                  len(after_fault) == 0 and start_err < START_TOLERANCE, gating=False)
         self.verdict(name)
 
@@ -984,11 +992,11 @@ class ProcessFaults:
                  ("node SIGSTOP", self.node_stall),
                  ("services", self.services),
                  ("QoS mismatch", self.qos_mismatch),
-                 ("policy SIGKILL", lambda: self.policy_stop(kill=True))]
+                 ("policy SIGKILL", lambda: self.policy_stop(kill=True)),
+                 ("clock glitches", self.clock_jump),
+                 ("bad stamps", self.bad_stamps)]
         full = [("bridge SIGSTOP", self.bridge_stall),
                 ("frozen driver", self.frozen_driver),
-                ("clock glitches", self.clock_jump),
-                ("bad stamps", self.bad_stamps),
                 ("node SIGKILL", self.node_kill)]
         return short + (full if self.full else [])
 

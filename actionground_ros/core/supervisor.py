@@ -1072,7 +1072,7 @@ class ExecutionSupervisor:
             self._shift_clock(gap - mono, now)
             return mono
         robot = robot_now - robot_then
-        if not (ticked_on or robot > 0.0):
+        if not (ticked_on or robot > 0.0 or gap < 0.0):
             return max(gap, 0.0)  # this process stalled, and no news of the simulator's time
         if abs(gap - robot) <= limit:
             return max(gap, 0.0)  # the simulator's clock went with it: time passed
