@@ -209,3 +209,26 @@ def test_a_gap_beyond_the_restart_gap_may_be_a_hold_or_a_new_stream(setup):
     v = np.asarray(env.velocity) * dt * 0.8
     at_speed = [q0, q0] + [q0 + 0.2 + k * v for k in range(6)]  # at speed right after the gap
     assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(at_speed, measured=q0, stamps=stamps)
+
+
+def test_which_reading_of_a_long_gap_holds_shows_only_in_the_commands_after_it(setup):
+    """Found by the process campaign under load (services mid-motion, set_shadow off: 'joint3
+    acceleration 4.59' over a limit of 4.5): after the shadow spell the node restarts from the
+    measured position, a few micro-radians from the command the driver held, and its next tick
+    comes 3 periods late (caught up: 3 steps from rest). The first command passes as a hold and
+    as a new stream alike; the hold reading then puts the micro-radians into the next step's
+    acceleration, the new stream's does not. Both readings are kept until the commands tell."""
+    robot, env, dt = setup
+    q0 = mid(env)
+    m = q0 - 2e-5  # the measured position: the arm settled a little short of the held command
+    s = JointCommandStreamer(env, dt)
+    restart = [s.reset(m)]
+    s.set_target(m + 0.3, 0.3)  # at the acceleration limit from rest
+    steps = [s.step() for _ in range(8)]
+    cmds = [q0, q0] + restart + [steps[2]] + steps[3:]
+    stamps = [0.0, dt, dt + 0.3, dt + 0.3 + 3 * dt] + [dt + 0.3 + k * dt for k in range(4, 9)]
+    c = MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=0.1 / dt)  # as the process campaign's
+    assert c.check_stream(cmds, measured=q0, stamps=stamps) == []
+    cmds[3] = cmds[3] + 3 * np.asarray(env.acceleration) * dt * dt  # breaks both readings
+    assert MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=0.1 / dt).check_stream(
+        cmds, measured=q0, stamps=stamps)

@@ -104,6 +104,7 @@ class MotionLimitChecker:
         self._times: list[Optional[float]] = []  # their stamps
         self._out = None  # per-joint distance outside the envelope of the last command
         self._last_stamp: Optional[float] = None
+        self._alternatives: list = []  # other readings of the stream that keep the invariant
 
     def check(self, q, measured=None, stamp: Optional[float] = None) -> Optional[str]:
         """Check the next command ``q`` [rad], shape (n,).
@@ -120,30 +121,62 @@ class MotionLimitChecker:
             command becomes the stream's newest either way.
         """
         self.checked += 1
-        readings = [None]
-        if stamp is not None and self._last_stamp is not None and self._hist:
-            gap = stamp - self._last_stamp
-            if self.restart_gap is not None and gap > self.restart_gap:
-                # A gap longer than the receiver's own: the stream may go on from its last command
-                # (the driver held it) or start anew (from the measured position, where nothing
-                # before it is known): either reading that keeps the invariant passes.
-                readings = ["held", "restart"]
-            elif abs(gap - self.gap) <= 1e-6:
-                # A gap of hold_gap itself (to stamp round-off): the sender may have taken it either
-                # way (a stall it re-seated from, or lateness it caught up): either reading that
-                # keeps the invariant passes.
-                readings = ["caught_up", "held"]
-        if len(readings) == 1:
-            return self._check(q, measured, stamp, None)
-        saved = (list(self._hist), list(self._times), self._out, self.peak_velocity,
-                 self.peak_acceleration, self.streams, len(self.violations))
-        why = self._check(q, measured, stamp, readings[0])
-        if why is None:
+        # Each hypothesis is a reading of the stream so far (see below) that kept the invariant;
+        # one that a later command breaks is dropped, a violation is what every one breaks.
+        hypotheses = [self._state()] + self._alternatives
+        passed, first_why, first_state = [], None, None
+        for h in hypotheses:
+            for reading in self._readings(h, stamp):
+                self._set_state(h)
+                n = len(self.violations)
+                why = self._check(q, measured, stamp, reading)
+                del self.violations[n:]
+                st = self._state()
+                if why is None:
+                    if not any(self._same(st, o) for o in passed):
+                        passed.append(st)
+                elif first_why is None:
+                    first_why, first_state = why, st
+        if passed:
+            self._set_state(passed[0])
+            self._alternatives = passed[1:4]
             return None
-        (self._hist, self._times, self._out, self.peak_velocity, self.peak_acceleration,
-         self.streams, n) = saved
-        del self.violations[n:]
-        return self._check(q, measured, stamp, readings[1])
+        self._set_state(first_state)
+        self._alternatives = []
+        return self._fail(first_why)
+
+    def _readings(self, state, stamp: Optional[float]) -> list:
+        """The readings of the gap before a command stamped ``stamp`` after ``state``: by the
+        gaps (None), or two where the sender may have taken it either way."""
+        hist, last = state[0], state[3]
+        if stamp is None or last is None or not hist:
+            return [None]
+        gap = stamp - last
+        if self.restart_gap is not None and gap > self.restart_gap:
+            # A gap longer than the receiver's own: the stream may go on from its last command
+            # (the driver held it) or start anew (from the measured position, where nothing
+            # before it is known), and which one shows only in the commands after it.
+            return ["held", "restart"]
+        if abs(gap - self.gap) <= 1e-6:
+            # A gap of hold_gap itself (to stamp round-off): the sender may have taken it either
+            # way (a stall it re-seated from, or lateness it caught up).
+            return ["caught_up", "held"]
+        return [None]
+
+    def _state(self) -> tuple:
+        return (list(self._hist), list(self._times), self._out, self._last_stamp, self.peak_velocity,
+                self.peak_acceleration, self.streams)
+
+    def _set_state(self, state: tuple) -> None:
+        (hist, times, self._out, self._last_stamp, self.peak_velocity, self.peak_acceleration,
+         self.streams) = state
+        self._hist, self._times = list(hist), list(times)
+
+    @staticmethod
+    def _same(a: tuple, b: tuple) -> bool:
+        """Two readings that agree on what comes next (the same last commands at the same times)."""
+        return (a[1] == b[1] and a[3] == b[3] and len(a[0]) == len(b[0])
+                and all(np.array_equal(x, y) for x, y in zip(a[0], b[0])))
 
     def _check(self, q, measured, stamp: Optional[float], reading: Optional[str]) -> Optional[str]:
         """:meth:`check` of one reading of a gap before ``q``: "caught_up", "held" or "restart"
