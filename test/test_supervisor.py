@@ -814,7 +814,8 @@ def test_sim_time_that_bursts_ahead_of_the_monotonic_clock_passed_for_the_robot(
 
 
 @pytest.mark.parametrize("robot", ["piper", "panda"])
-def test_a_clock_glitch_in_sim_time_advances_the_stream_by_the_simulators_time(robot):
+@pytest.mark.parametrize("glitch, slow", [(1.0, 2), (-0.5, 2), (-0.5, 4)])
+def test_a_clock_glitch_in_sim_time_advances_the_stream_by_the_simulators_time(robot, glitch, slow):
     """Found by the process campaign under load (/clock glitches +1 s, -0.5 s): a /clock sample
     1 s ahead, undone by the simulator's next, while the simulator runs at half real time (a
     loaded machine). Both jumps were steps (the monotonic clock ticked on), and across each the
@@ -830,7 +831,7 @@ def test_a_clock_glitch_in_sim_time_advances_the_stream_by_the_simulators_time(r
     checker = MotionLimitChecker(w.corrector.envelope, w.period, hold_gap=w.params["max_command_gap"])
 
     def tick(now):
-        mono[0] += 2 * w.period  # the simulator at half real time
+        mono[0] += slow * w.period  # the simulator at 1/slow of real time
         out = w.sup.tick(now, monotonic=mono[0])
         if out.command is not None:
             if out.first:
@@ -847,12 +848,12 @@ def test_a_clock_glitch_in_sim_time_advances_the_stream_by_the_simulators_time(r
     every = int(round(0.05 / w.period))
     for i in range(100):
         w.k += 1
-        glitch = 1.0 if i == 60 else 0.0  # the node's clock reads 1 s ahead for this tick
-        w.sup.take_joint_state(w.sample(), w.t + glitch)
+        off = glitch if i == 60 else 0.0  # the node's clock reads off by the glitch for this tick
+        w.sup.take_joint_state(w.sample(), w.t + off)  # (stamped ahead of a clock behind: rejected)
         if i % every == 0:
-            w.sup.take_actions(np.atleast_2d(ACTION), w.t + glitch)
-        out = tick(w.t + glitch)
-        assert out.command is not None, f"tick {i} sent nothing"
+            w.sup.take_actions(np.atleast_2d(ACTION), w.t + off)
+        out = tick(w.t + off)
+        assert out.command is not None or (glitch < 0 and i == 60), f"tick {i} sent nothing"
     assert checker.violations == [], checker.violations[:3]
     assert w.sup.clock_steps == 2 and w.sup.stall_restarts == 0 and w.sup.fault is None
     assert not w.sup.state_stale and not w.sup.halted

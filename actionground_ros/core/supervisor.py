@@ -1083,10 +1083,16 @@ class ExecutionSupervisor:
             delta = -self._clock_offset
         elif robot > 0.0:
             delta = gap - robot
-        else:
+        elif gap > 0.0:
             # No news of the simulator's time (its joint states stopped, or were rejected): the
             # monotonic time, as without one (never a step that makes an old sample look fresh).
             delta = gap - mono
+        else:
+            # Back, with no news (the samples after a step back are stamped ahead of the clock,
+            # rejected): no time passed that the simulator showed. The monotonic time would run
+            # ahead of a simulator slower than real time, and the stream's stamps with it (the
+            # next command, once the step is undone, stamped before this one).
+            delta = gap
         self._clock_offset += delta
         if abs(now - robot_now) <= limit:
             self._clock_offset = 0.0  # on the simulator's clock (again)
