@@ -157,11 +157,14 @@ def test_command_monitor_accepts_a_restart_at_the_held_command_of_a_lagging_arm(
     assert m.check(q + 0.2, 1.0, measured=lagging) is not None  # neither where held nor where it is
 
 
-def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup):
+@pytest.mark.parametrize("gap_periods", [None, 20.0])
+def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup, gap_periods):
     """Found by the reliability campaign (property run, Piper seed 0): a tick exactly
     max_command_gap late, which the supervisor caught up (its gap a hair below, by the stamps'
     float round-off) while the checker read a hold (a hair above). At the boundary (within 1 us)
-    either reading that keeps the invariant passes; a command neither reading allows still fails."""
+    either reading that keeps the invariant passes; a command neither reading allows still fails.
+    Also with a restart gap beyond it (the process campaign's checker: 'joint6 velocity 7.77' at
+    a 50 ms stamp gap the node caught up, under load)."""
     robot, env, dt = setup
     q0 = mid(env)
     s = JointCommandStreamer(env, dt)
@@ -174,7 +177,58 @@ def test_a_gap_of_hold_gap_itself_may_be_read_either_way(setup):
         q = s.step()
     cmds.append(s.step())
     stamps.append(stamps[-1] + 10 * dt + 1e-13)
-    hold = MotionLimitChecker(env, dt, hold_gap=10 * dt)
+    hold = MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=gap_periods)
     assert hold.check_stream(cmds, measured=q0, stamps=stamps) == []
     cmds[-1] = cmds[-2] + 10 * dt * np.asarray(env.velocity) * 1.5  # too fast for any reading
-    assert MotionLimitChecker(env, dt, hold_gap=10 * dt).check_stream(cmds, measured=q0, stamps=stamps)
+    assert MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=gap_periods).check_stream(
+        cmds, measured=q0, stamps=stamps)
+
+
+def test_a_gap_beyond_the_restart_gap_may_be_a_hold_or_a_new_stream(setup):
+    """Found by the process campaign under load (/clock glitches: 'joint3 acceleration 9' at the
+    second command after a 150 ms stamp gap): the node, late by more than the bridge's 0.1 s,
+    went on from rest at its last command (the driver held it) with one step, then two; read as
+    a new stream, its first command was taken for rest and the second for two steps from it.
+    Beyond the restart gap either reading that keeps the invariant passes: the stream going on
+    from rest where it was held, or a new one (from the measured position); a jump at speed
+    after the gap still fails."""
+    robot, env, dt = setup
+    q0 = mid(env)
+
+    def from_rest(q, n):
+        s = JointCommandStreamer(env, dt)
+        out = [s.reset(q)]
+        s.set_target(q + 0.3, 10.0)
+        return out + [s.step() for _ in range(n)]
+
+    stamps = [0.0, dt, dt + 0.15] + [dt + 0.15 + k * dt for k in range(1, 6)]
+    on = [q0] + from_rest(q0, 6)  # held at q0 through the gap, then on from rest there
+    assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(on, measured=q0, stamps=stamps) == []
+    elsewhere = [q0, q0] + from_rest(q0 + 0.2, 5)  # a new stream, from rest at q0 + 0.2
+    assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(elsewhere, measured=q0, stamps=stamps) == []
+    v = np.asarray(env.velocity) * dt * 0.8
+    at_speed = [q0, q0] + [q0 + 0.2 + k * v for k in range(6)]  # at speed right after the gap
+    assert MotionLimitChecker(env, dt, gap_periods=0.1 / dt).check_stream(at_speed, measured=q0, stamps=stamps)
+
+
+def test_which_reading_of_a_long_gap_holds_shows_only_in_the_commands_after_it(setup):
+    """Found by the process campaign under load (services mid-motion, set_shadow off: 'joint3
+    acceleration 4.59' over a limit of 4.5): after the shadow spell the node restarts from the
+    measured position, a few micro-radians from the command the driver held, and its next tick
+    comes 3 periods late (caught up: 3 steps from rest). The first command passes as a hold and
+    as a new stream alike; the hold reading then puts the micro-radians into the next step's
+    acceleration, the new stream's does not. Both readings are kept until the commands tell."""
+    robot, env, dt = setup
+    q0 = mid(env)
+    m = q0 - 2e-5  # the measured position: the arm settled a little short of the held command
+    s = JointCommandStreamer(env, dt)
+    restart = [s.reset(m)]
+    s.set_target(m + 0.3, 0.3)  # at the acceleration limit from rest
+    steps = [s.step() for _ in range(8)]
+    cmds = [q0, q0] + restart + [steps[2]] + steps[3:]
+    stamps = [0.0, dt, dt + 0.3, dt + 0.3 + 3 * dt] + [dt + 0.3 + k * dt for k in range(4, 9)]
+    c = MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=0.1 / dt)  # as the process campaign's
+    assert c.check_stream(cmds, measured=q0, stamps=stamps) == []
+    cmds[3] = cmds[3] + 3 * np.asarray(env.acceleration) * dt * dt  # breaks both readings
+    assert MotionLimitChecker(env, dt, hold_gap=10 * dt, gap_periods=0.1 / dt).check_stream(
+        cmds, measured=q0, stamps=stamps)
