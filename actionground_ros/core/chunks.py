@@ -12,7 +12,12 @@ overlapping stream of chunks one forward-moving sequence of steps:
 2. **Seam.** A newer chunk takes over the older one's steps from its own first remaining step
    on (half a period of tolerance: a step of each at about the same time is the same slot).
    The older steps due before that are kept; the overlapping ones are ``superseded``, replaced
-   by the newer step at their time or blended with it per :class:`SeamRule`.
+   by the newer step at their time or blended with it per :class:`SeamRule`. ``carry``
+   measures the chunks' disagreement where it shows, at the seam (the older chunk's step
+   there against the newer one's: a per-chunk offset that second differences miss), and
+   carries the difference in: the newer chunk's steps start where the older one would have
+   gone on and reach it along a smooth, displacement-free blend whose length follows the
+   disagreement (:func:`carry_weights`).
 3. **Due.** At a time ``now`` the last step whose time has come is the one to execute; the
    due ones before it (this process was late: a stall) are skipped, not caught up.
 
@@ -30,7 +35,11 @@ from typing import Iterator, NamedTuple, Optional, Sequence
 import numpy as np
 
 #: Values of ``chunk_seam``: how a newer chunk takes over the overlapping steps of the older one.
-CHUNK_SEAMS = ("replace", "ensemble", "crossfade")
+CHUNK_SEAMS = ("replace", "ensemble", "crossfade", "carry")
+
+#: Action components ``carry`` carries (position and rotation deltas); the gripper's is a
+#: decision (open / close), not an error to fade: it is the newer chunk's at once, as ``replace``.
+CARRY_AXES = slice(0, 6)
 
 #: Two step times this close [s] are the same instant (the timeline's float round-off).
 TIME_EPS = 1e-9
@@ -59,15 +68,21 @@ class SeamRule(NamedTuple):
 
     Attributes:
         kind: ``replace`` (the newer step alone), ``ensemble`` (ACT's temporal ensembling:
-            the k-th prediction of a step weighs exp(-ensemble_decay k)) or ``crossfade``.
+            the k-th prediction of a step weighs exp(-ensemble_decay k)), ``crossfade`` or
+            ``carry`` (:func:`carry_weights`).
         steps: ``crossfade``: the first this many overlapping steps fade linearly from the
             older chunk to the newer one.
         ensemble_decay: ``ensemble``: ACT's m [-] (0: plain mean).
+        carry_curvature: ``carry``: the largest second difference [action units / step^2]
+            the carried correction may add to the steps (it sets the blend's length).
+        carry_steps: ``carry``: the longest blend [policy steps].
     """
 
     kind: str = "replace"
     steps: int = 3
     ensemble_decay: float = 0.01
+    carry_curvature: float = 0.02
+    carry_steps: int = 16
 
 
 class Merge(NamedTuple):
@@ -76,10 +91,16 @@ class Merge(NamedTuple):
     Attributes:
         skipped: Steps of the new chunk whose time had passed (or whose slot was served).
         superseded: Steps of the older chunk the new one took over (replaced or blended).
+        carried: ``carry``: steps of the new chunk a seam correction was added to (0: none,
+            no overlap or no disagreement).
+        disagreement: The largest disagreement |new - old| [action units] of the arm components
+            at the seam's first step (0: no overlap).
     """
 
     skipped: int
     superseded: int
+    carried: int = 0
+    disagreement: float = 0.0
 
 
 class Due(NamedTuple):
@@ -171,20 +192,39 @@ class ChunkTimeline:
             while start < len(times) and times[start] <= self.step_time + half:
                 start += 1
         new = list(zip(times[start:], actions[start:]))
+        previous_start = self.start
         self.start = new[0][0] if new else None
         if not new:
             return Merge(start, 0)
         take_over = new[0][0] - half
         kept = [e for e in self._steps if e.time < take_over]  # due before the newer chunk starts
         rest = [e for e in self._steps if e.time >= take_over]
-        entries, i = [], 0
+        entries, i, first_old = [], 0, None
         for j, (t, a) in enumerate(new):
             while i < len(rest) and rest[i].time < t - half:
                 i += 1
             old = rest[i] if i < len(rest) and abs(rest[i].time - t) <= half else None
+            if j == 0:
+                first_old = old
             entries.append(_take_over(old, t, np.asarray(a, dtype=float), j, seam))
+        carried, disagreement = 0, 0.0
+        if first_old is not None:
+            c = first_old.action[CARRY_AXES] - np.asarray(new[0][1], dtype=float)[CARRY_AXES]  # old - new: the jump
+            disagreement = float(np.max(np.abs(c)))
+            if seam.kind == "carry" and disagreement > 0.0:
+                # Done by the chunk's last step and by the next seam (as far as the last one
+                # came: replanning is periodic), so the whole correction runs.
+                longest = min(seam.carry_steps, len(entries))
+                if previous_start is not None:
+                    longest = min(longest, max(1, int(round((self.start - previous_start) / policy_period))))
+                w = carry_weights(disagreement, seam.carry_curvature, longest)
+                for j, wj in enumerate(w):
+                    a = entries[j].action.copy()
+                    a[CARRY_AXES] += wj * c
+                    entries[j] = entries[j]._replace(action=a)
+                carried = len(w)
         self._steps = collections.deque(kept + entries)
-        return Merge(start, len(rest))
+        return Merge(start, len(rest), carried, disagreement)
 
     def pop_due(self, now: float) -> Due:
         """Take the step due at ``now`` off the timeline (and the due ones before it, skipped);
@@ -209,6 +249,50 @@ class ChunkTimeline:
         """The clock stepped by ``delta`` [s]: the queued steps move with it (they were placed on
         the old clock)."""
         self._steps = collections.deque(e._replace(time=e.time + delta) for e in self._steps)
+
+
+#: The shortest ``carry`` blend [steps]: with fewer no blend starts on the older chunk's step and
+#: slope, ends on the newer one's and adds no displacement (a shorter overlap is replaced).
+CARRY_MIN_STEPS = 3
+
+
+def carry_weights(disagreement: float, curvature: float, max_steps: int) -> np.ndarray:
+    """The share of the seam's correction (the older chunk's step minus the newer one's, at the
+    seam) that ``carry`` adds to each of the newer chunk's first L steps, shape (L,); empty when
+    ``max_steps`` < :data:`CARRY_MIN_STEPS`.
+
+    ``w_j = phi(x_j) - k psi(x_j)``, ``x_j = j / L``, with ``phi(x) = (1 - x)^2 (1 + 2 x - 15 x^2)``
+    and ``psi(x) = x^2 (1 - x)^2``, k such that ``sum w = 0``. Delta actions are velocities: a jump
+    in them is an acceleration step at the tool point. The blend starts on the older chunk's step
+    with its slope (w_0 = 1, phi'(0) = psi(0) = psi'(0) = 0: no jump, no corner at the seam), ends
+    on the newer chunk's with its slope (phi and psi vanish at 1 with their slopes), and adds no
+    net displacement: the arm is where the newer chunk puts it when the blend ends. The seam
+    disagreement of a closed-loop policy is mostly its feedback (the newer chunk, from a newer
+    observation, catches up what the older one's open-loop plan missed); a blend that only faded
+    the older chunk out (a raised cosine) dropped part of that catch-up at every seam, a steady
+    loss of loop gain: on the Piper, clean, H = 16 replanned every 8 at 300 ms, 1 of 10 episodes
+    succeeded against replace's 10 (the hand crept, its actions a fraction of replace's). This
+    blend overshoots instead (below the newer chunk's steps after about a third of it) and pays
+    the displacement back.
+
+    The jerk the blend adds is about the second difference of ``w |c|``, ``36 |c| / L^2`` at the
+    seam (phi''(0) = -36); so the length follows the disagreement: the shortest L within
+    ``curvature``, ``L = ceil(sqrt(36 |c| / curvature))``, at most ``max_steps`` (a larger
+    disagreement then takes the longest blend), at least :data:`CARRY_MIN_STEPS`.
+
+    Args:
+        disagreement: |c| [action units], the largest component (> 0).
+        curvature: The second difference the blend may add [action units / step^2] (> 0).
+        max_steps: The longest blend [steps].
+    """
+    if max_steps < CARRY_MIN_STEPS:
+        return np.zeros(0)
+    n = math.ceil(math.sqrt(36.0 * disagreement / curvature))
+    n = max(CARRY_MIN_STEPS, min(int(max_steps), n))
+    x = np.arange(n) / n
+    phi = (1.0 - x) ** 2 * (1.0 + 2.0 * x - 15.0 * x ** 2)
+    psi = x ** 2 * (1.0 - x) ** 2
+    return phi - (phi.sum() / psi.sum()) * psi
 
 
 def _take_over(old: Optional[ChunkStep], t: float, a: np.ndarray, j: int, seam: SeamRule) -> ChunkStep:

@@ -87,10 +87,12 @@ class WatchdogConfig(_Validated):
     static_scene: bool = param(False, "a fixed setup: use static_object_position / static_target_position whenever no fresh pose is there")
     static_object_position: tuple = param((0.0, 0.0, 0.0), "object position for static_scene, base_frame", "m")
     static_target_position: tuple = param((0.0, 0.0, 0.0), "placement target position for static_scene, base_frame", "m")
-    chunk_seam: str = param("replace", "how a newer chunk takes over the older one's overlapping steps: replace, ensemble (ACT temporal ensembling) or crossfade (over chunk_seam_steps)", live=False)
+    chunk_seam: str = param("replace", "how a newer chunk takes over the older one's overlapping steps: replace, ensemble (ACT temporal ensembling), crossfade (over chunk_seam_steps) or carry (the newer chunk starts on the older one's step and slope and blends into its own without net displacement, over a length that follows their disagreement at the seam: chunk_carry_curvature, chunk_carry_steps)", live=False)
     chunk_seam_steps: int = param(3, "crossfade: the first this many overlapping steps fade from the older chunk to the newer", "", ge=1, le=100, live=False)
     # (0: plain mean, the oldest dominating as it grows)
     chunk_ensemble_decay: float = param(0.01, "ensemble: the k-th prediction of a step weighs exp(-decay k) (ACT's m)", "", ge=0.0, le=10.0, live=False)
+    chunk_carry_curvature: float = param(0.02, "carry: about the largest second difference the seam blend adds to the actions (the commanded jerk it may add): a larger disagreement is blended over more steps", "action units/step^2", ge=1e-5, le=1.0, live=False)
+    chunk_carry_steps: int = param(16, "carry: the longest blend (never beyond the newer chunk's last step nor the next seam, as far as the last one came; below 3 steps: replace)", "", ge=1, le=1000, live=False)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "WatchdogConfig":
@@ -104,8 +106,10 @@ class WatchdogConfig(_Validated):
 
     @property
     def seam(self) -> SeamRule:
-        """The chunk seam rule of ``chunk_seam``, ``chunk_seam_steps``, ``chunk_ensemble_decay``."""
-        return SeamRule(self.chunk_seam, self.chunk_seam_steps, self.chunk_ensemble_decay)
+        """The chunk seam rule of ``chunk_seam``, ``chunk_seam_steps``, ``chunk_ensemble_decay``,
+        ``chunk_carry_curvature``, ``chunk_carry_steps``."""
+        return SeamRule(self.chunk_seam, self.chunk_seam_steps, self.chunk_ensemble_decay,
+                        self.chunk_carry_curvature, self.chunk_carry_steps)
 
     @property
     def hold_window(self) -> float:
@@ -244,6 +248,10 @@ class ExecutionSupervisor:
         #: what the arm reaches inside its limits (an absolute pose out of reach, a joint target
         #: past a limit), executed as far as the envelope allows.
         self.position_limited = 0
+        #: ``chunk_seam: carry``: seams whose disagreement was carried in (and faded out), and the
+        #: chunk steps a correction was added to.
+        self.seams_carried = 0
+        self.carried_steps = 0
         self.active = False
         self.fault: Optional[str] = None
         self.hold = False
@@ -643,6 +651,9 @@ class ExecutionSupervisor:
                                     self.watchdog.seam, stamped=stamped)
         c.skipped_late += merge.skipped
         c.superseded += merge.superseded  # replaced, or merged into the newer step at their time
+        if merge.carried:
+            self.seams_carried += 1
+            self.carried_steps += merge.carried
         c.queued = len(self.timeline)
 
     def _drop_chunk(self, reason: Optional[str] = None) -> None:
@@ -1182,6 +1193,7 @@ class ExecutionSupervisor:
                                      "workspace_clamped": self.workspace_clamped,
                                      "position_limited": self.position_limited,
                                      "fault_brakes": self.fault_brakes,
+                                     "seams_carried": self.seams_carried, "carried_steps": self.carried_steps,
                                      **self.counters.as_dict()}
         if self.compute_us:
             c = np.array(self.compute_us)

@@ -195,7 +195,7 @@ class LockstepRun:
         [s] (policy slots with no due step before / after the first executed one), ``seams``,
         ``seam_jerk`` / ``between_seam_jerk`` [m/s^3] (end-effector jerk within +-2 policy steps
         of a seam / elsewhere, NaN without), and the supervisor's ``skipped_late``,
-        ``superseded``, ``action_timeouts``."""
+        ``superseded``, ``action_timeouts``, ``seams_carried`` (``chunk_seam: carry``)."""
         from ..core import metrics as M
 
         dt = self.policy_period
@@ -205,7 +205,8 @@ class LockstepRun:
         c = self.sup.counters
         return {"startup_time": startup, "idle_time": idle, "seams": float(len(seams)), "seam_jerk": at,
                 "between_seam_jerk": between, "skipped_late": float(c.skipped_late),
-                "superseded": float(c.superseded), "action_timeouts": float(c.action_timeouts)}
+                "superseded": float(c.superseded), "action_timeouts": float(c.action_timeouts),
+                "seams_carried": float(self.sup.seams_carried)}
 
     def clock(self, k: int) -> float:
         """The time of control tick ``k`` [s] (a product, not a sum: no drift over an episode)."""
