@@ -7,7 +7,8 @@ it); here each rule is checked on plain times and actions.
 import numpy as np
 import pytest
 
-from actionground_ros.core.chunks import CHUNK_SEAMS, ChunkStep, ChunkTimeline, SeamRule, step_times
+from actionground_ros.core.chunks import (CARRY_MIN_STEPS, CHUNK_SEAMS, ChunkStep, ChunkTimeline, SeamRule,
+                                          carry_weights, step_times)
 
 P = 0.05  # policy period [s]
 
@@ -62,7 +63,9 @@ def test_a_newer_chunk_takes_over_from_its_first_remaining_step(seam):
     x = [s.action[0] for s in tl]
     expected = {"replace": [0.6] * 8,
                 "ensemble": [0.4] * 6 + [0.6] * 2,  # the mean of both where they overlap
-                "crossfade": [0.3, 0.4, 0.5] + [0.6] * 5}[seam]
+                "crossfade": [0.3, 0.4, 0.5] + [0.6] * 5,
+                # the chunks came 2 steps apart: too short for a blend before the next seam
+                "carry": [0.6] * 8}[seam]
     np.testing.assert_allclose(x, expected, atol=1e-12)
     counts = [s.count for s in tl]
     assert counts == ([2] * 6 + [1] * 2 if seam == "ensemble" else [1] * 8)
@@ -101,3 +104,80 @@ def test_clear_and_shift():
     tl.shift(2.0)
     assert [s.time for s in tl] == [3.0, 3.05] and isinstance(tl[0], ChunkStep)
     assert tl.clear() == 2 and not tl and tl.next_time is None and tl.clear() == 0
+
+
+def flat(h: int, value: float) -> np.ndarray:
+    a = np.zeros((h, 7))
+    a[:, 0] = value
+    return a
+
+
+def seam_at_step_8(second: np.ndarray, rule: SeamRule = SeamRule("carry")):
+    """A 16-step chunk of 0.2 at t = 0, 8 of its steps executed, then ``second`` (16 steps) from
+    the observation at step 8: (the timeline, the merge, the actions executed in order)."""
+    tl = ChunkTimeline()
+    first = flat(16, 0.2)
+    first[:, 6] = -1.0
+    tl.merge(step_times(P * np.arange(16), 0.0, 0.0), first, 0.0, P, rule)
+    done = [tl.pop_due(P * k).step.action for k in range(8)]
+    m = tl.merge(step_times(P * np.arange(16), 0.4, 0.4), second, 0.4, P, rule)
+    done += [tl.pop_due(P * k).step.action for k in range(8, 24)]
+    return tl, m, np.array(done)
+
+
+def test_carry_spreads_the_seam_offset_instead_of_jumping():
+    second = flat(16, 0.6)
+    second[:, 6] = 1.0  # the newer chunk closes the gripper
+    _, m, done = seam_at_step_8(second)
+    x = done[:, 0]
+    assert m.disagreement == pytest.approx(0.4) and m.superseded == 8
+    # The blend may not outlast the next seam (the chunks come 8 steps apart).
+    assert m.carried == 8
+    # The first step after the seam is the older chunk's: no jump; the offset is spread.
+    assert x[8] == pytest.approx(0.2)
+    # (a blend that pays the displacement back rises faster than a linear fade: about half the
+    # offset per step at most, over 8 steps)
+    assert np.abs(np.diff(x)).max() < 0.4 * 0.6, np.round(x, 3)
+    assert np.abs(np.diff(x, 2)).max() < 0.4 / 3, np.round(x, 3)  # a jump's second difference: 0.4
+    # ... with no net displacement: the arm ends where the newer chunk puts it.
+    assert x[8:16].sum() == pytest.approx(0.6 * 8, abs=1e-12)
+    np.testing.assert_array_equal(x[16:], 0.6)  # then the newer chunk alone
+    # The gripper is a decision, not an error to blend: the newer chunk's at once.
+    np.testing.assert_array_equal(done[8:, 6], 1.0)
+    # Replaced, the same seam jumps by the whole offset.
+    _, m2, jumped = seam_at_step_8(second, SeamRule("replace"))
+    assert m2.carried == 0 and m2.disagreement == pytest.approx(0.4)
+    assert jumped[8, 0] - jumped[7, 0] == pytest.approx(0.4)
+
+
+def test_carry_with_no_disagreement_is_replace_bit_for_bit():
+    # The newer chunk agrees with the older one over the overlap (arbitrary values beyond).
+    rng = np.random.default_rng(3)
+    first = rng.uniform(-1, 1, (16, 7))
+    second = rng.uniform(-1, 1, (16, 7))
+    second[:8, :6] = first[8:, :6]  # same arm steps at the same times; the gripper may differ
+    runs = {}
+    for kind in ("replace", "carry"):
+        tl = ChunkTimeline()
+        tl.merge(step_times(P * np.arange(16), 0.0, 0.0), first, 0.0, P, SeamRule(kind))
+        out = [tl.pop_due(P * k).step.action for k in range(8)]
+        m = tl.merge(step_times(P * np.arange(16), 0.4, 0.4), second, 0.4, P, SeamRule(kind))
+        out += [tl.pop_due(P * k).step.action for k in range(8, 24)]
+        runs[kind] = (m, np.array(out))
+    assert runs["carry"][0] == runs["replace"][0] and runs["carry"][0].carried == 0
+    assert runs["carry"][0].disagreement == 0.0
+    assert runs["carry"][1].tobytes() == runs["replace"][1].tobytes()
+
+
+def test_the_carry_length_follows_the_disagreement_within_its_bounds():
+    lengths = [len(carry_weights(c, 0.02, 100)) for c in (1e-4, 0.01, 0.05, 0.2, 0.9)]
+    assert lengths == sorted(lengths) and lengths[0] == CARRY_MIN_STEPS and lengths[-1] > 2 * lengths[1], lengths
+    for c in (0.01, 0.05, 0.2, 0.9):
+        w = carry_weights(c, 0.02, 100)
+        assert w[0] == 1.0 and abs(w.sum()) < 1e-12  # no jump at the seam, no net displacement
+        # The second difference it adds (from the older chunk's constant step into the newer
+        # one's) is about the curvature bound, well below the jump's c.
+        d2 = np.abs(np.diff(np.r_[1.0, 1.0, w, 0.0, 0.0], 2)).max() * c
+        assert d2 <= 0.02 * 1.2 and (c < 0.2 or d2 < c / 5), (c, d2)
+    assert len(carry_weights(0.9, 0.02, 6)) == 6  # the longest blend, whatever the disagreement
+    assert carry_weights(0.9, 0.02, CARRY_MIN_STEPS - 1).size == 0  # too short: replaced
