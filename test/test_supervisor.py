@@ -464,7 +464,7 @@ def run_policy(w: World, latency: float, seam_steps_apart: int = 4, h: int = 16,
 
 @pytest.mark.parametrize("robot", ["piper", "panda"])
 @pytest.mark.parametrize("latency", [0.0, 0.05, 0.15, 0.3])
-@pytest.mark.parametrize("seam", ["replace", "ensemble", "crossfade"])
+@pytest.mark.parametrize("seam", ["replace", "ensemble", "crossfade", "carry"])
 def test_latency_aware_chunks_overlapping_on_the_observation_timeline(robot, latency, seam):
     w = World(robot, overrides={"chunk_seam": seam})
     w.activate()
@@ -551,6 +551,43 @@ def test_crossfade_fades_from_the_older_chunk_over_k_steps():
     dx = [raw[0] for _, _, raw in log]
     np.testing.assert_allclose(dx, [0.2, 0.2, 0.3, 0.4, 0.5] + [0.6] * 5, atol=1e-12)
     assert w.checker.violations == [] and w.sup.counters.balanced()
+
+
+def test_carry_starts_the_newer_chunk_on_the_older_ones_step_and_counts_it():
+    w = World("piper", overrides={"chunk_seam": "carry"})
+    w.activate()
+    log = step_log(w)
+    t0 = w.t
+    w.act(np.tile([0.2, 0, 0, 0, 0, 0, -1.0], (16, 1)), offsets=0.05 * np.arange(16), stamp=t0)
+    w.run(int(round(0.4 / w.period)) - 1)
+    w.act(np.tile([0.6, 0, 0, 0, 0, 0, -1.0], (16, 1)), offsets=0.05 * np.arange(16), stamp=t0 + 0.4)
+    w.run(int(round(1.0 / w.period)))
+    dx = np.array([raw[0] for _, _, raw in log])
+    assert len(dx) == 24
+    # The seam's step is the older chunk's; the offset of 0.4 is spread over the 8 steps up to
+    # where the next seam would be, with no net displacement; then the newer chunk alone.
+    np.testing.assert_allclose(dx[:9], 0.2, atol=1e-12)
+    assert np.abs(np.diff(dx)).max() < 0.25 and dx[8:16].sum() == pytest.approx(0.6 * 8, abs=1e-9)
+    np.testing.assert_array_equal(dx[16:], 0.6)
+    assert (w.sup.seams_carried, w.sup.carried_steps) == (1, 8)
+    v = w.sup.values()
+    assert (v["seams_carried"], v["carried_steps"]) == (1, 8)
+    # The same limiter as every command: the stream stays within the envelope.
+    assert w.checker.violations == [] and w.sup.counters.balanced(), w.sup.counters.as_dict()
+
+
+def test_carry_leaves_single_step_actions_as_replace_does():
+    commands = {}
+    for seam in ("replace", "carry"):
+        w = World("piper", overrides={"chunk_seam": seam})
+        w.activate()
+        for k in range(40):
+            w.act(np.array([0.3 * math.sin(0.4 * k), 0.2 * math.cos(0.3 * k), 0.0, 0, 0, 0, -1.0]))
+            w.run(10)
+        assert w.sup.seams_carried == 0
+        commands[seam] = np.array([c for _, c in w.commands])
+    assert len(commands["carry"]) > 300
+    assert commands["carry"].tobytes() == commands["replace"].tobytes()
 
 
 def test_a_stall_skips_the_chunk_steps_it_missed_instead_of_catching_up():
