@@ -23,7 +23,8 @@ its arrival), so a chunk that arrives late (inference latency) starts at the ste
 that is due now; the steps whose time has passed are skipped (``skipped_late``). A
 newer chunk replaces what is left of the older one from its own first step on,
 optionally blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
-overlapping steps, or a cross-fade over ``chunk_seam_steps``).
+overlapping steps, a cross-fade over ``chunk_seam_steps``, or ``carry``: the seam's
+disagreement carried in and blended out without net displacement).
 
 Scene poses (object, target) age by their stamps: older than ``scene_timeout``
 they count as absent, and the corrector runs without Branch A (flagged

@@ -399,7 +399,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--max-steps", type=int, default=300)
     ap.add_argument("--schedule", help='run through the node\'s execution path with this chunk schedule, e.g. '
                                        '"H=16,k=8,m=2,latency=0.3,jitter=0.05" ("single": one step per observation)')
-    ap.add_argument("--chunk-seam", help="the node's chunk_seam for --schedule: replace, ensemble or crossfade")
+    ap.add_argument("--chunk-seam", help="the node's chunk_seam for --schedule: replace, ensemble, crossfade or carry")
     from .learned import POLICIES
 
     ap.add_argument("--policy", default="expert", choices=POLICIES,
