@@ -273,7 +273,8 @@ def carry_weights(disagreement: float, curvature: float, max_steps: int) -> np.n
     loss of loop gain: on the Piper, clean, H = 16 replanned every 8 at 300 ms, 1 of 10 episodes
     succeeded against replace's 10 (the hand crept, its actions a fraction of replace's). This
     blend overshoots instead (below the newer chunk's steps after about a third of it) and pays
-    the displacement back.
+    the displacement back; it still loses success on that stand-in (3 of 10 there; measured in
+    docs/simulation.md, "Seams"): it is not the default.
 
     The jerk the blend adds is about the second difference of ``w |c|``, ``36 |c| / L^2`` at the
     seam (phi''(0) = -36); so the length follows the disagreement: the shortest L within
