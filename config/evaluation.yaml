@@ -60,6 +60,12 @@ variants:
   baseline_joint_velocity: {mode: baseline, action.interface: joint_velocity}
   el_joint_velocity: {mode: actionground_el, action.interface: joint_velocity}
   adaptive_joint_velocity: {mode: actionground_adaptive, action.interface: joint_velocity}
+  # Seam strategies of the node's execution path (issue 19; WatchdogConfig.chunk_seam), for the
+  # chunks protocol: a new strategy is one line here and its name in chunks.variants.
+  seam_replace: {mode: baseline, chunk_seam: replace}
+  seam_ensemble: {mode: baseline, chunk_seam: ensemble}
+  seam_crossfade: {mode: baseline, chunk_seam: crossfade}
+  adaptive_replace: {mode: actionground_adaptive, chunk_seam: replace}
 protocols:
   modes:
     kind: modes
@@ -164,3 +170,30 @@ protocols:
     robots: [panda]
     variants: [baseline, temporal, actionground, actionground_el, actionground_adaptive]
     failures: [none, noise=0.2]
+  chunks:
+    kind: chunks
+    title: "11. Chunked, late policy: seam strategy x inference latency x error model (node's execution path)"
+    description: >
+      The chunked scripted expert (16-step chunks, a new observation every 8 steps) run through the
+      node's ExecutionSupervisor and streamer in lockstep (sim.lockstep), each chunk stamped with its
+      observation's time so the steps that elapsed during inference are skipped, at latency 0, 100 and
+      300 ms, clean and with per-chunk offsets of sigma 0.2 (each chunk's plan offset on its own: the
+      chunks disagree at the seams). Seam jerk is the end-effector jerk within +-2 policy steps of a
+      seam, between-seam jerk the rest; idle time is the time the arm had no due step.
+    variants: [seam_replace, seam_ensemble, seam_crossfade, adaptive_replace]
+    baseline: seam_replace
+    failures: [none, chunk_offset=0.2]
+    schedules: ["H=16,k=8,latency=0", "H=16,k=8,latency=0.1", "H=16,k=8,latency=0.3"]
+    seeds: "0-1"
+  structured_noise:
+    kind: error_models
+    title: "12. Structured action errors: AR(1) drift, per-chunk offsets, mode switches x mode"
+    description: >
+      The single-step scripted expert with the error models of sim.policies.FailureModes, each from its
+      own random stream of the episode seed (paired across modes): AR(1) drift (rho 0.9, sigma 0.4),
+      per-chunk offsets (sigma 0.2, a new offset every 8 steps), mode switches (a lateral detour of 0.2
+      action units whose side alternates every 8 steps), i.i.d. XY noise 0.2, and clean. Jerk growth is
+      from clean to each error model, per mode, and its ratio to baseline's growth.
+    variants: [baseline, smoothing_only, actionground_el, actionground_adaptive]
+    failures: [none, "drift=0.9:0.4", chunk_offset=0.2, mode_switch=0.2, noise=0.2]
+    seeds: "0-4"

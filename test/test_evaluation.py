@@ -327,3 +327,100 @@ def test_a_noise_sweep_compares_each_variant_with_its_own_reference(tmp_path):
     assert (tmp_path / "noise_q_scene_piper.png").is_file()
     with pytest.raises(protocols.ProtocolError, match="baselines: reference 'nope'"):
         protocols.expand({**doc, "protocols": {"q": {**doc["protocols"]["q"], "baselines": {"adaptive_joint": "nope"}}}})
+
+
+def test_ratio_of_means_is_paired_and_recovers_a_known_ratio():
+    rng = np.random.default_rng(1)
+    b = {c: 20.0 + 5.0 * c + rng.normal(0, 0.5) for c in range(30)}
+    a = {c: 0.2 * v for c, v in b.items()}
+    a["only_a"] = 1e6   # a cell the other lacks is not compared
+    r = stats.ratio_of_means(a, b)
+    assert r.n == 30 and r.value == pytest.approx(0.2) and r.low <= 0.2 <= r.high
+    assert math.isnan(stats.ratio_of_means({}, b).value)
+
+
+def _section(text: str, title: str) -> str:
+    start = text.index(title)
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end > 0 else None]
+
+
+def _row(section: str, *starts: str) -> list[str]:
+    line = next(x for x in section.splitlines() if all(s in x for s in starts))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def test_report_renders_the_chunks_and_structured_noise_sections(tmp_path):
+    # Synthetic rows with known answers: ensemble's seam jerk is 0.2 of replace's in every cell
+    # at 300 ms, crossfade fails one layout replace succeeds on; under the error model the
+    # adaptive mode's jerk grows by 0.3 where baseline's grows by 1.5 (ratio 0.2), and it
+    # succeeds on 2 of 6 layouts more than baseline.
+    doc = {"variants": {"seam_replace": {"mode": "baseline", "chunk_seam": "replace"},
+                        "seam_ensemble": {"mode": "baseline", "chunk_seam": "ensemble"},
+                        "seam_crossfade": {"mode": "baseline", "chunk_seam": "crossfade"},
+                        "baseline": {"mode": "baseline"},
+                        "actionground_adaptive": {"mode": "actionground_adaptive"}},
+           "protocols": {
+               "chunks": {"kind": "chunks", "title": "11. chunks", "layouts": "0-5", "robots": ["piper"],
+                          "variants": ["seam_replace", "seam_ensemble", "seam_crossfade"], "baseline": "seam_replace",
+                          "failures": ["none", "chunk_offset=0.2"],
+                          "schedules": ["H=16,k=8,latency=0", "H=16,k=8,latency=0.3"]},
+               "structured_noise": {"kind": "error_models", "title": "12. structured", "layouts": "0-5",
+                                    "robots": ["piper"], "variants": ["baseline", "actionground_adaptive"],
+                                    "failures": ["none", "drift=0.9:0.4"]}}}
+    plan = protocols.expand(doc)
+    seam_factor = {"seam_replace": 1.0, "seam_ensemble": 0.2, "seam_crossfade": 0.5}
+    growth = {"baseline": 1.5, "actionground_adaptive": 0.3}
+    rows = []
+    for e in plan.episodes:
+        row = dict(e.as_dict(), precision=1.0, phase_accuracy=1.0, grasped=1.0)
+        if e.schedule:
+            row.update(success=float(not (e.variant == "seam_crossfade" and e.layout == 0)),
+                       seam_jerk=(30.0 + e.layout) * seam_factor[e.variant], between_seam_jerk=10.0 + e.layout,
+                       idle_time=0.0, mean_jerk=12.0)
+        else:
+            noisy = e.failures != "none"
+            row.update(success=float(not noisy or e.layout < 2 + 2 * (e.variant == "actionground_adaptive")),
+                       mean_jerk=(10.0 + e.layout) * (1.0 + growth[e.variant] * noisy))
+        rows.append(row)
+    text = report.write(plan, rows, tmp_path).read_text()
+    chunks = _section(text, "## 11. chunks")
+    for failures in ("none", "chunk_offset=0.2"):
+        assert f"#### scene / piper / failures `{failures}`" in chunks
+    ens = _row(chunks, "| 300 |", "`seam_ensemble`")
+    # latency, strategy, success, Δ success, seam jerk, ratio, between-seam jerk, idle, episodes
+    assert ens[2].startswith("1.00") and ens[4].startswith(f"{0.2 * 32.5:.1f}"), ens
+    assert ens[5].startswith("0.20 ["), ens
+    assert ens[6].startswith("12.5") and ens[7].startswith("0.000") and ens[8] == "6", ens
+    cross = _row(chunks, "| 0 |", "`seam_crossfade`")
+    assert cross[2].startswith("0.83") and cross[3].startswith("-0.17") and cross[5].startswith("0.50"), cross
+    assert _row(chunks, "| 300 |", "`seam_replace`")[5] == "-"
+    structured = _section(text, "## 12. structured")
+    adaptive = _row(structured, "| `drift=0.9:0.4` |", "`actionground_adaptive`")
+    # error model, variant, jerk growth, its ratio to baseline's, Δ success
+    assert adaptive[2].startswith("30.00") and adaptive[3].startswith("0.20") and adaptive[4].startswith("0.33"), adaptive
+    assert _row(structured, "| `drift=0.9:0.4` |", "`baseline`")[3] == "-"
+    assert _row(structured, "| `actionground_adaptive` |", "0.67")  # success under drift: 4 of 6
+    summary = json.loads((tmp_path / "summary.json").read_text())["protocols"]
+    assert summary["chunks"]["scene/piper/chunk_offset=0.2/seam_ensemble/latency=0.3"]["seam_jerk_ratio"]["value"] == \
+        pytest.approx(0.2)
+    assert summary["structured_noise"]["scene/piper/drift=0.9:0.4/actionground_adaptive/growth"]["growth_ratio"][
+        "value"] == pytest.approx(0.2)
+
+
+def test_the_default_file_has_the_chunks_and_structured_noise_protocols():
+    plan = protocols.load(ROOT / "config" / "evaluation.yaml", only=["chunks", "structured_noise", "modes"])
+    chunks, structured = plan.protocol("chunks"), plan.protocol("structured_noise")
+    # a seam strategy is a variant that sets the node's chunk_seam: one line in the file
+    assert all(dict(e.overrides).get("chunk_seam") for e in chunks.episodes)
+    assert {dict(e.overrides)["chunk_seam"] for e in chunks.episodes} >= {"replace", "ensemble", "crossfade"}
+    assert sorted({e.schedule for e in chunks.episodes}) == [f"H=16,k=8,m=-1,latency={x},jitter=0" for x in (0, 0.1, 0.3)]
+    # 4 strategies x 3 latencies x 2 error models x 2 robots x 10 layouts x 2 seeds; paired cells of 20 episodes
+    assert len(chunks.episodes) == 960
+    assert {e.failures for e in structured.episodes} == {"none", "drift=0.9:0.4", "chunk_offset=0.2",
+                                                        "mode_switch=0.2", "noise=0.2"}
+    assert not any(e.schedule for e in structured.episodes)
+    # the clean and noise 0.2 cells are the modes protocol's episodes (run once)
+    modes = {e.key for e in plan.protocol("modes").episodes}
+    shared = [e for e in structured.episodes if e.key in modes]
+    assert {e.failures for e in shared} == {"none", "noise=0.2"} and len(shared) == 800

@@ -15,7 +15,8 @@ smoke) has three parts::
                  per_robot: {piper: {blend.residual_eps: 0.6}}}
     protocols:                # name -> what to run and how the report reads it
       noise_sweep:
-        kind: noise_sweep     # modes | noise_sweep | placement_bias | variants
+        kind: noise_sweep     # modes | noise_sweep | placement_bias | variants | chunks | error_models
+                              # (chunks: seam strategies x schedules; error_models: growth over 'none')
         title: ...
         variants: [baseline, actionground_adaptive]
         noise: [0, 0.1, 0.4]  # noise_sweep: one failures cell per level
@@ -46,7 +47,7 @@ from ..sim.lockstep import ChunkSchedule
 from ..sim.learned import POLICIES
 from ..sim.policies import FailureModes
 
-KINDS = ("modes", "noise_sweep", "placement_bias", "variants")
+KINDS = ("modes", "noise_sweep", "placement_bias", "variants", "chunks", "error_models")
 SIMS = ("scene", "libero")
 ROBOTS = ("piper", "panda")
 _PROTOCOL_KEYS = {"kind", "title", "description", "variants", "noise", "failures", "sims", "robots",

@@ -129,16 +129,9 @@ def noise_section(proto: Protocol, rows: list[dict], out: Path, plots: list) -> 
                 continue
             ref = proto.baseline_of(v)
             base = by.get((ref,), [])
-            m0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == lo}
-            m1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in gv if _sigma(r) == hi}
-            growth = stats.growth(m0, m1)
             compared = not proto.is_reference(v) and bool(base)
-            if compared:
-                b0 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == lo}
-                b1 = {(r["layout"], r["seed"]): r["mean_jerk"] for r in base if _sigma(r) == hi}
-                ratio = stats.growth_ratio(m0, m1, b0, b1)
-                s_hi = stats.paired_difference({k: r["success"] for k, r in _kv(gv, hi)},
-                                               {k: r["success"] for k, r in _kv(base, hi)}, bounds=_PM1)
+            growth, ratio, s_hi = _growth(gv, base if compared else [], lambda r: _sigma(r) == lo,
+                                          lambda r: _sigma(r) == hi)
             row = [f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if compared else "-",
                    s_hi.fmt(2) if compared else "-"]
             gl.append(row + ([f"`{ref}`" if compared else "-"] if proto.baselines else []))
@@ -153,8 +146,121 @@ def noise_section(proto: Protocol, rows: list[dict], out: Path, plots: list) -> 
     return lines
 
 
-def _kv(rows: list[dict], sigma: float):
-    return [((r["layout"], r["seed"]), r) for r in rows if _sigma(r) == sigma]
+def _growth(rows: list[dict], ref: list[dict], is_lo, is_hi) -> tuple:
+    """A variant's jerk growth from its ``is_lo`` rows to its ``is_hi`` rows (bootstrap over the
+    (layout, seed) cells both have), its ratio to the growth of ``ref`` (the reference variant's
+    rows; NaN without them) and the paired success difference to ``ref`` at ``is_hi``. Shared by
+    the noise sweeps (sigma 0 to the highest) and the error models (clean to each model)."""
+    def cells(g, pick, metric):
+        return {(r["layout"], r["seed"]): r[metric] for r in g if pick(r)}
+
+    m0, m1 = cells(rows, is_lo, "mean_jerk"), cells(rows, is_hi, "mean_jerk")
+    growth = stats.growth(m0, m1)
+    if not ref:
+        nan = stats.Interval(math.nan, math.nan, math.nan, 0)
+        return growth, nan, nan
+    ratio = stats.growth_ratio(m0, m1, cells(ref, is_lo, "mean_jerk"), cells(ref, is_hi, "mean_jerk"))
+    s_hi = stats.paired_difference(cells(rows, is_hi, "success"), cells(ref, is_hi, "success"), bounds=_PM1)
+    return growth, ratio, s_hi
+
+
+def _latency(row: dict) -> float:
+    """The inference latency [s] of a lockstep row's schedule (0 for the direct path)."""
+    from ..sim.lockstep import ChunkSchedule
+    sched = row.get("schedule", "")
+    return ChunkSchedule.parse(sched).latency if sched else 0.0
+
+
+def chunks_section(proto: Protocol, rows: list[dict]) -> tuple[list[str], dict]:
+    """The ``chunks`` kind: per sim, robot and error model, each seam strategy (variant) at each
+    latency: success, seam jerk and its ratio to the reference strategy's (``baseline``, e.g.
+    replace; paired bootstrap over the same layout, seed, error draw and latency), between-seam
+    jerk, idle time, the paired success difference. Returns the lines and the summary entries."""
+    lines, summary = [], {}
+    ref_name = proto.baseline
+    for (sim, robot, failures), g in sorted(_group(rows, "sim", "robot", "failures").items()):
+        lines.append(f"\n#### {sim} / {robot} / failures `{failures}`\n")
+        table = []
+        by = _group(g, "variant", "schedule")
+        scheds = sorted({r.get("schedule", "") for r in g}, key=lambda s: (_latency({"schedule": s}), s))
+        for sched in scheds:
+            base = by.get((ref_name, sched), [])
+            for v in proto.variants:
+                gv = by.get((v, sched), [])
+                if not gv:
+                    continue
+                lat = _latency(gv[0])
+                s = stats.wilson([r["success"] for r in gv])
+                seam = stats.mean_t([r.get("seam_jerk", math.nan) for r in gv])
+                between = stats.mean_t([r.get("between_seam_jerk", math.nan) for r in gv])
+                idle = stats.mean_t([r.get("idle_time", math.nan) for r in gv], bounds=(0.0, math.inf))
+                is_ref = v == ref_name or not base
+                ratio = None if is_ref else stats.ratio_of_means(_by_cell(gv, "seam_jerk"), _by_cell(base, "seam_jerk"))
+                d_s = None if is_ref else stats.paired_difference(_by_cell(gv, "success"), _by_cell(base, "success"),
+                                                                  bounds=_PM1)
+                table.append([f"{1000 * lat:g}", f"`{v}`", s.fmt(2), d_s.fmt(2) if d_s else "-", seam.fmt(1),
+                              ratio.fmt(2) if ratio else "-", between.fmt(1), idle.fmt(3), str(len(gv))])
+                summary[f"{sim}/{robot}/{failures}/{v}/latency={lat:g}"] = {
+                    "success": s.as_dict(), "seam_jerk": seam.as_dict(), "between_seam_jerk": between.as_dict(),
+                    "idle_time": idle.as_dict(),
+                    "seam_jerk_ratio": ratio.as_dict() if ratio else None,
+                    "success_difference": d_s.as_dict() if d_s else None}
+        lines.append(_table(["latency [ms]", "seam strategy", "success", f"Δ success vs {ref_name} (paired)",
+                             "seam jerk [m/s³]", f"seam jerk / {ref_name}'s (paired bootstrap)",
+                             "between-seam jerk [m/s³]", "idle time [s]", "episodes"], table))
+    return lines, summary
+
+
+def _clean(failures: str) -> bool:
+    from ..sim.policies import FailureModes
+    return FailureModes.parse(failures) == FailureModes()
+
+
+def error_models_section(proto: Protocol, rows: list[dict]) -> tuple[list[str], dict]:
+    """The ``error_models`` kind: per sim and robot, success and mean jerk of each mode under each
+    error model (the protocol's ``failures``), and per error model the jerk growth over the clean
+    cell (``none``), its ratio to baseline's growth (bootstrap, cells resampled whole) and the
+    paired success difference to baseline. Returns the lines and the summary entries."""
+    lines, summary = [], {}
+    models = list(proto.failures)
+    for (sim, robot), g in sorted(_group(rows, "sim", "robot").items()):
+        lines.append(f"\n#### {sim} / {robot}\n")
+        by = _group(g, "variant", "failures")
+        header = ["variant"] + [f"`{f}`" for f in models]
+        st, jt = [], []
+        for v in proto.variants:
+            if not any(by.get((v, f)) for f in models):
+                continue
+            st.append([f"`{v}`"] + [stats.wilson([r["success"] for r in by.get((v, f), [])]).fmt(2) for f in models])
+            jt.append([f"`{v}`"] + [stats.mean_t([r["mean_jerk"] for r in by.get((v, f), [])]).fmt(1) for f in models])
+        lines += ["Success [Wilson 95 %]:\n", _table(header, st),
+                  "\nMean end-effector jerk [m/s³], mean [95 % t interval]:\n", _table(header, jt)]
+        clean = next((f for f in models if _clean(f)), None)
+        if clean is None:
+            continue
+        gl = []
+        for f in models:
+            if f == clean:
+                continue
+            for v in proto.variants:
+                gv = [r for r in g if r["variant"] == v and r["failures"] in (clean, f)]
+                if not gv:
+                    continue
+                ref = [r for r in g if r["variant"] == proto.baseline and r["failures"] in (clean, f)]
+                compared = v != proto.baseline and bool(ref)
+                growth, ratio, d_s = _growth(gv, ref if compared else [], lambda r: r["failures"] == clean,
+                                             lambda r, f=f: r["failures"] == f)
+                gl.append([f"`{f}`", f"`{v}`", growth.fmt(2, pct=True), ratio.fmt(2) if compared else "-",
+                           d_s.fmt(2) if compared else "-"])
+                summary[f"{sim}/{robot}/{f}/{v}/growth"] = {
+                    "jerk_growth": growth.as_dict(), "growth_ratio": ratio.as_dict() if compared else None,
+                    "success_difference": d_s.as_dict() if compared else None}
+        lines += [f"\nJerk growth from clean (`{clean}`) to each error model (bootstrap 95 %, cells resampled "
+                  f"whole), its ratio to `{proto.baseline}`'s growth (<= 0.2 is the issue's bar) and the paired "
+                  f"success difference to `{proto.baseline}` under that model:\n",
+                  _table(["error model", "variant", "jerk growth", f"growth / {proto.baseline}'s",
+                          f"Δ success vs {proto.baseline} (paired)"], gl)]
+    return lines, summary
 
 
 def _plot_noise(proto: Protocol, sim: str, robot: str, rows: list[dict], levels: list, out: Path) -> Path:
@@ -331,6 +437,11 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
         summary["protocols"][proto.name] = _summary(proto, prow)
         if proto.kind == "noise_sweep":
             md += noise_section(proto, prow, out, plots)
+            continue
+        if proto.kind in ("chunks", "error_models"):
+            section, extra = (chunks_section if proto.kind == "chunks" else error_models_section)(proto, prow)
+            md += section
+            summary["protocols"][proto.name].update(extra)
             continue
         for (sim, robot, failures, sched), g in sorted(_group(prow, "sim", "robot", "failures", "schedule").items()):
             where = f" / schedule `{sched}`" if sched else ""

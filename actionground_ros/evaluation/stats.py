@@ -8,7 +8,8 @@
   interval (for success the difference of 0/1 outcomes: a paired-proportion interval);
 * growth ratios (jerk growth from sigma 0 to 0.4, one mode's growth over baseline's):
   :func:`growth` and :func:`growth_ratio` bootstrap over cells, resampling whole cells so
-  that the pairing across sigma levels and modes is kept.
+  that the pairing across sigma levels and modes is kept; :func:`ratio_of_means` likewise
+  for one variant's mean over another's (seam jerk against ``replace``).
 
 Every function takes plain sequences, drops non-finite values where that is the only
 sensible reading (stated per function) and returns NaN bounds when there are too few
@@ -140,6 +141,20 @@ def growth_ratio(mode_zero: Mapping, mode_high: Mapping, base_zero: Mapping, bas
         g_mode = x[:, 1].mean() / x[:, 0].mean() - 1.0
         g_base = x[:, 3].mean() / x[:, 2].mean() - 1.0
         return float(g_mode / g_base) if g_base != 0 else _NAN
+
+    return bootstrap(rows, ratio, **kw)
+
+
+def ratio_of_means(a: Mapping, b: Mapping, **kw) -> Interval:
+    """``mean(a) / mean(b)`` over the cells both have (finite values), percentile bootstrap
+    resampling whole cells (paired: e.g. one seam strategy's seam jerk over replace's on the
+    same layout, seed, error draw and latency). Below 1: ``a`` is smaller."""
+    keys = [k for k in a if k in b]
+    rows = [(float(a[k]), float(b[k])) for k in keys]
+
+    def ratio(x: np.ndarray) -> float:
+        den = x[:, 1].mean()
+        return float(x[:, 0].mean() / den) if den != 0 else _NAN
 
     return bootstrap(rows, ratio, **kw)
 
