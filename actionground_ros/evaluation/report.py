@@ -488,7 +488,9 @@ def _json_default(o):
 
 _CSV_FIELDS = ("key", "sim", "robot", "variant", "layout", "seed", "failures", "max_steps", "success", "grasped",
                "stability", "precision", "efficiency", "cumulative_jerk", "mean_jerk", "phase_accuracy",
-               "placement_error", "end", "steps", "residual_mean", "residual_p95", "overhead_p50_us", "wall_s")
+               "placement_error", "end", "steps", "residual_mean", "residual_p95", "overhead_p50_us", "wall_s",
+               # the node's execution path (lockstep rows; empty on the direct path's)
+               "schedule", "policy", "seam_jerk", "between_seam_jerk", "idle_time")
 
 
 def _write_csv(rows: list[dict], path: Path) -> None:
