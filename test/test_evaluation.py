@@ -423,4 +423,6 @@ def test_the_default_file_has_the_chunks_and_structured_noise_protocols():
     # the clean and noise 0.2 cells are the modes protocol's episodes (run once)
     modes = {e.key for e in plan.protocol("modes").episodes}
     shared = [e for e in structured.episodes if e.key in modes]
-    assert {e.failures for e in shared} == {"none", "noise=0.2"} and len(shared) == 800
+    per_model = len(structured.variants) * len(structured.robots) * len(structured.layouts) * len(structured.seeds)
+    assert {e.failures for e in shared} == {"none", "noise=0.2"} and len(shared) == 2 * per_model
+    assert len(structured.episodes) == 5 * per_model and len(structured.layouts) == 10

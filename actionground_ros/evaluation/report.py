@@ -178,7 +178,10 @@ def chunks_section(proto: Protocol, rows: list[dict]) -> tuple[list[str], dict]:
     jerk, idle time, the paired success difference. Returns the lines and the summary entries."""
     lines, summary = [], {}
     ref_name = proto.baseline
-    for (sim, robot, failures), g in sorted(_group(rows, "sim", "robot", "failures").items()):
+    order = {f: i for i, f in enumerate(proto.failures)}  # the protocol's order: clean first
+    groups = _group(rows, "sim", "robot", "failures")
+    for (sim, robot, failures) in sorted(groups, key=lambda k: (k[0], k[1], order.get(k[2], len(order)), k[2])):
+        g = groups[(sim, robot, failures)]
         lines.append(f"\n#### {sim} / {robot} / failures `{failures}`\n")
         table = []
         by = _group(g, "variant", "schedule")
