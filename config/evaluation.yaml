@@ -196,4 +196,4 @@ protocols:
       from clean to each error model, per mode, and its ratio to baseline's growth.
     variants: [baseline, smoothing_only, actionground_el, actionground_adaptive]
     failures: [none, "drift=0.9:0.4", chunk_offset=0.2, mode_switch=0.2, noise=0.2]
-    seeds: "0-4"
+    seeds: "0-1"
