@@ -65,6 +65,7 @@ variants:
   seam_replace: {mode: baseline, chunk_seam: replace}
   seam_ensemble: {mode: baseline, chunk_seam: ensemble}
   seam_crossfade: {mode: baseline, chunk_seam: crossfade}
+  seam_carry: {mode: baseline, chunk_seam: carry}
   adaptive_replace: {mode: actionground_adaptive, chunk_seam: replace}
 protocols:
   modes:
@@ -180,7 +181,7 @@ protocols:
       300 ms, clean and with per-chunk offsets of sigma 0.2 (each chunk's plan offset on its own: the
       chunks disagree at the seams). Seam jerk is the end-effector jerk within +-2 policy steps of a
       seam, between-seam jerk the rest; idle time is the time the arm had no due step.
-    variants: [seam_replace, seam_ensemble, seam_crossfade, adaptive_replace]
+    variants: [seam_replace, seam_ensemble, seam_crossfade, seam_carry, adaptive_replace]
     baseline: seam_replace
     failures: [none, chunk_offset=0.2]
     schedules: ["H=16,k=8,latency=0", "H=16,k=8,latency=0.1", "H=16,k=8,latency=0.3"]

@@ -413,10 +413,10 @@ def test_the_default_file_has_the_chunks_and_structured_noise_protocols():
     chunks, structured = plan.protocol("chunks"), plan.protocol("structured_noise")
     # a seam strategy is a variant that sets the node's chunk_seam: one line in the file
     assert all(dict(e.overrides).get("chunk_seam") for e in chunks.episodes)
-    assert {dict(e.overrides)["chunk_seam"] for e in chunks.episodes} >= {"replace", "ensemble", "crossfade"}
+    assert {dict(e.overrides)["chunk_seam"] for e in chunks.episodes} >= {"replace", "ensemble", "crossfade", "carry"}
     assert sorted({e.schedule for e in chunks.episodes}) == [f"H=16,k=8,m=-1,latency={x},jitter=0" for x in (0, 0.1, 0.3)]
-    # 4 strategies x 3 latencies x 2 error models x 2 robots x 10 layouts x 2 seeds; paired cells of 20 episodes
-    assert len(chunks.episodes) == 960
+    # 5 variants x 3 latencies x 2 error models x 2 robots x 10 layouts x 2 seeds; paired cells of 20 episodes
+    assert len(chunks.episodes) == 1200
     assert {e.failures for e in structured.episodes} == {"none", "drift=0.9:0.4", "chunk_offset=0.2",
                                                         "mode_switch=0.2", "noise=0.2"}
     assert not any(e.schedule for e in structured.episodes)
