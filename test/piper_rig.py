@@ -73,6 +73,7 @@ class Rig:
                 Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in p.items()])
             self.nodes.append(self.node)
         self.peer = rclpy.create_node("bridge_test_peer", context=self.ctx)
+        self._clients = {}  # (service type, name) -> the peer's client (call)
         self.nodes.append(self.peer)
         self.states = []  # positions of every joint_states message
         self.js = []  # (header stamp [s], positions, wall receive time [s])
@@ -154,16 +155,20 @@ class Rig:
 
     def call(self, srv_type, name: str, request=None, timeout: float = 10.0):
         """Call a service of the bridge from the peer node over DDS; the response (or fail)."""
-        client = self.peer.create_client(srv_type, name)
-        try:
-            assert client.wait_for_service(timeout_sec=5.0), f"service {name} not available"
-            fut = client.call_async(request if request is not None else srv_type.Request())
-            done = threading.Event()
-            fut.add_done_callback(lambda _: done.set())
-            assert done.wait(timeout), f"no answer from {name} within {timeout} s"
-            return fut.result()
-        finally:
-            self.peer.destroy_client(client)
+        # One client per service, kept: a client made anew for each call (the same service
+        # name, right after the last one was destroyed) was once not matched with the bridge's
+        # server within 5 s in a whole suite (change_state, a fourth call in one test), while the
+        # bridge ran on. A kept client is matched once.
+        key = (srv_type, name)
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = self.peer.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=10.0), f"service {name} not available"
+        fut = client.call_async(request if request is not None else srv_type.Request())
+        done = threading.Event()
+        fut.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f"no answer from {name} within {timeout} s"
+        return fut.result()
 
     def joint_frames(self, since: int = 0, sync: bool = False):
         """The recorded 0x155-0x157 frames, from the ``since``-th on (all sent so far: ``sync``)."""
