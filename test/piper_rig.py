@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import os
-import subprocess
-import sys
 import threading
 import time
 from typing import Callable, List
@@ -215,53 +212,6 @@ class Rig:
         if errors:
             raise errors[0]
 
-
-
-class BridgeProcess:
-    """``python -m actionground_ros.nodes.piper_can_bridge -p simulated:=true [-p ...]`` as a
-    process of its own (what ``ros2 run`` starts), and a peer node on a context of its own that
-    records its ``joint_states_single`` (:attr:`states`) and may command it (:attr:`pub_cmd`).
-
-    Args:
-        params: More ``name:=value`` parameters of the bridge.
-        name: The peer node's name.
-    """
-
-    def __init__(self, *params: str, name: str = "bridge_process_peer"):
-        args = [a for p in ("simulated:=true", *params) for a in ("-p", p)]
-        self.proc = subprocess.Popen([sys.executable, "-m", "actionground_ros.nodes.piper_can_bridge", "--ros-args", *args],
-                                     cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.ctx = Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node(name, context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.states: list = []
-        self.node.create_subscription(JointState, "joint_states_single", self.states.append, 50)
-        self.pub_cmd = self.node.create_publisher(JointState, "actionground/joint_command", 10)
-
-    def spin_until(self, pred: Callable[[], bool], timeout: float = 30.0, step: float = 0.1) -> bool:
-        """Spin the peer until ``pred()``, ``timeout`` [s] or the process exits; ``pred()``."""
-        deadline = time.monotonic() + timeout
-        while not pred() and time.monotonic() < deadline and self.proc.poll() is None:
-            self.executor.spin_once(timeout_sec=step)
-        return bool(pred())
-
-    def stop(self, signum) -> str:
-        """The peer goes, then ``signum`` to the process (if it still runs); its whole output.
-        A process that does not exit within 20 s is killed (and the wait raises)."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.ctx)
-        try:
-            if self.proc.poll() is None:
-                self.proc.send_signal(signum)
-            return self.proc.communicate(timeout=20)[0]
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
 
 def tap_states(bridge, sink: Callable) -> None:
     """Call ``sink`` with every state the bridge's driver accepts, before the bridge publishes

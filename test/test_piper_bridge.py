@@ -461,28 +461,51 @@ def test_a_signal_while_the_arm_moves_brakes_it_to_rest_before_the_process_exits
     # at speed, and the firmware, left with a target on a moving path, stopped the arm as hard
     # as its drives could. The process now takes the lifecycle shutdown first, which brakes the
     # last command to rest through the limiter (nodes/runtime.run, AutostartMixin.shutdown_on_exit).
+    import os
     import signal
+    import subprocess
+    import sys
+    from pathlib import Path
 
-    from piper_rig import BridgeProcess
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    bridge = BridgeProcess("command_hold_timeout:=2.0", "command_estop_timeout:=3.0", name="signal_check")
-    states = bridge.states
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, "-m", "actionground_ros.nodes.piper_can_bridge", "--ros-args",
+                             "-p", "simulated:=true", "-p", "command_hold_timeout:=2.0", "-p", "command_estop_timeout:=3.0"],
+                            cwd=root, env=dict(os.environ, PYTHONPATH=str(root)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("signal_check", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    states = []
+    node.create_subscription(JointState, "joint_states_single", states.append, 50)
+    pub = node.create_publisher(JointState, "actionground/joint_command", 10)
     try:
-        assert bridge.spin_until(lambda: bool(states)), f"no joint_states_single from the bridge (exit {bridge.proc.poll()})"
+        deadline = time.monotonic() + 30.0
+        while not states and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.1)
+        assert states, f"no joint_states_single from the bridge (exit {proc.poll()})"
         q0 = np.array(states[-1].position[:6])
         # J1 away at 1 rad/s (the bridge's stream limits it), until it is seen moving
         t0, moving = time.monotonic(), False
         while time.monotonic() - t0 < 10.0 and not moving:
             msg = JointState(name=[f"joint{i}" for i in range(1, 7)],
                              position=list(q0 + [min(1.0, 1.0 * (time.monotonic() - t0)), 0, 0, 0, 0, 0]))
-            bridge.pub_cmd.publish(msg)
-            bridge.executor.spin_once(timeout_sec=0.005)
+            pub.publish(msg)
+            executor.spin_once(timeout_sec=0.005)
             moving = bool(states[-1].velocity) and abs(states[-1].velocity[0]) > 0.3
         assert moving, f"the arm did not move: {states[-1].velocity}"
+        proc.send_signal(getattr(signal, stop))
+        out = proc.communicate(timeout=20)[0]
     finally:
-        out = bridge.stop(getattr(signal, stop))
-    proc = bridge.proc
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        if proc.poll() is None:
+            proc.kill()
     assert proc.returncode == 0, out[-3000:]
     braked = re.search(r"shutdown: braked to rest through the limiter \((\d+) command sets", out)
     assert braked and int(braked.group(1)) >= 2, out[-3000:]

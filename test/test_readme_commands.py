@@ -146,16 +146,32 @@ def test_piper_can_bridge_simulated_publishes_joint_states(stop):
     # The README's command with -p simulated:=true (no arm): the bridge configures, activates
     # and publishes joint_states_single from the simulated Piper; Ctrl-C ends it cleanly, and so
     # does SIGTERM (ros2 launch's second signal; the process's own handler, not rclpy's).
-    from piper_rig import BridgeProcess
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
 
-    bridge = BridgeProcess(name="readme_check")
+    proc = subprocess.Popen([PY, "-m", "actionground_ros.nodes.piper_can_bridge", "--ros-args", "-p", "simulated:=true"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("readme_check", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    got = []
+    node.create_subscription(JointState, "joint_states_single", got.append, 10)
     try:
-        assert bridge.spin_until(lambda: len(bridge.states) >= 5), \
-            f"no joint_states_single from the bridge (exit {bridge.proc.poll()})"
-        assert list(bridge.states[-1].name[:6]) == [f"joint{i}" for i in range(1, 7)]
+        deadline = time.monotonic() + 30.0
+        while len(got) < 5 and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.1)
+        assert len(got) >= 5, f"no joint_states_single from the bridge (exit {proc.poll()})"
+        assert list(got[-1].name[:6]) == [f"joint{i}" for i in range(1, 7)]
     finally:
-        out = bridge.stop(stop)
-    proc = bridge.proc
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        proc.send_signal(stop)
+        out = proc.communicate(timeout=20)[0]
     assert proc.returncode == 0, out[-2000:]
     assert "Traceback" not in out and "Fatal Python error" not in out, out[-2000:]
 
