@@ -89,7 +89,10 @@ def test_end_to_end_the_arm_follows_actionground_node():
             m = Float64MultiArray()
             m.data = [0.3, 0.3, -0.2, 0.0, 0.0, 0.0, -1.0]
             act.publish(m)
-            assert wait(lambda: c.received == i + 1 and c.pending == 0, 5.0), c.as_dict()
+            # balanced() first: the node counts an action received before it refines it (ms),
+            # and read in that window pending was still 0: the next action went out before a
+            # tick took this one, and under load it was superseded (2-3 of 10, two CPU hogs).
+            assert wait(lambda: c.received == i + 1 and c.balanced() and c.pending == 0, 5.0), c.as_dict()
         target = lambda: r.node.streamer.target  # noqa: E731
         assert wait(lambda: np.abs(np.array(r.bridge.sim.state().q) - target()).max() < 2e-3, 10.0), (
             f"sim q {r.bridge.sim.state().q}, node target {target()}, node {r.node.status_code()} "
@@ -97,7 +100,7 @@ def test_end_to_end_the_arm_follows_actionground_node():
         # joint_states back: the published feedback follows the arm (waited for: on a loaded
         # machine the last recorded message can trail the arm's state by a few periods)
         assert wait(lambda: np.abs(np.array(r.states[-1][:6]) - target()).max() < 5e-3, 5.0), r.states[-1]
-        assert r.node.counters.executed >= 9 and r.bridge.fault is None
+        assert r.node.counters.executed >= 9 and r.bridge.fault is None, (r.node.counters.as_dict(), r.bridge.fault)
     finally:
         stop.set()
         scene_thread.join(2.0)
@@ -497,9 +500,9 @@ def test_a_signal_while_the_arm_moves_brakes_it_to_rest_before_the_process_exits
             pub.publish(msg)
             executor.spin_once(timeout_sec=0.005)
             moving = bool(states[-1].velocity) and abs(states[-1].velocity[0]) > 0.3
-        assert moving, f"the arm did not move: {states[-1].velocity}"
         proc.send_signal(getattr(signal, stop))
         out = proc.communicate(timeout=20)[0]
+        assert moving, f"the arm did not move: {states[-1].velocity}\n{out[-3000:]}"
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 
 from actionground_ros.piper import codec
 from actionground_ros.piper import protocol as P
-from actionground_ros.piper.driver import (CAN_ERR_BUSOFF, PiperConnectionError, PiperDriver, PiperFault,
-                                           check_socketcan)
+from actionground_ros.piper.driver import (CAN_ERR_BUSOFF, LISTEN_CREDIT, RECEIVE_STALL_TIMEOUT, PiperConnectionError,
+                                           PiperDriver, PiperFault, check_socketcan)
 from waiting import wait_until
 
 Q = (0.0, 1.3, -0.9, 0.0, 1.0, 0.0)
@@ -246,6 +246,93 @@ def test_case_41_feedback_loss_detected_on_the_wall_clock(rig):
     assert all(before <= drv.fault_timeout for before, why, _ in seen if why is None), seen
     _, why, after = seen[-1]
     assert "lost" in why and after > drv.fault_timeout and drv.latest() is None, seen[-1]
+
+
+def _came_round(f, t: float) -> None:
+    """Wait until the driver's receive thread has finished a pass at clock time ``t``."""
+    assert wait(lambda: f.drv._rx_mark == t, 5.0), (f.drv._rx_mark, t)
+
+
+def test_a_stall_of_this_process_is_not_lost_feedback():
+    # Issue 20 (the CI run of stop 25): the simulated bridge faulted on "joint feedback lost for
+    # 0.333 s" right after activation. The whole process had stalled (the GIL held), the arm's
+    # frames were still to be read, and the tick judged the newest state's age before the
+    # receive thread came round. Lost feedback is now the silence the receiver heard.
+    f = Feeder(stall_tolerant=True)
+    try:
+        drv = f.drv
+        f.state(100.0, Q)
+        assert drv.health() is None
+        f.clock.t = 100.333  # the process stalled 333 ms; no frame was read meanwhile
+        _came_round(f, 100.333)
+        assert drv.health() is None  # 0.333 s old, but only one pass (LISTEN_CREDIT) heard
+        assert drv._heard_silence == pytest.approx(LISTEN_CREDIT)
+        f.state(100.334, Q)  # the frames sent meanwhile, read now: a fresh state
+        assert drv.health() is None and drv._heard_silence == 0.0
+        # The same silence heard pass by pass (5 ms steps, the receiver running): lost, at
+        # fault_timeout of silence heard.
+        t = 100.334
+        for k in range(1, 22):
+            t = round(100.334 + 0.005 * k, 6)
+            f.clock.t = t
+            _came_round(f, t)
+            why = drv.health()
+            if k <= 19:
+                assert why is None, (k, why, drv._heard_silence)
+        assert why is not None and "feedback lost" in why, (why, drv._heard_silence)
+    finally:
+        f.close()
+
+
+def test_a_receive_thread_that_does_not_come_round_is_a_fault_of_its_own(monkeypatch):
+    f = Feeder(stall_tolerant=True)
+    try:
+        drv = f.drv
+        f.state(100.0, Q)
+        frozen, inside = threading.Event(), threading.Event()
+        recv = drv._bus.recv
+
+        def stuck_recv(timeout=None):
+            if frozen.is_set():
+                inside.set()
+                while frozen.is_set():
+                    time.sleep(0.001)
+            return recv(timeout=timeout)
+
+        monkeypatch.setattr(drv._bus, "recv", stuck_recv)
+        _came_round(f, 100.0)
+        frozen.set()
+        assert wait(inside.is_set, 5.0)
+        f.clock.t = 100.0 + RECEIVE_STALL_TIMEOUT - 0.01
+        assert drv.health() is None  # not heard silent, not stalled long enough
+        f.clock.t = 100.0 + RECEIVE_STALL_TIMEOUT + 0.01
+        why = drv.health()
+        assert why is not None and "receive thread stalled" in why and "lost" not in why, why
+        frozen.clear()
+        f.state(100.0 + RECEIVE_STALL_TIMEOUT + 0.02, Q)
+        assert drv.health() is None
+    finally:
+        f.close()
+
+
+def test_a_stall_of_this_process_is_not_lost_feedback_on_real_threads(rig):
+    # End to end: this thread keeps the GIL for 0.3 s (the switch interval raised), so neither
+    # the arm's thread nor the driver's receive thread runs meanwhile, as in a process stalled
+    # by a blocking call; the health check right after is not a feedback fault.
+    import sys
+    arm, drv = rig
+    assert wait(lambda: drv.health() is None and drv.latest() is not None)
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(5.0)
+    try:
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            pass
+        why = drv.health()
+    finally:
+        sys.setswitchinterval(old)
+    assert why is None, why
+    assert wait(lambda: drv.health() is None and drv.latest() is not None)
 
 
 def test_case_42_transmit_failure_counted_and_reported():

@@ -77,6 +77,19 @@ SECOND_SENDER_RETURNS = 3
 #: with bursts read at once: a lost frame at 2.9 rad/s, then a frame within 0.6 rad of one
 #: 0.2 s old, counted as a return). A second sender at 1/4 of the arm's rate or more is seen.
 SECOND_SENDER_RETURN_AGE = 4
+#: The receive thread's poll timeout [s] (``bus.recv``): how often it wakes on a silent bus.
+RECEIVE_POLL = 0.01
+#: The most one pass of the receive loop counts as time spent listening [s]. Lost feedback is
+#: silence heard by the receive thread, not the age of the newest state: when this process
+#: stalls (the GIL held by a blocking DDS publish, the CPU taken by other work), the arm's frames
+#: wait in the socket and the tick can run before the receiver has read them; the age alone
+#: then said "feedback lost" for the host's stall (issue 20: "joint feedback lost for 0.333 s"
+#: right after activation, the simulated arm's thread stalled with the rest of the process).
+#: A pass longer than this was a stall of this process, and counts as this much.
+LISTEN_CREDIT = 0.025
+#: The receive thread has not come round for this long [s] (at least ``fault_timeout``): a
+#: fault of its own (this process stalled, or the thread is stuck), not lost feedback.
+RECEIVE_STALL_TIMEOUT = 0.5
 
 
 @functools.lru_cache(maxsize=1)
@@ -272,6 +285,11 @@ class PiperDriver:
         clock: monotonic time source [s] for feedback stamps and the fault checks; the
             default is ``time.monotonic``. Tests pass a manual clock so that the
             ``fault_timeout`` bound is checked exactly rather than through thread timing.
+        stall_tolerant: judge lost feedback by the silence the receive thread heard (each pass
+            of its loop counted at most :data:`LISTEN_CREDIT`), so that a stall of this process
+            is not taken for the arm going silent; a receive thread that has not come round for
+            :data:`RECEIVE_STALL_TIMEOUT` is a fault of its own. Default: with the default clock
+            only (a manual clock's steps would read as stalls); False: the newest state's age.
         bus_timestamps: time the frames by their bus timestamps (``msg.timestamp``: the
             kernel's receive time on SocketCAN) where the bus gives them, else by ``clock`` when
             read. Default: with the default clock only (an injected clock is then the one time
@@ -318,7 +336,7 @@ class PiperDriver:
                  velocity_limit: Optional[Sequence[float]] = None,
                  position_tolerance: float = POSITION_TOLERANCE, feedback_period: float = 0.005,
                  on_state: Optional[Callable[[PiperState], None]] = None,
-                 bus_timestamps: Optional[bool] = None):
+                 bus_timestamps: Optional[bool] = None, stall_tolerant: Optional[bool] = None):
         if hard_lower is None or hard_upper is None or velocity_limit is None:
             lo, hi, vel = piper_hard_limits()
             hard_lower = lo if hard_lower is None else hard_lower
@@ -343,6 +361,11 @@ class PiperDriver:
         # Bus timestamps order a cycle's frames, and time them for the second-sender check, on
         # the real clock; an injected clock (tests) is the one time base then unless told.
         self._bus_times = (clock is time.monotonic) if bus_timestamps is None else bool(bus_timestamps)
+        self._stall_tolerant = (clock is time.monotonic) if stall_tolerant is None else bool(stall_tolerant)
+        # Listening accounting (the receive thread writes, health() reads; float stores are
+        # atomic): silence heard since the newest state [s], and when the loop last came round.
+        self._heard_silence = 0.0
+        self._rx_mark: Optional[float] = None
         self.interface, self.channel, self.bitrate = interface, channel, int(bitrate)
         self.feedback_window = float(feedback_window)
         self.fault_timeout = float(fault_timeout)
@@ -405,6 +428,7 @@ class PiperDriver:
             except (can.CanError, OSError) as exc:
                 raise PiperConnectionError(f"cannot open CAN {self.interface}:{self.channel}: {exc}") from exc
         self._stop.clear()
+        self._rx_mark, self._heard_silence = self._clock(), 0.0
         self._thread = threading.Thread(target=self._receive, name="piper-rx", daemon=True)
         self._thread.start()
         return self
@@ -428,12 +452,22 @@ class PiperDriver:
     def _receive(self) -> None:
         while not self._stop.is_set():
             try:
-                msg = self._bus.recv(timeout=0.01)
+                msg = self._bus.recv(timeout=RECEIVE_POLL)
             except Exception:  # a closed or broken bus: the health check reports the silence
-                time.sleep(0.01)
-                continue
+                time.sleep(RECEIVE_POLL)
+                msg = None
+            now = self._clock()
+            self._listened(now)
             if msg is not None:
-                self._handle(msg, self._clock())
+                self._handle(msg, now)
+
+    def _listened(self, now: float) -> None:
+        """One pass of the receive loop ended at ``now``: the time since the last counts as
+        heard silence (reset by each new state), at most :data:`LISTEN_CREDIT`."""
+        mark = self._rx_mark
+        if mark is not None:
+            self._heard_silence += min(max(0.0, now - mark), LISTEN_CREDIT)
+        self._rx_mark = now
 
     def _handle(self, msg, now: float) -> None:
         if msg.is_error_frame:
@@ -565,6 +599,7 @@ class PiperDriver:
                     return None
                 self._reference = (qa, per_joint)
                 self._implausible_since = None
+                self._heard_silence = 0.0
                 self._state = PiperState(
                     stamp=stamp, q=q,
                     qd=tuple(self._speed) if all(v is not None for v in self._speed) else None,
@@ -660,7 +695,9 @@ class PiperDriver:
         if s is None:
             return "no joint feedback from the arm"
         if now - s.stamp > self.fault_timeout:
-            return f"joint feedback lost for {now - s.stamp:.3f} s"
+            why = self._silence_fault(now, now - s.stamp)
+            if why is not None:
+                return why
         if self._tx_fail_since is not None and now - self._tx_fail_since > self.fault_timeout:
             return f"commands fail to transmit for {now - self._tx_fail_since:.3f} s"
         if status is not None and status.ok and (status.ctrl_mode != P.CtrlMode.CAN
@@ -683,6 +720,21 @@ class PiperDriver:
             off = [j + 1 for j, e in enumerate(enabled) if not e]
             return (f"joint driver(s) {off} report disabled while the arm is commanded (the joint is not "
                     "held); re-enable")
+        return None
+
+    def _silence_fault(self, now: float, age: float) -> Optional[str]:
+        """The newest state is ``age`` [s] old (beyond ``fault_timeout``): the fault, or None
+        while the receive thread has not yet heard ``fault_timeout`` of silence (it was
+        stalled with this process; the frames sent meanwhile are still to be read)."""
+        mark = self._rx_mark
+        if not self._stall_tolerant or self._thread is None or not self._thread.is_alive() or mark is None:
+            return f"joint feedback lost for {age:.3f} s"
+        behind = max(0.0, now - mark)
+        if self._heard_silence + min(behind, LISTEN_CREDIT) > self.fault_timeout:
+            return f"joint feedback lost for {age:.3f} s"
+        if behind > max(RECEIVE_STALL_TIMEOUT, self.fault_timeout):
+            return (f"CAN receive thread stalled for {behind:.3f} s (newest state {age:.3f} s old): this "
+                    "process did not run it (an overloaded host? see docs/piper_hardware.md, under load)")
         return None
 
     @property
