@@ -11,7 +11,9 @@ counted; a well-formed frame is not a true one, and the arm's target is set
 from these states at enable); joint commands go out as a complete set
 (0x151 mode, 0x155-0x157, 0x159) or not at all; bus-off (error frames),
 lost feedback and transmit failures are detected within ``fault_timeout``
-(100 ms by default; the SDK takes ~250 ms or never); a second sender on the
+(100 ms by default; the SDK takes ~250 ms or never; lost feedback is silence the
+receive thread heard, so that a stall of this process is not taken for the
+arm's: :data:`LISTEN_CREDIT`); a second sender on the
 feedback IDs (another arm or tool on the bus: frames of one ID faster than the
 arm sends them, or alternating between two positions) is a fault and no state
 is used while it stands; the e-stop is the damped 0x150 B0 = 0x01, never the
