@@ -160,9 +160,12 @@ def ros_runners(tmp_path_factory):
                 live.pop(other).close()
             tmp = tmp_path_factory.mktemp(f"interfaces_{robot_name}")
             # The Panda's bridge and node run at 1 kHz: at a quarter of real time a loaded machine keeps up
-            # (the runner's wall-clock budget scales with it).
+            # (the runner's wall-clock budget scales with it). The Piper's at half: at full speed with two
+            # CPU hogs beside the suite the bridge ran at 0.81 of real time and the node's and policy's
+            # wall-clock delays, on sim time, stretched one episode past its 300 steps (joint_absolute,
+            # actionground_el, layout 2).
             runner = RosRunner(robot_name, lenient_config(tmp, robot_name), tmp / "run", FailureModes(), record=False,
-                               real_time_factor=0.25 if robot_name == "panda" else 1.0)
+                               real_time_factor=0.25 if robot_name == "panda" else 0.5)
             live[robot_name] = runner
             runner.start()
         return live[robot_name]
