@@ -198,3 +198,24 @@ protocols:
     variants: [baseline, smoothing_only, actionground_el, actionground_adaptive]
     failures: [none, "drift=0.9:0.4", chunk_offset=0.2, mode_switch=0.2, noise=0.2]
     seeds: "0-1"
+  learned:
+    kind: modes
+    title: "13. Learned stand-in (behaviour clone of the expert, single step) x mode"
+    description: >
+      The behaviour-cloning MLP of sim.learned (trained by python -m actionground_ros.sim.learned_train on
+      demonstration seeds 1000+, disjoint from these; a memoryless clone: it never reopens a gripper it
+      closed on nothing), clean and with i.i.d. XY noise 0.2, paired by layout, seed and noise draw.
+    policy: learned
+    variants: [baseline, smoothing_only, actionground_el, actionground_adaptive]
+    failures: [none, noise=0.2]
+    seeds: "0-1"
+  learned_chunk:
+    kind: modes
+    title: "14. Learned stand-in, chunked (H = 16, 8 executed open loop per inference) x mode"
+    description: >
+      The same clone with a 16-step chunk head, 8 steps executed per inference (ACT's way), through the
+      corrector one step at a time, clean and with i.i.d. XY noise 0.2.
+    policy: learned_chunk
+    variants: [baseline, smoothing_only, actionground_el, actionground_adaptive]
+    failures: [none, noise=0.2]
+    seeds: "0-1"
