@@ -2,6 +2,8 @@
 
 import threading
 
+import pytest
+
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -124,3 +126,54 @@ def test_a_hung_child_leaves_its_thread_stacks_in_its_log_before_the_kill(tmp_pa
     assert p.wait(timeout=0.2) != 0  # it never exits by itself: killed
     log = p.log_path.read_text()
     assert "did not exit within 0.2 s" in log and "stuck_in_here" in log, log
+
+
+def _piper_can_bridge(ctx):
+    from rclpy.parameter import Parameter
+
+    from actionground_ros.nodes.piper_can_bridge import PiperCanBridge
+
+    return PiperCanBridge(context=ctx, parameter_overrides=[
+        Parameter("simulated", value=True), Parameter("autostart", value=False)])
+
+
+def _actionground_node(ctx):
+    from rclpy.parameter import Parameter
+
+    from actionground_ros.core.params import load_params
+    from actionground_ros.nodes.actionground_node import ActionGroundNode
+    from node_harness import ROOT
+
+    p = load_params(ROOT / "config" / "piper.yaml")
+    p.update(autostart=False)
+    return ActionGroundNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in p.items()])
+
+
+@pytest.mark.parametrize("make", [_piper_can_bridge, _actionground_node])
+def test_a_destroyed_lifecycle_node_leaves_the_graph_with_its_lifecycle_services(make):
+    # rclpy's LifecycleNode kept its state machine (the lifecycle services, the node) until
+    # the garbage collector freed the node object: a test process's bridges piled up on the
+    # graph, and a new bridge's clients saw the dead ones' get_state servers (1 run in 7 of
+    # test_piper_safety failed "service ... not available"). The node object is held here,
+    # as a collector that has not come round yet would.
+    ctx = Context()
+    rclpy.init(context=ctx)
+    observer = rclpy.create_node("graph_observer", context=ctx)
+    node = make(ctx)
+    bare = node.get_name()
+    name = f"/{bare}"
+    lifecycle = lambda: sorted(s for s, _ in observer.get_service_names_and_types()  # noqa: E731
+                               if s.startswith(f"{name}/") and s.rsplit("/", 1)[1] in LIFECYCLE_SERVICES)
+    on_graph = lambda: bare in observer.get_node_names()  # noqa: E731
+    try:
+        assert wait_until(lambda: len(lifecycle()) == len(LIFECYCLE_SERVICES) and on_graph(), 5.0), lifecycle()
+        node.destroy_node()
+        assert wait_until(lambda: not lifecycle() and not on_graph(), 5.0), (lifecycle(), observer.get_node_names())
+    finally:
+        observer.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+LIFECYCLE_SERVICES = ("change_state", "get_state", "get_available_states", "get_available_transitions",
+                      "get_transition_graph")

@@ -44,6 +44,17 @@ class AutostartMixin:
         """Current lifecycle state label (unconfigured, inactive, active, finalized)."""
         return self._state_machine.current_state[1]
 
+    def destroy_node(self) -> None:
+        # rclpy's LifecycleNode (Jazzy, 7.1.6) does not destroy its state machine, which owns
+        # the lifecycle services (change_state, get_state, ...) and the transition_event
+        # publisher and holds the node, and through it the context's DDS participant: a
+        # destroyed node stayed on the graph with those services until the garbage collector
+        # freed the Python object. In one test process, bridge after bridge, a new bridge's
+        # clients met 1-33 dead /piper_can_bridge/get_state servers besides the live one, and
+        # each closed rig kept its participant (8 threads); see test_runtime.
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
+
     def shutdown_on_exit(self) -> None:
         """The lifecycle shutdown transition, from inactive or active (what the process does
         before it exits on a signal): a node that streams brakes to rest through its limiter
