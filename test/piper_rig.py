@@ -155,10 +155,11 @@ class Rig:
 
     def call(self, srv_type, name: str, request=None, timeout: float = 10.0):
         """Call a service of the bridge from the peer node over DDS; the response (or fail)."""
-        # One client per service, kept: a client made anew for each call (the same service
-        # name, right after the last one was destroyed) was once not matched with the bridge's
-        # server within 5 s in a whole suite (change_state, a fourth call in one test), while the
-        # bridge ran on. A kept client is matched once.
+        # One client per service, kept (matched once). The "not available" of whole-file runs
+        # (1 in 7) was not the client: the closed rigs' bridges stayed on the graph with their
+        # lifecycle servers until collected, and rmw_fastrtps calls a service available only
+        # while the request readers and reply writers it has discovered under the name are as
+        # many (AutostartMixin.destroy_node now takes them down).
         key = (srv_type, name)
         client = self._clients.get(key)
         if client is None:

@@ -1,4 +1,5 @@
-"""nodes.runtime.SpinThread: an executor spun on a thread stops cleanly before it is shut down."""
+"""nodes.runtime: an executor spun on a thread stops cleanly before it is shut down; a destroyed
+lifecycle node leaves the graph."""
 
 import threading
 
