@@ -226,11 +226,20 @@ def test_node_shutdown_while_moving_brakes_first(h):
     rec = _start(h)
     _drive(h, 0.3)
     assert _speed(rec, h.node.command_period) > 0.05, "moving"
-    h.node.trigger_shutdown()
-    time.sleep(0.2)
-    last = np.array([q for _, q in rec[-2:]])  # the stream ends at rest: its last step is zero
-    assert np.max(np.abs(np.diff(last, axis=0))) < 1e-12, (
-        f"last commands at {_speed(rec, h.node.command_period):.2f} rad/s, then nothing")
+    streamer = h.node.streamer
+    h.node.trigger_shutdown()  # returns once the halt ended (or its 5 s bound)
+    # The stream ends at rest: its last step is at most the one a stream reaching rest can end
+    # on, a_max dt^2 (a stop at speed, 0.05 rad/s and more here, is 10x that and more). It used
+    # to require a last step of exactly 0 (a repeated rest command), which a late tick under
+    # load skips: the last step was 4.7e-5 rad with two CPU hogs.
+    period = h.node.command_period
+    amax = np.asarray(streamer.envelope.acceleration, dtype=float)[:6]
+    last = np.array([q for _, q in rec[-2:]])
+    step = np.abs(np.diff(last, axis=0))[0]
+    assert np.all(step <= amax * period ** 2 + 1e-12) and not np.any(streamer.velocity), (
+        f"last commands at {_speed(rec, period):.3f} rad/s (step {step}), then nothing")
+    n = len(rec)
+    assert not h.wait_for(lambda: len(rec) > n, 0.2), "a command after the shutdown"
 
 
 def test_node_diagnostics_period_live_change_applies_or_is_refused(h):
