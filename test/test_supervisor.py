@@ -520,18 +520,24 @@ def test_a_chunk_whose_last_step_is_past_is_rejected_stale():
     assert c.rejected["stale"] == 8 and c.executed == 0 and c.balanced()
 
 
-def test_ensemble_averages_the_overlapping_predictions_act_style():
-    w = World("piper", overrides={"chunk_seam": "ensemble", "chunk_ensemble_decay": 0.0})
+def two_chunks(overrides: dict, dx: tuple, h: int, seam: float, then: float) -> tuple:
+    """Two stamped chunks of ``h`` steps (0.05 s apart), each a constant dx (``dx[0]``, then
+    ``dx[1]``), the second observed ``seam`` s after the first and run for ``then`` s: (World,
+    the dx of every step refined, in order)."""
+    w = World("piper", overrides=overrides)
     w.activate()
     log = step_log(w)
     t0 = w.t
-    first = np.tile([0.2, 0, 0, 0, 0, 0, -1.0], (8, 1))
-    second = np.tile([0.4, 0, 0, 0, 0, 0, -1.0], (8, 1))
-    w.act(first, offsets=0.05 * np.arange(8), stamp=t0)
-    w.run(int(round(0.1 / w.period)) - 1)
-    w.act(second, offsets=0.05 * np.arange(8), stamp=t0 + 0.1)  # overlaps steps 2..7 of the first
-    w.run(int(round(0.6 / w.period)))
-    dx = [raw[0] for _, _, raw in log]
+    w.act(np.tile([dx[0], 0, 0, 0, 0, 0, -1.0], (h, 1)), offsets=0.05 * np.arange(h), stamp=t0)
+    w.run(int(round(seam / w.period)) - 1)
+    w.act(np.tile([dx[1], 0, 0, 0, 0, 0, -1.0], (h, 1)), offsets=0.05 * np.arange(h), stamp=t0 + seam)
+    w.run(int(round(then / w.period)))
+    return w, np.array([raw[0] for _, _, raw in log])
+
+
+def test_ensemble_averages_the_overlapping_predictions_act_style():
+    # the second chunk overlaps steps 2..7 of the first
+    w, dx = two_chunks({"chunk_seam": "ensemble", "chunk_ensemble_decay": 0.0}, (0.2, 0.4), 8, 0.1, 0.6)
     # Steps 0, 1 of the first; six steps the mean of both; the second's last two alone.
     np.testing.assert_allclose(dx, [0.2, 0.2] + [0.3] * 6 + [0.4, 0.4], atol=1e-12)
     c = w.sup.counters
@@ -540,29 +546,13 @@ def test_ensemble_averages_the_overlapping_predictions_act_style():
 
 
 def test_crossfade_fades_from_the_older_chunk_over_k_steps():
-    w = World("piper", overrides={"chunk_seam": "crossfade", "chunk_seam_steps": 3})
-    w.activate()
-    log = step_log(w)
-    t0 = w.t
-    w.act(np.tile([0.2, 0, 0, 0, 0, 0, -1.0], (8, 1)), offsets=0.05 * np.arange(8), stamp=t0)
-    w.run(int(round(0.1 / w.period)) - 1)
-    w.act(np.tile([0.6, 0, 0, 0, 0, 0, -1.0], (8, 1)), offsets=0.05 * np.arange(8), stamp=t0 + 0.1)
-    w.run(int(round(0.6 / w.period)))
-    dx = [raw[0] for _, _, raw in log]
+    w, dx = two_chunks({"chunk_seam": "crossfade", "chunk_seam_steps": 3}, (0.2, 0.6), 8, 0.1, 0.6)
     np.testing.assert_allclose(dx, [0.2, 0.2, 0.3, 0.4, 0.5] + [0.6] * 5, atol=1e-12)
     assert w.checker.violations == [] and w.sup.counters.balanced()
 
 
 def test_carry_starts_the_newer_chunk_on_the_older_ones_step_and_counts_it():
-    w = World("piper", overrides={"chunk_seam": "carry"})
-    w.activate()
-    log = step_log(w)
-    t0 = w.t
-    w.act(np.tile([0.2, 0, 0, 0, 0, 0, -1.0], (16, 1)), offsets=0.05 * np.arange(16), stamp=t0)
-    w.run(int(round(0.4 / w.period)) - 1)
-    w.act(np.tile([0.6, 0, 0, 0, 0, 0, -1.0], (16, 1)), offsets=0.05 * np.arange(16), stamp=t0 + 0.4)
-    w.run(int(round(1.0 / w.period)))
-    dx = np.array([raw[0] for _, _, raw in log])
+    w, dx = two_chunks({"chunk_seam": "carry"}, (0.2, 0.6), 16, 0.4, 1.0)
     assert len(dx) == 24
     # The seam's step is the older chunk's; the offset of 0.4 is spread over the 8 steps up to
     # where the next seam would be, with no net displacement; then the newer chunk alone.
