@@ -367,7 +367,7 @@ class PiperDriver:
         # Listening accounting (the receive thread writes, health() reads; float stores are
         # atomic): silence heard since the newest state [s], and when the loop last came round.
         self._heard_silence = 0.0
-        self._rx_mark: Optional[float] = None
+        self._rx_mark = 0.0  # set by connect
         self.interface, self.channel, self.bitrate = interface, channel, int(bitrate)
         self.feedback_window = float(feedback_window)
         self.fault_timeout = float(fault_timeout)
@@ -466,9 +466,7 @@ class PiperDriver:
     def _listened(self, now: float) -> None:
         """One pass of the receive loop ended at ``now``: the time since the last counts as
         heard silence (reset by each new state), at most :data:`LISTEN_CREDIT`."""
-        mark = self._rx_mark
-        if mark is not None:
-            self._heard_silence += min(max(0.0, now - mark), LISTEN_CREDIT)
+        self._heard_silence += min(max(0.0, now - self._rx_mark), LISTEN_CREDIT)
         self._rx_mark = now
 
     def _handle(self, msg, now: float) -> None:
@@ -728,11 +726,10 @@ class PiperDriver:
         """The newest state is ``age`` [s] old (beyond ``fault_timeout``): the fault, or None
         while the receive thread has not yet heard ``fault_timeout`` of silence (it was
         stalled with this process; the frames sent meanwhile are still to be read)."""
-        mark = self._rx_mark
-        if not self._stall_tolerant or self._thread is None or not self._thread.is_alive() or mark is None:
-            return f"joint feedback lost for {age:.3f} s"
-        behind = max(0.0, now - mark)
-        if self._heard_silence + min(behind, LISTEN_CREDIT) > self.fault_timeout:
+        # (connect sets the mark before it starts the thread)
+        listening = self._stall_tolerant and self._thread is not None and self._thread.is_alive()
+        behind = max(0.0, now - self._rx_mark) if listening else 0.0
+        if not listening or self._heard_silence + min(behind, LISTEN_CREDIT) > self.fault_timeout:
             return f"joint feedback lost for {age:.3f} s"
         if behind > max(RECEIVE_STALL_TIMEOUT, self.fault_timeout):
             return (f"CAN receive thread stalled for {behind:.3f} s (newest state {age:.3f} s old): this "
