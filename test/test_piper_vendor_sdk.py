@@ -103,11 +103,10 @@ class VendorRig:
         # counter's thread running for the rest of the suite (the monitor's join is commented
         # out upstream): stopped here through the SDK's own events, so later timing tests do not
         # share the interpreter with them.
-        for name in ("_C_PiperInterface_V2__can_monitor_stop_event",):
-            event = getattr(self.piper, name, None)
-            if event is not None:
-                event.set()
+        monitor = getattr(self.piper, "_C_PiperInterface_V2__can_monitor_stop_event", None)
         fps = getattr(self.piper, "_C_PiperInterface_V2__fps_counter", None)
+        if monitor is not None:
+            monitor.set()
         if fps is not None:
             fps.stop()
         self.sim.stop()
