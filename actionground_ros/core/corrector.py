@@ -40,11 +40,11 @@ from .interfaces import ActionReader
 from .limits import LimitEnvelope
 from .phase import PhaseCorrection, PhaseDetector
 from .robot import ARMATURE_SOURCES, RobotModel
+from .scene_reader import MAX_EFFORT, MAX_Q, MAX_QD, MAX_SCENE, SceneReader, plausible
 from .smoothing import AdaptiveGoalSmoother
 from .types import CHANGE_EPSILON, Change, Diagnostics, Phase, SceneState, StepResult, StepStatus
 
 _N_ACTION = 7
-_F64 = np.dtype(np.float64)
 
 
 class StateTerms(NamedTuple):
@@ -75,28 +75,6 @@ _LIFT = int(Change.LIFT_BIAS)
 _EMA = int(Change.TRANSPORT_EMA)
 #: A stage's flag is set only when it moved the refined action by more than this [policy units].
 _EPS = CHANGE_EPSILON
-
-
-_MAX_Q, _MAX_QD, _MAX_EFFORT, _MAX_SCENE = 4.0 * math.pi, 100.0, 1e4, 100.0
-
-
-def _plausible(v: np.ndarray, bound: float) -> bool:
-    """Every entry finite and within +-bound (NaN and inf fail)."""
-    values = v.tolist()
-    return math.isfinite(sum(values)) and max(values) <= bound and min(values) >= -bound
-
-
-def _point(field: str, value) -> list:
-    """A 3-D point [m] as three Python floats, or InputError naming the field."""
-    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
-        return value.tolist()  # fast path
-    try:
-        xyz = [float(v) for v in value]
-    except (TypeError, ValueError):
-        xyz = None
-    if xyz is None or len(xyz) != 3:
-        raise InputError(field, f"must be 3 numbers [m], got {value!r}")
-    return xyz
 
 
 def _uses_branch_b(config: CorrectorConfig) -> bool:
@@ -142,6 +120,9 @@ class ActionGroundCorrector:
         # The execution layer's entry points, bound once (no attribute chain per step).
         self._execute, self._execute_joint_target = execution.execute, execution.execute_joint_target
         self._hold_target = execution.hold_target
+        # The scene's intake, likewise (prepare() reads q as the step does).
+        scenes = SceneReader(robot)
+        self._read_scene, self._layout_index, self._read_vector = scenes.read, scenes.layout_index, scenes.read_vector
         self.configure(config or CorrectorConfig())
         self.reset()
 
@@ -185,7 +166,6 @@ class ActionGroundCorrector:
         self._gripper_override = bl.gripper_override
         rng = robot.gripper_range
         self._grip = None if rng is None else (act.gripper_open, act.gripper_closed - act.gripper_open, rng[0], rng[1])
-        self._arm_shape = (robot.n_arm,)
         self._scale_list = self._scale.tolist()
         n = robot.n_arm
         # When the arm joints are the leading model coordinates (both built-in
@@ -220,7 +200,6 @@ class ActionGroundCorrector:
         else:
             self._smoother, self._smoother_key = None, None
         self._const_w = np.full(_N_ACTION, 1.0 / _N_ACTION)
-        self._name_cache: dict[tuple, np.ndarray] = {}
         self._temporal_ema = None
         # Terms of the last configuration (see prepare); the config they used may have changed.
         self._state_key: Optional[list] = None
@@ -250,46 +229,6 @@ class ActionGroundCorrector:
         self._q_full = self.robot.neutral_q()
         self._qd_full = np.zeros(self.robot.model.nv)
         self._qdd_full = np.zeros(self.robot.model.nv)
-
-    # ------------------------------------------------------------------ inputs
-    def _layout_index(self, names) -> np.ndarray:
-        key = tuple(names)
-        idx = self._name_cache.get(key)
-        if idx is None:
-            pos = {n: i for i, n in enumerate(key)}
-            missing = [j for j in self.robot.arm_joint_names if j not in pos]
-            if missing:
-                raise InputError("scene.joint_names", f"missing arm joint(s) {missing}; got {list(key)}")
-            # -1 marks an optional gripper joint the message does not carry.
-            idx = np.array([pos.get(j, -1) for j in self.robot.joint_names], dtype=np.intp)
-            self._name_cache[key] = idx
-        return idx
-
-    def _read_vector(self, field: str, values, layout: Optional[np.ndarray], n_names: int):
-        """Map a q/qd/effort vector to (arm (n_arm,), gripper (k,) or None)."""
-        n = self.robot.n_arm
-        if layout is None and type(values) is np.ndarray and values.shape == (n,) and values.dtype == np.float64:
-            return values, None  # fast path: arm-only vector in model order
-        try:
-            v = np.asarray(values, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(field, f"must be numbers, got {values!r}") from None
-        if v.ndim != 1:
-            raise InputError(field, f"must be a 1-D array, got shape {v.shape}")
-        if layout is not None:
-            if v.shape[0] != n_names:
-                raise InputError(field, f"has {v.shape[0]} entries but scene.joint_names has {n_names}")
-            g_idx = layout[n:]
-            grip = v[g_idx] if g_idx.size and (g_idx >= 0).all() else None
-            return v[layout[:n]], grip
-        n_all = len(self.robot.joint_names)
-        if v.shape[0] == n:
-            return v, None
-        if v.shape[0] == n_all:
-            return v[:n], v[n:]
-        raise InputError(field, f"must have {n} (arm) or {n_all} (arm + gripper) entries "
-                                f"in the order {list(self.robot.joint_names)}, got {v.shape[0]}; "
-                                "or pass scene.joint_names")
 
     # ------------------------------------------------------------------ step
     def step(self, action, scene: SceneState) -> StepResult:
@@ -328,12 +267,11 @@ class ActionGroundCorrector:
          table) = self._read_scene(scene)
 
         # -- non-finite values: hold, never propagate -------------------------
-        # Beyond these magnitudes a reading is corrupt, not a state: |q| 4 pi
-        # [rad], |qd| 100 [rad/s], |effort| 1e4 [N m], scene coordinates 100 m.
+        # Beyond the MAX_* bounds (core.scene_reader) a reading is corrupt, not a state.
         # NaN and inf fail every test.
-        if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
+        if not plausible(q_arm, MAX_Q) or (q_grip is not None and not plausible(q_grip, MAX_Q)):
             return self._hold(StepStatus.REJECTED_STATE, None)
-        if (qd_arm is not None and not _plausible(qd_arm, _MAX_QD)) or (tau is not None and not _plausible(tau, _MAX_EFFORT)):
+        if (qd_arm is not None and not plausible(qd_arm, MAX_QD)) or (tau is not None and not plausible(tau, MAX_EFFORT)):
             return self._hold(StepStatus.REJECTED_STATE, None)
         q_meas = q_arm.copy()
         a_list = a_raw.tolist()
@@ -345,7 +283,7 @@ class ActionGroundCorrector:
         elif not reader.plausible(a_raw) or abs(a_list[-1]) > lim:
             return self._hold(StepStatus.REJECTED_ACTION, q_meas)
         if not (math.isfinite(ox + oy + oz + tx + ty + table)
-                and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= _MAX_SCENE):
+                and max(abs(ox), abs(oy), abs(oz), abs(tx), abs(ty), abs(table)) <= MAX_SCENE):
             return self._hold(StepStatus.REJECTED_SCENE, q_meas)
 
         changes = 0
@@ -439,43 +377,6 @@ class ActionGroundCorrector:
         return StepResult(a, target, self._gripper_target(g), status, diag)
 
     # ------------------------------------------------------------------ the stages
-    def _read_scene(self, scene: SceneState) -> tuple:
-        """The scene read into model order, shapes and names checked, values not (the caller
-        holds on implausible ones): a plain tuple (q_arm (n_arm,) [rad], q_grip (k,) [m] or None,
-        qd_arm [rad/s] or None, qd_grip or None, tau (n_arm,) [N m] or None, scene_known,
-        object x, y, z [m], target x, y [m], table height [m])."""
-        names = scene.joint_names
-        q, qd, effort = scene.q, scene.qd, scene.effort
-        shape = self._arm_shape
-        if (names is None and type(q) is np.ndarray and q.shape == shape and q.dtype == _F64
-                and type(qd) is np.ndarray and qd.shape == shape and qd.dtype == _F64
-                and type(effort) is np.ndarray and effort.shape == shape and effort.dtype == _F64):
-            # The common case, arm-only vectors in model order (_read_vector's fast path, inline).
-            q_arm, q_grip, qd_arm, qd_grip, tau = q, None, qd, None, effort
-        else:
-            layout, n_names = None, 0
-            if names is not None:
-                layout, n_names = self._layout_index(names), len(names)
-            q_arm, q_grip = self._read_vector("scene.q", q, layout, n_names)
-            qd_arm = qd_grip = tau = None
-            if qd is not None:
-                qd_arm, qd_grip = self._read_vector("scene.qd", qd, layout, n_names)
-            if effort is not None:
-                tau, _ = self._read_vector("scene.effort", effort, layout, n_names)
-        # No object perception (a VLA alone): Branch A, which reads the scene, is skipped and
-        # flagged; everything else (Branch B, the blend, the execution layers) runs.
-        scene_known = scene.object_position is not None and scene.target_position is not None
-        if scene_known:
-            ox, oy, oz = _point("scene.object_position", scene.object_position)
-            tx, ty, _ = _point("scene.target_position", scene.target_position)
-        else:
-            ox = oy = oz = tx = ty = 0.0  # not read below (Branch A off)
-        try:
-            table = float(scene.table_height)
-        except (TypeError, ValueError):
-            raise InputError("scene.table_height", f"must be a number [m], got {scene.table_height!r}") from None
-        return (q_arm, q_grip, qd_arm, qd_grip, tau, scene_known, ox, oy, oz, tx, ty, table)
-
     def _branch_a(self, a_raw: np.ndarray, a_list: list, p_eef: np.ndarray, q_grip: Optional[np.ndarray],
                   ox: float, oy: float, oz: float, tx: float, ty: float, table: float,
                   d_obj: float, d_tgt: float) -> tuple:
@@ -667,7 +568,7 @@ class ActionGroundCorrector:
         names = joint_names
         layout, n_names = (None, 0) if names is None else (self._layout_index(names), len(names))
         q_arm, q_grip = self._read_vector("scene.q", q, layout, n_names)
-        if not _plausible(q_arm, _MAX_Q) or (q_grip is not None and not _plausible(q_grip, _MAX_Q)):
+        if not plausible(q_arm, MAX_Q) or (q_grip is not None and not plausible(q_grip, MAX_Q)):
             return
         # A copy: the step's own buffer keeps the gripper coordinates of the last step, which
         # an arm-only scene.q leaves as they are.

@@ -38,7 +38,7 @@ from .config import ACTION_INTERFACES, ROTATION_FORMATS  # noqa: F401 (re-export
 JOINT_INTERFACES = ("joint_absolute", "joint_velocity")
 
 #: Beyond these magnitudes a value is corrupt, not an action: positions 100 m, angles and joint
-#: targets 4 pi rad, joint velocities 100 rad/s (as the corrector's state checks).
+#: targets 4 pi rad, joint velocities 100 rad/s (as the scene reader's bounds, core.scene_reader).
 _MAX_POSITION, _MAX_ANGLE, _MAX_JOINT_VELOCITY = 100.0, 4.0 * math.pi, 100.0
 
 
