@@ -10,16 +10,18 @@
     result.joint_target  # arm joint position target [rad], inside the envelope
     result.diagnostics   # phase, residual, weights, what changed and why
 
-Per step (SPEC sections 3 and 4): forward kinematics and the end-effector
-Jacobian at the measured q; Branch A phase and correction; in
-``actionground_el`` the mass matrix, the inertia weights, the implied
-acceleration of the raw action by damped least squares and its
-Euler-Lagrange residual; the capped blend and the gripper override; then the
-refined delta pose to a joint target by damped least squares from the
-measured q (the same factorisation serves both solves), the continuity guard
-(an oversized joint step is scaled down to ``execution.max_joint_step`` by
-scaling the Cartesian step; it holds only where even a small step does not
-fit) and the position envelope.
+Per step (SPEC sections 3 and 4): the scene read into model order
+(:mod:`.scene_reader`) and the action into the canonical goal (:mod:`.interfaces`);
+forward kinematics and the end-effector Jacobian at the measured q; the optional
+goal smoothing; Branch A phase and correction; in ``actionground_el`` the mass
+matrix, the inertia weights, the implied acceleration of the raw action by damped
+least squares and its Euler-Lagrange residual; the capped blend and the gripper
+override; then the execution layer (:mod:`.execution`): the refined delta pose to
+a joint target by damped least squares from the measured q (the same
+factorisation serves both solves), the speed clamp, the workspace guard, the
+continuity guard and the position envelope. This module holds the staged method;
+the intake and the execution layer are bound here once, so the step calls them
+as it calls its own stages.
 """
 
 from __future__ import annotations
@@ -234,11 +236,11 @@ class ActionGroundCorrector:
     def step(self, action, scene: SceneState) -> StepResult:
         """Refine one policy action.
 
-        The paper's stages in order: read the scene (:meth:`_read_scene`), the
-        configuration's terms (:meth:`_compute_state_terms`, shared with :meth:`prepare`),
-        the optional goal smoothing, Branch A (:meth:`_branch_a`), Branch B
-        (:meth:`_branch_b`), the capped blend (:meth:`_blend`) and the execution layer
-        (:meth:`_execute`).
+        The paper's stages in order: read the scene (``_read_scene``:
+        :meth:`.SceneReader.read`), the configuration's terms (:meth:`_compute_state_terms`,
+        shared with :meth:`prepare`), the optional goal smoothing, Branch A
+        (:meth:`_branch_a`), Branch B (:meth:`_branch_b`), the capped blend (:meth:`_blend`)
+        and the execution layer (``_execute``: :meth:`.ExecutionLayer.execute`).
 
         Args:
             action: Raw policy action, shape (7,): [dx, dy, dz, droll, dpitch,
