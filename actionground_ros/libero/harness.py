@@ -65,8 +65,9 @@ ROBOT_NAME = "libero_panda"
 #: accepted at the start of an episode; more means the joint mapping or the model is wrong.
 MAX_TCP_OFFSET = 0.02
 #: The execution layer's clamps, by metric name: the corrector's joint target moves less than, or
-#: elsewhere than, the refined action asks (``core.corrector``'s ``_execute``). LIBERO's OSC executes
-#: an action, not the joint target, so a step with one of these executes the target's motion.
+#: elsewhere than, the refined action asks (``core.execution``'s ``ExecutionLayer.execute``).
+#: LIBERO's OSC executes an action, not the joint target, so a step with one of these executes the
+#: target's motion.
 EXECUTION_CLAMPS = (("speed_clamped", Change.SPEED_CLAMPED), ("workspace_clamped", Change.WORKSPACE_CLAMPED),
                     ("joint_step_scaled", Change.JOINT_STEP_SCALED), ("position_limit", Change.POSITION_LIMIT))
 _CLAMPED = int(functools.reduce(operator.or_, (bit for _, bit in EXECUTION_CLAMPS)))
