@@ -98,11 +98,14 @@ def test_a_joint_policy_s_target_goes_to_the_limiter_unchanged_in_baseline(name)
     assert out.status == StepStatus.OK
     np.testing.assert_array_equal(out.joint_target, np.clip(q_t, c.envelope.lower, c.envelope.upper))
     assert not out.diagnostics.changes & Change.SPEED_CLAMPED
-    # A target beyond the limits is clamped into the envelope and flagged.
+    # A target beyond the limits is clamped into the envelope and flagged; being farther than
+    # execution.max_joint_step, it is approached by a step of that size (the continuity guard).
     far = START_Q[name].copy()
     far[0] = 10.0
     out = c.step(np.concatenate([far, [-1.0]]), scene(name))
-    assert out.joint_target[0] == c.envelope.upper[0] and out.diagnostics.changes & Change.POSITION_LIMIT
+    step = c.config.execution.max_joint_step
+    assert out.diagnostics.changes & Change.POSITION_LIMIT and out.diagnostics.changes & Change.JOINT_STEP_SCALED
+    np.testing.assert_allclose(out.joint_target - START_Q[name], np.eye(r.n_arm)[0] * step, atol=1e-12)
     assert r.n_arm == len(out.joint_target)
 
 

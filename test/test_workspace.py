@@ -207,3 +207,57 @@ def test_through_the_supervisor_an_idle_policy_never_goes_below_the_table(mode):
     zs = [w.sup.ee_pose(q)[0][2] for _, q in w.commands]
     assert min(zs) > 0.0
     assert w.checker.violations == []
+
+
+#: Joint targets [rad] whose tool point is well above the table (Piper 6.8 cm, Panda 15 cm) while
+#: the straight joint path to them from START_Q passes below it (an attack on dcf8770).
+FAR_JOINT_TARGETS = {"piper": np.array([-1.303, 2.918, -0.358, 0.027, 1.09, -1.848]),
+                     "panda": np.array([-1.701, 1.666, 0.551, -2.895, 2.585, 3.305, -0.514])}
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("interface, mode", [("joint_absolute", "baseline"), ("joint_absolute", "actionground_el"),
+                                             ("joint_velocity", "baseline")])
+def test_a_far_joint_target_above_the_table_is_never_reached_through_it(name, interface, mode):
+    """A joint policy's far target was handed to the streamer whole; only its end was checked
+    against the workspace, and the streamer moves each joint on its own: on dcf8770 the Panda's
+    commands went 5.4 cm below the table (the Piper's 0.5 cm), workspace_clamped 0. Now the
+    target is approached in steps of at most execution.max_joint_step whose lines are checked:
+    every command's tool point stays above the table plane, the clamps are counted."""
+    w = World(name, params={"action.interface": interface, "mode": mode})
+    q_far = FAR_JOINT_TARGETS[name]
+    q0 = w.q[: w.n].copy()
+    assert w.sup.ee_pose(q_far)[0][2] > 0.05  # the attack: the end is above the table ...
+    assert min(w.sup.ee_pose(q0 + s * (q_far - q0))[0][2] for s in np.linspace(0, 1, 21)) < -0.02  # ... the line not
+    w.activate()
+    every = int(round(0.05 / w.period))
+    for k in range(int(3.0 / w.period)):
+        w.k += 1
+        w.feed()
+        if k % every == 0:
+            motion = q_far if interface == "joint_absolute" else (q_far - w.q[: w.n]) / 0.05
+            w.act(np.concatenate([motion, [-1.0]]))
+        w.tick()
+    zs = [w.sup.ee_pose(q)[0][2] for _, q in w.commands]
+    assert min(zs) > TABLE, min(zs)
+    assert w.sup.workspace_clamped > 0
+    assert w.checker.violations == []
+    assert w.sup.counters.balanced(), w.sup.counters.as_dict()
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_a_far_joint_target_is_approached_one_max_joint_step_per_action(name):
+    """No joint moves more than execution.max_joint_step per policy step, a joint policy's
+    included (the parameter's own words): the step is scaled, direction kept, and flagged."""
+    r = robot(name)
+    c = ActionGroundCorrector(r, CorrectorConfig.from_dict({"mode": "baseline", "action.interface": "joint_absolute"}))
+    q = START_Q[name]
+    far = np.clip(q + np.linspace(1.5, -1.0, r.n_arm), c.envelope.lower, c.envelope.upper)
+    scene = SceneState(q=q, qd=np.zeros(r.n_arm), object_position=None, target_position=None,
+                       table_height=TABLE, time=0.0)
+    res = c.step(np.concatenate([far, [-1.0]]), scene)
+    step = res.joint_target - q
+    limit = c.config.execution.max_joint_step
+    assert np.max(np.abs(step)) == pytest.approx(limit, abs=1e-12)
+    np.testing.assert_allclose(step / np.linalg.norm(step), (far - q) / np.linalg.norm(far - q), atol=1e-12)
+    assert res.diagnostics.changes & Change.JOINT_STEP_SCALED

@@ -249,7 +249,7 @@ class ExecutionConfig(_Validated):
     ik_iterations: int = param(1, "DLS iterations from the measured q per policy step (1 = one Jacobian step)", ge=1, le=20)
     max_linear_speed: float = param(1.0, "execution clamp on the end-effector speed a step asks for (|dx| <= speed * policy_period, direction kept); Franka's Cartesian limit is 1.7", "m/s", gt=0.0, le=5.0)
     max_angular_speed: float = param(2.5, "execution clamp on the end-effector rotation speed a step asks for (direction kept)", "rad/s", gt=0.0, le=20.0)
-    max_joint_step: float = param(0.5, "continuity guard: no joint moves more than this per policy step; a larger IK step is scaled down (the Cartesian step, direction kept) until it fits", "rad", gt=0.0, le=math.pi)
+    max_joint_step: float = param(0.5, "continuity guard: no joint moves more than this per policy step; a larger IK step is scaled down (the Cartesian step, direction kept) until it fits, a joint policy's step toward its target likewise (the joint step, direction kept)", "rad", gt=0.0, le=math.pi)
     min_step_fraction: float = param(0.01, "continuity guard: smallest fraction of the Cartesian step it scales down to; a step that fits only below it (or not at all: the iterated IK left the branch) is rejected and the arm holds; 1 = never scale, hold on any oversized step", gt=0.0, le=1.0)
     position_margin: float = param(0.05, "margin inside the intersected position limits", "rad", ge=0.0, le=0.5, live=False)
     velocity_fraction: float = param(0.9, "fraction of the intersected velocity limit used", gt=0.0, le=1.0, live=False)

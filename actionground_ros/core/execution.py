@@ -18,7 +18,10 @@ calls it once per step with the refined action and the configuration's terms). I
 
 A joint policy (``joint_absolute`` / ``joint_velocity``) keeps its own target where no stage
 changed its goal (:meth:`ExecutionLayer.execute_joint_target`, no IK round trip); a changed goal
-is solved by IK seeded at that target (its redundancy and elbow choice kept).
+is solved by IK seeded at that target (its redundancy and elbow choice kept). Either way the joint
+step from the measured joints is at most ``max_joint_step`` and its line is checked against the
+workspace (the streamer moves each joint on its own: a far target given whole was followed
+through the table).
 
 Every path ends in the envelope, or in a hold (:meth:`ExecutionLayer.hold_target`: the last
 target, else the measured q clamped); the executed target is kept as the next hold.
@@ -51,6 +54,9 @@ _FIT_MARGIN = 0.99
 #: Bisections after the iterated IK's scaled step still does not fit (bounds the cost
 #: of a step: each one is another ik_iterations - 1 DLS steps).
 _FIT_BISECTIONS = 4
+#: A joint policy's step is checked against the workspace at points this far apart along its
+#: line [rad] (the largest joint's motion between two).
+_SEGMENT_SAMPLE = 0.1
 
 
 def _peak(dq: np.ndarray) -> float:
@@ -167,13 +173,16 @@ class ExecutionLayer:
     def execute_joint_target(self, q_policy: np.ndarray, q_full: np.ndarray, q_meas: np.ndarray,
                              p_eef: np.ndarray, table: float, hang: float) -> tuple:
         """A joint policy's unchanged target: clamped into the envelope (counted
-        POSITION_LIMIT), checked against the workspace (pulled back toward the measured
-        position where its tool point leaves it); the streamer approaches it inside the limits
-        however far it is. (target, status, changes)."""
+        POSITION_LIMIT), at most ``max_joint_step`` from the measured joints (a farther one is
+        approached one such step per action, JOINT_STEP_SCALED), its line checked against the
+        workspace (pulled back toward the measured position where its tool point leaves it).
+        (target, status, changes)."""
         changes = 0
         target = np.minimum(np.maximum(q_policy, self._lo), self._hi)
         if target.tolist() != q_policy.tolist():
             changes |= _POSITION_LIMIT
+        target, ch = self._joint_step_clamp(target, q_meas)
+        changes |= ch
         if self.workspace is not None:
             dx = np.zeros(6)  # the goal is the target itself: always checked by forward kinematics
             guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang, always=True)
@@ -198,12 +207,33 @@ class ExecutionLayer:
         if not np.all(np.isfinite(solved)) or float(np.max(np.abs(solved - q_policy))) > self._max_joint_step:
             return self.hold_target(q_meas), StepStatus.HOLD_JOINT_JUMP, changes
         target = np.minimum(np.maximum(solved, self._lo), self._hi)
+        # (the policy's target, and so the seeded solution, may be far from the measured joints:
+        # another elbow of the same tool point)
+        target, ch = self._joint_step_clamp(target, q_meas)
+        changes |= ch
         if self.workspace is not None:
-            guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang)
+            guarded = self._keep_in_workspace(target, q_meas, q_full, p_eef, dx, table, hang,
+                                              always=bool(ch))
             if guarded is not target:
                 target, changes = guarded, changes | _WORKSPACE_CLAMPED
         self.last_target = target
         return target, StepStatus.OK, changes
+
+    def _joint_step_clamp(self, target: np.ndarray, q_meas: np.ndarray) -> tuple:
+        """The continuity guard on a joint policy's target: the joint step ``target - q_meas``
+        scaled (direction kept) so that no joint moves more than ``execution.max_joint_step``
+        per policy step, as an end-effector step is. The workspace check judges a step's line
+        (:meth:`_keep_in_workspace`); a far target was one step whose line was never looked at
+        between its ends, and the streamer limits each joint on its own (the short moves
+        first): an attack drove the Panda's tool point 5.4 cm below the table toward a target
+        15 cm above it (the Piper's 0.5 cm). A far target is now approached one checked step per
+        policy action, as a far ee_absolute target is. (target, changes)."""
+        dq = target - q_meas
+        peak = _peak(dq)
+        if not peak > self._max_joint_step:  # (target and q_meas are finite: no NaN here)
+            return target, 0
+        return (np.minimum(np.maximum(q_meas + dq * (self._max_joint_step / peak), self._lo), self._hi),
+                _JOINT_STEP_SCALED)
 
     def _respeed(self, target: np.ndarray, q_meas: np.ndarray, jac: np.ndarray) -> tuple:
         """The speed clamp again after the position clamp: cutting one joint at its limit
@@ -303,10 +333,17 @@ class ExecutionLayer:
         q = q_full.copy()
         arm = self._arm_slice
         for _ in range(5):
-            q[arm] = target
-            pin.forwardKinematics(model, data, q)
-            px, py, pz = pin.updateFramePlacement(model, data, fid).translation.tolist()
-            if max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2) <= tolerated:
+            # A joint policy's step may be up to max_joint_step: its line is checked at points
+            # _SEGMENT_SAMPLE rad apart, not only at its end (a step from IK is short).
+            dq = target - q_meas
+            samples = max(1, math.ceil(_peak(dq) / _SEGMENT_SAMPLE)) if always else 1
+            for k in range(1, samples + 1):
+                q[arm] = target if k == samples else q_meas + (k / samples) * dq
+                pin.forwardKinematics(model, data, q)
+                px, py, pz = pin.updateFramePlacement(model, data, fid).translation.tolist()
+                if max(l0 - px, l1 - py, l2 - pz, px - h0, py - h1, pz - h2) > tolerated:
+                    break
+            else:
                 return target
             target = np.minimum(np.maximum(q_meas + 0.5 * (target - q_meas), self._lo), self._hi)
         return np.minimum(np.maximum(q_meas, self._lo), self._hi)

@@ -204,7 +204,7 @@ class Change(enum.IntFlag):
     NO_EFFORT = 1 << 10  #: no measured effort: EL residual not computed
     VELOCITY_ESTIMATED = 1 << 11  #: joint velocity was not given; estimated by finite difference
     SPEED_CLAMPED = 1 << 12  #: the executed end-effector step was scaled to the speed limits
-    JOINT_STEP_SCALED = 1 << 13  #: the executed end-effector step was scaled down to fit execution.max_joint_step
+    JOINT_STEP_SCALED = 1 << 13  #: the executed step (end-effector, or a joint policy's toward its target) was scaled down to fit execution.max_joint_step
     NO_SCENE = 1 << 14  #: no (fresh) object/target position: Branch A and phase detection skipped
     GOAL_SMOOTHED = 1 << 15  #: noise-adaptive goal smoothing changed the position part (actionground_adaptive)
     PLACE_GUIDANCE = 1 << 16  #: object held near the target: horizontal action pulled toward the place point (actionground_adaptive)
