@@ -196,6 +196,22 @@ def test_item10_watchdogs_cannot_be_relaxed_while_active_and_are_cross_checked(h
     assert not r.successful and "hold comes before fault" in r.reason
 
 
+@pytest.mark.xfail(strict=True, reason="table_height is declared live in WatchdogConfig (core/supervisor.py, "
+                   "frozen for another helper's split): the fix is live=False on its param()")
+def test_the_table_plane_cannot_move_while_active(h):
+    """table_height is the workspace guard's floor (as workspace.table_margin, which cannot change
+    while active) and the scene check's: on dcf8770 it could. Raised to 0.4 m under an idle
+    policy, the Piper's tool point rose 32 cm on its own at up to 0.36 m/s (ROS-free, through
+    ExecutionSupervisor); set to -5 m the floor was gone mid-motion."""
+    start(h)
+    for value in (0.4, -5.0):
+        (r,) = set_remote(h, table_height=value)
+        assert not r.successful and "while active" in r.reason, value
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    (r,) = set_remote(h, table_height=0.01)
+    assert r.successful, r.reason
+
+
 def test_item11_frozen_stamps_go_stale(h):
     h.node.set_parameters([Parameter("joint_state_fault_timeout", value=0.6)])
     start(h)
