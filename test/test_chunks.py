@@ -181,3 +181,45 @@ def test_the_carry_length_follows_the_disagreement_within_its_bounds():
         assert d2 <= 0.02 * 1.2 and (c < 0.2 or d2 < c / 5), (c, d2)
     assert len(carry_weights(0.9, 0.02, 6)) == 6  # the longest blend, whatever the disagreement
     assert carry_weights(0.9, 0.02, CARRY_MIN_STEPS - 1).size == 0  # too short: replaced
+
+
+def test_a_newer_chunk_is_aligned_to_the_older_one_before_a_blend():
+    """``ChunkTimeline(align=...)``: each step of the newer chunk is written as ``align`` makes
+    it against the older chunk's step it meets (past the overlap, against its own chunk's step
+    before it) before the seam blends them, and only then (replace takes it as it is). Here
+    ``align`` shifts column 3 by whole turns, as a roll angle's."""
+    def turns(a, ref):
+        out = a.copy()
+        out[3] += 2 * np.pi * np.round((ref[3] - a[3]) / (2 * np.pi))
+        return out
+
+    for kind in ("ensemble", "crossfade", "carry", "replace"):
+        tl = ChunkTimeline(align=turns)
+        first = flat(16, 0.0)
+        first[:, 3] = np.pi - 0.01
+        tl.merge(step_times(P * np.arange(16), 0.0, 0.0), first, 0.0, P, SeamRule(kind))
+        done = [tl.pop_due(P * k).step.action for k in range(8)]
+        second = flat(16, 0.0)
+        second[:, 3] = -np.pi + 0.01  # the same roll, a turn over
+        tl.merge(step_times(P * np.arange(16), 0.4, 0.4), second, 0.4, P, SeamRule(kind))
+        done += [tl.pop_due(P * k).step.action for k in range(8, 24)]
+        roll = np.array(done)[:, 3]
+        if kind == "replace":
+            np.testing.assert_array_equal(roll[8:], -np.pi + 0.01)
+        else:  # a blend of pi - 0.01 and pi + 0.01 (carry's overshoot included), never near 0
+            assert np.all(np.abs(roll - np.pi) <= 0.05), (kind, roll)
+
+
+def test_carry_carries_every_value_but_the_gripper():
+    """A joint policy of the Panda has 7 joints then the gripper: carry blends all 7 (the first
+    six only, before: joint 7 jumped at the seam)."""
+    tl = ChunkTimeline()
+    first = np.zeros((16, 8))
+    tl.merge(step_times(P * np.arange(16), 0.0, 0.0), first, 0.0, P, SeamRule("carry"))
+    [tl.pop_due(P * k) for k in range(8)]
+    second = np.full((16, 8), 0.1)
+    m = tl.merge(step_times(P * np.arange(16), 0.4, 0.4), second, 0.4, P, SeamRule("carry"))
+    step = tl.pop_due(P * 8).step.action
+    assert m.carried > 0
+    np.testing.assert_allclose(step[:7], 0.0, atol=1e-12)  # the older chunk's step: no jump on any joint
+    assert step[7] == 0.1  # the gripper: the newer chunk's at once

@@ -266,3 +266,91 @@ def test_a_goal_out_of_reach_is_executed_to_the_envelope_and_counted(interface):
     values = w.sup.values()
     assert values["position_limited"] > 50, values
     assert w.sup.counters.executed == 150 and not w.sup.counters.rejected
+
+
+# ------------------------------------------------------------------ rotations at a chunk seam
+def _other_form(fmt: str, rot: np.ndarray) -> np.ndarray:
+    """The same rotation in its other form: roll a turn over (rpy), the angle the other way
+    round (rotvec), the negated quaternion."""
+    if fmt == "rpy":
+        return rot - np.array([2.0 * np.pi * np.sign(rot[0]), 0.0, 0.0])
+    if fmt == "rotvec":
+        angle = np.linalg.norm(rot)
+        return rot * (1.0 - 2.0 * np.pi / angle)
+    return -rot
+
+
+def _rotation(fmt: str, rot: np.ndarray) -> np.ndarray:
+    from actionground_ros.core.interfaces import rotation_of
+    return rotation_of(rot, fmt)
+
+
+@pytest.mark.parametrize("fmt", ["rpy", "rotvec", "quaternion"])
+def test_align_writes_a_rotation_in_the_form_nearest_the_reference(fmt):
+    """ActionReader.align: the same rotation (and position, gripper), its numbers nearest the
+    reference's; the two forms of the Panda's tool pointing down (roll +-pi, angle pi either
+    way) meet."""
+    c = corrector("panda", "baseline", "ee_absolute", **{"action.rotation_format": fmt})
+    home = pose("panda", START_Q["panda"])
+    tilted = home.rotation @ pin.exp3(np.array([0.02, -0.01, 0.0]))
+    from actionground_ros.core.interfaces import pose_action
+    quat = pin.Quaternion(tilted)
+    a = pose_action(home.translation, [quat.x, quat.y, quat.z, quat.w], fmt, 1.0)
+    quat0 = pin.Quaternion(home.rotation)
+    ref = pose_action(home.translation, [quat0.x, quat0.y, quat0.z, quat0.w], fmt, -1.0)
+    flipped = a.copy()  # of the two forms of a's rotation, the one far from ref's numbers
+    flipped[3:-1] = max((a[3:-1], _other_form(fmt, a[3:-1])), key=lambda r: np.max(np.abs(r - ref[3:-1])))
+    np.testing.assert_allclose(_rotation(fmt, flipped[3:-1]), _rotation(fmt, a[3:-1]), atol=1e-12)
+    assert np.max(np.abs(flipped[3:-1] - ref[3:-1])) > 1.0  # the attack: the same rotation, far in numbers
+    out = c.reader.align(flipped, ref)
+    np.testing.assert_allclose(_rotation(fmt, out[3:-1]), _rotation(fmt, a[3:-1]), atol=1e-12)
+    assert np.max(np.abs(out[3:-1] - ref[3:-1])) < 0.05
+    assert out[:3].tolist() == flipped[:3].tolist() and out[-1] == flipped[-1]
+    # Every other interface's actions are plain numbers: as they are.
+    other = corrector("panda", "baseline", "joint_absolute").reader
+    x = np.arange(8.0)
+    assert other.align(x, -x) is x
+
+
+def _still_pose_with_flipping_forms(name: str, fmt: str, seam: str) -> float:
+    """A policy that holds the tool still at its home pose, its chunks (8 steps every 4 policy
+    periods: they overlap) written alternately in the two forms of that orientation, under
+    ``chunk_seam``; the largest orientation error of any command [rad]."""
+    w = World(name, overrides={"chunk_seam": seam},
+              params={"action.interface": "ee_absolute", "action.rotation_format": fmt, "mode": "baseline"})
+    w.activate()
+    home = pose(name, w.q[: w.n])
+    from actionground_ros.core.interfaces import pose_action
+    quat = pin.Quaternion(home.rotation)
+    a = pose_action(home.translation, [quat.x, quat.y, quat.z, quat.w], fmt, -1.0)
+    b = a.copy()
+    b[3:-1] = _other_form(fmt, a[3:-1])
+    every = int(round(0.05 / w.period))
+    for k in range(int(3.0 / w.period)):
+        w.k += 1
+        w.feed()
+        if k % (4 * every) == 0:
+            w.act(np.tile(a if (k // (4 * every)) % 2 == 0 else b, (8, 1)))
+        w.tick()
+    assert w.checker.violations == [] and w.sup.counters.balanced()
+    return max(float(np.linalg.norm(pin.log3(pose(name, q).rotation @ home.rotation.T))) for _, q in w.commands)
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("fmt", ["rpy", "rotvec"])
+def test_with_replace_a_still_pose_in_flipping_forms_stays_still(name, fmt):
+    """The control: the default seam takes the newer chunk as it is; each form is the pose."""
+    assert _still_pose_with_flipping_forms(name, fmt, "replace") < 1e-6
+
+
+@pytest.mark.xfail(strict=True, reason="the supervisor builds its ChunkTimeline without align (core/supervisor.py, "
+                                       "frozen for another helper's split): the fix is ChunkTimeline(align=lambda a, "
+                                       "ref: self.corrector.reader.align(a, ref)) in _reset_inputs")
+@pytest.mark.parametrize("name", ["piper", "panda"])
+@pytest.mark.parametrize("fmt", ["rpy", "rotvec"])
+@pytest.mark.parametrize("seam", ["ensemble", "crossfade", "carry"])
+def test_a_still_pose_in_flipping_forms_stays_still_at_every_seam(name, fmt, seam):
+    """On dcf8770 the blended seams averaged the numbers of the two forms: a rotation half a turn
+    from both (Panda: the commanded tool turned 3.14 rad under ensemble and crossfade; Piper
+    2.06 rad ensemble, 0.77 carry). Aligned at the seam (ActionReader.align), the pose stays."""
+    assert _still_pose_with_flipping_forms(name, fmt, seam) < 1e-6

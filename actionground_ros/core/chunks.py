@@ -30,16 +30,18 @@ from __future__ import annotations
 
 import collections
 import math
-from typing import Iterator, NamedTuple, Optional, Sequence
+from typing import Callable, Iterator, NamedTuple, Optional, Sequence
 
 import numpy as np
 
 #: Values of ``chunk_seam``: how a newer chunk takes over the overlapping steps of the older one.
 CHUNK_SEAMS = ("replace", "ensemble", "crossfade", "carry")
 
-#: Action components ``carry`` carries (position and rotation deltas); the gripper's is a
+#: Action components ``carry`` carries: every one but the gripper, the last of every interface's
+#: action (a delta pose's six, an absolute pose's with its quaternion's four, a joint policy's
+#: joints: the Panda's seventh was left out when this was the first six); the gripper's is a
 #: decision (open / close), not an error to fade: it is the newer chunk's at once, as ``replace``.
-CARRY_AXES = slice(0, 6)
+CARRY_AXES = slice(0, -1)
 
 #: Two step times this close [s] are the same instant (the timeline's float round-off).
 TIME_EPS = 1e-9
@@ -139,7 +141,12 @@ class ChunkTimeline:
             not skipped; None: none, or all its steps were skipped).
     """
 
-    def __init__(self):
+    def __init__(self, align: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None):
+        #: ``align(action, reference)``: ``action`` written in the form nearest ``reference``
+        #: (:meth:`~actionground_ros.core.interfaces.ActionReader.align`: a rotation's turns and
+        #: sign), applied to a newer chunk's steps before they meet the older ones at a seam; None:
+        #: the actions are plain numbers (the delta interfaces, joint targets).
+        self.align = align
         self._steps: collections.deque[ChunkStep] = collections.deque()
         self.step_time: Optional[float] = None
         self.taken: Optional[float] = None
@@ -200,16 +207,27 @@ class ChunkTimeline:
         kept = [e for e in self._steps if e.time < take_over]  # due before the newer chunk starts
         rest = [e for e in self._steps if e.time >= take_over]
         entries, i, first_old = [], 0, None
+        # (replace blends nothing: the newer chunk's steps are taken as they are)
+        align, previous = (self.align if seam.kind != "replace" else None), None
         for j, (t, a) in enumerate(new):
             while i < len(rest) and rest[i].time < t - half:
                 i += 1
             old = rest[i] if i < len(rest) and abs(rest[i].time - t) <= half else None
+            a = np.asarray(a, dtype=float)
+            if align is not None:
+                # Each step in the form of the older chunk's step it meets (past the overlap,
+                # of its own chunk's step before it: the chunk stays continuous), so that a
+                # blend, and carry's disagreement, are of the values, not of their forms.
+                reference = old.action if old is not None else previous
+                if reference is not None:
+                    a = align(a, reference)
+                previous = a
             if j == 0:
-                first_old = old
-            entries.append(_take_over(old, t, np.asarray(a, dtype=float), j, seam))
+                first_old, first_new = old, a
+            entries.append(_take_over(old, t, a, j, seam))
         carried, disagreement = 0, 0.0
         if first_old is not None:
-            c = first_old.action[CARRY_AXES] - np.asarray(new[0][1], dtype=float)[CARRY_AXES]  # old - new: the jump
+            c = first_old.action[CARRY_AXES] - first_new[CARRY_AXES]  # old - new: the jump
             disagreement = float(np.max(np.abs(c)))
             if seam.kind == "carry" and disagreement > 0.0:
                 # Done by the chunk's last step and by the next seam (as far as the last one

@@ -133,6 +133,45 @@ class ActionReader:
             return bool(np.all(np.abs(m[:3]) <= _MAX_POSITION) and np.all(np.abs(m[3:]) <= _MAX_ANGLE))
         return True
 
+    def align(self, a: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """``a`` with its rotation written as the representation of the same rotation nearest
+        ``ref``'s (both actions of this interface): rpy angles and a rotation vector's angle
+        shifted by whole turns (rpy also its second form, (r + pi, pi - p, y + pi)), a
+        quaternion's sign flipped. Every other value, and every other interface, as it is.
+
+        Blending two chunks' actions (``chunk_seam`` ensemble, crossfade, carry) averages their
+        numbers: a tool pointing down is roll +pi or -pi, a rotation vector of angle ~pi either
+        way round, and the mean of the two forms of one orientation is a rotation half a turn
+        from it (an attack on dcf8770: the Panda's commanded tool turned 3.14 rad at a seam of
+        two chunks asking for the same, still pose). Aligned first, the mean is the mean of the
+        rotations."""
+        if self.interface != "ee_absolute":
+            return a
+        out = np.array(a, dtype=float)
+        r, r0 = out[3:-1], np.asarray(ref, dtype=float)[3:-1]
+        two_pi = 2.0 * math.pi
+        if self.rotation_format == "quaternion":
+            if float(np.dot(r, r0)) < 0.0:
+                out[3:-1] = -r
+            return out
+        if self.rotation_format == "rpy":
+            best = None
+            for cand in (r, np.array([r[0] + math.pi, math.pi - r[1], r[2] + math.pi])):
+                cand = cand + two_pi * np.round((r0 - cand) / two_pi)
+                err = float(np.max(np.abs(cand - r0)))
+                if best is None or err < best[0]:
+                    best = (err, cand)
+            out[3:-1] = best[1]
+            return out
+        angle = float(np.linalg.norm(r))
+        if angle < 1e-12:
+            return out
+        axis = r / angle
+        # The same rotation is (angle + 2 pi k) about axis: the k nearest ref along the axis.
+        k = round((float(np.dot(r0, axis)) - angle) / two_pi)
+        out[3:-1] = (angle + two_pi * k) * axis
+        return out
+
     def joint_target(self, a: np.ndarray, q_arm: np.ndarray) -> Optional[np.ndarray]:
         """A joint policy's own target [rad], (n_arm,) (None for the end-effector interfaces)."""
         if self.interface == "joint_absolute":
