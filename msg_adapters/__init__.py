@@ -14,7 +14,7 @@ from .convert import (ACTION_NAMES, AdapterError, JointStateSample, action_chunk
                       measured_joint_state, point_from_pose, pose_from_pose_stamped, pose_stamped, stamp_to_sec, status_values,
                       time_from_sec, debug_status)
 from .convert import action_trajectory, camera_info, image_rgb8, rgb_from_image
-from .convert import joint_trajectory_command
+from .convert import joint_trajectory_command, trajectory_point_count
 
 __all__ = [
     "ACTION_NAMES", "AdapterError", "JointStateSample", "action_chunk_from_array",
@@ -22,5 +22,5 @@ __all__ = [
     "joint_command_array", "joint_command_state", "joint_state_sample", "measured_joint_state",
     "point_from_pose", "pose_from_pose_stamped", "pose_stamped", "stamp_to_sec", "status_values", "time_from_sec",
     "action_trajectory", "camera_info", "image_rgb8", "rgb_from_image",
-    "joint_trajectory_command",
+    "joint_trajectory_command", "trajectory_point_count",
 ]

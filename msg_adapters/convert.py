@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
@@ -216,6 +217,39 @@ def action_chunk_from_trajectory(msg: JointTrajectory, names: Sequence[str] = AC
         actions = actions[:, order]
     _finite(actions, "action.points.positions")
     return _stamp(msg.header.stamp, "action.header.stamp"), msg.header.frame_id, actions, offsets_a
+
+
+def trajectory_point_count(raw: bytes) -> Optional[int]:
+    """How many points a serialized ``trajectory_msgs/JointTrajectory`` carries, read from its
+    CDR prefix (header, joint_names, then the points' count) without deserializing it; None
+    when ``raw`` is not plain CDR (XCDR1 or XCDR2, either byte order) of such a message.
+
+    Deserializing is what a huge message costs: 10^5 points (9.6 MB) took 1.0 s in rclpy and
+    0.37 s more in :func:`action_chunk_from_trajectory`, in actionground_node's control thread,
+    no command meanwhile (the Piper bridge e-stops after 0.5 s without one)."""
+    try:
+        raw = bytes(raw)
+        if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1, 6, 7):
+            return None
+        order = "<" if raw[1] & 1 else ">"
+        body, pos = memoryview(raw)[4:], 8  # stamp: sec, nanosec
+
+        def u32(at: int) -> tuple[int, int]:
+            at = (at + 3) & ~3
+            return struct.unpack_from(order + "I", body, at)[0], at + 4
+
+        length, pos = u32(pos)  # frame_id, NUL included
+        pos += length
+        names, pos = u32(pos)
+        if names > len(body):
+            return None
+        for _ in range(names):
+            length, pos = u32(pos)
+            pos += length
+        count, pos = u32(pos)
+        return int(count) if pos <= len(body) else None
+    except (struct.error, TypeError, ValueError):
+        return None
 
 
 # ------------------------------------------------------------------ state in

@@ -247,3 +247,24 @@ def test_every_input_stamp_before_zero_is_bad_timing():
     assert err.value.reason == "bad_timing"
     js.header.stamp = Time(sec=0, nanosec=0)  # zero stays "unstamped"
     assert joint_state_sample(js, ARM, GRIP).stamp == 0.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(frame=st.text(max_size=20), names=st.lists(st.text(max_size=12), max_size=9),
+       widths=st.lists(st.integers(0, 9), max_size=40), sec=st.integers(0, 2 ** 31 - 1))
+def test_the_point_count_is_read_from_the_serialized_trajectory(frame, names, widths, sec):
+    """trajectory_point_count reads the CDR prefix (header, joint_names, the points' count) of
+    what rclpy serializes, whatever the strings' lengths (their padding), unicode included."""
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters import trajectory_point_count
+    m = JointTrajectory()
+    m.header.frame_id, m.header.stamp.sec, m.joint_names = frame, sec, names
+    m.points = [JointTrajectoryPoint(positions=[1.0] * w, velocities=[0.5] * (w % 3)) for w in widths]
+    assert trajectory_point_count(serialize_message(m)) == len(widths)
+
+
+@pytest.mark.parametrize("raw", [b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00" + b"\xff" * 40, b"\x01" * 64, "text", None])
+def test_what_is_not_a_serialized_trajectory_has_no_point_count(raw):
+    from msg_adapters import trajectory_point_count
+    assert trajectory_point_count(raw) is None

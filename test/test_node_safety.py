@@ -258,6 +258,61 @@ def test_item12_an_unbounded_chunk_is_rejected(h):
     assert h.node.counters.balanced()
 
 
+_HUGE_TRAJECTORY = """
+import sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+rclpy.init()
+node = rclpy.create_node("careless_policy")
+pub = node.create_publisher(JointTrajectory, "policy/action_stamped",
+                            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+m = JointTrajectory()
+m.joint_names = ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]
+h = int(sys.argv[1])
+for k in range(h):  # a whole episode's actions, 19 us apart (within max_chunk_horizon)
+    p = JointTrajectoryPoint(positions=[0.0] * 6 + [-1.0])
+    p.time_from_start.nanosec = 19000 * k
+    m.points.append(p)
+deadline = time.monotonic() + 10.0
+while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    time.sleep(0.01)
+print("built", flush=True)
+pub.publish(m)
+time.sleep(5.0)
+"""
+
+
+def test_a_huge_trajectory_is_refused_unread_and_the_commands_go_on(h):
+    """A policy (in another process) sends a whole episode, 10^5 points (9.6 MB), as one
+    JointTrajectory. On dcf8770 the node's control thread deserialized it (rclpy: 1.0 s, the
+    adapter 0.37 s more) and sent no command meanwhile: the Piper bridge holds after 0.1 s
+    without one and e-stops after 0.5 s. Now its point count is read from the serialized
+    message and it is refused (chunk_too_long, every point counted); the stream goes on."""
+    import subprocess
+    import sys
+    rec = start(h)
+    h_points = 100_000
+    proc = subprocess.Popen([sys.executable, "-c", _HUGE_TRAJECTORY, str(h_points)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "built"
+        t_sent = time.monotonic()
+        assert h.wait_for(lambda: h.node.counters.rejected["chunk_too_long"] == h_points, 20.0), \
+            h.node.counters.as_dict()
+        time.sleep(0.3)
+        t = np.array([e[0] for e in list(rec) if e[0] >= t_sent - 0.1])
+        assert t.size > 50
+        gap = float(np.max(np.diff(t)))
+        assert gap < 0.25, f"no command for {gap:.3f} s"
+        assert h.node.counters.balanced(), h.node.counters.as_dict()
+        # A chunk within the bound is taken as before.
+        h.act_stamped(np.tile(ACTION, (3, 1)), frame="base_link")
+        assert h.wait_for(lambda: h.node.counters.executed > 0)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 def test_item13_stale_state_detected_within_one_period_of_the_figures_on_sim_time():
     """use_sim_time: the test owns the clock, so the detection times are exact (no sleeps):
     joint_states stop at t0; the node holds at the first tick more than the hold window later

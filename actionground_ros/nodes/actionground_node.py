@@ -45,7 +45,8 @@ from actionground_ros.core.params import ROBOT_KEYS, build_from_params
 from msg_adapters import (AdapterError, action_chunk_from_array, action_chunk_from_trajectory, array_from_action,
                           debug_status, diagnostic_status, joint_command_array, joint_command_state,
                           joint_state_sample, joint_trajectory_command, point_from_pose, pose_from_pose_stamped,
-                          pose_stamped, time_from_sec)
+                          pose_stamped, time_from_sec, trajectory_point_count)
+from rclpy.serialization import deserialize_message
 from actionground_ros.core.interfaces import pose_action
 
 from . import control_loop
@@ -192,8 +193,8 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
         c = self._control
         # States before actions: an action taken in the same wake-up as newer joint states is
         # refined from the newest one (after a late wake-up the older state would be stale).
-        def sub(msg_type, name, callback, qos):
-            return (c.create_subscription(msg_type, name, callback, qos,
+        def sub(msg_type, name, callback, qos, raw=False):
+            return (c.create_subscription(msg_type, name, callback, qos, raw=raw,
                                           event_callbacks=self._qos_events(name)), callback)
 
         self._control_subs = [
@@ -204,7 +205,9 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             sub(PoseStamped, topic(p["object_pose_topic"]), self._on_object, qos_profile_sensor_data),
             sub(PoseStamped, topic(p["target_pose_topic"]), self._on_target, qos_profile_sensor_data),
             sub(Float64MultiArray, topic(p["action_topic"]), self._on_action, _RELIABLE),
-            sub(JointTrajectory, topic(p["action_stamped_topic"]), self._on_action_stamped, _RELIABLE),
+            # Serialized: its size is judged before rclpy builds a Python object per point
+            # (_on_action_stamped).
+            sub(JointTrajectory, topic(p["action_stamped_topic"]), self._on_action_stamped, _RELIABLE, raw=True),
             sub(PoseStamped, topic(p["pose_target_topic"]), self._on_pose_target, _RELIABLE),
         ]
         # The control node is not spun: its subscriptions' QoS events (a publisher with an
@@ -508,7 +511,29 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
                 return
             self._emit(self.sup.take_actions(actions, now))
 
-    def _on_action_stamped(self, msg: JointTrajectory) -> None:
+    def _on_action_stamped(self, raw) -> None:
+        # One step per control period over max_chunk_horizon at most (steps closer than that are
+        # never all executed): a longer message is refused before it is deserialized, which
+        # costs ~10 us per point in this thread (a trajectory of 10^5 points stopped the
+        # commands for 1.4 s; the Piper bridge e-stops after 0.5 s without one).
+        n = trajectory_point_count(raw)
+        with self._lock:
+            if self.sup is None:
+                return
+            most = int(self.sup.watchdog.max_chunk_horizon / self.command_period + 1e-9) + 1
+            if n is not None and n > most:
+                self.sup.reject_input("chunk_too_long", n)
+                return
+        if isinstance(raw, JointTrajectory):
+            msg = raw  # (a caller in-process)
+        else:
+            try:
+                msg = deserialize_message(raw, JointTrajectory)
+            except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
+                with self._lock:
+                    if self.sup is not None:
+                        self.sup.reject_input("wrong_type")
+                return
         with self._lock:
             if self.sup is None:
                 return
