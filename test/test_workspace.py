@@ -261,3 +261,32 @@ def test_a_far_joint_target_is_approached_one_max_joint_step_per_action(name):
     assert np.max(np.abs(step)) == pytest.approx(limit, abs=1e-12)
     np.testing.assert_allclose(step / np.linalg.norm(step), (far - q) / np.linalg.norm(far - q), atol=1e-12)
     assert res.diagnostics.changes & Change.JOINT_STEP_SCALED
+
+
+def _scrub_along_the_table(name: str, flip_every: int) -> tuple:
+    """A policy pushing down and sideways at full speed (dz = -1, dx = +-1, the sign flipped
+    every ``flip_every`` policy steps) in baseline: (lowest commanded tool point [m], clamps)."""
+    w = World(name, params={"mode": "baseline"})
+    w.activate()
+    every = int(round(0.05 / w.period))
+    for k in range(int(6.0 / w.period)):
+        w.k += 1
+        w.feed()
+        if k % every == 0:
+            a = np.array([1.0 if (k // every // flip_every) % 2 == 0 else -1.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0])
+            w.act(a)
+        w.tick()
+    assert w.checker.violations == [] and w.sup.counters.balanced()
+    return min(w.sup.ee_pose(q)[0][2] for _, q in w.commands), w.sup.workspace_clamped
+
+
+@pytest.mark.xfail(strict=True, reason="the guard judges each step's target; the streamer's joints, each limited on its "
+                                       "own, leave the line between targets at a reversal near the table (fix in the "
+                                       "stream: core/supervisor.py's set_target or the streamer, see the report)")
+@pytest.mark.parametrize("name, flip_every", [("piper", 4), ("panda", 8)])
+def test_a_policy_scrubbing_along_the_table_never_commands_the_tool_below_it(name, flip_every):
+    """Every target is clamped above the floor (counted), yet on dcf8770 the commands between
+    them went below the table: Piper -2.85 cm, Panda -4.31 cm (the default interface, any mode)."""
+    lowest, clamped = _scrub_along_the_table(name, flip_every)
+    assert clamped > 0
+    assert lowest > TABLE, lowest
