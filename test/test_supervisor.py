@@ -1023,3 +1023,25 @@ def test_a_deactivation_during_a_fault_brake_waits_for_rest():
     last = np.array([q for _, q in w.commands[-2:]])
     np.testing.assert_array_equal(last[0], last[1])
     assert w.checker.violations == []
+
+
+@pytest.mark.xfail(strict=True, reason="set_hold, set_fault and begin_deactivate call _drop_chunk() without a reason "
+                                       "(core/supervisor.py, frozen for another helper's split): the fix is "
+                                       "_drop_chunk('hold' / 'fault' / 'inactive') there")
+@pytest.mark.parametrize("switch, reason", [("hold", "hold"), ("fault", "fault"), ("deactivate", "inactive")])
+def test_a_chunk_dropped_by_a_switch_is_counted_with_its_reason_not_as_superseded(switch, reason):
+    """ActionCounters: superseded means replaced by a newer policy action. On dcf8770 the steps
+    of a queued chunk that the hold switch, a fault or a deactivate dropped were counted
+    superseded (the operator's /diagnostics then says the policy replaced them)."""
+    from supervisor_world import World
+    w = World("piper")
+    w.activate()
+    w.act(np.tile([0.2, 0.0, 0.1, 0.0, 0.0, 0.0, -1.0], (16, 1)))
+    w.run(1)
+    c = w.sup.counters
+    queued, superseded = c.queued, c.superseded
+    assert queued > 10
+    {"hold": lambda: w.sup.set_hold(True), "fault": lambda: w.sup.set_fault("attack"),
+     "deactivate": w.sup.begin_deactivate}[switch]()
+    assert c.balanced(), c.as_dict()
+    assert c.rejected[reason] >= queued and c.superseded - superseded <= 1, c.as_dict()  # (1: the pending target)
