@@ -903,3 +903,18 @@ def test_the_position_clamp_does_not_release_a_faster_end_effector_step(name):
         assert np.linalg.norm(v[:3]) <= ex.max_linear_speed * act.policy_period * (1 + 1e-9)
         assert np.linalg.norm(v[3:]) <= ex.max_angular_speed * act.policy_period * (1 + 1e-9)
     assert clamped > 100
+
+
+def test_gripper_command_of_inverts_the_gripper_mapping():
+    """corrector.gripper_command_of(opening) is the policy value whose gripper target is that
+    opening (clamped into the range): what actionground_node keeps a pose target's gripper at
+    after a reset."""
+    from actionground_ros.core import ActionGroundCorrector, CorrectorConfig, RobotModel
+    r = RobotModel.builtin("piper")
+    c = ActionGroundCorrector(r, CorrectorConfig.from_dict({"action.gripper_open": 1.0, "action.gripper_closed": 0.0}))
+    lo, hi = sorted(r.gripper_range)
+    for opening in np.linspace(lo, hi, 7):
+        g = c.gripper_command_of(opening)
+        assert c._gripper_target(g) == pytest.approx(opening, abs=1e-12)
+    assert c.gripper_command_of(hi + 1.0) == c.gripper_command_of(hi)
+    assert c.gripper_command_of(lo - 1.0) == c.gripper_command_of(lo)

@@ -292,3 +292,36 @@ def test_an_absolute_pose_target_as_a_pose_stamped_moves_the_tool_there(h):
     pub.publish(m)
     assert h.wait_for(lambda: c.rejected["wrong_frame"] == 1)
     assert c.balanced(), c.as_dict()
+
+
+@pytest.mark.parametrize("h", [{"action.interface": "ee_absolute", "action_timeout": 10.0}], indirect=True)
+def test_a_pose_target_after_a_reset_keeps_the_gripper_closed(h):
+    """docs: a pose target's gripper is at its last command. ~/reset starts a new episode of the
+    corrector (no last step): on dcf8770 the next PoseStamped target then commanded the gripper
+    open (gripper_open), dropping what it held. Now it keeps the command the robot last got."""
+    import pinocchio as pin
+    from std_srvs.srv import Trigger
+    node = h.node
+    h.configure_and_activate()
+    assert h.wait_for(lambda: len(h.commands) > 2)
+    p0, quat = node.sup.ee_pose(PIPER_Q)  # (w, x, y, z)
+    rot = pin.log3(pin.Quaternion(quat[0], quat[1], quat[2], quat[3]).toRotationMatrix())
+    closed = node.corrector.config.action.gripper_closed
+    h.act(list(p0) + list(rot) + [closed])  # the policy closes the gripper (an object held)
+    r = node.robot
+    closed_finger = r.gripper_range[0] if closed > node.corrector.config.action.gripper_open else r.gripper_range[1]
+    assert h.wait_for(lambda: node.sup.gripper_target is not None
+                      and abs(node.sup.gripper_target - closed_finger) < 1e-9), node.sup.gripper_target
+    assert node._srv_reset(Trigger.Request(), Trigger.Response()).success  # as ~/reset does
+    assert node.corrector.last_gripper_command is None
+    pub = h.peer.create_publisher(PoseStamped, "policy/pose_target", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    assert h.wait_for(lambda: pub.get_subscription_count() > 0)
+    m = PoseStamped()
+    m.header.frame_id = "base_link"
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in p0)
+    (m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z) = (float(v) for v in quat)
+    executed = node.sup.counters.executed
+    pub.publish(m)
+    assert h.wait_for(lambda: node.sup.counters.executed > executed), node.sup.counters.as_dict()
+    assert abs(node.sup.gripper_target - closed_finger) < 1e-9, node.sup.gripper_target
+    assert node.sup.counters.balanced()

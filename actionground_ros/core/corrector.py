@@ -217,6 +217,17 @@ class ActionGroundCorrector:
         """The gripper value [policy units] of the last refined step (None before one)."""
         return self._last_gripper
 
+    def gripper_command_of(self, opening: float) -> Optional[float]:
+        """The gripper value [policy units] whose gripper target is ``opening`` [m] (the
+        inverse of the step's mapping, clamped into the gripper's range); None without a
+        gripper. A caller that must keep the gripper where it is with no last command (after a
+        reset) states it in the policy's units."""
+        if self._grip is None:
+            return None
+        g_open, g_span, closed, opened = self._grip
+        frac = (float(opening) - opened) / (closed - opened) if closed != opened else 0.0
+        return g_open + min(1.0, max(0.0, frac)) * g_span
+
     def reset(self) -> None:
         """Start a new episode: clear filters, phase memory and the last target."""
         self.detector.reset()

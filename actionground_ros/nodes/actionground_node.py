@@ -564,12 +564,26 @@ class ActionGroundNode(AutostartMixin, LifecycleNode):
             except AdapterError as exc:
                 self.sup.reject_input(exc.reason)
                 return
-            g = self.sup.corrector.last_gripper_command
-            action = pose_action(xyz, quat, act.rotation_format, act.gripper_open if g is None else g)
+            action = pose_action(xyz, quat, act.rotation_format, self._gripper_kept())
             if action is None:
                 self.sup.reject_input("not_a_rotation")
                 return
             self._emit(self.sup.take_actions(action[None, :], now, stamp=stamp if stamp > 0.0 else None))
+
+    def _gripper_kept(self) -> float:
+        """The gripper value [policy units] of a pose target: the last refined step's; after a
+        ~/reset (the corrector's episode is new) the gripper command the robot last got, else
+        the measured opening; the policy's open value only with none of these. (Open was taken
+        after every reset: a held object was dropped by the next pose target.)"""
+        c, sup = self.sup.corrector, self.sup
+        g = c.last_gripper_command
+        if g is not None:
+            return g
+        opening = sup.gripper_target
+        if opening is None and sup.js is not None and sup.js.sample.has_optional:
+            opening = float(sup.js.sample.position[self.robot.n_arm])
+        g = c.gripper_command_of(opening) if opening is not None else None
+        return c.config.action.gripper_open if g is None else g
 
     # ------------------------------------------------------------------ out
     def _on_tick(self) -> None:
