@@ -253,6 +253,10 @@ def trajectory_point_count(raw: bytes) -> Optional[int]:
 
 
 # ------------------------------------------------------------------ state in
+#: The most joint names a JointState may carry (a whole cell's robots together have far fewer).
+MAX_JOINT_STATE_NAMES = 1024
+
+
 @_typed("joint_states")
 def joint_state_sample(msg: JointState, required: Sequence[str], optional: Sequence[str] = (),
                        partial_fields: bool = False) -> JointStateSample:
@@ -269,8 +273,14 @@ def joint_state_sample(msg: JointState, required: Sequence[str], optional: Seque
 
     Raises:
         AdapterError: ``length_mismatch``, ``duplicate_names``, ``missing_joint``,
-            ``wrong_type`` or ``non_finite`` (only the joints used are checked).
+            ``wrong_size`` (more than :data:`MAX_JOINT_STATE_NAMES` names), ``wrong_type`` or
+            ``non_finite`` (only the joints used are checked).
     """
+    if len(msg.name) > MAX_JOINT_STATE_NAMES:
+        # Before any per-name work: a JointState of 10^6 names took 0.6 s here (sets and dicts of
+        # them), in actionground_node's control thread, no command meanwhile.
+        raise AdapterError("joint_states.name", "wrong_size",
+                           f"{len(msg.name)} joint names: more than {MAX_JOINT_STATE_NAMES} is no robot's state")
     names = list(msg.name)
     n = len(names)
     if len(set(names)) != n:

@@ -268,3 +268,20 @@ def test_the_point_count_is_read_from_the_serialized_trajectory(frame, names, wi
 def test_what_is_not_a_serialized_trajectory_has_no_point_count(raw):
     from msg_adapters import trajectory_point_count
     assert trajectory_point_count(raw) is None
+
+
+def test_a_joint_state_of_a_million_names_is_refused_before_any_per_name_work():
+    """10^6 names cost 0.6 s in joint_state_sample on dcf8770 (in the node's control thread)."""
+    import time
+
+    from msg_adapters.convert import MAX_JOINT_STATE_NAMES
+    m = JointState()
+    m.name = [f"joint{i}" for i in range(1_000_000)]
+    m.position = [0.0] * len(m.name)
+    t0 = time.perf_counter()
+    with pytest.raises(AdapterError) as exc:
+        joint_state_sample(m, ["joint1", "joint2"])
+    assert exc.value.reason == "wrong_size"
+    assert time.perf_counter() - t0 < 0.05
+    m.name, m.position = m.name[:MAX_JOINT_STATE_NAMES], m.position[:MAX_JOINT_STATE_NAMES]
+    assert joint_state_sample(m, ["joint1", "joint2"]).position.tolist() == [0.0, 0.0]
