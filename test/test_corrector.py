@@ -903,3 +903,106 @@ def test_the_position_clamp_does_not_release_a_faster_end_effector_step(name):
         assert np.linalg.norm(v[:3]) <= ex.max_linear_speed * act.policy_period * (1 + 1e-9)
         assert np.linalg.norm(v[3:]) <= ex.max_angular_speed * act.policy_period * (1 + 1e-9)
     assert clamped > 100
+
+
+# --- execution.orientation_reference -------------------------------------------------------
+#: The MuJoCo scene's start poses (gripper pointing down), away from limits and singularities.
+START_Q = {"piper": [0.0, 1.0586, -0.8377, 0.0, 0.9136, 0.0],
+           "panda": [0.0, -0.1848, 0.0, -2.4967, 0.0, 2.3119, 0.7854]}
+
+
+def _tool_rotation(name, q):
+    r = robot(name)
+    q_full = r.neutral_q()
+    q_full[r.arm_q_index] = q
+    return DynamicsOracle(r).kinematics(q_full)[1].copy()
+
+
+def _unsynchronised_loop(c, name, steps, rot_z=0.0, q=None):
+    """A zero-rotation (or constant yaw-rate) policy circling in XY on an arm whose joints each
+    cover their own share of every step (0.3 .. 0.8: a streamer's per-joint profiles, lag),
+    so the measured pose between steps is off the commanded path."""
+    r = robot(name)
+    q = np.array(START_Q[name] if q is None else q, dtype=float)
+    track = np.linspace(0.3, 0.8, r.n_arm)
+    for k in range(steps):
+        th = 2 * np.pi * k / 40
+        a = np.array([0.3 * np.cos(th), 0.3 * np.sin(th), 0.0, 0.0, 0.0, rot_z, -1.0])
+        res = c.step(a, SceneState(q=q.copy(), object_position=None, target_position=None))
+        assert res.status == StepStatus.OK
+        q = q + track * (res.joint_target - q)
+    return q
+
+
+@pytest.mark.parametrize("name,drift_floor", [("piper", 0.1), ("panda", 0.03)])
+def test_goal_orientation_reference_keeps_the_orientation_a_policy_does_not_change(name, drift_floor):
+    drift = {}
+    for ref in ("measured", "goal"):
+        c = corrector(name, mode="baseline", execution={"orientation_reference": ref})
+        q = _unsynchronised_loop(c, name, 120)
+        r0, r1 = _tool_rotation(name, START_Q[name]), _tool_rotation(name, q)
+        drift[ref] = float(np.linalg.norm(pin.log3(r0.T @ r1)))
+        assert c._execution.reanchored == 0
+    # Relative to the measured orientation every step's tracking error is accepted as the new
+    # orientation and they add up; relative to the held goal only the last step's is left.
+    assert drift["measured"] > drift_floor
+    assert drift["goal"] < 0.025 and drift["goal"] < 0.35 * drift["measured"], drift
+
+
+def test_goal_orientation_reference_composes_the_policys_rotation_on_the_goal():
+    name = "piper"
+    c = corrector(name, mode="baseline", execution={"orientation_reference": "goal"})
+    rot_z, steps = 0.05, 30  # 0.025 rad of yaw per step (rotation_scale 0.5)
+    q = _unsynchronised_loop(c, name, steps, rot_z=rot_z)
+    expected = pin.exp3(np.array([0.0, 0.0, rot_z * 0.5 * steps])) @ _tool_rotation(name, START_Q[name])
+    # The goal after the last step is the start turned by every commanded rotation, exactly
+    # (the clamps did not act); the arm, whose slowest joint covers 0.3 of a step, lags it by
+    # about (1 / 0.3 - 1) steps' rotation, and no more.
+    assert np.allclose(c._execution.rotation_goal, expected, atol=1e-9)
+    assert np.linalg.norm(pin.log3(expected.T @ _tool_rotation(name, q))) < 3 * rot_z * 0.5
+
+
+def test_goal_orientation_reference_reanchors_where_the_wrist_is_held_off_its_goal():
+    name = "piper"
+    r = robot(name)
+    c = corrector(name, mode="baseline", execution={"orientation_reference": "goal", "orientation_reanchor": 0.2})
+    q0 = np.array(START_Q[name])
+    still = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+    c.step(still, SceneState(q=q0.copy(), object_position=None, target_position=None))
+    goal = c._execution.rotation_goal.copy()
+    wrist = r.n_arm - 1  # the last joint rolls the tool about its axis
+    for offset, corrected in ((0.1, True), (0.3, False)):
+        q = q0.copy()
+        q[wrist] += offset  # pushed off its goal (contact), within and beyond orientation_reanchor
+        c._execution.rotation_goal = goal.copy()
+        before = c._execution.reanchored
+        res = c.step(still, SceneState(q=q, object_position=None, target_position=None))
+        turned = np.linalg.norm(pin.log3(_tool_rotation(name, res.joint_target).T @ _tool_rotation(name, q)))
+        if corrected:  # back toward the goal
+            assert np.linalg.norm(pin.log3(goal.T @ _tool_rotation(name, res.joint_target))) < 0.02
+            assert c._execution.reanchored == before
+        else:  # a wrist held 0.3 rad off is not fought: the goal is where it is now
+            assert turned < 1e-3
+            assert c._execution.reanchored == before + 1
+            assert np.allclose(c._execution.rotation_goal, _tool_rotation(name, q), atol=1e-3)
+
+
+def test_goal_orientation_reference_leaves_absolute_interfaces_alone():
+    """An absolute pose names its orientation: the option changes nothing (bit for bit)."""
+    name = "piper"
+    out = {}
+    for ref in ("measured", "goal"):
+        rng = np.random.default_rng(3)
+        c = corrector(name, mode="baseline", action={"interface": "ee_absolute"},
+                      execution={"orientation_reference": ref})
+        q = np.array(START_Q[name])
+        p0 = DynamicsOracle(robot(name)).kinematics(np.concatenate([q, np.zeros(2)]))[0].copy()
+        targets = []
+        for k in range(20):
+            a = np.concatenate([p0 + rng.uniform(-0.03, 0.03, 3), rng.uniform(-0.2, 0.2, 3) + [np.pi, 0, 0], [-1.0]])
+            res = c.step(a, SceneState(q=q.copy(), object_position=None, target_position=None))
+            targets.append(res.joint_target)
+            q = q + 0.5 * (res.joint_target - q)
+        out[ref] = np.array(targets)
+        assert c._execution.rotation_goal is None
+    assert np.array_equal(out["measured"], out["goal"])

@@ -67,6 +67,7 @@ VETO_GRIPPER = ("open", "zero")
 ARMATURES = ("none", "menagerie", "robosuite")  # = robot.ARMATURE_SOURCES (robot.py imports no config)
 ACTION_INTERFACES = ("ee_delta_normalized", "ee_delta", "ee_absolute", "joint_absolute", "joint_velocity")  # = interfaces.ACTION_INTERFACES
 ROTATION_FORMATS = ("rotvec", "rpy", "quaternion")  # = interfaces.ROTATION_FORMATS
+ORIENTATION_REFERENCES = ("measured", "goal")
 
 
 def param(
@@ -249,6 +250,8 @@ class ExecutionConfig(_Validated):
     ik_iterations: int = param(1, "DLS iterations from the measured q per policy step (1 = one Jacobian step)", ge=1, le=20)
     max_linear_speed: float = param(1.0, "execution clamp on the end-effector speed a step asks for (|dx| <= speed * policy_period, direction kept); Franka's Cartesian limit is 1.7", "m/s", gt=0.0, le=5.0)
     max_angular_speed: float = param(2.5, "execution clamp on the end-effector rotation speed a step asks for (direction kept)", "rad/s", gt=0.0, le=20.0)
+    orientation_reference: str = param("measured", "what a delta policy's rotation is relative to: 'measured' (the paper's and LIBERO's rule: the measured end-effector orientation of the step) or 'goal' (the previous step's orientation goal, re-anchored at the measured one beyond orientation_reanchor: a policy that commands no rotation keeps its tool's orientation, the arm's tracking errors no longer add up in it); ee_absolute and the joint interfaces are absolute, always 'measured'", choices=ORIENTATION_REFERENCES)
+    orientation_reanchor: float = param(0.2, "orientation_reference 'goal': a gap above this between the held goal and the measured orientation re-anchors the goal at the measured one (a blocked or pushed wrist never winds the goal up)", "rad", gt=0.0, le=math.pi)
     max_joint_step: float = param(0.5, "continuity guard: no joint moves more than this per policy step; a larger IK step is scaled down (the Cartesian step, direction kept) until it fits", "rad", gt=0.0, le=math.pi)
     min_step_fraction: float = param(0.01, "continuity guard: smallest fraction of the Cartesian step it scales down to; a step that fits only below it (or not at all: the iterated IK left the branch) is rejected and the arm holds; 1 = never scale, hold on any oversized step", gt=0.0, le=1.0)
     position_margin: float = param(0.05, "margin inside the intersected position limits", "rad", ge=0.0, le=0.5, live=False)

@@ -3,6 +3,9 @@
 The last of the corrector's stages (:class:`~actionground_ros.core.corrector.ActionGroundCorrector`
 calls it once per step with the refined action and the configuration's terms). In order:
 
+- with ``execution.orientation_reference: goal`` (delta interfaces), the step's rotation taken
+  from the previous step's orientation goal instead of the measured orientation, so tracking
+  errors do not add up in the tool's orientation (:meth:`ExecutionLayer._rotation_toward_goal`);
 - the speed clamp: an over-large Cartesian step is scaled to ``execution.max_linear_speed`` /
   ``max_angular_speed`` times ``action.policy_period``, direction kept (translation and rotation
   apart);
@@ -75,6 +78,11 @@ class ExecutionLayer:
         # step's kinematics are views into the oracle's, cached for prepare()).
         self._ws_data = robot.model.createData()
         self.last_target: Optional[np.ndarray] = None
+        #: ``execution.orientation_reference: goal``: the orientation goal [rotation matrix (3, 3),
+        #: base frame] the last executed step commanded, None until a step has (or after a hold).
+        self.rotation_goal: Optional[np.ndarray] = None
+        #: Times the held orientation goal was re-anchored at the measured orientation.
+        self.reanchored = 0
 
     def configure(self, config: CorrectorConfig, envelope: LimitEnvelope, arm_slice) -> None:
         """Read a validated config and the envelope the targets are clamped into; ``arm_slice``
@@ -95,10 +103,17 @@ class ExecutionLayer:
         self._lo = envelope.lower
         self._hi = envelope.upper
         self._arm_slice = arm_slice
+        # The orientation goal is held for the delta interfaces only: an absolute pose or joint
+        # target already names its orientation, relative to nothing that could drift.
+        self._hold_rotation = (ex.orientation_reference == "goal"
+                               and act.interface in ("ee_delta_normalized", "ee_delta"))
+        self._reanchor = float(ex.orientation_reanchor)
+        self.rotation_goal = None
 
     def reset(self) -> None:
-        """A new episode: no last target (a hold is the measured q, clamped)."""
+        """A new episode: no last target (a hold is the measured q, clamped), no orientation goal."""
         self.last_target = None
+        self.rotation_goal = None
 
     def execute(self, a: np.ndarray, jac: np.ndarray, llt, rot_ref: np.ndarray, q_full: np.ndarray,
                 q_meas: np.ndarray, p_eef: np.ndarray, table: float = 0.0, hang: float = 0.0,
@@ -113,6 +128,8 @@ class ExecutionLayer:
         s0, s1, s2, s3, s4, s5 = self._scale_list
         a0, a1, a2, a3, a4, a5 = a.tolist()[:6]
         x0, x1, x2, x3, x4, x5 = a0 * s0, a1 * s1, a2 * s2, a3 * s3, a4 * s4, a5 * s5
+        if self._hold_rotation:
+            x3, x4, x5 = self._rotation_toward_goal(x3, x4, x5, rot_ref)
         # Over-large steps are scaled, direction kept (translation and rotation apart).
         lin = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         ang = math.sqrt(x3 * x3 + x4 * x4 + x5 * x5)
@@ -131,6 +148,10 @@ class ExecutionLayer:
         dx = np.array((x0, x1, x2, x3, x4, x5))
         if q_policy is not None and not changes & _SPEED_CLAMPED:
             return self._execute_seeded(q_policy, dx, rot_ref, q_full, q_meas, p_eef, table, hang, changes)
+        if self._hold_rotation:
+            # What this step commands is the next step's reference (the clamps included, so
+            # the goal never runs ahead of a command); a hold below drops it.
+            self.rotation_goal = pin.exp3(dx[3:]) @ rot_ref
         dq_lin = dq = jac.T.dot(llt.solve(dx))
         if self._ik_iterations > 1:
             dq = self._iterated_step(q_full, dq_lin, p_eef, rot_ref, dx)
@@ -148,6 +169,7 @@ class ExecutionLayer:
         if dq is None:
             status = StepStatus.HOLD_JOINT_JUMP
             target = self.hold_target(q_meas)
+            self.rotation_goal = None
         else:
             raw_target = q_meas + dq
             target = np.minimum(np.maximum(raw_target, self._lo), self._hi)
@@ -204,6 +226,33 @@ class ExecutionLayer:
                 target, changes = guarded, changes | _WORKSPACE_CLAMPED
         self.last_target = target
         return target, StepStatus.OK, changes
+
+    def _rotation_toward_goal(self, x3: float, x4: float, x5: float, rot_ref: np.ndarray) -> tuple:
+        """``orientation_reference: goal``: the step's rotation vector [rad] (base frame) from the
+        measured orientation ``rot_ref`` to the policy's rotation ``(x3, x4, x5)`` applied to the
+        held goal instead of to ``rot_ref``.
+
+        Why: a delta action's rotation is relative to where the tool is, and the arm never ends a
+        policy step exactly on its target (the streamer's per-joint profiles, contact, the
+        clamps), so with the measured orientation as the reference each step's tracking error is
+        accepted as the new orientation: a policy that commands no rotation saw its tool turn
+        0.35 rad (median, clean, MuJoCo Piper scene) over an episode, and winding the Piper's
+        joints 4 and 6 into their limits stalled episodes. The measured orientation is used
+        (and the goal re-anchored at it) when there is no goal yet or the gap exceeds
+        ``orientation_reanchor``: a wrist that is blocked or pushed is not fought without end.
+        """
+        goal = self.rotation_goal
+        if goal is None:
+            return x3, x4, x5
+        gap = pin.log3(goal @ rot_ref.T)
+        g0, g1, g2 = gap.tolist()
+        if g0 * g0 + g1 * g1 + g2 * g2 > self._reanchor * self._reanchor:
+            self.reanchored += 1
+            return x3, x4, x5
+        if x3 == 0.0 and x4 == 0.0 and x5 == 0.0:
+            return g0, g1, g2
+        w = pin.log3(pin.exp3(np.array((x3, x4, x5))) @ goal @ rot_ref.T)
+        return tuple(w.tolist())
 
     def _respeed(self, target: np.ndarray, q_meas: np.ndarray, jac: np.ndarray) -> tuple:
         """The speed clamp again after the position clamp: cutting one joint at its limit
