@@ -137,7 +137,8 @@ def _counted(path) -> dict:
 def test_every_counted_reason_is_in_its_closed_list_and_every_listed_one_is_counted():
     counted = collections.defaultdict(set)
     # The supervisor and the gates it takes its inputs through (the parts count into its counters).
-    for path in (*(ROOT / "actionground_ros" / "core" / f"{m}.py" for m in ("supervisor", "joint_gate", "scene_gate")),
+    core = ROOT / "actionground_ros" / "core"
+    for path in (*(core / f"{m}.py" for m in ("supervisor", "action_gate", "joint_gate", "scene_gate")),
                  ROOT / "actionground_ros" / "nodes" / "actionground_node.py"):
         for k, v in _counted(path).items():
             counted[k] |= v

@@ -39,13 +39,13 @@ chunk step not yet due): :meth:`ActionCounters.balanced`.
 from __future__ import annotations
 
 import collections
-import math
 from typing import Optional
 
 import numpy as np
 import pinocchio as pin
 
-from .chunks import ChunkTimeline, step_times
+from .action_gate import ActionGate
+from .chunks import ChunkTimeline
 from .config import MODE_FEATURES
 from .corrector import ActionGroundCorrector
 from .joint_gate import JointStateGate
@@ -59,15 +59,6 @@ from .watchdog import WatchdogConfig  # (re-exported: the supervisor's API)
 
 #: Status codes with their (diagnostics level, message).
 STATUS = SUPERVISOR_STATUS_MESSAGES
-
-
-def _valid_offsets(offsets, n: int) -> bool:
-    """A caller's step times [s]: n finite numbers, >= 0, strictly increasing."""
-    try:
-        o = np.asarray(offsets, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return False
-    return len(o) == n and bool(np.all(np.isfinite(o))) and o[0] >= 0.0 and bool(np.all(np.diff(o) > 0.0))
 
 
 class ExecutionSupervisor:
@@ -117,12 +108,12 @@ class ExecutionSupervisor:
         # counters as the supervisor (both set anew through its properties).
         self._joints = JointStateGate(self.robot, self._watchdog, self._counters)
         self._scene = SceneGate(self.robot.reach, self._watchdog, self._counters)
+        self._actions = ActionGate(self._watchdog, self._counters)
         self._clock = StreamClock(self.period, self._watchdog)
         self.scene_source = "none"  # of the last refinement (see scene())
         self.timeline = ChunkTimeline()  # the chunk steps not yet due, and the last one's time
         self.last_action_time: Optional[float] = None
         self._last_policy_msg: Optional[float] = None
-        self._last_stamp: Optional[float] = None
         self.halted = True
         self.gripper_target: Optional[float] = None
         self.state_stale = False
@@ -145,7 +136,7 @@ class ExecutionSupervisor:
 
     @watchdog.setter
     def watchdog(self, watchdog: WatchdogConfig) -> None:
-        self._watchdog = self._joints.watchdog = self._scene.watchdog = self._clock.watchdog = watchdog
+        self._watchdog = self._joints.watchdog = self._scene.watchdog = self._actions.watchdog = self._clock.watchdog = watchdog
 
     @property
     def counters(self) -> ActionCounters:
@@ -154,7 +145,7 @@ class ExecutionSupervisor:
 
     @counters.setter
     def counters(self, counters: ActionCounters) -> None:
-        self._counters = self._joints.counters = self._scene.counters = counters
+        self._counters = self._joints.counters = self._scene.counters = self._actions.counters = counters
 
     @property
     def chunk(self) -> ChunkTimeline:
@@ -256,8 +247,7 @@ class ExecutionSupervisor:
 
     def reject_input(self, reason: str, n: int = 1) -> None:
         """``n`` actions that could not be read (a malformed message)."""
-        self.counters.received += n
-        self.counters.rejected[reason] += n
+        self._actions.reject_input(reason, n)
 
     def take_actions(self, actions: np.ndarray, now: float, offsets: Optional[np.ndarray] = None,
                      stamp: Optional[float] = None, frame_ok: bool = True) -> TickOutput:
@@ -280,70 +270,19 @@ class ExecutionSupervisor:
             frame_ok: The message's frame is the base frame (stamped chunks).
         """
         out = TickOutput()
-        wd = self.watchdog
-        period = self.corrector.config.action.policy_period
-        # What msg_adapters guarantees for the nodes, checked again for a library caller: a
-        # malformed call is a counted rejection, never an exception half-way (after counting)
-        # nor steps with NaN times that are never due and leave the counters unbalanced.
-        try:
-            actions = np.asarray(actions, dtype=float)
-        except (TypeError, ValueError):
-            self.reject_input("wrong_type")
+        taken = self._actions.take(actions, now, offsets, stamp, frame_ok, size=self.corrector.reader.size,
+                                   policy_period=self.corrector.config.action.policy_period,
+                                   accepting=self.active and not self.deactivating)
+        if taken is None:
             return out
-        n = len(actions) if actions.ndim == 2 else 1
-        if actions.ndim != 2 or n < 1 or actions.shape[1] != self.corrector.reader.size:
-            self.reject_input("wrong_size", max(n, 1))
-            return out
-        if not np.all(np.isfinite(actions)):
-            self.reject_input("non_finite", n)
-            return out
-        if offsets is None:
-            offsets = period * np.arange(n)  # valid by construction (the usual, unstamped path)
-        elif not _valid_offsets(offsets, n):
-            self.reject_input("bad_timing", n)
-            return out
-        else:
-            offsets = np.asarray(offsets, dtype=float).reshape(-1)
-        if stamp is not None:
-            try:
-                stamp = float(stamp)
-            except (TypeError, ValueError):
-                stamp = math.nan
-            if not (math.isfinite(stamp) and stamp >= 0.0):
-                self.reject_input("bad_timing", n)
-                return out
-        times = step_times(offsets, now, stamp)
-        reason = None
-        if stamp is not None:
-            if not frame_ok:
-                reason = "wrong_frame"
-            elif self._last_stamp is not None and stamp == self._last_stamp:
-                reason = "duplicate"
-            elif self._last_stamp is not None and stamp < self._last_stamp:
-                reason = "out_of_order"
-            elif stamp - now > wd.max_future_stamp:
-                reason = "future_stamp"
-            elif now - float(times[-1]) > wd.action_timeout:
-                # Even its last step is past: nothing of it is still worth executing.
-                reason = "stale"
-        if reason is None and (not self.active or self.deactivating):
-            reason = "inactive"  # the whole message: no step of it may wait for a later activation
-        if reason is None and offsets[-1] > wd.max_chunk_horizon + 1e-9:
-            # One message must not commit the arm to minutes of motion nobody watches.
-            reason = "chunk_too_long"
-        if reason is not None:
-            self.reject_input(reason, n)
-            return out
-        if stamp is not None:
-            self._last_stamp = stamp
         self._last_policy_msg = now
-        self.counters.received += n
-        if n == 1 and times[0] <= now + 1e-9:
+        actions, times = taken.actions, taken.times
+        if len(actions) == 1 and times[0] <= now + 1e-9:
             self._drop_chunk()  # a newer action supersedes what is left of the last chunk
             self.step_time = float(times[0])
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
             return out
-        self._merge_chunk(times, actions, now, stamped=stamp is not None)
+        self._merge_chunk(times, actions, now, stamped=taken.stamped)
         self._run_due(now, out)
         return out
 
@@ -496,7 +435,7 @@ class ExecutionSupervisor:
         self._joints.jump_streak = 0
         self.state_stale = False
         self._clock.restart()
-        self._last_stamp = None
+        self._actions.last_stamp = None
         self.step_time = None
         self.deactivating = False
         self._restart_pending = False
@@ -581,7 +520,7 @@ class ExecutionSupervisor:
         self.corrector.reset()
         self._drop_chunk()
         self._discard_pending()
-        self._last_stamp = None
+        self._actions.last_stamp = None
         self.step_time = None
         self.halted = True
         self.last_action_time = None
@@ -771,8 +710,9 @@ class ExecutionSupervisor:
             return t if t is None or abs(t - before) >= abs(t - now) else t + delta
 
         self._joints.shift(moved)
-        for name in ("last_action_time", "_last_policy_msg", "_last_stamp", "step_time"):
+        for name in ("last_action_time", "_last_policy_msg", "step_time"):
             setattr(self, name, moved(getattr(self, name)))
+        self._actions.last_stamp = moved(self._actions.last_stamp)
         self._clock.grid_t = moved(self._clock.grid_t)
         if self.timeline and moved(self.timeline.taken) != self.timeline.taken:
             self.timeline.shift(delta)  # the queue as it was placed on the old clock
