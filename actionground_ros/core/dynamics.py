@@ -79,6 +79,18 @@ class DynamicsOracle:
         pin.forwardKinematics(self.model, self.data, q)
         return pin.updateFramePlacement(self.model, self.data, fid).copy()
 
+    def ee_pose(self, q_arm: np.ndarray, finger0: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector pose of the arm at ``q_arm`` [rad] (n_arm,): (position [m] (3,),
+        unit quaternion (w, x, y, z)) in the base frame. ``finger0``: gripper coordinate [m]
+        (only a frame on a finger depends on it)."""
+        q = self.robot.neutral_q()
+        q[self.robot.arm_q_index] = q_arm
+        if finger0 is not None:
+            self.robot.gripper_opening_to_q(finger0, q)
+        placement = self.fk(q)
+        quat = pin.Quaternion(placement.rotation)
+        return np.array(placement.translation), np.array([quat.w, quat.x, quat.y, quat.z])
+
     def jacobian(self, q: np.ndarray, frame: Optional[str] = None) -> np.ndarray:
         """Frame Jacobian, shape (6, nv), LOCAL_WORLD_ALIGNED (copy)."""
         fid = self._frame_id(frame)

@@ -39,12 +39,13 @@ chunk step not yet due): :meth:`ActionCounters.balanced`.
 from __future__ import annotations
 
 import collections
+import operator
 from typing import Optional
 
 import numpy as np
-import pinocchio as pin
 
 from .action_gate import ActionGate
+from .chunk_queue import ChunkQueue
 from .chunks import ChunkTimeline
 from .config import MODE_FEATURES
 from .corrector import ActionGroundCorrector
@@ -53,12 +54,23 @@ from .scene_gate import SceneGate
 from .stream_clock import StreamClock
 from .streaming import JointCommandStreamer
 from .supervisor_types import ActionCounters, TickOutput  # (re-exported: the supervisor's API)
-from .types import (SUPERVISOR_STATUS_MESSAGES, Change, ReceivedJointState, RefinedStep, SceneState, StatusReport,
+from .types import (SUPERVISOR_STATUS_MESSAGES, Change, RefinedStep, SceneState, StatusReport,
                     StepResult, StepStatus, SupervisorStatus)
 from .watchdog import WatchdogConfig  # (re-exported: the supervisor's API)
 
 #: Status codes with their (diagnostics level, message).
 STATUS = SUPERVISOR_STATUS_MESSAGES
+
+
+def _part(path: str, doc: str, settable: bool = False) -> property:
+    """An attribute of the supervisor that is one of its part's (``path``: "part.attribute")."""
+    part, name = path.rsplit(".", 1)
+    owner = operator.attrgetter(part)
+
+    def put(self, value) -> None:
+        setattr(owner(self), name, value)
+
+    return property(operator.attrgetter(path), put if settable else None, doc=doc)
 
 
 class ExecutionSupervisor:
@@ -78,6 +90,13 @@ class ExecutionSupervisor:
         self.period = float(period)
         self._watchdog = watchdog
         self._counters = ActionCounters()
+        # The parts, one concept each: they judge by the same figures and count into the same
+        # counters as the supervisor (both set anew through its properties).
+        self._joints = JointStateGate(self.robot, watchdog, self._counters)
+        self._scene = SceneGate(self.robot.reach, watchdog, self._counters)
+        self._actions = ActionGate(watchdog, self._counters)
+        self._clock = StreamClock(self.period, watchdog)
+        self._chunks = ChunkQueue(self._counters)
         self.executor_stalls = 0
         self.stall_restarts = 0
         #: Ticks whose clock moved by more than a stall (or backward) while the monotonic clock
@@ -91,27 +110,14 @@ class ExecutionSupervisor:
         #: what the arm reaches inside its limits (an absolute pose out of reach, a joint target
         #: past a limit), executed as far as the envelope allows.
         self.position_limited = 0
-        #: ``chunk_seam: carry``: seams whose disagreement was carried in (and faded out), and the
-        #: chunk steps a correction was added to.
-        self.seams_carried = 0
-        self.carried_steps = 0
+        #: Faults that came while moving (each braked to rest rather than stopped at speed).
+        self.fault_brakes = 0
         self.active = False
         self.fault: Optional[str] = None
         self.hold = False
         self.shadow = False
         self.streamer = JointCommandStreamer(corrector.envelope, self.period)
-        self._reset_inputs()
-
-    # ------------------------------------------------------------------ state
-    def _reset_inputs(self) -> None:
-        # The parts, one concept each: they judge by the same figures and count into the same
-        # counters as the supervisor (both set anew through its properties).
-        self._joints = JointStateGate(self.robot, self._watchdog, self._counters)
-        self._scene = SceneGate(self.robot.reach, self._watchdog, self._counters)
-        self._actions = ActionGate(self._watchdog, self._counters)
-        self._clock = StreamClock(self.period, self._watchdog)
         self.scene_source = "none"  # of the last refinement (see scene())
-        self.timeline = ChunkTimeline()  # the chunk steps not yet due, and the last one's time
         self.last_action_time: Optional[float] = None
         self._last_policy_msg: Optional[float] = None
         self.halted = True
@@ -126,9 +132,8 @@ class ExecutionSupervisor:
         self.publishing = False  # the last command went out: the stream to the robot is live
         self._restart_pending = False
         self.deactivating = False
-        #: Faults that came while moving (each braked to rest rather than stopped at speed).
-        self.fault_brakes = 0
 
+    # ------------------------------------------------------------------ state
     @property
     def watchdog(self) -> WatchdogConfig:
         """The figures (set anew on a live change: the parts judge by the new ones from then on)."""
@@ -136,7 +141,9 @@ class ExecutionSupervisor:
 
     @watchdog.setter
     def watchdog(self, watchdog: WatchdogConfig) -> None:
-        self._watchdog = self._joints.watchdog = self._scene.watchdog = self._actions.watchdog = self._clock.watchdog = watchdog
+        self._watchdog = watchdog
+        for part in (self._joints, self._scene, self._actions, self._clock):
+            part.watchdog = watchdog
 
     @property
     def counters(self) -> ActionCounters:
@@ -145,21 +152,27 @@ class ExecutionSupervisor:
 
     @counters.setter
     def counters(self, counters: ActionCounters) -> None:
-        self._counters = self._joints.counters = self._scene.counters = self._actions.counters = counters
+        self._counters = counters
+        for part in (self._joints, self._scene, self._actions, self._chunks):
+            part.counters = counters
+
+    # What the parts keep, read (and a few set) as the supervisor's own.
+    js = _part("_joints.js", "The newest accepted joint state (a ReceivedJointState; None before one).")
+    object_position = _part("_scene.object_position", "The newest object position taken [m], fresh or not.", True)
+    target_position = _part("_scene.target_position", "The newest target position taken [m], fresh or not.", True)
+    _object_time = _part("_scene._object_time", "The object position's stamp (receive time when unstamped) [s].")
+    _target_time = _part("_scene._target_time", "The target position's stamp (receive time when unstamped) [s].")
+    _last_tick = _part("_clock.last_tick", "The clock's time [s] of the last tick (None before one since activation).")
+    timeline = _part("_chunks.timeline", "The chunk steps not yet due, and the last one's time (a ChunkTimeline).")
+    seams_carried = _part("_chunks.seams_carried", "``chunk_seam: carry``: seams whose disagreement was carried in.")
+    carried_steps = _part("_chunks.carried_steps", "``chunk_seam: carry``: chunk steps a correction was added to.")
+    step_time = _part("_chunks.timeline.step_time", "Timeline time [s] of the last policy step refined (None: none since a reset).",
+                      True)
 
     @property
     def chunk(self) -> ChunkTimeline:
         """The chunk timeline (empty: no chunk step queued)."""
         return self.timeline
-
-    @property
-    def step_time(self) -> Optional[float]:
-        """Timeline time [s] of the last policy step refined (None: none since a reset)."""
-        return self.timeline.step_time
-
-    @step_time.setter
-    def step_time(self, t: Optional[float]) -> None:
-        self.timeline.step_time = t
 
     @property
     def hard_lower(self) -> np.ndarray:
@@ -168,11 +181,6 @@ class ExecutionSupervisor:
     @property
     def hard_upper(self) -> np.ndarray:
         return self.corrector.envelope.hard_upper
-
-    @property
-    def js(self) -> Optional[ReceivedJointState]:
-        """The newest accepted joint state (None before one)."""
-        return self._joints.js
 
     def state_age(self, now: float) -> float:
         """Age [s] of the newest accepted joint state (inf when none)."""
@@ -219,32 +227,6 @@ class ExecutionSupervisor:
         (:meth:`SceneGate.scene`)."""
         return self._scene.scene(now)
 
-    @property
-    def object_position(self) -> Optional[np.ndarray]:
-        """The newest object position taken [m], fresh or not (None: none)."""
-        return self._scene.object_position
-
-    @object_position.setter
-    def object_position(self, p: Optional[np.ndarray]) -> None:
-        self._scene.object_position = p
-
-    @property
-    def target_position(self) -> Optional[np.ndarray]:
-        """The newest placement target position taken [m], fresh or not (None: none)."""
-        return self._scene.target_position
-
-    @target_position.setter
-    def target_position(self, p: Optional[np.ndarray]) -> None:
-        self._scene.target_position = p
-
-    @property
-    def _object_time(self) -> Optional[float]:
-        return self._scene._object_time
-
-    @property
-    def _target_time(self) -> Optional[float]:
-        return self._scene._target_time
-
     def reject_input(self, reason: str, n: int = 1) -> None:
         """``n`` actions that could not be read (a malformed message)."""
         self._actions.reject_input(reason, n)
@@ -282,42 +264,20 @@ class ExecutionSupervisor:
             self.step_time = float(times[0])
             self._refine(actions[0], now, out)  # a single action: due now, no queue (the usual case)
             return out
-        self._merge_chunk(times, actions, now, stamped=taken.stamped)
+        self._chunks.merge(times, actions, now, self.corrector.config.action.policy_period, self.watchdog.seam,
+                           stamped=taken.stamped)
         self._run_due(now, out)
         return out
 
-    def _merge_chunk(self, times: np.ndarray, actions: np.ndarray, now: float, stamped: bool) -> None:
-        """Place a chunk on the timeline (:meth:`ChunkTimeline.merge`) and count what it did."""
-        c = self.counters
-        merge = self.timeline.merge(times, actions, now, self.corrector.config.action.policy_period,
-                                    self.watchdog.seam, stamped=stamped)
-        c.skipped_late += merge.skipped
-        c.superseded += merge.superseded  # replaced, or merged into the newer step at their time
-        if merge.carried:
-            self.seams_carried += 1
-            self.carried_steps += merge.carried
-        c.queued = len(self.timeline)
-
     def _drop_chunk(self, reason: Optional[str] = None) -> None:
-        dropped = self.timeline.clear()
-        if dropped:
-            if reason is None:
-                self.counters.superseded += dropped
-            else:
-                self.counters.rejected[reason] += dropped
-            self.counters.queued = 0
+        """What is left of the chunk, dropped (:meth:`ChunkQueue.drop`)."""
+        self._chunks.drop(reason)
 
     def _run_due(self, now: float, out: TickOutput) -> None:
-        """The chunk step due now, if any; the due ones before it (this process was late:
-        a stall) are past, skipped rather than caught up."""
-        if not self.timeline:
-            return  # (every tick: nothing queued is the usual case)
-        due = self.timeline.pop_due(now)
-        c = self.counters
-        c.skipped_late += due.skipped
-        c.queued = len(self.timeline)
-        if due.step is not None:
-            self._refine(due.step.action, now, out)
+        """The chunk step due now, if any, refined (:meth:`ChunkQueue.pop_due`)."""
+        action = self._chunks.pop_due(now)
+        if action is not None:
+            self._refine(action, now, out)
 
     def _refine(self, a_raw: np.ndarray, now: float, out: TickOutput) -> None:
         """One policy step: refine; retarget the stream."""
@@ -690,11 +650,6 @@ class ExecutionSupervisor:
             self._shift_clock(step, now)
         return gap
 
-    @property
-    def _last_tick(self) -> Optional[float]:
-        """The clock's time [s] of the last tick (None before one since activation)."""
-        return self._clock.last_tick
-
 
     def _shift_clock(self, delta: float, now: float) -> None:
         """The clock stepped by ``delta`` [s] before ``now``: the receive times and the timeline
@@ -779,16 +734,9 @@ class ExecutionSupervisor:
         return StatusReport(code, level, message)
 
     def ee_pose(self, q_arm: np.ndarray, finger0: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
-        """End-effector pose of the arm at ``q_arm`` [rad] (n_arm,): (position [m] (3,),
-        unit quaternion (w, x, y, z)) in the base frame. ``finger0``: gripper coordinate [m]
-        (only a frame on a finger depends on it)."""
-        q = self.robot.neutral_q()
-        q[self.robot.arm_q_index] = q_arm
-        if finger0 is not None:
-            self.robot.gripper_opening_to_q(finger0, q)
-        placement = self.corrector.oracle.fk(q)
-        quat = pin.Quaternion(placement.rotation)
-        return np.array(placement.translation), np.array([quat.w, quat.x, quat.y, quat.z])
+        """End-effector pose of the arm at ``q_arm`` [rad]: (position [m] (3,), unit quaternion
+        (w, x, y, z)) in the base frame (:meth:`DynamicsOracle.ee_pose`)."""
+        return self.corrector.oracle.ee_pose(q_arm, finger0)
 
     def values(self) -> dict[str, object]:
         """Counters and figures for diagnostics (a consistent snapshot under the caller's lock)."""
