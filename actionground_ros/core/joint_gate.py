@@ -22,7 +22,7 @@ import numpy as np
 from .limits import LimitEnvelope
 from .robot import RobotModel
 from .supervisor_types import ActionCounters
-from .types import ReceivedJointState
+from .types import ReceivedJointState, SceneState
 from .watchdog import WatchdogConfig
 
 
@@ -158,6 +158,47 @@ class JointStateGate:
             self.counters.state_rejected["beyond_limits"] += 1
             return over
         return None
+
+    def activation_check(self, now: float) -> Optional[str]:
+        """Why commanding cannot start on the joint states at ``now`` (none fresh, or stamped off
+        this clock by more than ``clock_tolerance``), or None."""
+        if self.js is None or not self.fresh(now):
+            return "no fresh joint_states (never assuming a position)"
+        skew = now - float(self.js.sample.stamp)
+        # An unstamped driver (stamp 0) is judged by receive times alone.
+        if float(self.js.sample.stamp) != 0.0 and abs(skew) > self.watchdog.clock_tolerance:
+            return (f"joint_states stamps are {skew:+.3f} s from this node's clock "
+                    "(use_sim_time mismatch? the simulator publishes /clock)")
+        return None
+
+    def start_check(self, envelope: LimitEnvelope) -> Optional[str]:
+        """Why a stream cannot start at the newest joint state (there is one): too far beyond the
+        hard limits, or disagreeing with the one before it; None: it can."""
+        return self.overshoot(self.js.sample.position[: self.robot.n_arm], envelope) or self.consistent(envelope)
+
+    def gripper(self) -> Optional[float]:
+        """The newest measured gripper coordinate [m] (there is a joint state), inside its range;
+        None: no fingers measured."""
+        sample = self.js.sample
+        if not (sample.has_optional and self.robot.gripper_joint_names):
+            return None
+        # Measured fingers can read a hair beyond their range (a simulator's contact, an
+        # encoder): the command stays inside it.
+        lo, hi = sorted(self.robot.gripper_range)
+        return min(max(float(sample.position[self.robot.n_arm]), lo), hi)
+
+    def scene_state(self, object_position: Optional[np.ndarray], target_position: Optional[np.ndarray],
+                    table_height: float) -> SceneState:
+        """The newest joint state (there is one) as the corrector's input, with the scene given."""
+        sample = self.js.sample
+        n = self.robot.n_arm
+        # Finger positions (when present) feed the dynamics; velocity and effort are used
+        # for the arm joints only.
+        return SceneState(q=sample.position,
+                          qd=None if sample.velocity is None else sample.velocity[:n],
+                          effort=None if sample.effort is None else sample.effort[:n],
+                          object_position=object_position, target_position=target_position,
+                          table_height=table_height, time=sample.stamp)
 
     def _stamps_agree(self, stamp: float, now: float) -> bool:
         """Record a sample rejected for its stamp; True when the last three such samples form a

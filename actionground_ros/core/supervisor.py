@@ -17,19 +17,14 @@ timeouts) or, on a fault, by going quiet (the robot's driver holds on its own
 watchdog). Whatever is quiet restarts from the measured position, never from an
 old command.
 
-Chunks live on a timeline (:mod:`~actionground_ros.core.chunks`): a stamped chunk's
-steps are placed at its observation stamp plus their offsets (an unstamped one at
-its arrival), so a chunk that arrives late (inference latency) starts at the step
-that is due now; the steps whose time has passed are skipped (``skipped_late``). A
-newer chunk replaces what is left of the older one from its own first step on,
-optionally blended at the seam (``chunk_seam``: ACT's temporal ensembling over the
-overlapping steps, a cross-fade over ``chunk_seam_steps``, or ``carry``: the seam's
-disagreement carried in and blended out without net displacement).
-
-Scene poses (object, target) age by their stamps: older than ``scene_timeout``
-they count as absent, and the corrector runs without Branch A (flagged
-``no_scene``; status ``no_scene`` in the modes that have a Branch A), unless a
-fixed setup gives static positions.
+The supervisor is composed of parts, one concept each: the input gates
+(:class:`~.joint_gate.JointStateGate`: joint-state intake, stamps, staleness;
+:class:`~.scene_gate.SceneGate`: scene poses, their plausibility and age;
+:class:`~.action_gate.ActionGate`: which policy messages are taken), the chunk queue
+(:class:`~.chunk_queue.ChunkQueue` over :mod:`~actionground_ros.core.chunks`' timeline:
+latency skip, seams, due steps) and the stream's clock (:class:`~.stream_clock.StreamClock`:
+stalls told from clock steps, the grid of command stamps). It keeps the stream's lifecycle,
+the refinement, the watchdogs and the status.
 
 Counters: every action received is executed, rejected (with a reason),
 superseded, skipped late, pending (targeted, not yet streamed) or queued (a
@@ -54,7 +49,7 @@ from .scene_gate import SceneGate
 from .stream_clock import StreamClock
 from .streaming import JointCommandStreamer
 from .supervisor_types import ActionCounters, TickOutput  # (re-exported: the supervisor's API)
-from .types import (SUPERVISOR_STATUS_MESSAGES, Change, RefinedStep, SceneState, StatusReport,
+from .types import (SUPERVISOR_STATUS_MESSAGES, Change, RefinedStep, StatusReport,
                     StepResult, StepStatus, SupervisorStatus)
 from .watchdog import WatchdogConfig  # (re-exported: the supervisor's API)
 
@@ -189,28 +184,14 @@ class ExecutionSupervisor:
     def fresh_state(self, now: float) -> bool:
         return self._joints.fresh(now)
 
-    def _overshoot(self, q: np.ndarray) -> Optional[str]:
-        """Why ``q`` is too far beyond the hard limits to command from, or None."""
-        return self._joints.overshoot(q, self.corrector.envelope)
-
-    def _consistent(self) -> Optional[str]:
-        """None when the newest two joint states agree (a stream starts only where they do)."""
-        return self._joints.consistent(self.corrector.envelope)
-
     def at_rest(self) -> bool:
         return bool(np.all(self.streamer.velocity == 0.0))
 
     # ------------------------------------------------------------------ inputs
     def take_joint_state(self, sample, now: float, clock_follows_stamps: bool = False) -> None:
         """One joint state sample (:class:`~actionground_ros.core.types.JointStateSample`),
-        received at ``now`` [s] (:meth:`JointStateGate.take`).
-
-        Args:
-            clock_follows_stamps: Simulated time taken by the same loop as the samples: a
-                sample may be stamped ahead of the clock it is received on (the loop takes
-                the newest /clock before a backlog); it counts as received at its stamp, at
-                most one hold window ahead.
-        """
+        received at ``now`` [s] (:meth:`JointStateGate.take`; ``clock_follows_stamps``: simulated
+        time, the joint states' stamps are the robot's clock); a fault it reports stops commanding."""
         self._clock.sim = bool(clock_follows_stamps)
         why = self._joints.take(sample, now, self.corrector.envelope, self.active, clock_follows_stamps)
         if why is not None:
@@ -297,15 +278,7 @@ class ExecutionSupervisor:
             return
         # Without (fresh) scene poses the corrector runs without Branch A (flagged no_scene).
         obj, tgt, self.scene_source = self.scene(now)
-        sample, _ = self.js
-        n = self.robot.n_arm
-        # Finger positions (when present) feed the dynamics; velocity and effort are used
-        # for the arm joints only.
-        scene = SceneState(q=sample.position,
-                           qd=None if sample.velocity is None else sample.velocity[:n],
-                           effort=None if sample.effort is None else sample.effort[:n],
-                           object_position=obj, target_position=tgt, table_height=self.watchdog.table_height, time=sample.stamp)
-        result: StepResult = self.corrector.step(a_raw, scene)
+        result: StepResult = self.corrector.step(a_raw, self._joints.scene_state(obj, tgt, self.watchdog.table_height))
         out.steps.append(RefinedStep(result, a_raw))
         if result.status != StepStatus.OK:
             c.rejected[result.status.name.lower()] += 1
@@ -344,21 +317,15 @@ class ExecutionSupervisor:
         if not self.fresh_state(now):
             return None, (f"no fresh joint_states (newest {self.state_age(now):.3f} s old, hold window "
                           f"{wd.hold_window:g} s): never starting from an assumed position")
-        sample, _ = self.js
-        q = sample.position[: self.robot.n_arm]
-        why = self._overshoot(q) or self._consistent()
+        q = self.js.sample.position[: self.robot.n_arm]
+        why = self._joints.start_check(self.corrector.envelope)
         if why is not None:
             return None, why
         self._drop_chunk()
         self._discard_pending()
         first = self.streamer.reset(q)  # clamped into the hard limits (within the overshoot)
         self._clock.grid_t = now
-        self.gripper_target = None
-        if sample.has_optional and self.robot.gripper_joint_names:
-            # Measured fingers can read a hair beyond their range (a simulator's contact, an
-            # encoder): the command stays inside it.
-            lo, hi = sorted(self.robot.gripper_range)
-            self.gripper_target = min(max(float(sample.position[self.robot.n_arm]), lo), hi)
+        self.gripper_target = self._joints.gripper()
         self.halted = True
         self.last_action_time = None
         self._action_late = self._policy_silent = False
@@ -375,20 +342,16 @@ class ExecutionSupervisor:
         """None when a stream could start now (fresh, consistent, inside the limits), else why not."""
         if self.js is None or not self.fresh_state(now):
             return "no fresh joint_states (never assuming a position)"
-        return self._overshoot(self.js.sample.position[: self.robot.n_arm]) or self._consistent()
+        return self._joints.start_check(self.corrector.envelope)
 
     def activate(self, now: float) -> tuple[Optional[TickOutput], Optional[str]]:
         """Start commanding: (output with the first command, None) or (None, why not).
 
         The streamer is rebuilt from the corrector's envelope, so limits changed while
         inactive apply from here."""
-        if self.js is None or not self.fresh_state(now):
-            return None, "no fresh joint_states (never assuming a position)"
-        skew = now - float(self.js.sample.stamp)
-        # An unstamped driver (stamp 0) is judged by receive times alone.
-        if float(self.js.sample.stamp) != 0.0 and abs(skew) > self.watchdog.clock_tolerance:
-            return None, (f"joint_states stamps are {skew:+.3f} s from this node's clock "
-                          "(use_sim_time mismatch? the simulator publishes /clock)")
+        why = self._joints.activation_check(now)
+        if why is not None:
+            return None, why
         self.streamer = JointCommandStreamer(self.corrector.envelope, self.period)
         self.corrector.reset()
         self.fault = None
@@ -491,7 +454,7 @@ class ExecutionSupervisor:
             return True, "episode reset (inactive: nothing commanded)"
         if self.fault is not None or not self.publishing:
             if self.js is not None:
-                why = self._overshoot(self.js.sample.position[: self.robot.n_arm])
+                why = self._joints.overshoot(self.js.sample.position[: self.robot.n_arm], self.corrector.envelope)
                 if why is not None:
                     self.fault = why  # (a fault's brake, if any, goes on)
                     return False, f"reset refused: {why}"
@@ -585,7 +548,7 @@ class ExecutionSupervisor:
         if self._restart_pending:
             first, why = self._start_from_measured(now)
             if why is not None:
-                if (self._consistent() is not None and self.fresh_state(now)) or skip:
+                if (self._joints.consistent(self.corrector.envelope) is not None and self.fresh_state(now)) or skip:
                     # An outlier is the newest sample, or this tick comes right after a stall (its
                     # inputs maybe not all taken): wait for the next one (the watchdogs run).
                     return out
