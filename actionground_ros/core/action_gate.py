@@ -17,7 +17,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .chunks import step_times
-from .supervisor_types import ActionCounters
+from .supervisor_types import ActionCounters, InputGate
 from .watchdog import WatchdogConfig
 
 
@@ -39,17 +39,12 @@ def _valid_offsets(offsets, n: int) -> bool:
     return len(o) == n and bool(np.all(np.isfinite(o))) and o[0] >= 0.0 and bool(np.all(np.diff(o) > 0.0))
 
 
-class ActionGate:
-    """The policy messages of one robot, as the supervisor takes them.
-
-    Args:
-        watchdog: The figures (the owner replaces it on a live change).
-        counters: Where messages are counted (``received``, ``rejected``).
-    """
+class ActionGate(InputGate):
+    """The policy messages of one robot, as the supervisor takes them (:class:`InputGate`:
+    counted in ``received`` and ``rejected``)."""
 
     def __init__(self, watchdog: WatchdogConfig, counters: ActionCounters):
-        self.watchdog = watchdog
-        self.counters = counters
+        super().__init__(watchdog, counters)
         self.last_stamp: Optional[float] = None  # of the last stamped message taken [s]
 
     def reject_input(self, reason: str, n: int = 1) -> None:

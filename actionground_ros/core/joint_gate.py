@@ -21,24 +21,22 @@ import numpy as np
 
 from .limits import LimitEnvelope
 from .robot import RobotModel
-from .supervisor_types import ActionCounters
+from .supervisor_types import ActionCounters, InputGate
 from .types import ReceivedJointState, SceneState
 from .watchdog import WatchdogConfig
 
 
-class JointStateGate:
+class JointStateGate(InputGate):
     """The joint states of one robot, as the supervisor takes them.
 
     Args:
         robot: The robot (its arm joints are checked; fingers, if any, follow them).
-        watchdog: The figures (the owner replaces it on a live change).
-        counters: Where rejections are counted (``state_rejected``).
+        watchdog, counters: The supervisor's (:class:`InputGate`; rejections in ``state_rejected``).
     """
 
     def __init__(self, robot: RobotModel, watchdog: WatchdogConfig, counters: ActionCounters):
+        super().__init__(watchdog, counters)
         self.robot = robot
-        self.watchdog = watchdog
-        self.counters = counters
         self.js: Optional[ReceivedJointState] = None  # the newest accepted joint state
         self._js_prev: Optional[ReceivedJointState] = None  # the one before it (a stream starts only where two agree)
         self._order_ref: Optional[tuple[float, float]] = None  # (stamp, receive time) stamps are ordered against

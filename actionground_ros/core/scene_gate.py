@@ -18,23 +18,21 @@ from typing import Optional
 
 import numpy as np
 
-from .supervisor_types import ActionCounters
+from .supervisor_types import ActionCounters, InputGate
 from .watchdog import WatchdogConfig
 
 
-class SceneGate:
+class SceneGate(InputGate):
     """The scene poses of one robot's task, as the supervisor takes them.
 
     Args:
         reach: The robot's reach [m] (an upper bound, for plausibility).
-        watchdog: The figures (the owner replaces it on a live change).
-        counters: Where rejections are counted (``state_rejected``).
+        watchdog, counters: The supervisor's (:class:`InputGate`; rejections in ``state_rejected``).
     """
 
     def __init__(self, reach: float, watchdog: WatchdogConfig, counters: ActionCounters):
+        super().__init__(watchdog, counters)
         self.reach = reach
-        self.watchdog = watchdog
-        self.counters = counters
         self.object_position: Optional[np.ndarray] = None  # the newest received, fresh or not
         self.target_position: Optional[np.ndarray] = None
         self._object_time: Optional[float] = None  # its stamp (receive time when unstamped) [s]

@@ -68,6 +68,18 @@ def _part(path: str, doc: str, settable: bool = False) -> property:
     return property(operator.attrgetter(path), put if settable else None, doc=doc)
 
 
+def _shared(name: str, parts: tuple[str, ...], doc: str) -> property:
+    """An attribute of the supervisor its ``parts`` hold too: set anew, on each of them."""
+    own = "_" + name
+
+    def put(self, value) -> None:
+        setattr(self, own, value)
+        for part in parts:
+            setattr(getattr(self, part), name, value)
+
+    return property(operator.attrgetter(own), put, doc=doc)
+
+
 class ExecutionSupervisor:
     """The execution path of one robot: actions and states in, commands out.
 
@@ -129,27 +141,10 @@ class ExecutionSupervisor:
         self.deactivating = False
 
     # ------------------------------------------------------------------ state
-    @property
-    def watchdog(self) -> WatchdogConfig:
-        """The figures (set anew on a live change: the parts judge by the new ones from then on)."""
-        return self._watchdog
-
-    @watchdog.setter
-    def watchdog(self, watchdog: WatchdogConfig) -> None:
-        self._watchdog = watchdog
-        for part in (self._joints, self._scene, self._actions, self._clock):
-            part.watchdog = watchdog
-
-    @property
-    def counters(self) -> ActionCounters:
-        """Every action's fate, and the inputs rejected (the parts count into the same)."""
-        return self._counters
-
-    @counters.setter
-    def counters(self, counters: ActionCounters) -> None:
-        self._counters = counters
-        for part in (self._joints, self._scene, self._actions, self._chunks):
-            part.counters = counters
+    watchdog = _shared("watchdog", ("_joints", "_scene", "_actions", "_clock"),
+                       "The figures (set anew on a live change: the parts judge by the new ones from then on).")
+    counters = _shared("counters", ("_joints", "_scene", "_actions", "_chunks"),
+                       "Every action's fate, and the inputs rejected (the parts count into the same).")
 
     # What the parts keep, read (and a few set) as the supervisor's own.
     js = _part("_joints.js", "The newest accepted joint state (a ReceivedJointState; None before one).")

@@ -1,14 +1,17 @@
-"""What the execution supervisor counts (:class:`ActionCounters`) and what one of its ticks or
-inputs returns (:class:`TickOutput`)."""
+"""What the execution supervisor counts (:class:`ActionCounters`), what one of its ticks or
+inputs returns (:class:`TickOutput`), and what its input gates share (:class:`InputGate`)."""
 
 from __future__ import annotations
 
 import collections
 import dataclasses
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .watchdog import WatchdogConfig
 
 
 class ActionCounters:
@@ -68,3 +71,18 @@ class TickOutput:
     first: bool = False
     stamp: Optional[float] = None
     steps: list = dataclasses.field(default_factory=list)
+
+
+class InputGate:
+    """A gate the supervisor takes one kind of input through: it judges by the supervisor's
+    figures and counts into its counters (the supervisor sets both anew on a change: see
+    ``ExecutionSupervisor.watchdog`` and ``.counters``).
+
+    Args:
+        watchdog: The figures.
+        counters: Where inputs are counted (taken, rejected by reason).
+    """
+
+    def __init__(self, watchdog: WatchdogConfig, counters: ActionCounters):
+        self.watchdog = watchdog
+        self.counters = counters
