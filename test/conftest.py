@@ -36,7 +36,7 @@ LAYERS = {
              "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver", "test_piper_supervisor",
              "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
              "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
-             "test_smoothing", "test_streaming", "test_supervisor", "test_workspace", "test_interfaces",
+             "test_smoothing", "test_streaming", "test_supervisor", "test_supervisor_parts", "test_workspace", "test_interfaces",
              "test_sim_interfaces", "test_corrector_corpus",
              "test_core_types", "test_campaign", "test_learned"),
     "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
