@@ -1023,3 +1023,21 @@ def test_a_deactivation_during_a_fault_brake_waits_for_rest():
     last = np.array([q for _, q in w.commands[-2:]])
     np.testing.assert_array_equal(last[0], last[1])
     assert w.checker.violations == []
+
+
+def test_a_stream_restarting_from_measured_drops_the_held_orientation_goal():
+    """execution.orientation_reference goal: after shadow (or a fault) the arm may have been
+    moved; the goal restarts at the measured orientation, not at the one before the pause."""
+    w = World("piper", params={"execution": {"orientation_reference": "goal"}})
+    w.activate()
+    moving(w)
+    execution = w.corrector._execution
+    assert execution.rotation_goal is not None
+    w.sup.set_shadow(True)
+    w.run(400, action=ACTION, every=10)
+    w.sup.set_shadow(False)
+    w.run(1)
+    assert execution.rotation_goal is None  # dropped by the restart, before any new step
+    moving(w)
+    assert execution.rotation_goal is not None
+    assert w.checker.violations == [] and w.sup.counters.balanced()

@@ -232,7 +232,14 @@ class ActionGroundCorrector:
         self._qd_full = np.zeros(self.robot.model.nv)
         self._qdd_full = np.zeros(self.robot.model.nv)
 
+    def restart_from_measured(self) -> None:
+        """The command stream restarts at the measured position (resume after a fault, shadow
+        off, a stall): a held orientation goal (``execution.orientation_reference: goal``)
+        restarts at the measured orientation too, never at one from before the pause."""
+        self._execution.rotation_goal = None
+
     # ------------------------------------------------------------------ step
+
     def step(self, action, scene: SceneState) -> StepResult:
         """Refine one policy action.
 

@@ -318,6 +318,7 @@ class ExecutionSupervisor:
             return None, why
         self._drop_chunk()
         self._discard_pending()
+        self.corrector.restart_from_measured()
         first = self.streamer.reset(q)  # clamped into the hard limits (within the overshoot)
         self._clock.grid_t = now
         self.gripper_target = self._joints.gripper()
