@@ -67,6 +67,13 @@ variants:
   seam_crossfade: {mode: baseline, chunk_seam: crossfade}
   seam_carry: {mode: baseline, chunk_seam: carry}
   adaptive_replace: {mode: actionground_adaptive, chunk_seam: replace}
+  # The orientation a delta policy's rotation is relative to (execution.orientation_reference):
+  # the held goal instead of the measured orientation, alone and with the smoother's slope shrinking.
+  baseline_goal: {mode: baseline, execution.orientation_reference: goal}
+  el_goal: {mode: actionground_el, execution.orientation_reference: goal}
+  adaptive_goal: {mode: actionground_adaptive, execution.orientation_reference: goal}
+  adaptive_c9: {mode: actionground_adaptive, smoothing.slope_significance: 9.0}
+  adaptive_c9_goal: {mode: actionground_adaptive, smoothing.slope_significance: 9.0, execution.orientation_reference: goal}
 protocols:
   modes:
     kind: modes
@@ -217,5 +224,38 @@ protocols:
       corrector one step at a time, clean and with i.i.d. XY noise 0.2.
     policy: learned_chunk
     variants: [baseline, smoothing_only, actionground_el, actionground_adaptive]
+    failures: [none, noise=0.2]
+    seeds: "0-1"
+  orientation:
+    kind: noise_sweep
+    title: "15. The orientation reference of delta actions (execution.orientation_reference) and the smoother's slope shrinking: jerk growth and success from XY noise 0 to 0.2"
+    description: >
+      The scripted expert commands no rotation. With the measured orientation as each step's reference
+      (the default, LIBERO's rule) the arm's tracking errors add up in the tool's orientation; with the held
+      goal (re-anchored beyond 0.2 rad) they do not. adaptive_c9 is actionground_adaptive with
+      smoothing.slope_significance 9. Each goal variant is compared with baseline_goal.
+    variants: [baseline, actionground_el, actionground_adaptive, adaptive_c9, baseline_goal, el_goal, adaptive_goal, adaptive_c9_goal]
+    baselines: {el_goal: baseline_goal, adaptive_goal: baseline_goal, adaptive_c9_goal: baseline_goal}
+    noise: [0, 0.2]
+    seeds: "0-4"
+  learned_orientation:
+    kind: modes
+    title: "16. Learned stand-in (single step): the orientation reference and the slope shrinking x mode"
+    description: >
+      Section 13's clone, clean and with i.i.d. XY noise 0.2: actionground_adaptive with the smoother's
+      slope shrinking (adaptive_c9: smoothing.slope_significance 9) and every mode with
+      execution.orientation_reference goal; paired by layout, seed and noise draw.
+    policy: learned
+    variants: [baseline, actionground_el, actionground_adaptive, adaptive_c9, baseline_goal, el_goal, adaptive_goal, adaptive_c9_goal]
+    failures: [none, noise=0.2]
+    seeds: "0-1"
+  learned_chunk_orientation:
+    kind: modes
+    title: "17. Learned stand-in, chunked (H = 16, 8 executed per inference): the orientation reference and the slope shrinking x mode"
+    description: >
+      Section 14's chunk clone, clean and with i.i.d. XY noise 0.2: adaptive_c9 (slope shrinking) and every
+      mode with execution.orientation_reference goal.
+    policy: learned_chunk
+    variants: [baseline, actionground_el, actionground_adaptive, adaptive_c9, baseline_goal, el_goal, adaptive_goal, adaptive_c9_goal]
     failures: [none, noise=0.2]
     seeds: "0-1"
