@@ -343,9 +343,6 @@ def test_with_replace_a_still_pose_in_flipping_forms_stays_still(name, fmt):
     assert _still_pose_with_flipping_forms(name, fmt, "replace") < 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason="the supervisor builds its ChunkTimeline without align (core/supervisor.py, "
-                                       "frozen for another helper's split): the fix is ChunkTimeline(align=lambda a, "
-                                       "ref: self.corrector.reader.align(a, ref)) in _reset_inputs")
 @pytest.mark.parametrize("name", ["piper", "panda"])
 @pytest.mark.parametrize("fmt", ["rpy", "rotvec"])
 @pytest.mark.parametrize("seam", ["ensemble", "crossfade", "carry"])

@@ -196,8 +196,6 @@ def test_item10_watchdogs_cannot_be_relaxed_while_active_and_are_cross_checked(h
     assert not r.successful and "hold comes before fault" in r.reason
 
 
-@pytest.mark.xfail(strict=True, reason="table_height is declared live in WatchdogConfig (core/supervisor.py, "
-                   "frozen for another helper's split): the fix is live=False on its param()")
 def test_the_table_plane_cannot_move_while_active(h):
     """table_height is the workspace guard's floor (as workspace.table_margin, which cannot change
     while active) and the scene check's: on dcf8770 it could. Raised to 0.4 m under an idle

@@ -1025,9 +1025,6 @@ def test_a_deactivation_during_a_fault_brake_waits_for_rest():
     assert w.checker.violations == []
 
 
-@pytest.mark.xfail(strict=True, reason="set_hold, set_fault and begin_deactivate call _drop_chunk() without a reason "
-                                       "(core/supervisor.py, frozen for another helper's split): the fix is "
-                                       "_drop_chunk('hold' / 'fault' / 'inactive') there")
 @pytest.mark.parametrize("switch, reason", [("hold", "hold"), ("fault", "fault"), ("deactivate", "inactive")])
 def test_a_chunk_dropped_by_a_switch_is_counted_with_its_reason_not_as_superseded(switch, reason):
     """ActionCounters: superseded means replaced by a newer policy action. On dcf8770 the steps
@@ -1045,3 +1042,21 @@ def test_a_chunk_dropped_by_a_switch_is_counted_with_its_reason_not_as_supersede
      "deactivate": w.sup.begin_deactivate}[switch]()
     assert c.balanced(), c.as_dict()
     assert c.rejected[reason] >= queued and c.superseded - superseded <= 1, c.as_dict()  # (1: the pending target)
+
+
+def test_a_stream_restarting_from_measured_drops_the_held_orientation_goal():
+    """execution.orientation_reference goal: after shadow (or a fault) the arm may have been
+    moved; the goal restarts at the measured orientation, not at the one before the pause."""
+    w = World("piper", params={"execution": {"orientation_reference": "goal"}})
+    w.activate()
+    moving(w)
+    execution = w.corrector._execution
+    assert execution.rotation_goal is not None
+    w.sup.set_shadow(True)
+    w.run(400, action=ACTION, every=10)
+    w.sup.set_shadow(False)
+    w.run(1)
+    assert execution.rotation_goal is None  # dropped by the restart, before any new step
+    moving(w)
+    assert execution.rotation_goal is not None
+    assert w.checker.violations == [] and w.sup.counters.balanced()
