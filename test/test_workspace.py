@@ -265,7 +265,8 @@ def test_a_far_joint_target_is_approached_one_max_joint_step_per_action(name):
 
 def _scrub_along_the_table(name: str, flip_every: int) -> tuple:
     """A policy pushing down and sideways at full speed (dz = -1, dx = +-1, the sign flipped
-    every ``flip_every`` policy steps) in baseline: (lowest commanded tool point [m], clamps)."""
+    every ``flip_every`` policy steps) in baseline: (lowest commanded tool point [m], clamps,
+    the supervisor's values())."""
     w = World(name, params={"mode": "baseline"})
     w.activate()
     every = int(round(0.05 / w.period))
@@ -277,16 +278,147 @@ def _scrub_along_the_table(name: str, flip_every: int) -> tuple:
             w.act(a)
         w.tick()
     assert w.checker.violations == [] and w.sup.counters.balanced()
-    return min(w.sup.ee_pose(q)[0][2] for _, q in w.commands), w.sup.workspace_clamped
+    return min(w.sup.ee_pose(q)[0][2] for _, q in w.commands), w.sup.workspace_clamped, w.sup.values()
 
 
-@pytest.mark.xfail(strict=True, reason="the guard judges each step's target; the streamer's joints, each limited on its "
-                                       "own, leave the line between targets at a reversal near the table (fix in the "
-                                       "stream: core/supervisor.py's set_target or the streamer, see the report)")
-@pytest.mark.parametrize("name, flip_every", [("piper", 4), ("panda", 8)])
+@pytest.mark.parametrize("name, flip_every", [("piper", 4), ("panda", 8), ("piper", 1000), ("panda", 1000)])
 def test_a_policy_scrubbing_along_the_table_never_commands_the_tool_below_it(name, flip_every):
     """Every target is clamped above the floor (counted), yet on dcf8770 the commands between
-    them went below the table: Piper -2.85 cm, Panda -4.31 cm (the default interface, any mode)."""
-    lowest, clamped = _scrub_along_the_table(name, flip_every)
+    them went below the table: Piper -2.85 cm, Panda -4.31 cm with dx flipping, Piper -4.41 cm
+    sliding one way (1000: no flip). The stream checks its own commands (core.workspace): the
+    tool point stays above table + table_margin / 2, and the braking it took is counted."""
+    lowest, clamped, values = _scrub_along_the_table(name, flip_every)
     assert clamped > 0
     assert lowest > TABLE, lowest
+    assert lowest > TABLE + 0.5 * 0.005 - 1e-4, lowest  # the stream's floor (default table_margin)
+    assert values["workspace_brakes"] > 0
+
+
+# ---------------------------------------------------------------------------------------------
+# The stream between targets (core.workspace.WorkspaceBounds in the JointCommandStreamer)
+
+def _bounded_streamer(name: str, slack: float = 0.0025, table: float = TABLE):
+    from actionground_ros.core import JointCommandStreamer
+    from actionground_ros.core.workspace import WorkspaceBounds
+    r = robot(name)
+    bounds = WorkspaceBounds(r, (-1.0, -1.0, -1.0), (1.0, 1.0, 1.5), slack)
+    bounds.set_floor(table)
+    period = 0.005 if name == "piper" else 0.001
+    return r, bounds, JointCommandStreamer(r.envelope(), period, bounds), period
+
+
+def _near_table_targets(r: RobotModel, oracle: DynamicsOracle, rng, count: int, floor: float) -> list:
+    """Joint configurations whose tool point is 0..3 cm above ``floor`` (rejection sampled
+    around START_Q, so they are in reach of each other)."""
+    name = "piper" if r.n_arm == 6 else "panda"
+    found = []
+    env = r.envelope()
+    while len(found) < count:
+        q = np.clip(START_Q[name] + rng.normal(0.0, 0.6, r.n_arm), env.lower, env.upper)
+        z = tool_z(r, oracle, q)[2]
+        if floor < z < floor + 0.03:
+            found.append(q)
+    return found
+
+
+def _stream_lowest(streamer, r, oracle, targets, ticks, period) -> float:
+    """Lowest tool point [m] of the commands streamed toward ``targets`` in turn (``ticks``
+    control periods each), every command checked against the joint limits."""
+    from actionground_ros.core import MotionLimitChecker
+    checker = MotionLimitChecker(r.envelope(), period)
+    q = streamer.reset(targets[0])
+    assert checker.check(q) is None
+    zs = []
+    for target, n in zip(targets[1:], ticks):
+        streamer.set_target(target, 0.05)
+        for _ in range(n):
+            q = streamer.step()
+            assert checker.check(q) is None, checker.check(q)
+            zs.append(tool_z(r, oracle, q)[2])
+    return min(zs)
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_the_stream_between_targets_above_the_table_never_takes_the_tool_below_it(name):
+    """Targets whose tool point is 0..3 cm above the floor, switched every 10-60 ms (reversals
+    at full speed): without bounds the commands between them went up to 5.9 cm below the floor;
+    with them never (to 0.1 mm: the braking path is sampled, the Panda's jerk filter averages),
+    every command inside the joint limits (the braking is the streamer's own)."""
+    from actionground_ros.core import JointCommandStreamer
+    below = 0
+    for seed in range(5):
+        r, bounds, s, period = _bounded_streamer(name)
+        oracle = DynamicsOracle(r)
+        rng = np.random.default_rng(seed)
+        targets = _near_table_targets(r, oracle, rng, 40, bounds.floor)
+        ticks = [max(1, int(rng.integers(10, 60) * 0.001 / period)) for _ in targets[1:]]
+        free = _stream_lowest(JointCommandStreamer(r.envelope(), period), r, oracle, targets, ticks, period)
+        bounded = _stream_lowest(s, r, oracle, targets, ticks, period)
+        below += free < bounds.floor - 1e-3
+        assert bounded >= bounds.floor - 1e-4, (seed, bounded, free)
+        assert bounded > TABLE
+    assert below >= 3  # the attack is real
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_far_from_the_table_the_bounded_stream_is_the_free_stream(name):
+    """The check changes nothing where it cannot matter (bit for bit), and mostly skips the
+    forward kinematics there (the lever-arm bound)."""
+    from actionground_ros.core import JointCommandStreamer
+    r, bounds, s, period = _bounded_streamer(name, table=-0.5)
+    free = JointCommandStreamer(r.envelope(), period)
+    rng = np.random.default_rng(5)
+    q0 = START_Q[name]
+    a, b = s.reset(q0), free.reset(q0)
+    ticks = 0
+    for _ in range(30):
+        target = q0 + rng.normal(0.0, 0.2, r.n_arm)
+        s.set_target(target, 0.05)
+        free.set_target(target, 0.05)
+        for _ in range(int(0.05 / period)):
+            a, b = s.step(), free.step()
+            ticks += 1
+            assert a.tolist() == b.tolist()
+    assert s.bounds_brakes == 0
+    assert bounds.evaluations < 0.2 * ticks, (bounds.evaluations, ticks)
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_a_stream_that_starts_below_the_floor_moves_up_but_never_deeper(name):
+    """A start inside the margin (the arm resting low, an object picked up raising the floor):
+    the stream may move, never farther below than it started."""
+    r, bounds, s, period = _bounded_streamer(name)
+    oracle = DynamicsOracle(r)
+    rng = np.random.default_rng(3)
+    low = _near_table_targets(r, oracle, rng, 1, bounds.floor)[0]
+    z0 = tool_z(r, oracle, low)[2]
+    bounds.set_floor(TABLE, hang=z0 - bounds.floor + 0.01 - TABLE)  # now 1 cm below its floor
+    assert bounds.floor == pytest.approx(z0 + 0.01)
+    s.reset(low)
+    zs = []
+    for target in _near_table_targets(r, oracle, rng, 20, TABLE):
+        s.set_target(target, 0.05)
+        for _ in range(int(0.05 / period)):
+            zs.append(tool_z(r, oracle, s.step())[2])
+    assert min(zs) >= z0 - 1e-9
+    assert max(zs) > z0 + 1e-3  # it did move (up), it is not frozen
+
+
+@pytest.mark.parametrize("name", ["piper", "panda"])
+def test_the_lever_arms_bound_the_tool_points_motion(name):
+    """sum_j lever_j |dq_j| >= |dp| for any two configurations (what the check's skip rests on)."""
+    from actionground_ros.core.workspace import lever_arms
+    r = robot(name)
+    oracle = DynamicsOracle(r)
+    lever = lever_arms(r)
+    env = r.envelope()
+    rng = np.random.default_rng(0)
+    ratios = []
+    for _ in range(300):
+        q1 = rng.uniform(env.lower, env.upper)
+        q2 = q1 + rng.normal(0.0, 0.1, r.n_arm)
+        moved = np.linalg.norm(tool_z(r, oracle, q2) - tool_z(r, oracle, q1))
+        bound = float(lever @ np.abs(q2 - q1))
+        assert moved <= bound + 1e-12
+        ratios.append(moved / bound)
+    assert max(ratios) > 0.3  # and not uselessly loose

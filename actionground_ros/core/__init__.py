@@ -23,6 +23,7 @@ from .robot import ARMATURE_SOURCES, BUILTIN_ROBOTS, RobotModel
 from .safety import CommandMonitor, MotionLimitChecker
 from .streaming import JointCommandStreamer
 from .supervisor import ActionCounters, ExecutionSupervisor, TickOutput, WatchdogConfig
+from .workspace import WorkspaceBounds
 from .types import (REJECTION_REASONS, SUPERVISOR_STATUS_MESSAGES, Change, Diagnostics, JointStateSample, Phase,
                     ReceivedJointState, RefinedStep, SceneState, STATUS_MESSAGES, StatusReport, StepResult, StepStatus, SupervisorStatus,
                     describe_changes)
@@ -34,5 +35,5 @@ __all__ = [
     "DynamicsConfig", "DynamicsOracle", "EpisodeMetrics", "ExecutionConfig", "InputError", "JointCommandStreamer", "JointStateSample",
     "LimitEnvelope", "LimitSource", "MODE_FEATURES", "MODES", "ModeFeatures", "Phase", "PhaseConfig", "RobotModel", "RobotModelError",
     "REJECTION_REASONS", "ReceivedJointState", "RefinedStep", "STATUS_MESSAGES", "StatusReport", "SUPERVISOR_STATUS_MESSAGES", "SceneState", "SupervisorStatus", "StepResult", "StepStatus", "describe_changes", "efficiency",
-    "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual",
+    "parameter_table", "precision", "softmax", "stability", "success", "work_energy_residual", "WorkspaceBounds",
 ]

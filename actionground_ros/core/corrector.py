@@ -236,6 +236,9 @@ class ActionGroundCorrector:
         if self._smoother is not None:
             self._smoother.reset()
         self._execution.reset()
+        #: How far a held object hung below the end effector at the last step [m] (0: none held);
+        #: the stream's workspace check raises its floor by it (core.workspace).
+        self.hang = 0.0
         self._last_gripper: Optional[float] = None
         self._prev_q: Optional[np.ndarray] = None
         self._prev_t: Optional[float] = None
@@ -383,6 +386,7 @@ class ActionGroundCorrector:
             closed = (float(a[6]) - act.gripper_open) / (act.gripper_closed - act.gripper_open) > 0.5
             if closed and math.sqrt((ox - ex) ** 2 + (oy - ey) ** 2 + (oz - ez) ** 2) <= self._workspace[3]:
                 hang = max(0.0, ez - oz)
+        self.hang = hang
         if q_policy is not None and a[:6].tolist() == a_canonical[:6].tolist():
             # A joint policy's own target, no stage changed its goal: to the limiter as it is (no
             # IK round trip), clamped into the envelope, unless it leaves the workspace.

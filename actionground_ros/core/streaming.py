@@ -47,6 +47,13 @@ acceleration and jerk; on such a joint the planner may not move outward
 (its outward velocity bound is 0), so each command is no farther outside
 than the previous one. Targets are always clipped into the envelope.
 
+**The workspace between targets** (``bounds``, optional): each period's command is taken only if
+braking to rest from it at the full rate keeps the tool point inside
+:class:`~actionground_ros.core.workspace.WorkspaceBounds`; else the period moves along the
+joint-space line toward the target if that passes, or brakes (the tail of the braking path
+checked when the previous command was taken). Every limit above still holds: the velocity is
+chosen in the same admissible interval.
+
 :meth:`halt` brakes the planner at the full rate to rest (command at rest
 ``N - 1`` cycles later) and holds there until the next :meth:`set_target`.
 """
@@ -60,8 +67,12 @@ import numpy as np
 
 from .errors import ConfigError, ConfigIssue, InputError
 from .limits import LimitEnvelope
+from .workspace import WorkspaceBounds
 
 _SHRINK = 1.0 - 1e-8  # headroom for float round-off in measured derivatives
+#: The braking path from a command is checked at this many points besides the command itself
+#: (the command is checked exactly; the samples decide only whether it could stop in time).
+_BRAKE_SAMPLES = 8
 
 
 class JointCommandStreamer:
@@ -70,9 +81,12 @@ class JointCommandStreamer:
     Args:
         envelope: Limits every command satisfies.
         period: Control period [s] (1 / robot rate).
+        bounds: The workspace the commands' tool point stays in (:class:`WorkspaceBounds`),
+            None for none: a period whose command could not brake to rest inside brakes
+            instead (counted in :attr:`bounds_brakes`).
     """
 
-    def __init__(self, envelope: LimitEnvelope, period: float):
+    def __init__(self, envelope: LimitEnvelope, period: float, bounds: Optional[WorkspaceBounds] = None):
         # 1 us .. 10 s: a subnormal period underflows dt * dv to 0 and the planner divides by it
         where = "JointCommandStreamer"
         if not (math.isfinite(period) and 1e-6 <= period <= 10.0):
@@ -116,6 +130,11 @@ class JointCommandStreamer:
         self._v = np.zeros(self._n)  # planner velocity
         self._buf = np.zeros((self._window, self._n))  # planner positions, ring buffer
         self._slot = 0
+        self.bounds = bounds
+        #: Control periods that braked because going on could not have stopped inside ``bounds``.
+        self.bounds_brakes = 0
+        self._lever_for: Optional[WorkspaceBounds] = None
+        self._restart_bounds()
 
     @property
     def started(self) -> bool:
@@ -158,6 +177,61 @@ class JointCommandStreamer:
         m = np.floor(s / self._dv)  # further steps with positive speed
         return self.period * (m * s - self._dv * m * (m + 1.0) / 2.0)
 
+    def _restart_bounds(self) -> None:
+        self._bounds_version = -1  # what the stream may keep is read anew at the next check
+        self._allowed = 0.0
+        self._anchor: Optional[tuple] = None
+
+    def _lever_brake(self, b: WorkspaceBounds) -> np.ndarray:
+        """``lever / (2 a)`` per joint, for the braking reach bound (cached per bounds object)."""
+        if self._lever_for is not b:
+            self._lever_for, self._lever_over_2a = b, b.lever * self.period / (2.0 * self._dv)
+        return self._lever_over_2a
+
+    def _braking_clearance(self, p: np.ndarray, v: np.ndarray, allowed: Optional[float] = None) -> tuple[float, float]:
+        """(clearance at ``p``, least clearance along the braking path from ``p`` at velocity
+        ``v``) [m], the path sampled at up to ``_BRAKE_SAMPLES + 1`` points, ``p`` among them;
+        with ``allowed``, the least is ``c_p`` where the lever arms show the path cannot go
+        below ``allowed``."""
+        b = self.bounds
+        speed = np.abs(v)
+        c_p = b.clearance(p)
+        if allowed is not None and c_p - float(b.lever @ self._braking_distance(v)) >= allowed:
+            return c_p, c_p  # the whole path is within reach of c_p (lever arms): no samples
+        steps = np.floor(speed / self._dv)  # further periods with positive speed, per joint
+        last = int(steps.max())
+        least = c_p
+        if last > 0:
+            i = np.unique(np.round(np.linspace(0.0, last, min(last, _BRAKE_SAMPLES) + 1)))[1:, None]
+            k = np.minimum(i, steps)
+            least = min(least, b.clearance(p + np.copysign(self.period * (k * speed - self._dv * k * (k + 1.0) / 2.0), v)))
+        return c_p, least
+
+    def _can_stop_inside(self, p: np.ndarray, v: np.ndarray) -> bool:
+        """Could the planner at position ``p`` with velocity ``v`` brake to rest at the full rate
+        with the tool point inside ``bounds`` (no deeper outside than the stream already was)?
+        Every command taken is checked exactly, the braking path from it at samples; skipped
+        where :attr:`WorkspaceBounds.lever` bounds the tool point's motion within the clearance
+        last measured (the docstring of core.workspace)."""
+        b = self.bounds
+        if self._bounds_version != b.version:
+            # New bounds (a held object's hang) or a new stream: what may be kept is what there
+            # is now (from the stream's own state), no worse.
+            self._bounds_version, self._anchor = b.version, None
+            self._allowed = min(0.0, self._braking_clearance(self._p, self._v)[1])
+        if self._anchor is not None:
+            # Braking from v covers at most v^2 / (2 a) per joint: the tool point stays within
+            # lever @ (|p - q_a| + v^2 / (2 a)) of where the anchor measured it (a few array ops).
+            q_a, c_a = self._anchor
+            if c_a - float(b.lever @ np.abs(p - q_a)) - float(self._lever_brake(b) @ (v * v)) >= self._allowed:
+                return True
+        c_p, least = self._braking_clearance(p, v, self._allowed)
+        self._anchor = (p.copy(), c_p)
+        if least < self._allowed:
+            return False
+        self._allowed = min(0.0, least)
+        return True
+
     # ------------------------------------------------------------------ API
     def reset(self, q_measured: np.ndarray) -> np.ndarray:
         """Start from the measured position at rest; returns it as the first
@@ -180,6 +254,7 @@ class JointCommandStreamer:
         self._v = np.zeros(self._n)
         self._buf = np.tile(q, (self._window, 1))
         self._slot = 0
+        self._restart_bounds()
         return self.command.copy()
 
     def set_target(self, q_target: np.ndarray, horizon: float) -> None:
@@ -234,6 +309,23 @@ class JointCommandStreamer:
         lower = np.maximum(np.maximum(v - self._dv, -self._vmax),
                            -self._stop_speed(np.maximum(p - self._lo, 0.0)))
         v_new = np.minimum(np.maximum(v_des, lower), upper)
+        if self.bounds is not None and not self._halting and not self._can_stop_inside(p + v_new * dt, v_new):
+            # Each joint on its own leaves the joint-space line toward the target; on the line
+            # (every joint's speed the same fraction of its distance) the motion goes where the
+            # target is (inside); else brake, the tail of a path checked when the last command
+            # was taken.
+            err = self.target - p
+            dist = np.abs(err)
+            moving = dist > 0.0
+            v_line = np.zeros(self._n)
+            if np.any(moving):
+                rate = float(np.min(np.where(moving, speed / np.where(moving, dist, 1.0), np.inf)))
+                v_line = np.minimum(np.maximum(err * rate, lower), upper)
+            if np.any(v_line != 0.0) and self._can_stop_inside(p + v_line * dt, v_line):
+                v_new = v_line
+            else:
+                v_new = np.minimum(np.maximum(0.0, lower), upper)
+                self.bounds_brakes += 1
         p_new = p + v_new * dt
         # round-off guard only (the bounds above keep p_new inside)
         p_new = np.minimum(np.maximum(p_new, np.minimum(self._lo, p)), np.maximum(self._hi, p))

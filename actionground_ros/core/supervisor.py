@@ -48,6 +48,7 @@ from .joint_gate import JointStateGate
 from .scene_gate import SceneGate
 from .stream_clock import StreamClock
 from .streaming import JointCommandStreamer
+from .workspace import stream_bounds
 from .supervisor_types import ActionCounters, TickOutput  # (re-exported: the supervisor's API)
 from .types import (SUPERVISOR_STATUS_MESSAGES, Change, RefinedStep, StatusReport,
                     StepResult, StepStatus, SupervisorStatus)
@@ -126,7 +127,7 @@ class ExecutionSupervisor:
         self.fault: Optional[str] = None
         self.hold = False
         self.shadow = False
-        self.streamer = JointCommandStreamer(corrector.envelope, self.period)
+        self.streamer = self._new_streamer()
         self.scene_source = "none"  # of the last refinement (see scene())
         self.last_action_time: Optional[float] = None
         self._last_policy_msg: Optional[float] = None
@@ -294,6 +295,9 @@ class ExecutionSupervisor:
             # Refined and published, deliberately not executed (dry run).
             c.rejected["shadow"] += 1
             return
+        bounds = self.streamer.bounds
+        if bounds is not None:
+            bounds.set_floor(self.watchdog.table_height, self.corrector.hang)
         self.streamer.set_target(result.joint_target, self.corrector.config.action.policy_period)
         if result.gripper_target is not None:
             self.gripper_target = result.gripper_target
@@ -337,6 +341,22 @@ class ExecutionSupervisor:
             self.counters.pending = 0
             self.counters.superseded += 1
 
+    def _new_streamer(self) -> JointCommandStreamer:
+        """A streamer in the corrector's envelope and, with ``workspace.enabled``, its workspace:
+        the commands between targets keep the tool point in the box and above the table
+        (core.workspace; the targets alone were kept there, and a reversal near the table
+        went below it between them)."""
+        bounds = stream_bounds(self.robot, self.corrector.config.workspace, self.watchdog.table_height)
+        old = getattr(self, "streamer", None)
+        self._brakes_before = getattr(self, "_brakes_before", 0) + (0 if old is None else old.bounds_brakes)
+        return JointCommandStreamer(self.corrector.envelope, self.period, bounds)
+
+    @property
+    def workspace_brakes(self) -> int:
+        """Control periods the stream braked because going on could not have stopped with the
+        tool point inside the workspace (the streamer's ``bounds_brakes``, every stream summed)."""
+        return self._brakes_before + self.streamer.bounds_brakes
+
     def start_ready(self, now: float) -> Optional[str]:
         """None when a stream could start now (fresh, consistent, inside the limits), else why not."""
         if self.js is None or not self.fresh_state(now):
@@ -351,7 +371,7 @@ class ExecutionSupervisor:
         why = self._joints.activation_check(now)
         if why is not None:
             return None, why
-        self.streamer = JointCommandStreamer(self.corrector.envelope, self.period)
+        self.streamer = self._new_streamer()
         self.corrector.reset()
         self.fault = None
         self._joints.jump_streak = 0
@@ -708,6 +728,7 @@ class ExecutionSupervisor:
                                      "executor_stalls": self.executor_stalls, "stall_restarts": self.stall_restarts,
                                      "clock_steps": self.clock_steps, "catch_up_steps": self.catch_up_steps,
                                      "workspace_clamped": self.workspace_clamped,
+                                     "workspace_brakes": self.workspace_brakes,
                                      "position_limited": self.position_limited,
                                      "fault_brakes": self.fault_brakes,
                                      "seams_carried": self.seams_carried, "carried_steps": self.carried_steps,

@@ -45,6 +45,7 @@ from typing import Iterable, Optional, Sequence
 import numpy as np
 
 from ..core import MODES, ActionGroundCorrector, CorrectorConfig, JointCommandStreamer, RobotModel, StepStatus
+from ..core.workspace import stream_bounds
 from ..core import metrics as M
 from .episode import (CLOSE_STEPS, MAX_ACTION, PHYSICS_DT, SETTLE_STEPS, SUCCESS_HOLD_TIME,  # noqa: F401
                       EpisodeJudge, EpisodeLog, EpisodeRecorder)
@@ -175,7 +176,9 @@ class Harness:
         corrector = ActionGroundCorrector(self.robot, config)
         converter = ActionConverter.from_config(self.robot, config)
         n_arm = self.robot.n_arm
-        streamer = JointCommandStreamer(corrector.envelope, self.period)
+        # The node's stream: its commands kept inside the workspace between targets too.
+        streamer = JointCommandStreamer(corrector.envelope, self.period,
+                                        stream_bounds(self.robot, config.workspace, self.sim.table_height))
         policy = policy or make_policy(self.robot, config, spec.failures, spec.seed, self.sim.config.object_size,
                                        spec.policy)
         policy.reset(spec.seed)
@@ -199,6 +202,8 @@ class Harness:
             res = corrector.step(a_raw, scene)
             overhead = (time.perf_counter() - t0) * 1e6
             if res.status == StepStatus.OK:  # as actionground_node: a hold keeps the last target
+                if streamer.bounds is not None:
+                    streamer.bounds.set_floor(scene.table_height, corrector.hang)
                 streamer.set_target(res.joint_target, self.policy_period)
                 if res.gripper_target is not None:
                     gripper = res.gripper_target
