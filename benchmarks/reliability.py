@@ -320,6 +320,25 @@ def round3_section(row) -> None:
                 f"lowest commanded tool point z = {z * 1e3:.1f} mm; rejected poses "
                 f"{w.sup.counters.state_rejected['object_below_table']}, workspace_clamped {w.sup.workspace_clamped}",
                 z > 0.0 and not w.checker.violations)
+        # Scrubbing along the table at full speed (dz -1, dx +-1): every target is clamped above
+        # the floor; the commands between them went 2.9-4.4 cm below it until the stream checked
+        # its own (core.workspace).
+        for flip, how in ((4, "dx flipping every 4 steps"), (None, "dx +1 throughout")):
+            w = World(robot, params={"mode": "baseline"})
+            w.activate()
+            for i in range(int(round(6.0 / w.period))):
+                w.k += 1
+                w.feed()
+                if i % every == 0:
+                    sign = 1.0 if flip is None or (i // every // flip) % 2 == 0 else -1.0
+                    w.act([sign, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0])
+                w.tick()
+            z = min(float(w.sup.ee_pose(q)[0][2]) for _, q in w.commands)
+            row("round3", f"{robot}: a policy scrubbing along the table for 6 s ({how}, mode baseline)",
+                "no command below the table plane (z 0)",
+                f"lowest commanded tool point z = {z * 1e3:.1f} mm; workspace_clamped {w.sup.workspace_clamped}, "
+                f"workspace_brakes {w.sup.workspace_brakes} of {len(w.commands)} periods",
+                z > 0.0 and not w.checker.violations)
     _second_sender_rows(row)
 
 
