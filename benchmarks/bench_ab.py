@@ -9,7 +9,7 @@ and mode the p50 of each and the median, min and max over the repeats of p50(B) 
 
     python benchmarks/bench_ab.py REV [--steps N] [--repeats R] [--robots piper,panda] [--modes ...]
 
-Whether B's results equal A's is test/test_corrector_corpus.py's question, not this one's.
+Whether B's results equal A's is test/core/test_corrector_corpus.py's question, not this one's.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Coverage-guided fuzzing of the Piper CAN codec and msg_adapters with atheris (by hand, not CI).
 
-The same oracles as the property tests (``test/test_fuzz_codec.py``, ``test/test_fuzz_adapters.py``),
+The same oracles as the property tests (``test/core/test_fuzz_codec.py``, ``test/adapters/test_fuzz_adapters.py``),
 driven by libFuzzer's coverage feedback instead of hypothesis' strategies: the fuzzer's bytes
 become an arbitration ID, flags, a DLC field and a payload (``codec``), encoder arguments
 (``encoders``), or a Float64MultiArray / JointState / JointTrajectory (``adapters``). Only the
@@ -24,7 +24,7 @@ import sys
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-sys.path[:0] = [ROOT, os.path.join(ROOT, "test")]
+sys.path[:0] = [ROOT] + [os.path.join(ROOT, "test", d) for d in ("support", "core", "adapters")]
 
 import atheris  # noqa: E402
 

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "test"))
+sys.path[:0] = [str(ROOT / "test" / "support"), str(ROOT / "test" / "core")]  # the helpers; test_piper_sim
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 if not os.environ.get("ROS_DOMAIN_ID"):
     from actionground_ros.processes import free_domain_id  # noqa: E402

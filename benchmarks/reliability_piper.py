@@ -65,7 +65,7 @@ from typing import Callable, List, Optional
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for _p in (ROOT / "benchmarks", ROOT / "test"):
+for _p in (ROOT / "benchmarks", ROOT / "test" / "support"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -722,7 +722,7 @@ def main(argv=None) -> int:
     p.add_argument("--robots", default="piper,panda")
     p.add_argument("--json", help="write the results here")
     p.add_argument("--tests", action="store_true",
-                   help="instead: run test/test_streaming.py and test/test_supervisor.py on "
+                   help="instead: run test/core/test_streaming.py and test/core/test_supervisor.py on "
                         "ValidatedRuckigStreamer (per joint) in place of today's streamer")
     a = p.parse_args(argv)
     if a.tests:
@@ -733,7 +733,7 @@ def main(argv=None) -> int:
         core.JointCommandStreamer = ValidatedRuckigStreamer  # before pytest imports the test modules
         supervisor.JointCommandStreamer = ValidatedRuckigStreamer
         root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-        tests = [os.path.join(root, "test", f) for f in ("test_streaming.py", "test_supervisor.py")]
+        tests = [os.path.join(root, "test", "core", f) for f in ("test_streaming.py", "test_supervisor.py")]
         return int(pytest.main(["-q", "-p", "no:cacheprovider", *tests]))
     results = []
     print(f"ruckig {ruckig.__version__}; per tick: min over {a.repeats} interleaved repeats")

@@ -23,39 +23,41 @@ if not os.environ.get("MUJOCO_GL"):
 
 
 # ---------------------------------------------------------------------- layers (pytest -m)
-# Every test file belongs to one layer, so one layer runs alone (``scripts/test -m core``):
-#   core     the ROS-free library: core, sim, piper protocol/driver/simulator, evaluation
-#   adapters msg_adapters and the messages it builds (no node)
-#   node     one process: nodes over real DDS, their parameters and launch files
-#   system   several processes or an installed workspace: sim_demo, ros2 run
-# ``slow`` marks what takes longest (the system layer and the longest DDS tests): ``-m "not slow"``.
-# test_package checks that every test file is in this table.
-LAYERS = {
-    "core": ("test_chunks", "test_config", "test_corrector", "test_lockstep", "test_demo", "test_dynamics", "test_evaluation",
-             "test_fuzz_codec", "test_isolation", "test_libero", "test_limits", "test_metrics",
-             "test_phase", "test_piper_codec", "test_piper_description", "test_piper_driver", "test_piper_supervisor",
-             "test_piper_sim", "test_piper_vendor_sdk", "test_robot", "test_safety", "test_sim_judge",
-             "test_sim_phases", "test_sim_policies", "test_sim_report", "test_sim_scene",
-             "test_smoothing", "test_streaming", "test_supervisor", "test_supervisor_parts", "test_workspace", "test_interfaces",
-             "test_sim_interfaces", "test_corrector_corpus",
-             "test_core_types", "test_campaign", "test_learned"),
-    "adapters": ("test_msg_adapters", "test_msg_adapters_images", "test_fuzz_adapters", "test_sim_recording"),
-    "node": ("test_lockstep_node", "test_node", "test_node_outputs", "test_node_safety", "test_review_supervisor",
-             "test_piper_bridge", "test_piper_safety", "test_policy_client", "test_sim_nodes",
-             "test_sim_cameras", "test_readme_policy", "test_package", "test_launch_files", "test_runtime", "test_learned_node"),
-    "system": ("test_sim_e2e", "test_sim_no_scene", "test_sim_policy_server", "test_ros2_run", "test_readme_commands"),
-}
-SLOW = frozenset(LAYERS["system"]) | {"test_piper_bridge", "test_node_safety", "test_piper_vendor_sdk"}
-_LAYER_OF = {name: layer for layer, names in LAYERS.items() for name in names}
+# A test file's directory is its layer and its pytest marker, so one layer runs alone
+# (``scripts/test -m core``):
+#   core/     the ROS-free library: core, sim, piper protocol/driver/simulator, evaluation
+#   adapters/ msg_adapters and the messages it builds (no node)
+#   node/     one process: nodes over real DDS, their parameters and launch files
+#   system/   several processes or an installed workspace: sim_demo, ros2 run
+# ``slow`` marks what takes longest: the whole system layer, and a file of another layer that
+# says so itself (``pytestmark = pytest.mark.slow``): ``-m "not slow"`` skips them.
+# support/ holds the helpers the tests import as plain modules (``from node_harness import
+# Harness``) and their data; test_package checks that every test file is in one layer.
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+LAYER_DIRS = ("core", "adapters", "node", "system")
+SLOW_LAYERS = ("system",)
+if str(HERE / "support") not in sys.path:
+    sys.path.insert(0, str(HERE / "support"))
+
+
+def layer_of(path) -> str | None:
+    """The layer of a test file: the directory under test/ it lives in (None outside them)."""
+    try:
+        top = Path(path).resolve().relative_to(HERE).parts[0]
+    except (ValueError, IndexError):
+        return None
+    return top if top in LAYER_DIRS else None
 
 
 def pytest_collection_modifyitems(config, items):
     import pytest
 
     for item in items:
-        name = item.path.stem
-        layer = _LAYER_OF.get(name)
+        layer = layer_of(item.path)
         if layer is not None:
             item.add_marker(getattr(pytest.mark, layer))
-        if name in SLOW:
-            item.add_marker(pytest.mark.slow)
+            if layer in SLOW_LAYERS:
+                item.add_marker(pytest.mark.slow)

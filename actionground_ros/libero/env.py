@@ -13,7 +13,7 @@ from numpy's global generator and that placement is not part of the benchmark's 
 :meth:`LiberoScene.reset` seeds it (and puts the global state back afterwards); it also clears
 the gripper's action state, which robosuite keeps across soft resets. The same (task, init
 state, seed) then gives bit-identical first observations and trajectories on one scene object,
-across scene objects and across processes (``test/test_libero.py`` checks).
+across scene objects and across processes (``test/core/test_libero.py`` checks).
 """
 
 from __future__ import annotations

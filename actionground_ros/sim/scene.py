@@ -19,7 +19,7 @@ Robot: the URDF the :class:`~actionground_ros.core.RobotModel` was built from
 ``panda.urdf`` Pinocchio loads) is compiled by MuJoCo through
 :class:`mujoco.MjSpec`, never a hand-written MJCF, so Pinocchio and MuJoCo see
 the same masses, COMs, inertias and kinematics (M(q) and G(q) agree to
-~1e-14; see ``test/test_sim_scene.py``). Pitfalls handled:
+~1e-14; see ``test/core/test_sim_scene.py``). Pitfalls handled:
 
 * ``body.fuse = 0`` on every body, so fixed-joint links (``gripper_base``,
   ``tcp``, ``panda_hand``, ``panda_hand_tcp``) stay bodies and the EE frame

@@ -72,7 +72,7 @@ def _bad_imports(path) -> list:
 def test_no_node_imports_another_node_or_a_runner():
     from pathlib import Path
 
-    nodes = sorted(p for p in (Path(__file__).resolve().parents[1] / "actionground_ros" / "nodes").glob("*.py")
+    nodes = sorted(p for p in (Path(__file__).resolve().parents[2] / "actionground_ros" / "nodes").glob("*.py")
                    if p.stem not in ("__init__", *_SHARED_STEMS))
     assert len(nodes) >= 5
     found = {p.stem: _bad_imports(p) for p in nodes}
@@ -91,7 +91,7 @@ def test_the_import_check_can_fail(tmp_path):
 # Every import statement of a file, at any depth (a function-level import is still a dependency:
 # the benchmarks' function-level imports made a cycle), resolved to the most specific module of
 # the tree it names (``from pkg import name`` is pkg.name when that is a module, else pkg).
-_ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+_ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 _TREES = ("actionground_ros", "msg_adapters", "benchmarks")
 
 

@@ -11,7 +11,7 @@ from actionground_ros.core import (MODE_FEATURES, MODES, ActionGroundCorrector, 
 from actionground_ros.core.config import modes_with
 from supervisor_world import OBJECT, TARGET, World
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ACTION = [0.4, 0.6, -0.4, 0.0, 0.0, 0.0, -1.0]
 
 

@@ -31,7 +31,7 @@ from actionground_ros.nodes.actionground_node import ActionGroundNode
 from actionground_ros.nodes.runtime import SpinThread
 from waiting import wait_until
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PIPER_Q = np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0])
 NAMES = [f"joint{i}" for i in range(1, 9)]
 OBJECT = (0.30, 0.08, 0.0)

@@ -18,7 +18,7 @@ from actionground_ros.core.errors import RobotModelError  # noqa: E402
 from actionground_ros.core.robot import BUILTIN_ROBOTS, RobotModel  # noqa: E402
 
 _ROBOTS = Path(
-    os.environ.get("ACTIONGROUND_REFERENCE_ROBOTS", Path(__file__).resolve().parents[2] / "shared" / "robots")
+    os.environ.get("ACTIONGROUND_REFERENCE_ROBOTS", Path(__file__).resolve().parents[3] / "shared" / "robots")
 )
 AGX_GRIPPER = _ROBOTS / "piper" / "agx_arm_urdf" / "derived_piper_with_gripper.urdf"
 AGX_ARM = tuple(f"joint{i}" for i in range(1, 7))

@@ -1,5 +1,5 @@
 """policy_client and the openpi protocol: the encoding against openpi-client's layout, the
-connection against a real websocket server speaking the protocol (test/policy_server.py),
+connection against a real websocket server speaking the protocol (test/support/policy_server.py),
 and the node over real DDS: observations in, stamped chunks out, a stalled, failing or dead
 server -> no new chunks, counted and on /diagnostics. Answers that are not real numbers, and
 messages that answer no outstanding observation (unsolicited, late, another request's), are
@@ -175,7 +175,7 @@ def test_state_components_placement_and_nested_keys():
     assert [w for w, _ in key_problems({"a": "images..x"})] == ["a"]
 
 
-#: Answers that are not real numbers, as a policy of test/policy_server.py returns them (tagged:
+#: Answers that are not real numbers, as a policy of test/support/policy_server.py returns them (tagged:
 #: dtypes openpi's encoder would not send; a non-conforming server may). Each of them was
 #: executed as motion by a float64 cast before: the complex ones as their real part (a warning
 #: only), the bools as 0/1, the strings parsed.
@@ -254,7 +254,7 @@ def test_object_arrays_from_the_wire_are_refused_on_decoding():
             "    action_chunk(unpackb(wire))\n"
             "except ValueError as exc:\n"
             "    print('refused:', exc)\n")
-    root = str(Path(__file__).resolve().parents[1])  # this tree's code, not an installed copy
+    root = str(Path(__file__).resolve().parents[2])  # this tree's code, not an installed copy
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env, cwd=root)
     assert run.returncode == 0 and "refused: Unsupported dtype" in run.stdout, (run.returncode, run.stdout, run.stderr)
@@ -719,7 +719,7 @@ def test_node_never_publishes_an_answer_that_came_after_its_timeout(fed_by):
 
 
 # ---------------------------------------------------------------------- openpi's layouts
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PIPER_ARM = [f"joint{i}" for i in range(1, 7)]
 PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
 

@@ -17,7 +17,7 @@ from actionground_ros.core.params import build_from_params, load_params
 from actionground_ros.nodes.parameters import NODE_PARAMS
 from actionground_ros.core import JointStateSample
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 START_Q = {"piper": np.array([0.0, 1.3, -0.9, 0.0, 1.0, 0.0]),
            "panda": np.array([0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.785])}
 OBJECT = np.array([0.30, 0.08, 0.0175])

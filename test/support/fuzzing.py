@@ -3,8 +3,8 @@
 CI form (the default): a fixed number of examples per property, derandomized and without the
 example database, so every run tries the same inputs and the two files finish in seconds.
 
-Long form, by hand: ``AG_FUZZ_EXAMPLES=20000 scripts/test test/test_fuzz_adapters.py
-test/test_fuzz_codec.py`` gives every property that many examples with fresh random seeds, and
+Long form, by hand: ``AG_FUZZ_EXAMPLES=20000 scripts/test test/adapters/test_fuzz_adapters.py
+test/core/test_fuzz_codec.py`` gives every property that many examples with fresh random seeds, and
 hypothesis' database (``.hypothesis/``, git-ignored) keeps any failure for the next run. A
 failure found that way belongs in the regression corpus: an ``@example(...)`` on the property.
 """

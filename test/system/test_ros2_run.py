@@ -28,7 +28,7 @@ pytest.importorskip("colcon_core")
 pytest.importorskip("colcon_ros")
 from ament_index_python.packages import get_package_prefix, get_package_share_directory  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PKG = "actionground_ros"
 EXE = "actionground_node"
 
@@ -331,7 +331,7 @@ def test_broken_params_file_is_refused_naming_every_problem_and_never_activates(
 def test_ros2_run_mujoco_bridge_and_stand_in_policy(installed):
     """The sim executables as `ros2 run actionground_ros <exe>` starts them: the bridge
     publishes /clock and joint_states, the policy answers its services, policy_client connects
-    to a policy server (test/policy_server.py); all stop on SIGINT."""
+    to a policy server (test/support/policy_server.py); all stop on SIGINT."""
     pytest.importorskip("mujoco")
     pytest.importorskip("websockets")
     from policy_server import PolicyServer, ScriptedPolicy

@@ -232,7 +232,7 @@ def test_the_joint_params_file_layers_over_the_piper_s():
     from pathlib import Path
 
     from actionground_ros.core.params import build_from_params, load_params
-    root = Path(__file__).resolve().parents[1] / "config"
+    root = Path(__file__).resolve().parents[2] / "config"
     params = load_params(root / "piper.yaml")
     params.update(load_params(root / "piper_joint.yaml"))
     r, cfg, _ = build_from_params(params)

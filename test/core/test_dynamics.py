@@ -344,7 +344,7 @@ def test_unknown_frame_raises_instead_of_corrupting_memory(method):
         else:
             print("RETURNED")
     """)
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")])))
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
                          cwd=repo, env=env)

@@ -12,7 +12,7 @@ import pytest
 from actionground_ros.evaluation import protocols, report, runner, stats
 from actionground_ros.evaluation.__main__ import main as evaluate_main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ROOT / "config" / "evaluation_smoke.yaml"
 
 

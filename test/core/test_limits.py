@@ -18,7 +18,7 @@ from actionground_ros.core.errors import RobotModelError
 from actionground_ros.core.limits import LimitEnvelope, LimitSource
 
 _ROBOTS = Path(
-    os.environ.get("ACTIONGROUND_REFERENCE_ROBOTS", Path(__file__).resolve().parents[2] / "shared" / "robots")
+    os.environ.get("ACTIONGROUND_REFERENCE_ROBOTS", Path(__file__).resolve().parents[3] / "shared" / "robots")
 )
 NOETIC = _ROBOTS / "piper" / "Piper_ros_noetic" / "piper_description.urdf"
 

@@ -24,6 +24,8 @@ from actionground_ros.nodes.piper_can_bridge import PiperCanBridge
 from actionground_ros.piper import protocol as P
 from piper_rig import ENV, Rig, decode_sets, wait
 
+pytestmark = pytest.mark.slow  # among the longest DDS tests (-m "not slow" skips it)
+
 
 def counted(r: Rig) -> Rig:
     """``r.ticks``: command cycles the bridge ran (its timer is made at configure: wrap before)."""
@@ -473,7 +475,7 @@ def test_a_signal_while_the_arm_moves_brakes_it_to_rest_before_the_process_exits
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     proc = subprocess.Popen([sys.executable, "-m", "actionground_ros.nodes.piper_can_bridge", "--ros-args",
                              "-p", "simulated:=true", "-p", "command_hold_timeout:=2.0", "-p", "command_estop_timeout:=3.0"],
                             cwd=root, env=dict(os.environ, PYTHONPATH=str(root)),

@@ -15,26 +15,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
 PY = sys.executable
 
-# README command (its first words) -> the test that runs it, "file::function" ("here": this file).
+# README command (its first words) -> the test that runs it, "file::function", the file under test/
+# ("here": this file).
 COVERED = {
     "scripts/demo": "here::test_scripts_demo_runs_episodes_and_writes_the_results",
     "scripts/test --under-load": "here::test_scripts_test_under_load_runs_two_cpu_bound_processes_meanwhile",
     "scripts/test": "here::test_scripts_test_selects_one_layer",
     "pip install pin example-robot-data mujoco": "here::test_the_pip_only_deps_are_the_package_requirements",
-    "mkdir -p ~/ag_ws/src": "test_ros2_run.py::test_colcon_installs_where_ros2_run_and_get_package_share_directory_look",
-    "cd ~/ag_ws && colcon build": "test_ros2_run.py::test_colcon_installs_where_ros2_run_and_get_package_share_directory_look",
-    "ros2 run actionground_ros actionground_node": "test_ros2_run.py::test_ros2_run_streams_from_the_measured_position_refines_actions_and_stops_on_sigint",
-    "ros2 launch actionground_ros actionground_piper.launch.py": "test_launch_files.py::test_launch_file_names_only_what_the_package_installs_and_declares",
-    "ros2 launch actionground_ros sim_in_the_loop.launch.py": "test_launch_files.py::test_sim_launch_file_starts_the_three_sim_nodes_with_sim_time",
-    ".venv/bin/python -m actionground_ros.nodes.actionground_node": "test_sim_e2e.py::test_main_command_over_dds_matches_the_harness",
+    "mkdir -p ~/ag_ws/src": "system/test_ros2_run.py::test_colcon_installs_where_ros2_run_and_get_package_share_directory_look",
+    "cd ~/ag_ws && colcon build": "system/test_ros2_run.py::test_colcon_installs_where_ros2_run_and_get_package_share_directory_look",
+    "ros2 run actionground_ros actionground_node": "system/test_ros2_run.py::test_ros2_run_streams_from_the_measured_position_refines_actions_and_stops_on_sigint",
+    "ros2 launch actionground_ros actionground_piper.launch.py": "node/test_launch_files.py::test_launch_file_names_only_what_the_package_installs_and_declares",
+    "ros2 launch actionground_ros sim_in_the_loop.launch.py": "node/test_launch_files.py::test_sim_launch_file_starts_the_three_sim_nodes_with_sim_time",
+    ".venv/bin/python -m actionground_ros.nodes.actionground_node": "system/test_sim_e2e.py::test_main_command_over_dds_matches_the_harness",
     "ros2 run actionground_ros piper_can_bridge": "here::test_piper_can_bridge_simulated_publishes_joint_states",
     "scripts/bench": "here::test_scripts_bench_prints_the_cost_of_every_mode",
     "scripts/bench_node": "here::test_scripts_bench_node_measures_the_node_against_the_relay",
-    "scripts/evaluate config/evaluation_smoke.yaml": "test_evaluation.py::test_evaluate_pool_resume_and_report",
+    "scripts/evaluate config/evaluation_smoke.yaml": "core/test_evaluation.py::test_evaluate_pool_resume_and_report",
     "python:send-action": "here::test_send_one_action_reaches_the_node",
     "python:api": "here::test_python_api_example_runs",
 }
@@ -106,7 +107,7 @@ def test_the_pip_only_deps_are_the_package_requirements():
 def test_scripts_test_selects_one_layer():
     out = _run(["scripts/test", "-m", "core", "--collect-only", "-q"])
     files = {line.split("::")[0] for line in out.splitlines() if "::" in line}
-    assert "test/test_corrector.py" in files and "test/test_node.py" not in files
+    assert "test/core/test_corrector.py" in files and "test/node/test_node.py" not in files
 
 
 def test_scripts_test_under_load_runs_two_cpu_bound_processes_meanwhile():
@@ -115,7 +116,7 @@ def test_scripts_test_under_load_runs_two_cpu_bound_processes_meanwhile():
     assert out.returncode == 0, out.stderr[-2000:]
     assert "two CPU-bound processes running" in out.stderr
     files = {line.split("::")[0] for line in out.stdout.splitlines() if "::" in line}
-    assert "test/test_corrector.py" in files and "test/test_node.py" not in files
+    assert "test/core/test_corrector.py" in files and "test/node/test_node.py" not in files
     pids = [int(p) for p in out.stderr.split("(pids")[1].split(")")[0].split()]
     for pid in pids:  # ended and reaped with the run
         assert not Path(f"/proc/{pid}").exists(), Path(f"/proc/{pid}/status").read_text()[:200]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PKG = "actionground_ros"
 LAUNCH_FILES = sorted((ROOT / "launch").glob("*.launch.py"))
 ROBOT_LAUNCH_FILES = [p for p in LAUNCH_FILES if p.name.startswith("actionground_")]

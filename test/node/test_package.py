@@ -10,7 +10,7 @@ import pytest
 from actionground_ros.core import ConfigError, CorrectorConfig
 from actionground_ros.core.params import build_from_params, load_params
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_package_xml_format3_and_dependencies():
@@ -103,12 +103,16 @@ def test_docs_sim_node_parameter_tables_are_generated_from_the_declarations(mark
 
 
 def test_every_test_file_has_one_layer():
-    # conftest.LAYERS gives each file its pytest marker (core, adapters, node, system): a new
-    # test file must be placed there, or `pytest -m <layer>` would silently leave it out.
-    from conftest import LAYERS
+    # A test file's directory under test/ is its pytest marker (core, adapters, node, system;
+    # conftest.layer_of): a test file anywhere else would get none, and `pytest -m <layer>`
+    # would silently leave it out.
+    from conftest import LAYER_DIRS, layer_of
 
-    files = sorted(p.stem for p in (ROOT / "test").glob("test_*.py"))
-    placed = [name for names in LAYERS.values() for name in names]
-    assert sorted(placed) == sorted(set(placed)), "a test file is in two layers"
-    assert sorted(set(files) - set(placed)) == [], "add these test files to conftest.LAYERS"
-    assert sorted(set(placed) - set(files)) == [], "conftest.LAYERS names test files that do not exist"
+    test = ROOT / "test"
+    files = sorted(str(p.relative_to(test)) for p in test.rglob("test_*.py"))
+    assert len(files) >= 50
+    outside = [f for f in files if f.split("/")[0] not in LAYER_DIRS or f.count("/") != 1]
+    assert outside == [], f"move these test files into one of test/{{{','.join(LAYER_DIRS)}}}/"
+    assert all(layer_of(test / f) == f.split("/")[0] for f in files)
+    names = [f.split("/")[1] for f in files]
+    assert sorted(names) == sorted(set(names)), "two test files of one name (pytest imports them by name)"

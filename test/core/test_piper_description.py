@@ -34,7 +34,7 @@ DH_VALUES = (0, 1)
 ALL_JOINTS = JOINT_NAMES_ARM + JOINT_NAMES_GRIPPER
 
 _ROBOTS = Path(
-    os.environ.get("ACTIONGROUND_REFERENCE_ROBOTS", Path(__file__).resolve().parents[2] / "shared" / "robots")
+    os.environ.get("ACTIONGROUND_REFERENCE_ROBOTS", Path(__file__).resolve().parents[3] / "shared" / "robots")
 )
 AGX_GRIPPER = _ROBOTS / "piper" / "agx_arm_urdf" / "derived_piper_with_gripper.urdf"
 AGX_ARM = _ROBOTS / "piper" / "agx_arm_urdf" / "piper_description.urdf"

@@ -17,6 +17,8 @@ from std_srvs.srv import SetBool, Trigger
 from actionground_ros.core import MotionLimitChecker
 from node_harness import PIPER_Q, Harness
 
+pytestmark = pytest.mark.slow  # among the longest DDS tests (-m "not slow" skips it)
+
 ACTION = [0.4, 0.6, -0.4, 0.0, 0.0, 0.0, -1.0]
 
 

@@ -1,5 +1,5 @@
 """scripts/demo --policy ws://HOST:PORT: the sim-in-the-loop demo against a policy server
-(test/policy_server.py, openpi's protocol, a scripted policy): bridge with cameras,
+(test/support/policy_server.py, openpi's protocol, a scripted policy): bridge with cameras,
 actionground_node and policy_client as separate processes over DDS, one short episode."""
 
 import json

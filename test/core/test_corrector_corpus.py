@@ -10,14 +10,14 @@ configuration, and a reconfiguration mid-stream. The inputs are generated here f
 seeds (open loop: a random walk of q, so a changed result cannot change the inputs); the
 outputs of every step (refined action, joint and gripper target, status, phase, change bits,
 the action as read, a_A, a_phys, weights, residual and its norms, distances, end-effector position) were recorded
-from the code before the optimisation of issue 21 into ``data/corrector_corpus.npz``.
+from the code before the optimisation of issue 21 into ``test/support/data/corrector_corpus.npz``.
 
 The check: every value equal within 1e-12 (relative to its magnitude, at least 1e-12
 absolute), the discrete ones (status, phase, change bits, which values are None) exactly;
 with ``AG_CORPUS_EXACT=1`` every value bit for bit.
 Re-record only for a change that is meant to change results, and say so in the commit:
 
-    PYTHONPATH=$PWD .venv/bin/python test/test_corrector_corpus.py --record
+    PYTHONPATH=$PWD .venv/bin/python test/core/test_corrector_corpus.py --record
 """
 
 from __future__ import annotations
@@ -29,12 +29,12 @@ import sys
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 from actionground_ros.core import (ActionGroundCorrector, CorrectorConfig, DynamicsOracle,  # noqa: E402
                                    RobotModel, SceneState)
 
-CORPUS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "corrector_corpus.npz")
+CORPUS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support", "data", "corrector_corpus.npz")
 STEPS = 90
 #: AG_CORPUS_EXACT=1: bit for bit (what a change that keeps every operation must give).
 TOL = 0.0 if os.environ.get("AG_CORPUS_EXACT") == "1" else 1e-12

@@ -40,6 +40,8 @@ from actionground_ros.piper import protocol as P  # noqa: E402
 from actionground_ros.piper.sim import SIM_FEEDBACK_IDS, SimulatedPiper  # noqa: E402
 from waiting import wait_until  # noqa: E402
 
+pytestmark = pytest.mark.slow  # one of the longest tests (-m "not slow" skips it)
+
 Q0 = (0.0, 1.3, -0.9, 0.0, 1.0, 0.0)
 DT = 1.0 / 200.0
 FACTOR = 57295.7795  # the vendor demos' rad -> 0.001 deg (1000 * 180 / 3.1415926)
