@@ -4,7 +4,7 @@
     scripts/reliability --full     # 10^5 policy steps per robot, longer soak (by hand; docs/reliability.md)
     scripts/reliability --full --write docs/reliability.md
 
-Sections, each against reference/fault_cases.md ("Figures to set"):
+Sections, each against docs/fault_cases.md ("Figures to set"):
 
 1. Property run: random policy steps, states, chunks, stamps, stalls and service calls
    through the node's execution path (ExecutionSupervisor), every command checked by

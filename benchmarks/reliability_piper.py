@@ -28,7 +28,7 @@ gated; what was commanded (envelope, MotionLimitChecker, 0x02 never sent, no set
 or an e-stop, recovery) gates, as in the campaign's other sections. A bridge fault outside the
 case (a stalled thread: "joint feedback lost") is recovered through ~/enable and reported.
 
-Cases (reference/fault_cases.md, "Figures to set" and cases 40-48, 58):
+Cases (docs/fault_cases.md, "Figures to set" and cases 40-48, 58):
 
 * the commanding process stops (58, 9): a child process publishing joint commands is killed
   with SIGKILL, one is frozen with SIGSTOP, an in-process publisher stops -> hold after

@@ -1,8 +1,8 @@
 """Agilex Piper driver over python-can (no ROS).
 
-What it adds to the vendor SDK (``reference/piper_can_protocol.md``, "SDK
-pitfalls"): frames are decoded strictly (wrong DLC, RTR and error frames are
-counted, never read as zeros); joint feedback is assembled per cycle, a state
+What it adds to the vendor SDK (its gaps: fault cases 21 and 40-43 of ``docs/fault_cases.md``):
+frames are decoded strictly (wrong DLC, RTR and error frames are counted, never read as zeros);
+joint feedback is assembled per cycle, a state
 is only published when the three joint frames lie within ``feedback_window``
 of each other (no torn states) and when it is plausible: no joint beyond the
 arm's hard limits by more than ``position_tolerance``, no joint moved farther

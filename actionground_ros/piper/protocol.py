@@ -1,9 +1,8 @@
 """Agilex Piper CAN protocol: frame IDs, enums, bit tables and units (no ROS, stdlib only).
 
-Facts are taken from ``shared/reference/piper_can_protocol.md`` (read from piper_sdk 0.6.2:
-``piper_msgs/msg_v2/can_id.py``, ``protocol/protocol_v2/piper_protocol_v2.py`` and the
-message docstrings). The bus is CAN 2.0 with standard 11-bit IDs, DLC 8, 1 Mbit/s; every
-multi-byte field is **big-endian**.
+Facts are read from piper_sdk 0.6.2 (``piper_msgs/msg_v2/can_id.py``,
+``protocol/protocol_v2/piper_protocol_v2.py`` and the message docstrings). The bus is CAN 2.0
+with standard 11-bit IDs, DLC 8, 1 Mbit/s; every multi-byte field is **big-endian**.
 
 Safety notes that every user of this module must know:
 

@@ -10,7 +10,7 @@ and exactly 8 data bytes, and gives finite SI values that re-encode to the same 
 Encoding: every field through its encoder and back (``decode(encode(x))``) within half its
 resolution for values that fit; values that do not fit raise ``CodecError('range')`` and are
 never wrapped, and never come back with the other sign (fault cases 51 and 52 of
-``shared/reference/fault_cases.md``); the three clamped command fields (gripper stroke and
+``docs/fault_cases.md``); the three clamped command fields (gripper stroke and
 effort, speed percent) clamp as ``codec.py`` documents, negative to 0 (no ``abs()``). Every
 encoder, given arguments of any type (huge ints, Fractions, NaN, numpy arrays, strings, None),
 returns well-formed frames or raises ``CodecError``, nothing else.

@@ -1,7 +1,7 @@
 """Tests for the ROS-free Agilex Piper CAN codec (actionground_ros.piper).
 
-Wire encodings from shared/reference/piper_can_protocol.md ("Encodings seen on the wire"),
-fault cases 43, 48, 51-52 of fault_cases.md (malformed frames, e-stop frame, no wrapping,
+Wire encodings as piper_sdk 0.6.2 writes and reads them (actionground_ros/piper/protocol.py records
+them), fault cases 43, 48, 51-52 of docs/fault_cases.md (malformed frames, e-stop frame, no wrapping,
 exact 180/pi), and a cross-check against the vendor's own parser/encoder (piper_sdk
 ``C_PiperParserV2.EncodeMessage`` / ``DecodeMessage``; test dependency only).
 """

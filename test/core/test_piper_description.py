@@ -47,8 +47,8 @@ AGX_NAMES = {"joint7": "gripper_joint1", "joint8": "gripper_joint2", "link7": "g
 # agx joint name -> Piper_ros_moveit joint name.
 AGX_TO_MOVEIT = {"gripper_joint1": "joint7", "gripper_joint2": "joint8", "gripper_base_joint": "joint6_to_gripper_base"}
 
-# piper_sdk 0.6.2 piper_param/piper_param_manager.py soft limits [rad]
-# (= piper_can_protocol.md table a.2), gripper_range [m] (total opening).
+# piper_sdk 0.6.2 piper_param/piper_param_manager.py soft limits [rad], gripper_range [m] (total
+# opening).
 SDK_JOINT_LIMITS = {
     "joint1": (-2.6179, 2.6179),
     "joint2": (0.0, 3.14),

@@ -1,4 +1,4 @@
-"""PiperDriver on python-can's virtual bus: fault cases 38-48 of fault_cases.md at the driver level.
+"""PiperDriver on python-can's virtual bus: fault cases 38-48 of docs/fault_cases.md at the driver level.
 
 A small scripted 'arm' on the same virtual channel sends feedback frames made
 with the codec, so each test controls exactly what the driver receives. Timeouts

@@ -6,7 +6,7 @@ check is exact in simulated time. Only the rate test and the end-to-end test run
 thread; they count cycles (and bound motion by simulated time), so a loaded machine makes them
 slower, never wrong. How fast the thread keeps up with the wall clock is not gated.
 
-Fault cases (shared/reference/fault_cases.md): 40 bus-off, 41 feedback loss, 43 truncated / RTR /
+Fault cases (docs/fault_cases.md): 40 bus-off, 41 feedback loss, 43 truncated / RTR /
 error frames, 45 arm status / err_code, 46 ctrl_mode / move mode, 47 enable sequence, 48 e-stop.
 """
 

@@ -6,7 +6,7 @@ can_auto_init=False)``, ``CreateCanBus(channel, bustype="virtual", judge_flag=Fa
 ``ConnectPort()``), in the order of the vendor's demos (``piper_sdk/demo/V2``): connect, read
 status and joints, firmware version, enable until confirmed, MOVE J, joint targets at 200 Hz,
 gripper, e-stop 0x01 and reset 0x02, disable, the set-instruction response. Every answer is
-checked against ``shared/reference/piper_can_protocol.md`` as the SDK decodes it, so the
+checked against the protocol (``actionground_ros/piper/protocol.py``) as the SDK decodes it, so the
 simulator cannot drift from what the real SDK expects.
 
 Time: the simulator runs by hand (``start(thread=False)``, one ``step()`` = 5 ms of simulated

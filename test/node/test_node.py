@@ -1,5 +1,5 @@
 """actionground_node over real DDS: behaviour, fault cases 1-23, 32, 57 of
-reference/fault_cases.md, and values against the core called directly.
+docs/fault_cases.md, and values against the core called directly.
 
 No assertion depends on how long a sleep took. Durations the node judges (chunk steps,
 action timeout, stale joint states) are checked on a clock the test owns (:class:`SimClock`);

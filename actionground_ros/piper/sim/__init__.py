@@ -17,7 +17,7 @@ Any other ``Bus`` on the same virtual channel (in the same process) is the "host
         host = can.Bus(interface="virtual", channel="piper")
         host.send(to_message(encode_motor_enable(True)))
 
-Firmware model (after ``shared/reference/piper_can_protocol.md``; simplified):
+Firmware model (after the protocol in :mod:`actionground_ros.piper.protocol`; simplified):
 
 * Motors start **disabled**, ctrl_mode STANDBY (0x00), move_mode MOVE P (0x00), speed 0 %;
   ``q0`` is taken as a supported resting pose: nothing moves until the first enable completes.
