@@ -4,7 +4,7 @@
     scripts/reliability --full     # 10^5 policy steps per robot, longer soak (by hand; docs/reliability.md)
     scripts/reliability --full --write docs/reliability.md
 
-Sections, each against reference/fault_cases.md ("Figures to set"):
+Sections, each against docs/fault_cases.md ("Figures to set"):
 
 1. Property run: random policy steps, states, chunks, stamps, stalls and service calls
    through the node's execution path (ExecutionSupervisor), every command checked by
@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "test"))
+sys.path[:0] = [str(ROOT / "test" / "support"), str(ROOT / "test" / "core")]  # the helpers; test_piper_sim
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 if not os.environ.get("ROS_DOMAIN_ID"):
     from actionground_ros.processes import free_domain_id  # noqa: E402
