@@ -191,13 +191,15 @@ class JointCommandStreamer:
     def _braking_clearance(self, p: np.ndarray, v: np.ndarray, allowed: Optional[float] = None) -> tuple[float, float]:
         """(clearance at ``p``, least clearance along the braking path from ``p`` at velocity
         ``v``) [m], the path sampled at up to ``_BRAKE_SAMPLES + 1`` points, ``p`` among them;
-        with ``allowed``, the least is ``c_p`` where the lever arms show the path cannot go
-        below ``allowed``."""
+        with ``allowed``, the least is the lever arms' bound where that shows the path cannot
+        go below ``allowed``."""
         b = self.bounds
         speed = np.abs(v)
         c_p = b.clearance(p)
-        if allowed is not None and c_p - float(b.lever @ self._braking_distance(v)) >= allowed:
-            return c_p, c_p  # the whole path is within reach of c_p (lever arms): no samples
+        if allowed is not None:
+            bound = c_p - float(b.lever @ self._braking_distance(v))
+            if bound >= allowed:
+                return c_p, bound  # the whole path is within reach of c_p (lever arms): no samples
         steps = np.floor(speed / self._dv)  # further periods with positive speed, per joint
         last = int(steps.max())
         least = c_p
@@ -227,9 +229,12 @@ class JointCommandStreamer:
                 return True
         c_p, least = self._braking_clearance(p, v, self._allowed)
         self._anchor = (p.copy(), c_p)
-        if least < self._allowed:
+        if least < self._allowed and least < b.clearance(self._p):
+            # (The second test: the braking path is sampled, so the stream may stand a little
+            # below the bound; from there it may go on where it goes no deeper than it is, or it
+            # would stand still for good.)
             return False
-        self._allowed = min(0.0, least)
+        self._allowed = min(0.0, max(self._allowed, least))
         return True
 
     # ------------------------------------------------------------------ API
