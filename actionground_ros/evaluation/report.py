@@ -426,7 +426,28 @@ def write(plan: Plan, rows: list[dict], out: Path, command: str = "", note: str 
     if verified_lines:
         md += ["Rows of older code versions kept after a re-run sample reproduced them bit for bit: "
                + "; ".join(verified_lines) + ".", ""]
-    summary: dict = {"protocols": {}, "code_versions": versions, "verified": verified_lines}
+    # The code this report was written under may be newer than every row: say so, and what a
+    # re-run sample under it (--verify) found, so a figure is not read as the current code's.
+    stale = []
+    for (sim, rob), codes in sorted(by_group.items()):
+        if current is None or current in codes:
+            continue
+        checks = [v for v in verified if (v.get("sim"), v.get("robot"), v.get("new")) == (sim, rob, current)]
+        if not checks:
+            stale.append(f"{sim}/{rob}: not checked (`--verify N`)")
+            continue
+        done, same = sum(v["checked"] for v in checks), sum(v["identical"] for v in checks)
+        keys = [m["key"] for v in checks for m in v.get("mismatched", [])]
+        stale.append(f"{sim}/{rob}: {same} of {done} re-run rows reproduced"
+                     + (f"; differ: {', '.join(f'`{k}`' for k in keys[:3])}" + (f" and {len(keys) - 3} more" if len(keys) > 3 else "")
+                        if keys else ""))
+    if stale:
+        md += [f"**The current code (`{current}`) is newer than these rows**: " + "; ".join(stale)
+               + ". Figures are the rows' code's; rerun (`--redo`) for the current one's.", ""]
+        summary_stale = stale
+    else:
+        summary_stale = []
+    summary: dict = {"protocols": {}, "code_versions": versions, "verified": verified_lines, "stale": summary_stale}
     for proto in plan.protocols:
         prow = res.rows(proto.episodes)
         md += [f"## {proto.title}", ""]

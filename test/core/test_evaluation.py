@@ -426,3 +426,26 @@ def test_the_default_file_has_the_chunks_and_structured_noise_protocols():
     per_model = len(structured.variants) * len(structured.robots) * len(structured.layouts) * len(structured.seeds)
     assert {e.failures for e in shared} == {"none", "noise=0.2"} and len(shared) == 2 * per_model
     assert len(structured.episodes) == 5 * per_model and len(structured.layouts) == 10
+
+
+def test_a_report_under_newer_code_says_its_rows_are_older_and_what_a_check_found(tmp_path):
+    """Rows of one older code, one of them not what the current code gives: the report says the
+    current code is newer, how many re-run rows reproduced under it and which differ; without a
+    check it says so too. Once every check reproduces, the rows count as the current code's."""
+    out = tmp_path / "res"
+    assert evaluate_main([str(SMOKE), "--out", str(out), "--workers", "1", "--no-progress", "--only", "modes"]) == 0
+    plan = protocols.load(SMOKE, only=["modes"])
+    current = runner.code_version()
+    _rewrite(out, lambda r: r.update(code="0ld0ld0ld0ld"))
+    text = report.write(plan, runner.load_rows(out), out, current=current).read_text()
+    assert f"The current code (`{current}`) is newer than these rows" in text and "not checked" in text
+    _rewrite(out, lambda r: r.update(steps=r["steps"] + 1) if r["seed"] == 0 and r["variant"] == "baseline" else None)
+    recs = runner.verify(out, ["scene"], per_variant=1)
+    assert recs[0]["identical"] < recs[0]["checked"]
+    text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out), current=current).read_text()
+    assert f"The current code (`{current}`) is newer than these rows" in text
+    assert f"{recs[0]['identical']} of {recs[0]['checked']} re-run rows reproduced; differ: `" in text
+    _rewrite(out, lambda r: r.update(steps=r["steps"] - 1) if r["seed"] == 0 and r["variant"] == "baseline" else None)
+    runner.verify(out, ["scene"], per_variant=1)
+    text = report.write(plan, runner.load_rows(out), out, verified=runner.load_verified(out), current=current).read_text()
+    assert "is newer than these rows" not in text
