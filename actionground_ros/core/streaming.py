@@ -174,8 +174,12 @@ class JointCommandStreamer:
         """Distance S(|v|) the planner covers while braking at the full rate
         from v (the current step excluded)."""
         s = np.abs(v)
-        m = np.floor(s / self._dv)  # further steps with positive speed
-        return self.period * (m * s - self._dv * m * (m + 1.0) / 2.0)
+        return self._braked(s, np.floor(s / self._dv))  # floor: further steps with positive speed
+
+    def _braked(self, speed: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Distance covered in the first ``k`` further steps of braking at the full rate from
+        ``speed`` (``k`` at most the steps with positive speed; broadcasts)."""
+        return self.period * (k * speed - self._dv * k * (k + 1.0) / 2.0)
 
     def _restart_bounds(self) -> None:
         self._bounds_version = -1  # what the stream may keep is read anew at the next check
@@ -206,7 +210,7 @@ class JointCommandStreamer:
         if last > 0:
             i = np.unique(np.round(np.linspace(0.0, last, min(last, _BRAKE_SAMPLES) + 1)))[1:, None]
             k = np.minimum(i, steps)
-            least = min(least, b.clearance(p + np.copysign(self.period * (k * speed - self._dv * k * (k + 1.0) / 2.0), v)))
+            least = min(least, b.clearance(p + np.copysign(self._braked(speed, k), v)))
         return c_p, least
 
     def _can_stop_inside(self, p: np.ndarray, v: np.ndarray) -> bool:

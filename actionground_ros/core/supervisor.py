@@ -127,6 +127,8 @@ class ExecutionSupervisor:
         self.fault: Optional[str] = None
         self.hold = False
         self.shadow = False
+        self._brakes_before = 0  # workspace_brakes of the streams before this one
+        self.streamer: Optional[JointCommandStreamer] = None
         self.streamer = self._new_streamer()
         self.scene_source = "none"  # of the last refinement (see scene())
         self.last_action_time: Optional[float] = None
@@ -347,8 +349,8 @@ class ExecutionSupervisor:
         (core.workspace; the targets alone were kept there, and a reversal near the table
         went below it between them)."""
         bounds = stream_bounds(self.robot, self.corrector.config.workspace, self.watchdog.table_height)
-        old = getattr(self, "streamer", None)
-        self._brakes_before = getattr(self, "_brakes_before", 0) + (0 if old is None else old.bounds_brakes)
+        if self.streamer is not None:
+            self._brakes_before += self.streamer.bounds_brakes
         return JointCommandStreamer(self.corrector.envelope, self.period, bounds)
 
     @property
